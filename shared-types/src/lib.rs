@@ -1,0 +1,21 @@
+//! Every layout that crosses a process or file boundary in the wheelchair pipeline.
+//!
+//! * [`msg`]: the fixed-layout, plain-old-data messages exchanged over iceoryx2 shared memory
+//!   (`#[repr(C)]`, [`bytemuck::Pod`], [`iceoryx2::prelude::ZeroCopySend`], fixed capacity, no
+//!   pointers, no `usize`, no `bool`, explicit padding, compile-time size assertions).
+//! * [`topics`]: typed topic constants carrying their quality of service, resolved under the
+//!   `WHEELCHAIR_NS` namespace prefix so parallel runs never see each other.
+//! * [`map`]: the ROS `map_server` map format (PGM + YAML) to and from [`map::GridMap`] and the
+//!   [`msg::OccupancyGrid`] message.
+//! * [`time`]: `CLOCK_MONOTONIC` nanoseconds, the one clock all processes on the host share.
+//!
+//! Units are SI throughout (metres, radians, seconds); ranges on the wire are millimetres as
+//! `u16`, like the sensor sends them.
+
+pub mod map;
+pub mod msg;
+pub mod time;
+pub mod topics;
+
+pub use msg::*;
+pub use topics::{Qos, Topic};

@@ -1,0 +1,525 @@
+//! Occupancy maps on the heap ([`GridMap`]) and the ROS `map_server` file format (PGM + YAML).
+//!
+//! Format facts: the YAML holds `image` (relative to the YAML file), `resolution`, `origin`
+//! `[x, y, yaw]`, `negate`, `occupied_thresh`, `free_thresh` and an optional `mode` (`trinary`
+//! by default, `scale`, `raw`). A pixel's occupancy is `p = (255 - pixel) / 255` (or
+//! `pixel / 255` when negated); `p >= occupied_thresh` is occupied, `p <= free_thresh` free,
+//! anything between unknown (trinary). Image row 0 is the top of the map (largest y), while
+//! [`GridMap`] row 0 is the bottom, like [`OccupancyGrid`].
+
+use crate::msg::{
+    cell_from_probability, cell_probability, OccupancyGrid, CELL_MAX, CELL_UNKNOWN, GRID_CAPACITY,
+    GRID_MAX_HEIGHT, GRID_MAX_WIDTH,
+};
+use std::path::{Path, PathBuf};
+
+/// Errors reading or writing a map; each names the file and what was wrong with it.
+#[derive(Debug, thiserror::Error)]
+pub enum MapError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: key `{key}`: {reason}")]
+    Key {
+        path: PathBuf,
+        key: String,
+        reason: String,
+    },
+    #[error("{path}: not a map_server image: {reason}")]
+    Image { path: PathBuf, reason: String },
+    #[error("map of {width} x {height} cells exceeds the message capacity of {max_w} x {max_h}")]
+    TooLarge {
+        width: u32,
+        height: u32,
+        max_w: u32,
+        max_h: u32,
+    },
+}
+
+/// Probability at or above which a cell counts as occupied (map_server default).
+pub const OCCUPIED_THRESHOLD: f32 = 0.65;
+/// Probability at or below which a cell counts as free (map_server default).
+pub const FREE_THRESHOLD: f32 = 0.196;
+
+/// An occupancy grid on the heap, laid out like [`OccupancyGrid`]: cell `(i, j)` at
+/// `j * width + i`, row 0 at `origin_y`, values from [`cell_from_probability`] with
+/// [`CELL_UNKNOWN`] for never-observed cells.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridMap {
+    pub width: u32,
+    pub height: u32,
+    /// Cell edge, metres.
+    pub resolution: f64,
+    /// World coordinates of the corner of cell (0, 0).
+    pub origin_x: f64,
+    pub origin_y: f64,
+    pub cells: Vec<u8>,
+}
+
+impl GridMap {
+    /// A map of unknown cells.
+    pub fn unknown(width: u32, height: u32, resolution: f64, origin_x: f64, origin_y: f64) -> Self {
+        Self {
+            width,
+            height,
+            resolution,
+            origin_x,
+            origin_y,
+            cells: vec![CELL_UNKNOWN; width as usize * height as usize],
+        }
+    }
+
+    /// Index of cell `(i, j)`.
+    pub fn index(&self, i: u32, j: u32) -> usize {
+        j as usize * self.width as usize + i as usize
+    }
+
+    /// The cell containing world point `(x, y)`, or `None` outside the map.
+    pub fn cell_of(&self, x: f64, y: f64) -> Option<(u32, u32)> {
+        let fi = ((x - self.origin_x) / self.resolution).floor();
+        let fj = ((y - self.origin_y) / self.resolution).floor();
+        (fi >= 0.0 && fj >= 0.0 && fi < self.width as f64 && fj < self.height as f64)
+            .then_some((fi as u32, fj as u32))
+    }
+
+    /// World coordinates of the centre of cell `(i, j)`.
+    pub fn center_of(&self, i: u32, j: u32) -> (f64, f64) {
+        (
+            self.origin_x + (i as f64 + 0.5) * self.resolution,
+            self.origin_y + (j as f64 + 0.5) * self.resolution,
+        )
+    }
+
+    /// Cell value at `(i, j)`.
+    pub fn get(&self, i: u32, j: u32) -> u8 {
+        self.cells[self.index(i, j)]
+    }
+
+    /// Whether cell value `v` counts as occupied.
+    pub fn is_occupied_value(v: u8) -> bool {
+        cell_probability(v).is_some_and(|p| p >= OCCUPIED_THRESHOLD)
+    }
+
+    /// Whether cell value `v` counts as free.
+    pub fn is_free_value(v: u8) -> bool {
+        cell_probability(v).is_some_and(|p| p <= FREE_THRESHOLD)
+    }
+
+    /// World extent `(x_min, y_min, x_max, y_max)`.
+    pub fn bounds(&self) -> (f64, f64, f64, f64) {
+        (
+            self.origin_x,
+            self.origin_y,
+            self.origin_x + self.width as f64 * self.resolution,
+            self.origin_y + self.height as f64 * self.resolution,
+        )
+    }
+
+    /// Loads a map_server YAML file and the image it names.
+    pub fn load_yaml(path: impl AsRef<Path>) -> Result<Self, MapError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| MapError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let meta = MapMeta::parse(path, &text)?;
+        let image_path = path
+            .parent()
+            .unwrap_or_else(|| Path::new("."))
+            .join(&meta.image);
+        let bytes = std::fs::read(&image_path).map_err(|source| MapError::Io {
+            path: image_path.clone(),
+            source,
+        })?;
+        let (w, h, pixels) = parse_pgm(&image_path, &bytes)?;
+        let mut map = GridMap::unknown(w, h, meta.resolution, meta.origin[0], meta.origin[1]);
+        for row in 0..h {
+            let j = h - 1 - row; // image row 0 is the top
+            for i in 0..w {
+                let px = pixels[(row * w + i) as usize];
+                let idx = map.index(i, j);
+                map.cells[idx] = meta.cell_of_pixel(px);
+            }
+        }
+        Ok(map)
+    }
+
+    /// Writes `<stem>.pgm` and `<stem>.yaml` (trinary, map_saver's pixel values: free 254,
+    /// occupied 0, unknown 205), each atomically (write to a temporary file, then rename), so a
+    /// crash never leaves a half-written map behind.
+    pub fn save_yaml(&self, yaml_path: impl AsRef<Path>) -> Result<(), MapError> {
+        let yaml_path = yaml_path.as_ref();
+        let pgm_path = yaml_path.with_extension("pgm");
+        let mut pgm = format!("P5\n# wheelchair map\n{} {}\n255\n", self.width, self.height)
+            .into_bytes();
+        for row in 0..self.height {
+            let j = self.height - 1 - row;
+            for i in 0..self.width {
+                let v = self.get(i, j);
+                pgm.push(if GridMap::is_occupied_value(v) {
+                    0
+                } else if GridMap::is_free_value(v) {
+                    254
+                } else {
+                    205
+                });
+            }
+        }
+        write_atomic(&pgm_path, &pgm)?;
+        let image = pgm_path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let yaml = format!(
+            "image: {image}\nresolution: {:.6}\norigin: [{:.6}, {:.6}, 0.000000]\nnegate: 0\noccupied_thresh: {OCCUPIED_THRESHOLD}\nfree_thresh: {FREE_THRESHOLD}\n",
+            self.resolution, self.origin_x, self.origin_y
+        );
+        write_atomic(yaml_path, yaml.as_bytes())
+    }
+
+    /// Copies this map into a message (in place, e.g. into a loaned sample).
+    pub fn write_into(&self, msg: &mut OccupancyGrid) -> Result<(), MapError> {
+        self.check_capacity()?;
+        msg.width = self.width;
+        msg.height = self.height;
+        msg.resolution = self.resolution;
+        msg.origin_x = self.origin_x;
+        msg.origin_y = self.origin_y;
+        msg.cells[..self.cells.len()].copy_from_slice(&self.cells);
+        Ok(())
+    }
+
+    /// Fails when the map would not fit an [`OccupancyGrid`] message.
+    pub fn check_capacity(&self) -> Result<(), MapError> {
+        if self.width > GRID_MAX_WIDTH
+            || self.height > GRID_MAX_HEIGHT
+            || self.cells.len() > GRID_CAPACITY
+        {
+            return Err(MapError::TooLarge {
+                width: self.width,
+                height: self.height,
+                max_w: GRID_MAX_WIDTH,
+                max_h: GRID_MAX_HEIGHT,
+            });
+        }
+        Ok(())
+    }
+
+    /// Copies a message's meaningful cells onto the heap.
+    pub fn from_msg(msg: &OccupancyGrid) -> Self {
+        Self {
+            width: msg.width,
+            height: msg.height,
+            resolution: msg.resolution,
+            origin_x: msg.origin_x,
+            origin_y: msg.origin_y,
+            cells: msg.cells().to_vec(),
+        }
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), MapError> {
+    use std::io::Write;
+    let io = |source| MapError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    let mut f = std::fs::File::create(&tmp).map_err(io)?;
+    f.write_all(bytes).map_err(io)?;
+    f.sync_all().map_err(io)?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    Trinary,
+    Scale,
+    Raw,
+}
+
+struct MapMeta {
+    image: String,
+    resolution: f64,
+    origin: [f64; 3],
+    negate: bool,
+    occupied_thresh: f32,
+    free_thresh: f32,
+    mode: Mode,
+}
+
+impl MapMeta {
+    /// Parses the flat `key: value` YAML map_server writes (values: numbers, strings, and
+    /// `[a, b, c]` lists). Unknown keys are ignored, as map_server does.
+    fn parse(path: &Path, text: &str) -> Result<Self, MapError> {
+        let key_err = |key: &str, reason: String| MapError::Key {
+            path: path.to_owned(),
+            key: key.to_string(),
+            reason,
+        };
+        let mut kv = std::collections::HashMap::new();
+        for line in text.lines() {
+            let line = line.split('#').next().unwrap_or("").trim();
+            if line.is_empty() {
+                continue;
+            }
+            if let Some((k, v)) = line.split_once(':') {
+                kv.insert(k.trim().to_string(), v.trim().trim_matches('"').to_string());
+            }
+        }
+        let get = |key: &str| kv.get(key).ok_or_else(|| key_err(key, "missing".into()));
+        let num = |key: &str| -> Result<f64, MapError> {
+            let v = get(key)?;
+            v.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| key_err(key, format!("{v:?} is not a finite number")))
+        };
+        let image = get("image")?.clone();
+        let resolution = num("resolution")?;
+        if resolution <= 0.0 {
+            return Err(key_err("resolution", format!("{resolution} must be > 0")));
+        }
+        let origin_text = get("origin")?;
+        let parts: Vec<f64> = origin_text
+            .trim_start_matches('[')
+            .trim_end_matches(']')
+            .split(',')
+            .map(|s| s.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| key_err("origin", format!("{origin_text:?} is not [x, y, yaw]")))?;
+        if parts.len() != 3 || parts.iter().any(|x| !x.is_finite()) {
+            return Err(key_err("origin", format!("{origin_text:?} is not [x, y, yaw]")));
+        }
+        if parts[2].abs() > 1e-9 {
+            return Err(key_err(
+                "origin",
+                format!("yaw {} is not supported (only 0)", parts[2]),
+            ));
+        }
+        let negate = match kv.get("negate").map(|s| s.as_str()) {
+            None | Some("0") | Some("false") => false,
+            Some("1") | Some("true") => true,
+            Some(v) => return Err(key_err("negate", format!("{v:?} is not 0 or 1"))),
+        };
+        let occupied_thresh = if kv.contains_key("occupied_thresh") {
+            num("occupied_thresh")? as f32
+        } else {
+            OCCUPIED_THRESHOLD
+        };
+        let free_thresh = if kv.contains_key("free_thresh") {
+            num("free_thresh")? as f32
+        } else {
+            FREE_THRESHOLD
+        };
+        let mode = match kv.get("mode").map(|s| s.as_str()) {
+            None | Some("trinary") => Mode::Trinary,
+            Some("scale") => Mode::Scale,
+            Some("raw") => Mode::Raw,
+            Some(v) => return Err(key_err("mode", format!("{v:?} is not trinary, scale or raw"))),
+        };
+        Ok(Self {
+            image,
+            resolution,
+            origin: [parts[0], parts[1], parts[2]],
+            negate,
+            occupied_thresh,
+            free_thresh,
+            mode,
+        })
+    }
+
+    fn cell_of_pixel(&self, px: u8) -> u8 {
+        if self.mode == Mode::Raw {
+            return if px <= 100 {
+                cell_from_probability(px as f32 / 100.0)
+            } else {
+                CELL_UNKNOWN
+            };
+        }
+        let p = if self.negate {
+            px as f32 / 255.0
+        } else {
+            (255 - px) as f32 / 255.0
+        };
+        if p >= self.occupied_thresh {
+            CELL_MAX
+        } else if p <= self.free_thresh {
+            0
+        } else if self.mode == Mode::Scale {
+            cell_from_probability(p)
+        } else {
+            CELL_UNKNOWN
+        }
+    }
+}
+
+/// Parses a binary (P5) or ASCII (P2) PGM with a maximum value of 255 or less.
+fn parse_pgm(path: &Path, bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), MapError> {
+    let bad = |reason: &str| MapError::Image {
+        path: path.to_owned(),
+        reason: reason.to_string(),
+    };
+    let mut pos = 0usize;
+    let mut tokens = Vec::new();
+    // Magic, width, height, maxval: whitespace-separated, `#` comments to end of line.
+    while tokens.len() < 4 {
+        while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        if pos < bytes.len() && bytes[pos] == b'#' {
+            while pos < bytes.len() && bytes[pos] != b'\n' {
+                pos += 1;
+            }
+            continue;
+        }
+        let start = pos;
+        while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        if start == pos {
+            return Err(bad("truncated header"));
+        }
+        tokens.push(String::from_utf8_lossy(&bytes[start..pos]).into_owned());
+    }
+    let magic = tokens[0].as_str();
+    let num = |s: &str, what: &str| {
+        s.parse::<u32>()
+            .map_err(|_| bad(&format!("{what} {s:?} is not a number")))
+    };
+    let (w, h, maxval) = (
+        num(&tokens[1], "width")?,
+        num(&tokens[2], "height")?,
+        num(&tokens[3], "maxval")?,
+    );
+    if w == 0 || h == 0 || maxval == 0 || maxval > 255 {
+        return Err(bad("width, height and maxval must be in 1..=255 range"));
+    }
+    if w > 65536 || h > 65536 {
+        return Err(bad("image larger than 65536 pixels on a side"));
+    }
+    let n = w as usize * h as usize;
+    let scale = |v: u32| ((v * 255) / maxval).min(255) as u8;
+    let pixels = match magic {
+        "P5" => {
+            pos += 1; // the single whitespace after maxval
+            let data = bytes
+                .get(pos..pos + n)
+                .ok_or_else(|| bad("pixel data shorter than width x height"))?;
+            data.iter().map(|&v| scale(v as u32)).collect()
+        }
+        "P2" => {
+            let text = String::from_utf8_lossy(&bytes[pos..]);
+            let vals: Vec<u8> = text
+                .split_ascii_whitespace()
+                .take(n)
+                .map(|t| t.parse::<u32>().map(scale))
+                .collect::<Result<_, _>>()
+                .map_err(|_| bad("non-numeric pixel"))?;
+            if vals.len() != n {
+                return Err(bad("pixel data shorter than width x height"));
+            }
+            vals
+        }
+        _ => return Err(bad(&format!("magic {magic:?} is not P5 or P2"))),
+    };
+    Ok((w, h, pixels))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn data(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/data")
+            .join(name)
+    }
+
+    #[test]
+    fn tb3_map_loads_with_its_documented_geometry() {
+        let m = GridMap::load_yaml(data("tb3_map.yaml")).unwrap();
+        assert_eq!((m.width, m.height), (384, 384));
+        assert_eq!(m.resolution, 0.05);
+        assert_eq!((m.origin_x, m.origin_y), (-10.0, -10.0));
+        let occ = m.cells.iter().filter(|&&v| GridMap::is_occupied_value(v)).count();
+        let free = m.cells.iter().filter(|&&v| GridMap::is_free_value(v)).count();
+        let unknown = m.cells.iter().filter(|&&v| v == CELL_UNKNOWN).count();
+        assert_eq!(occ + free + unknown, 384 * 384);
+        // A house: some walls, a good deal of floor, and unknown space around it.
+        assert!(occ > 500 && free > 5_000 && unknown > 100_000, "{occ} {free} {unknown}");
+        // The robot starts at the origin of the map frame, which is free floor.
+        let (i, j) = m.cell_of(0.0, 0.0).unwrap();
+        assert!(GridMap::is_free_value(m.get(i, j)));
+    }
+
+    #[test]
+    fn save_then_load_keeps_every_cell_class_and_the_geometry() {
+        let m = GridMap::load_yaml(data("tb3_map.yaml")).unwrap();
+        let dir = std::env::temp_dir().join(format!("wc-map-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("copy.yaml");
+        m.save_yaml(&out).unwrap();
+        let back = GridMap::load_yaml(&out).unwrap();
+        assert_eq!(back, m);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn image_row_zero_is_the_top_of_the_map() {
+        let dir = std::env::temp_dir().join(format!("wc-map-flip-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // 2 x 2: top-left black (occupied), everything else white (free).
+        std::fs::write(dir.join("m.pgm"), b"P5\n2 2\n255\n\x00\xfe\xfe\xfe").unwrap();
+        std::fs::write(
+            dir.join("m.yaml"),
+            "image: m.pgm\nresolution: 1.0\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+        )
+        .unwrap();
+        let m = GridMap::load_yaml(dir.join("m.yaml")).unwrap();
+        assert!(GridMap::is_occupied_value(m.get(0, 1)), "top-left is (0, height-1)");
+        assert!(GridMap::is_free_value(m.get(0, 0)));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bad_yaml_names_the_file_and_key() {
+        let dir = std::env::temp_dir().join(format!("wc-map-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("bad.yaml");
+        std::fs::write(&p, "image: x.pgm\nresolution: abc\norigin: [0, 0, 0]\n").unwrap();
+        let e = GridMap::load_yaml(&p).unwrap_err().to_string();
+        assert!(e.contains("bad.yaml") && e.contains("resolution"), "{e}");
+        std::fs::write(&p, "image: x.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n").unwrap();
+        let e = GridMap::load_yaml(&p).unwrap_err().to_string();
+        assert!(e.contains("x.pgm"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        let e = GridMap::load_yaml("/nonexistent/map.yaml").unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/map.yaml"), "{e}");
+    }
+
+    #[test]
+    fn garbage_images_are_errors_not_panics() {
+        let p = Path::new("x.pgm");
+        for bytes in [&b""[..], b"P5", b"P5\n2 2\n255\n\x00", b"P6\n1 1\n255\n\x00", b"P5\n-1 2\n255\n"] {
+            assert!(parse_pgm(p, bytes).is_err());
+        }
+    }
+
+    #[test]
+    fn message_round_trip() {
+        let m = GridMap::load_yaml(data("tb3_map.yaml")).unwrap();
+        let mut msg: Box<OccupancyGrid> = bytemuck::zeroed_box();
+        m.write_into(&mut msg).unwrap();
+        assert_eq!(GridMap::from_msg(&msg), m);
+        let big = GridMap::unknown(4096, 10, 0.05, 0.0, 0.0);
+        assert!(big.write_into(&mut msg).is_err());
+    }
+}
