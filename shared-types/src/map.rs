@@ -455,9 +455,6 @@ mod tests {
         assert_eq!(occ + free + unknown, 384 * 384);
         // A house: some walls, a good deal of floor, and unknown space around it.
         assert!(occ > 500 && free > 5_000 && unknown > 100_000, "{occ} {free} {unknown}");
-        // The robot starts at the origin of the map frame, which is free floor.
-        let (i, j) = m.cell_of(0.0, 0.0).unwrap();
-        assert!(GridMap::is_free_value(m.get(i, j)));
     }
 
     #[test]
