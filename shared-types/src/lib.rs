@@ -12,6 +12,7 @@
 //! Units are SI throughout (metres, radians, seconds); ranges on the wire are millimetres as
 //! `u16`, like the sensor sends them.
 
+pub mod geometry;
 pub mod map;
 pub mod msg;
 pub mod time;

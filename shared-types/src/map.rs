@@ -152,8 +152,11 @@ impl GridMap {
     pub fn save_yaml(&self, yaml_path: impl AsRef<Path>) -> Result<(), MapError> {
         let yaml_path = yaml_path.as_ref();
         let pgm_path = yaml_path.with_extension("pgm");
-        let mut pgm = format!("P5\n# wheelchair map\n{} {}\n255\n", self.width, self.height)
-            .into_bytes();
+        let mut pgm = format!(
+            "P5\n# wheelchair map\n{} {}\n255\n",
+            self.width, self.height
+        )
+        .into_bytes();
         for row in 0..self.height {
             let j = self.height - 1 - row;
             for i in 0..self.width {
@@ -296,7 +299,10 @@ impl MapMeta {
             .collect::<Result<_, _>>()
             .map_err(|_| key_err("origin", format!("{origin_text:?} is not [x, y, yaw]")))?;
         if parts.len() != 3 || parts.iter().any(|x| !x.is_finite()) {
-            return Err(key_err("origin", format!("{origin_text:?} is not [x, y, yaw]")));
+            return Err(key_err(
+                "origin",
+                format!("{origin_text:?} is not [x, y, yaw]"),
+            ));
         }
         if parts[2].abs() > 1e-9 {
             return Err(key_err(
@@ -323,7 +329,12 @@ impl MapMeta {
             None | Some("trinary") => Mode::Trinary,
             Some("scale") => Mode::Scale,
             Some("raw") => Mode::Raw,
-            Some(v) => return Err(key_err("mode", format!("{v:?} is not trinary, scale or raw"))),
+            Some(v) => {
+                return Err(key_err(
+                    "mode",
+                    format!("{v:?} is not trinary, scale or raw"),
+                ))
+            }
         };
         Ok(Self {
             image,
@@ -449,12 +460,23 @@ mod tests {
         assert_eq!((m.width, m.height), (384, 384));
         assert_eq!(m.resolution, 0.05);
         assert_eq!((m.origin_x, m.origin_y), (-10.0, -10.0));
-        let occ = m.cells.iter().filter(|&&v| GridMap::is_occupied_value(v)).count();
-        let free = m.cells.iter().filter(|&&v| GridMap::is_free_value(v)).count();
+        let occ = m
+            .cells
+            .iter()
+            .filter(|&&v| GridMap::is_occupied_value(v))
+            .count();
+        let free = m
+            .cells
+            .iter()
+            .filter(|&&v| GridMap::is_free_value(v))
+            .count();
         let unknown = m.cells.iter().filter(|&&v| v == CELL_UNKNOWN).count();
         assert_eq!(occ + free + unknown, 384 * 384);
         // A house: some walls, a good deal of floor, and unknown space around it.
-        assert!(occ > 500 && free > 5_000 && unknown > 100_000, "{occ} {free} {unknown}");
+        assert!(
+            occ > 500 && free > 5_000 && unknown > 100_000,
+            "{occ} {free} {unknown}"
+        );
     }
 
     #[test]
@@ -481,7 +503,10 @@ mod tests {
         )
         .unwrap();
         let m = GridMap::load_yaml(dir.join("m.yaml")).unwrap();
-        assert!(GridMap::is_occupied_value(m.get(0, 1)), "top-left is (0, height-1)");
+        assert!(
+            GridMap::is_occupied_value(m.get(0, 1)),
+            "top-left is (0, height-1)"
+        );
         assert!(GridMap::is_free_value(m.get(0, 0)));
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -498,14 +523,22 @@ mod tests {
         let e = GridMap::load_yaml(&p).unwrap_err().to_string();
         assert!(e.contains("x.pgm"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
-        let e = GridMap::load_yaml("/nonexistent/map.yaml").unwrap_err().to_string();
+        let e = GridMap::load_yaml("/nonexistent/map.yaml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("/nonexistent/map.yaml"), "{e}");
     }
 
     #[test]
     fn garbage_images_are_errors_not_panics() {
         let p = Path::new("x.pgm");
-        for bytes in [&b""[..], b"P5", b"P5\n2 2\n255\n\x00", b"P6\n1 1\n255\n\x00", b"P5\n-1 2\n255\n"] {
+        for bytes in [
+            &b""[..],
+            b"P5",
+            b"P5\n2 2\n255\n\x00",
+            b"P6\n1 1\n255\n\x00",
+            b"P5\n-1 2\n255\n",
+        ] {
             assert!(parse_pgm(p, bytes).is_err());
         }
     }

@@ -613,7 +613,10 @@ mod tests {
         for k in 0..=100 {
             let p = k as f32 / 100.0;
             let back = cell_probability(cell_from_probability(p)).unwrap();
-            assert!((back - p).abs() <= 0.5 / CELL_MAX as f32 + 1e-6, "{p} -> {back}");
+            assert!(
+                (back - p).abs() <= 0.5 / CELL_MAX as f32 + 1e-6,
+                "{p} -> {back}"
+            );
         }
         assert_eq!(cell_probability(CELL_UNKNOWN), None);
         assert_eq!(cell_from_probability(f32::NAN), CELL_UNKNOWN);
