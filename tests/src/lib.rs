@@ -1,1 +1,170 @@
+//! The helper every process-level test uses: [`TestEnv`] gives a test its own iceoryx2
+//! namespace and temporary directory, starts the real binaries with that namespace, kills them
+//! when the test ends (even on panic), and removes the namespace's shared-memory files.
+//!
+//! Binaries are found next to the test executable's parent directory (`target/<profile>/`), so
+//! build them first: `cargo build --workspace --bins`.
 
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Directory holding the workspace's binaries for this build profile.
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test> -> target/<profile>
+    let dir = exe.parent().and_then(|p| p.parent()).expect("target dir");
+    dir.to_owned()
+}
+
+/// Path of binary `name`; panics with the build command when it is missing.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(
+        p.exists(),
+        "{} not found: build the binaries first with `cargo build --workspace --bins`",
+        p.display()
+    );
+    p
+}
+
+/// The recorded test data directory (`tests/data`).
+pub fn data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data")
+}
+
+/// A test's namespace, temp dir and child processes.
+pub struct TestEnv {
+    pub namespace: String,
+    pub dir: tempfile::TempDir,
+    children: Vec<(String, Child)>,
+}
+
+impl TestEnv {
+    /// A fresh namespace named after the test (`tag`) and this process.
+    pub fn new(tag: &str) -> Self {
+        let clean: String = tag
+            .chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+            .take(16)
+            .collect();
+        let namespace = format!("t{}_{}_{}", clean, std::process::id(), unique());
+        wheelchair_runtime::namespace::remove_namespace_files(&namespace);
+        Self {
+            namespace,
+            dir: tempfile::tempdir().expect("temp dir"),
+            children: Vec::new(),
+        }
+    }
+
+    /// A command for binary `name` with this environment's namespace set.
+    pub fn command(&self, name: &str) -> Command {
+        let mut c = Command::new(bin(name));
+        c.env("WHEELCHAIR_NS", &self.namespace)
+            .env(
+                "RUST_LOG",
+                std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".into()),
+            )
+            .current_dir(self.dir.path())
+            .stdin(Stdio::null());
+        c
+    }
+
+    /// Starts binary `name` with `args`; it is killed when the environment is dropped. Its
+    /// stdout and stderr go to `<dir>/<label>.out` and `.err` for post-mortems.
+    pub fn spawn(&mut self, label: &str, name: &str, args: &[&str]) -> u32 {
+        let out = std::fs::File::create(self.dir.path().join(format!("{label}.out"))).unwrap();
+        let err = std::fs::File::create(self.dir.path().join(format!("{label}.err"))).unwrap();
+        let child = self
+            .command(name)
+            .args(args)
+            .stdout(out)
+            .stderr(err)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        let pid = child.id();
+        self.children.push((label.to_string(), child));
+        pid
+    }
+
+    /// The child started under `label`.
+    pub fn child(&mut self, label: &str) -> &mut Child {
+        &mut self
+            .children
+            .iter_mut()
+            .find(|(l, _)| l == label)
+            .unwrap_or_else(|| panic!("no child {label}"))
+            .1
+    }
+
+    /// Sends `signal` to the child `label`.
+    pub fn signal(&mut self, label: &str, signal: i32) {
+        let pid = self.child(label).id() as i32;
+        // SAFETY: kill(2) on a pid we started and have not reaped yet.
+        unsafe { libc::kill(pid, signal) };
+    }
+
+    /// Waits (bounded) for child `label` to exit and returns its status.
+    pub fn wait_exit(&mut self, label: &str, timeout: Duration) -> std::process::ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.child(label).try_wait().expect("try_wait") {
+                return s;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{label} did not exit within {timeout:?}; stderr: {}",
+                self.stderr(label)
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// What child `label` wrote to stderr so far.
+    pub fn stderr(&self, label: &str) -> String {
+        std::fs::read_to_string(self.dir.path().join(format!("{label}.err"))).unwrap_or_default()
+    }
+
+    /// What child `label` wrote to stdout so far.
+    pub fn stdout(&self, label: &str) -> String {
+        std::fs::read_to_string(self.dir.path().join(format!("{label}.out"))).unwrap_or_default()
+    }
+
+    /// An in-process runtime in this namespace, to publish and subscribe from the test.
+    pub fn runtime(&self, name: &str) -> wheelchair_runtime::Runtime {
+        wheelchair_runtime::Runtime::with_namespace(name, &self.namespace)
+            .unwrap_or_else(|e| panic!("test runtime {name}: {e:#}"))
+    }
+}
+
+impl Drop for TestEnv {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        let _ = wheelchair_runtime::namespace::cleanup_dead_nodes(&self.namespace);
+        wheelchair_runtime::namespace::remove_namespace_files(&self.namespace);
+    }
+}
+
+fn unique() -> u32 {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static N: AtomicU32 = AtomicU32::new(0);
+    N.fetch_add(1, Ordering::Relaxed)
+}
+
+/// Polls `cond` every 5 ms until it returns `Some`, or panics after `timeout` with `what`.
+pub fn wait_for<T>(timeout: Duration, what: &str, mut cond: impl FnMut() -> Option<T>) -> T {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(v) = cond() {
+            return v;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "timed out after {timeout:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}

@@ -1,0 +1,80 @@
+//! iceoryx2 set-up per namespace.
+//!
+//! Each namespace gets its own iceoryx2 root directory (`/tmp/iceoryx2/wheelchair/<ns>/`) and
+//! its own shared-memory file prefix (`wc_<ns>_`), so nodes, services and `/dev/shm` files of
+//! parallel runs are fully separate, a supervisor only ever cleans up its own namespace, and a
+//! test can check that nothing of its namespace is left behind.
+
+use iceoryx2::prelude::*;
+use std::path::PathBuf;
+
+/// The iceoryx2 configuration of namespace `ns`.
+pub fn config(ns: &str) -> anyhow::Result<Config> {
+    shared_types::topics::validate_namespace(ns).map_err(anyhow::Error::msg)?;
+    let mut cfg = Config::default();
+    let root = format!("/tmp/iceoryx2/wheelchair/{ns}/");
+    cfg.global.set_root_path(
+        &iceoryx2::prelude::Path::new(root.as_bytes())
+            .map_err(|e| anyhow::anyhow!("iceoryx2 root path {root}: {e:?}"))?,
+    );
+    let prefix = format!("wc_{ns}_");
+    cfg.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| anyhow::anyhow!("iceoryx2 prefix {prefix}: {e:?}"))?;
+    Ok(cfg)
+}
+
+/// Removes the stale resources of dead nodes of namespace `ns` (processes that died without
+/// cleaning up, e.g. after `kill -9`). Returns how many were cleaned. A dead child that is not
+/// reaped still counts as alive, so reap children before calling this.
+pub fn cleanup_dead_nodes(ns: &str) -> anyhow::Result<u64> {
+    let cfg = config(ns)?;
+    let mut cleaned = 0;
+    Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                cleaned += 1;
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("listing iceoryx2 nodes of namespace {ns}: {e:?}"))?;
+    Ok(cleaned)
+}
+
+/// Number of live (or not yet cleaned) nodes in namespace `ns`.
+pub fn node_count(ns: &str) -> anyhow::Result<usize> {
+    let cfg = config(ns)?;
+    let mut n = 0;
+    Node::<ipc::Service>::list(&cfg, |_| {
+        n += 1;
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("listing iceoryx2 nodes of namespace {ns}: {e:?}"))?;
+    Ok(n)
+}
+
+/// Shared-memory files of namespace `ns` in `/dev/shm` (empty after a clean shutdown).
+pub fn shm_files(ns: &str) -> Vec<PathBuf> {
+    let prefix = format!("wc_{ns}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .map(|e| e.path())
+                .filter(|p| {
+                    p.file_name()
+                        .and_then(|n| n.to_str())
+                        .is_some_and(|n| n.starts_with(&prefix))
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Removes every iceoryx2 file of namespace `ns` (shared memory and the root directory). Only
+/// for tests and for a supervisor after all of its children are gone.
+pub fn remove_namespace_files(ns: &str) {
+    for f in shm_files(ns) {
+        let _ = std::fs::remove_file(f);
+    }
+    let _ = std::fs::remove_dir_all(format!("/tmp/iceoryx2/wheelchair/{ns}"));
+}

@@ -1,0 +1,131 @@
+//! The runtime between real processes: ordering and header integrity, history for late
+//! subscribers, namespace isolation, and layout mismatch detection.
+
+use std::time::Duration;
+use wheelchair_tests::{wait_for, TestEnv};
+
+fn json(s: &str) -> serde_json::Value {
+    let line = s
+        .lines()
+        .rev()
+        .find(|l| l.starts_with('{'))
+        .unwrap_or_else(|| panic!("no JSON in {s:?}"));
+    serde_json::from_str(line).unwrap()
+}
+
+#[test]
+fn a_thousand_scans_arrive_in_order_with_headers_intact() {
+    let mut env = TestEnv::new("order");
+    env.spawn(
+        "sub",
+        "wheelchair-probe",
+        &["subscribe-scans", "--count", "1000"],
+    );
+    wait_for(Duration::from_secs(10), "subscriber ready", || {
+        env.stdout("sub").contains("ready").then_some(())
+    });
+    env.spawn(
+        "pub",
+        "wheelchair-probe",
+        &["publish-scans", "--count", "1000", "--interval-us", "2000"],
+    );
+    let status = env.wait_exit("sub", Duration::from_secs(40));
+    assert!(status.success(), "subscriber failed: {}", env.stderr("sub"));
+    let v = json(&env.stdout("sub"));
+    assert_eq!(v["received"], 1000, "{v}");
+    assert_eq!(v["first_seq"], 1, "{v}");
+    assert_eq!(v["last_seq"], 1000, "{v}");
+    assert_eq!(v["in_order"], true, "{v}");
+    assert_eq!(v["headers_intact"], true, "{v}");
+}
+
+#[test]
+fn a_late_subscriber_receives_the_last_grid_from_history() {
+    let mut env = TestEnv::new("history");
+    env.spawn("pub", "wheelchair-probe", &["publish-grid"]);
+    wait_for(Duration::from_secs(10), "grid sent", || {
+        env.stdout("pub").contains("sent").then_some(())
+    });
+    // Started after the only grid was sent.
+    env.spawn(
+        "sub",
+        "wheelchair-probe",
+        &["subscribe-grid", "--timeout-s", "10"],
+    );
+    let status = env.wait_exit("sub", Duration::from_secs(20));
+    assert!(status.success(), "{}", env.stderr("sub"));
+    let v = json(&env.stdout("sub"));
+    assert_eq!(v["received"], true, "{v}");
+    assert_eq!(v["width"], 2048);
+    assert_eq!(v["height"], 2048);
+    assert_eq!(v["cells_intact"], true, "{v}");
+}
+
+#[test]
+fn parallel_namespaces_do_not_see_each_other() {
+    let mut a = TestEnv::new("nsa");
+    let mut b = TestEnv::new("nsb");
+    a.spawn(
+        "sub",
+        "wheelchair-probe",
+        &["subscribe-scans", "--count", "100", "--timeout-s", "15"],
+    );
+    b.spawn(
+        "sub",
+        "wheelchair-probe",
+        &["subscribe-scans", "--count", "100", "--timeout-s", "3"],
+    );
+    wait_for(Duration::from_secs(10), "subscribers ready", || {
+        (a.stdout("sub").contains("ready") && b.stdout("sub").contains("ready")).then_some(())
+    });
+    a.spawn(
+        "pub",
+        "wheelchair-probe",
+        &["publish-scans", "--count", "100"],
+    );
+    a.wait_exit("sub", Duration::from_secs(30));
+    b.wait_exit("sub", Duration::from_secs(30));
+    assert_eq!(
+        json(&a.stdout("sub"))["received"],
+        100,
+        "namespace a lost scans"
+    );
+    assert_eq!(
+        json(&b.stdout("sub"))["received"],
+        0,
+        "namespace b saw a's scans"
+    );
+}
+
+#[test]
+fn a_subscriber_with_another_layout_gets_an_error_naming_the_topic() {
+    let mut env = TestEnv::new("layout");
+    env.spawn(
+        "pub",
+        "wheelchair-probe",
+        &[
+            "publish-scans",
+            "--count",
+            "100000",
+            "--interval-us",
+            "10000",
+        ],
+    );
+    wait_for(Duration::from_secs(10), "publisher running", || {
+        wheelchair_runtime::namespace::node_count(&env.namespace)
+            .ok()
+            .filter(|&n| n >= 1)
+    });
+    let out = env
+        .command("wheelchair-probe")
+        .arg("wrong-layout")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "must fail, not crash: {err}");
+    assert!(err.contains("/scan"), "error must name the topic: {err}");
+    assert!(
+        err.contains("IncompatibleTypes") || err.contains("layout"),
+        "{err}"
+    );
+}
