@@ -1,1 +1,2 @@
-pub fn placeholder() {}
+//! Laser sensor service (placeholder crate doc, completed below).
+pub mod scip;
