@@ -1,1 +1,53 @@
+//! The wheelchair's physics and its wheel-speed loop, as a pure library (no IPC).
+//!
+//! * [`motor`]: the DC gear motor of the seed (eq. 8.1-8.7) with the seed's simulation values
+//!   ([`MotorParams::SEED`], ch. 13.2), its transfer function and open-loop poles (eq. 8.10-8.11).
+//! * [`pi`]: the PI wheel-speed controller (eq. 8.12): design by pole placement ([`pi::design`]),
+//!   the discrete Tustin form ([`pi::WheelSpeedPi`], ch. 9.2) with a ±12 V limit, anti-windup and
+//!   bumpless take-over, and a simulated step response ([`pi::simulate_step`]) that measures rise and
+//!   settling time of the discretized loop driving the motor model.
+//! * [`chair`]: the prototype's geometry and masses ([`ChairParams`], serde, every field documented).
+//! * [`kinematics`]: S(q) of eq. 6.10 (q̇ = S(q)η) and wheel/body speed conversions.
+//! * [`plant`]: the chair's dynamics (eq. 6.26-6.29) driven by two DC motors, integrated by RK2
+//!   (eq. 9.1-9.9), with seeded wheel slip ([`Plant`]).
+//! * [`encoder`]: 8-bit wrapping tick counters like the seed's motor input interface
+//!   ([`encoder::Encoder`]) and their decoding into wheel angle and speed ([`encoder::TickDecoder`]).
+//!
+//! Inputs are voltages, set-points and time steps; outputs are states, volts and figures. Everything
+//! is deterministic (seeded RNG, caller's clock). Used by `wheelchair-actuator` (which runs the loop),
+//! `wheelchair-controller` (S(q), offline tracking runs) and `wheelchair-world` (the simulated body).
+//! Run the tests with `cargo test -p wheelchair-model`.
+//!
+//! Conventions: SI units; wheel arrays are `[left, right]` like the messages; the base frame is the
+//! axle centre with x forward, y left; η = (v, ω), the axle centre's forward speed and the yaw rate.
 
+pub mod chair;
+pub mod encoder;
+pub mod kinematics;
+pub mod motor;
+pub mod pi;
+pub mod plant;
+pub mod rk2;
+
+pub use chair::{ChairParams, SlipParams};
+pub use motor::MotorParams;
+pub use pi::{PiDesign, WheelSpeedPi};
+pub use plant::Plant;
+
+/// Errors from this library: parameters that make the physics or the design meaningless.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    /// A parameter is not finite or out of its physical range.
+    #[error("invalid parameter {name} = {value}: {why}")]
+    InvalidParameter {
+        /// Field name as in the config.
+        name: &'static str,
+        /// The rejected value.
+        value: f64,
+        /// What the valid range is.
+        why: &'static str,
+    },
+    /// The requested closed-loop pole cannot be reached on the root locus.
+    #[error("pole placement impossible: {0}")]
+    Design(String),
+}
