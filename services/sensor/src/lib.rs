@@ -1,2 +1,4 @@
 //! Laser sensor service (placeholder crate doc, completed below).
+pub mod emulator;
 pub mod scip;
+pub mod urg;
