@@ -122,11 +122,15 @@ fn driver_streams_survives_faults_and_resumes() {
     assert!((med_host_ms - 100.0).abs() < 10.0, "median host spacing {med_host_ms} ms");
     // The stream crossed the 24-bit wrap without a jump: unwrapped stamps pass 2^24.
     assert!(scans.iter().any(|s| s.sensor_ms >= 1 << 24));
-    // Host stamps never run ahead of the receive time, and lag it by little.
-    for s in &scans {
-        assert!(s.stamp_ns <= s.received_ns);
-        assert!(s.received_ns - s.stamp_ns < 100_000_000, "stamp lags by > 100 ms");
-    }
+    // Host stamps never run ahead of the receive time. The receive time carries the host's
+    // scheduling jitter (two cores shared by many builds: up to ~200 ms seen); the stamps,
+    // mapped from the sensor clock with the minimum-delay offset, lag it by little typically.
+    let mut lags: Vec<u64> = scans.iter().map(|s| s.received_ns - s.stamp_ns).collect();
+    assert!(scans.iter().all(|s| s.stamp_ns <= s.received_ns));
+    lags.sort_unstable();
+    let median_lag_ms = lags[lags.len() / 2] as f64 * 1e-6;
+    assert!(median_lag_ms < 30.0, "median stamp lag {median_lag_ms} ms");
+    assert!(lags[lags.len() - 1] < 1_000_000_000, "a stamp lags its receipt by > 1 s");
     // Geometry from PP.
     let s = &scans[0];
     assert!((s.angle_min.to_degrees() + 119.53125).abs() < 1e-3);
