@@ -1,1 +1,4 @@
-pub fn placeholder() {}
+//! wheelchair-actuator library (crate doc written below once the loop lands).
+pub mod deadman;
+pub mod protocol;
+pub mod wheel_loop;
