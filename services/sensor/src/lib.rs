@@ -1,4 +1,5 @@
 //! Laser sensor service (placeholder crate doc, completed below).
 pub mod emulator;
 pub mod scip;
+pub mod sim;
 pub mod urg;
