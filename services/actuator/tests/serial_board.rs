@@ -1,0 +1,258 @@
+//! The serial backend against an emulated pair of motor boards on a pseudo-terminal
+//! (`serialport::TTYPort::pair`): commands reach the board, encoder reports are parsed, garbled and
+//! late reports are counted without stalling the loop, and a closed port leads to reconnect
+//! attempts with backoff and a `Stop` as the first frame after reconnecting.
+
+use serialport::{SerialPort, TTYPort};
+use std::io::{Read, Write};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
+use std::thread;
+use std::time::{Duration, Instant};
+use wheelchair_actuator::protocol::{self, BoardFrame, Decoder};
+use wheelchair_actuator::serial::{BoardPorts, PortOpener, SerialBoards, SerialConfig};
+
+/// How the emulated board answers the next `ReadEncoders`.
+const NORMAL: u8 = 0;
+const GARBLE_NEXT: u8 = 1;
+const LATE_NEXT: u8 = 2;
+const SILENT: u8 = 3;
+
+/// A board on the master side of a pty: records every frame, answers `ReadEncoders` with counters
+/// that advance 3 ticks per request on the left and −2 on the right.
+struct Board {
+    frames: Arc<Mutex<Vec<BoardFrame>>>,
+    mode: Arc<AtomicU8>,
+    quit: Arc<AtomicBool>,
+    handle: Option<thread::JoinHandle<()>>,
+}
+
+impl Board {
+    fn start(mut master: TTYPort) -> Self {
+        let frames = Arc::new(Mutex::new(Vec::new()));
+        let mode = Arc::new(AtomicU8::new(NORMAL));
+        let quit = Arc::new(AtomicBool::new(false));
+        let (f, m, q) = (frames.clone(), mode.clone(), quit.clone());
+        master.set_timeout(Duration::from_millis(1)).unwrap();
+        let handle = thread::spawn(move || {
+            let mut dec = Decoder::new();
+            let mut buf = [0u8; 256];
+            let mut got = Vec::new();
+            let mut counters = [0u8; 2];
+            while !q.load(Ordering::Relaxed) {
+                let n = match master.read(&mut buf) {
+                    Ok(n) => n,
+                    Err(e) if e.kind() == std::io::ErrorKind::TimedOut => 0,
+                    Err(_) => 0,
+                };
+                dec.feed(&buf[..n], &mut got);
+                for fr in got.drain(..) {
+                    f.lock().unwrap().push(fr);
+                    if let BoardFrame::ReadEncoders { seq } = fr {
+                        counters = [counters[0].wrapping_add(3), counters[1].wrapping_sub(2)];
+                        let mut reply = protocol::encode_encoder_report(seq, counters, 0).as_bytes().to_vec();
+                        match m.load(Ordering::Relaxed) {
+                            GARBLE_NEXT => {
+                                reply[5] ^= 0x10;
+                                m.store(NORMAL, Ordering::Relaxed);
+                            }
+                            LATE_NEXT => {
+                                thread::sleep(Duration::from_millis(30));
+                                m.store(NORMAL, Ordering::Relaxed);
+                            }
+                            SILENT => continue,
+                            _ => {}
+                        }
+                        let _ = master.write_all(&reply);
+                    }
+                }
+            }
+            // Dropping `master` closes the pty: the actuator's side sees the board vanish.
+        });
+        Self { frames, mode, quit, handle: Some(handle) }
+    }
+
+    fn frames(&self) -> Vec<BoardFrame> {
+        self.frames.lock().unwrap().clone()
+    }
+
+    fn close(mut self) {
+        self.quit.store(true, Ordering::Relaxed);
+        self.handle.take().unwrap().join().unwrap();
+    }
+}
+
+impl Drop for Board {
+    fn drop(&mut self) {
+        self.quit.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// Hands out pty slaves sent by the test; records when each attempt was made. With nothing in the
+/// channel an attempt fails, like a USB adapter that is unplugged.
+struct PtyOpener {
+    rx: mpsc::Receiver<TTYPort>,
+    attempts: Arc<Mutex<Vec<Instant>>>,
+}
+
+impl PortOpener for PtyOpener {
+    fn open(&mut self) -> Result<BoardPorts, String> {
+        self.attempts.lock().unwrap().push(Instant::now());
+        match self.rx.try_recv() {
+            Ok(slave) => Ok(BoardPorts { output: Box::new(slave), input: None }),
+            Err(_) => Err("no such device".into()),
+        }
+    }
+}
+
+fn pty_board() -> (Board, TTYPort) {
+    let (master, mut slave) = TTYPort::pair().expect("pseudo-terminal pair");
+    slave.set_timeout(Duration::from_millis(2)).unwrap();
+    (Board::start(master), slave)
+}
+
+fn now_ns(t0: Instant) -> u64 {
+    t0.elapsed().as_nanos() as u64
+}
+
+/// Runs the backend's loop at 2 ms for `periods`, returns the accepted samples and the longest
+/// single exchange.
+fn run<O: PortOpener>(
+    b: &mut SerialBoards<O>,
+    t0: Instant,
+    periods: usize,
+    volts: [f64; 2],
+) -> (Vec<[u8; 2]>, Duration) {
+    let mut samples = Vec::new();
+    let mut worst = Duration::ZERO;
+    for _ in 0..periods {
+        let s = Instant::now();
+        let ex = b.exchange(volts, now_ns(t0));
+        worst = worst.max(s.elapsed());
+        if let Some(x) = ex.sample {
+            samples.push(x.counters);
+        }
+        thread::sleep(Duration::from_millis(2));
+    }
+    (samples, worst)
+}
+
+fn setup() -> (SerialBoards<PtyOpener>, mpsc::Sender<TTYPort>, Arc<Mutex<Vec<Instant>>>) {
+    let (tx, rx) = mpsc::channel();
+    let attempts = Arc::new(Mutex::new(Vec::new()));
+    let cfg = SerialConfig {
+        // Generous for a loaded CI host (2 cores, 8 engineers): the protocol's 5 ms default assumes
+        // a dedicated board; the late reply below is 30 ms, well past this.
+        reply_timeout_s: 0.015,
+        link_timeout_s: 0.1,
+        reconnect_initial_s: 0.02,
+        reconnect_max_s: 0.16,
+        ..Default::default()
+    };
+    (SerialBoards::new(cfg, PtyOpener { rx, attempts: attempts.clone() }), tx, attempts)
+}
+
+#[test]
+fn commands_reach_the_board_and_reports_are_parsed() {
+    let (board, slave) = pty_board();
+    let (mut b, tx, _) = setup();
+    tx.send(slave).unwrap();
+    let t0 = Instant::now();
+    let (samples, _) = run(&mut b, t0, 100, [3.5, -1.25]);
+    let frames = board.frames();
+    // The first frame after connecting is a Stop; then Drive + ReadEncoders every period.
+    assert!(matches!(frames.first(), Some(BoardFrame::Stop { .. })), "{:?}", frames.first());
+    let drives: Vec<_> = frames.iter().filter_map(|f| match f { BoardFrame::Drive { volts, .. } => Some(*volts), _ => None }).collect();
+    assert!(drives.len() >= 90, "only {} drive frames for 99 periods", drives.len());
+    assert!(drives.iter().all(|v| *v == [3.5, -1.25]), "{:?}", drives.first());
+    // Reports: most periods answered (the board answers each request within ~1 ms), and the
+    // counters advance by the board's +3/−2 per request, modulo 256.
+    assert!(samples.len() >= 80, "only {} reports in 100 periods ({:?})", samples.len(), b.counters);
+    for w in samples.windows(2) {
+        let dl = w[1][0].wrapping_sub(w[0][0]);
+        let dr = w[0][1].wrapping_sub(w[1][1]);
+        assert!(dl % 3 == 0 && dl > 0 && dr % 2 == 0 && dr > 0 && dl / 3 == dr / 2, "{w:?}");
+    }
+    assert_eq!(b.counters.garbled, 0);
+    assert_eq!(b.counters.disconnects, 0);
+    drop(board);
+}
+
+#[test]
+fn garbled_and_late_replies_are_counted_without_stalling() {
+    let (board, slave) = pty_board();
+    let (mut b, tx, _) = setup();
+    tx.send(slave).unwrap();
+    let t0 = Instant::now();
+    run(&mut b, t0, 20, [1.0, 1.0]);
+    let before = b.counters;
+    board.mode.store(GARBLE_NEXT, Ordering::Relaxed);
+    let (_, worst1) = run(&mut b, t0, 20, [1.0, 1.0]);
+    board.mode.store(LATE_NEXT, Ordering::Relaxed);
+    let (_, worst2) = run(&mut b, t0, 40, [1.0, 1.0]);
+    let c = b.counters;
+    assert!(c.garbled > before.garbled, "garbled not counted: {c:?}");
+    assert!(c.late > before.late, "late reply not counted: {c:?}");
+    assert!(c.timeouts > before.timeouts, "missing reply not counted as a timeout: {c:?}");
+    // Still up and still parsing reports after both faults.
+    assert!(b.is_up() && c.disconnects == 0, "{c:?}");
+    assert!(c.reports > before.reports + 30, "{c:?}");
+    // No stall: an exchange never waits for a report. A blocking read would wait for the 30 ms
+    // late reply; 20 ms leaves room for host scheduling hiccups.
+    assert!(worst1.max(worst2) < Duration::from_millis(20), "an exchange took {:?}", worst1.max(worst2));
+    drop(board);
+}
+
+#[test]
+fn a_closed_port_reconnects_with_backoff_and_stops_first() {
+    let (board, slave) = pty_board();
+    let (mut b, tx, attempts) = setup();
+    tx.send(slave).unwrap();
+    let t0 = Instant::now();
+    run(&mut b, t0, 20, [2.0, 2.0]);
+    assert!(b.is_up());
+    // The board (and its pty) vanishes.
+    board.close();
+    let (_, worst) = run(&mut b, t0, 200, [2.0, 2.0]); // 0.4 s+ without a board
+    assert!(!b.is_up(), "link still up after the port closed: {:?}", b.counters);
+    assert_eq!(b.counters.disconnects, 1);
+    assert!(worst < Duration::from_millis(20), "an exchange took {worst:?}");
+    // Attempts back off: 20, 40, 80, 160, 160 ms ... so the gaps grow and stay under the maximum.
+    let at = attempts.lock().unwrap().clone();
+    assert!(at.len() >= 4, "only {} reconnect attempts", at.len() - 1);
+    let gaps: Vec<f64> = at.windows(2).skip(1).map(|w| (w[1] - w[0]).as_secs_f64()).collect();
+    assert!(gaps[1] > 1.5 * gaps[0] && gaps[2] > 1.5 * gaps[1], "no backoff: {gaps:?}");
+    assert!(gaps.iter().all(|g| *g < 0.16 + 0.05), "backoff above its maximum: {gaps:?}");
+    // A new board appears: the first frame it gets is a Stop, then the loop drives it again.
+    let (board2, slave2) = pty_board();
+    tx.send(slave2).unwrap();
+    run(&mut b, t0, 150, [2.0, 2.0]);
+    assert!(b.is_up(), "{:?}", b.counters);
+    assert_eq!(b.counters.reconnects, 1);
+    let frames = board2.frames();
+    assert!(matches!(frames.first(), Some(BoardFrame::Stop { .. })), "first frame {:?}", frames.first());
+    assert!(frames.iter().any(|f| matches!(f, BoardFrame::Drive { .. })));
+    // Shutdown: a Stop frame is the last thing the board gets.
+    b.stop().unwrap();
+    thread::sleep(Duration::from_millis(20));
+    let frames = board2.frames();
+    assert!(matches!(frames.last(), Some(BoardFrame::Stop { .. })), "last frame {:?}", frames.last());
+    drop(board2);
+}
+
+#[test]
+fn a_silent_board_takes_the_link_down() {
+    let (board, slave) = pty_board();
+    let (mut b, tx, _) = setup();
+    tx.send(slave).unwrap();
+    let t0 = Instant::now();
+    run(&mut b, t0, 20, [0.0, 0.0]);
+    board.mode.store(SILENT, Ordering::Relaxed);
+    run(&mut b, t0, 100, [0.0, 0.0]);
+    assert_eq!(b.counters.disconnects, 1, "{:?}", b.counters);
+    assert!(b.last_disconnect.as_deref().unwrap_or("").contains("no encoder report"), "{:?}", b.last_disconnect);
+    drop(board);
+}
