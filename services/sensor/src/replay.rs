@@ -1,0 +1,695 @@
+//! Replay of recorded laser logs: CARMEN text logs (`FLASER` and `ODOM` lines, plain or gzip)
+//! and the BreezySLAM `.dat` format (URG-04LX scans with wheel encoder ticks).
+//!
+//! [`RecordedLog::load`] reads a whole log into time-ordered [`LogRecord`]s; [`Replayer`] hands
+//! them out at the recorded pace scaled by a speed factor (speed 0: no pacing), optionally
+//! looping, driven by a clock the caller passes in (so tests run on a virtual clock).
+//!
+//! CARMEN: `FLASER n r1..rn x y theta odom_x odom_y odom_theta timestamp host logger_timestamp`
+//! (ranges in metres, 180 beams over 180 degrees for the Intel log) and
+//! `ODOM x y theta tv rv accel timestamp host logger_timestamp`; lines starting with `#`,
+//! `PARAM` or anything else carry no measurement and are skipped. The `timestamp` field (the
+//! sensor-side time) is used.
+//!
+//! BreezySLAM `.dat`: one scan a line; field 0 time in microseconds, fields 2 and 3 cumulative
+//! left and right encoder ticks, fields 24..705 the 682 ranges in mm (the last token is not a
+//! range); values below 20 mm are error codes. Odometry is dead-reckoned from the ticks with the
+//! publishers' constants (configurable, see [`ReplayConfig`]).
+
+use flate2::read::MultiGzDecoder;
+use serde::Deserialize;
+use shared_types::{LaserScan, Odometry, SCAN_CAPACITY};
+use std::io::{BufRead, BufReader, Read};
+use std::path::Path;
+
+/// `[sensor.replay]` configuration.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReplayConfig {
+    /// Log to replay, relative to the config file (`--backend replay:LOG` overrides). Default "".
+    pub log: String,
+    /// Pace factor: 1 = recorded pace, 2 = twice as fast, 0 = no pacing. Default 1.
+    pub speed: f64,
+    /// Start again from the beginning at the end of the log. Default false.
+    pub r#loop: bool,
+    /// With speed 0, the gap between two records, ms (the publisher cannot see its consumers'
+    /// queues, so this bounds the rate). Default 2.
+    pub fast_gap_ms: f64,
+    /// CARMEN `FLASER`: field of view, degrees (beams spread evenly over it, first at
+    /// -fov/2). Default 180.
+    pub carmen_fov_deg: f64,
+    /// CARMEN: longest valid range, m (the Intel log's SICK reports 81.83 m for no return).
+    /// Default 50.
+    pub carmen_range_max_m: f64,
+    /// `.dat`: longest valid range, m (the data's publishers treated 4000 mm and beyond as no
+    /// detection). Default 4.0.
+    pub dat_range_max_m: f64,
+    /// `.dat`: encoder ticks per wheel revolution (wheel degrees = ticks x 180 / 2000).
+    /// Default 4000.
+    pub dat_ticks_per_rev: f64,
+    /// `.dat`: forward travel per radian of (left + right) wheel angle, m (77 mm).
+    /// Default 0.077.
+    pub dat_forward_m_per_rad: f64,
+    /// `.dat`: heading change per unit of (right - left) wheel angle (77 / 165). Default 0.4667.
+    pub dat_heading_gain: f64,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self {
+            log: String::new(),
+            speed: 1.0,
+            r#loop: false,
+            fast_gap_ms: 2.0,
+            carmen_fov_deg: 180.0,
+            carmen_range_max_m: 50.0,
+            dat_range_max_m: 4.0,
+            dat_ticks_per_rev: 4000.0,
+            dat_forward_m_per_rad: 0.077,
+            dat_heading_gain: 77.0 / 165.0,
+        }
+    }
+}
+
+/// Errors reading a log.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The log.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A measurement line could not be parsed.
+    #[error("{path}:{line}: {reason}")]
+    Parse {
+        /// The log.
+        path: String,
+        /// 1-based line number.
+        line: usize,
+        /// What was wrong.
+        reason: String,
+    },
+    /// The log holds no scan.
+    #[error("{0}: no laser scan in the log")]
+    Empty(String),
+}
+
+/// One recorded scan.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LogScan {
+    /// Recorded time, s.
+    pub time_s: f64,
+    /// Ranges, mm ([`shared_types::RANGE_INVALID`] for error codes).
+    pub ranges_mm: Vec<u16>,
+    /// Angle of beam 0, rad.
+    pub angle_min: f32,
+    /// Angle between beams, rad.
+    pub angle_increment: f32,
+    /// Shortest valid range, m.
+    pub range_min_m: f32,
+    /// Longest valid range, m.
+    pub range_max_m: f32,
+    /// Scan period, s.
+    pub scan_time_s: f32,
+}
+
+impl LogScan {
+    /// Fills a [`LaserScan`] (not the header, which the publisher stamps).
+    pub fn fill(&self, msg: &mut LaserScan) {
+        let n = self.ranges_mm.len().min(SCAN_CAPACITY);
+        msg.ranges_mm[..n].copy_from_slice(&self.ranges_mm[..n]);
+        msg.count = n as u32;
+        msg.angle_min = self.angle_min;
+        msg.angle_increment = self.angle_increment;
+        msg.range_min_m = self.range_min_m;
+        msg.range_max_m = self.range_max_m;
+        msg.scan_time_s = self.scan_time_s;
+    }
+}
+
+/// One recorded odometry reading.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LogOdom {
+    /// Recorded time, s.
+    pub time_s: f64,
+    /// Pose in the odom frame, m and rad.
+    pub x: f64,
+    /// See `x`.
+    pub y: f64,
+    /// See `x`.
+    pub theta: f64,
+    /// Linear velocity, m/s.
+    pub v: f64,
+    /// Angular velocity, rad/s.
+    pub omega: f64,
+    /// Accumulated wheel angles (left, right), rad (0 where the log has none).
+    pub wheel_angle: [f64; 2],
+}
+
+impl LogOdom {
+    /// Fills an [`Odometry`] (not the header).
+    pub fn fill(&self, msg: &mut Odometry) {
+        msg.x = self.x;
+        msg.y = self.y;
+        msg.theta = self.theta;
+        msg.v = self.v;
+        msg.omega = self.omega;
+        msg.wheel_angle = self.wheel_angle;
+    }
+}
+
+/// A measurement from a log.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LogRecord {
+    /// A laser scan.
+    Scan(LogScan),
+    /// An odometry reading.
+    Odom(LogOdom),
+}
+
+impl LogRecord {
+    /// Recorded time, s.
+    pub fn time_s(&self) -> f64 {
+        match self {
+            Self::Scan(s) => s.time_s,
+            Self::Odom(o) => o.time_s,
+        }
+    }
+}
+
+/// A whole log, in time order.
+#[derive(Clone, Debug, Default)]
+pub struct RecordedLog {
+    /// The records, sorted by time (stable: file order among equal times).
+    pub records: Vec<LogRecord>,
+}
+
+fn open_maybe_gzip(path: &Path) -> Result<Box<dyn BufRead>, std::io::Error> {
+    let mut f = std::fs::File::open(path)?;
+    let mut magic = [0u8; 2];
+    let n = f.read(&mut magic)?;
+    let f = std::fs::File::open(path)?;
+    if n == 2 && magic == [0x1f, 0x8b] {
+        Ok(Box::new(BufReader::new(MultiGzDecoder::new(f))))
+    } else {
+        Ok(Box::new(BufReader::new(f)))
+    }
+}
+
+impl RecordedLog {
+    /// Loads a log: `.dat` files as BreezySLAM, anything else as CARMEN (gzip detected by its
+    /// magic bytes).
+    pub fn load(path: &Path, cfg: &ReplayConfig) -> Result<Self, ReplayError> {
+        let name = path.display().to_string();
+        let reader = open_maybe_gzip(path).map_err(|source| ReplayError::Io {
+            path: name.clone(),
+            source,
+        })?;
+        let log = if path.extension().is_some_and(|e| e == "dat") {
+            Self::parse_dat(reader, cfg, &name)?
+        } else {
+            Self::parse_carmen(reader, cfg, &name)?
+        };
+        if log.scan_count() == 0 {
+            return Err(ReplayError::Empty(name));
+        }
+        Ok(log)
+    }
+
+    /// Parses a CARMEN log.
+    pub fn parse_carmen(
+        reader: impl BufRead,
+        cfg: &ReplayConfig,
+        name: &str,
+    ) -> Result<Self, ReplayError> {
+        let mut records = Vec::new();
+        for (k, line) in reader.lines().enumerate() {
+            let line = line.map_err(|source| ReplayError::Io {
+                path: name.into(),
+                source,
+            })?;
+            let perr = |reason: &str| ReplayError::Parse {
+                path: name.into(),
+                line: k + 1,
+                reason: reason.into(),
+            };
+            let f: Vec<&str> = line.split_whitespace().collect();
+            let num = |i: usize, what: &str| -> Result<f64, ReplayError> {
+                f.get(i)
+                    .and_then(|s| s.parse::<f64>().ok())
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| perr(&format!("{what} (field {i}) is not a number")))
+            };
+            match f.first().copied() {
+                Some("FLASER") => {
+                    let n = num(1, "beam count")? as usize;
+                    if n == 0 || n > SCAN_CAPACITY {
+                        return Err(perr("beam count out of range"));
+                    }
+                    // n ranges, 6 pose values, then timestamp
+                    let time_s = num(2 + n + 6, "timestamp")?;
+                    let mut ranges_mm = Vec::with_capacity(n);
+                    for i in 0..n {
+                        let r = num(2 + i, "range")?;
+                        ranges_mm.push(((r * 1000.0).round().clamp(0.0, u16::MAX as f64)) as u16);
+                    }
+                    let fov = cfg.carmen_fov_deg.to_radians();
+                    records.push(LogRecord::Scan(LogScan {
+                        time_s,
+                        ranges_mm,
+                        angle_min: (-fov / 2.0) as f32,
+                        angle_increment: (fov / n as f64) as f32,
+                        range_min_m: 0.0,
+                        range_max_m: cfg.carmen_range_max_m as f32,
+                        scan_time_s: 0.0,
+                    }));
+                }
+                Some("ODOM") => {
+                    records.push(LogRecord::Odom(LogOdom {
+                        x: num(1, "x")?,
+                        y: num(2, "y")?,
+                        theta: num(3, "theta")?,
+                        v: num(4, "tv")?,
+                        omega: num(5, "rv")?,
+                        time_s: num(7, "timestamp")?,
+                        wheel_angle: [0.0; 2],
+                    }));
+                }
+                _ => {}
+            }
+        }
+        records.sort_by(|a, b| a.time_s().total_cmp(&b.time_s()));
+        let mut log = Self { records };
+        log.fill_scan_times();
+        Ok(log)
+    }
+
+    /// Parses a BreezySLAM `.dat` log, dead-reckoning odometry from the encoder ticks.
+    pub fn parse_dat(
+        reader: impl BufRead,
+        cfg: &ReplayConfig,
+        name: &str,
+    ) -> Result<Self, ReplayError> {
+        const FIRST_RANGE: usize = 24;
+        const BEAMS: usize = 682;
+        let step = std::f64::consts::TAU / 1024.0;
+        let mut records = Vec::new();
+        let mut pose = (0.0f64, 0.0f64, 0.0f64);
+        let mut prev: Option<(f64, [f64; 2])> = None;
+        let rad_per_tick = std::f64::consts::TAU / cfg.dat_ticks_per_rev;
+        for (k, line) in reader.lines().enumerate() {
+            let line = line.map_err(|source| ReplayError::Io {
+                path: name.into(),
+                source,
+            })?;
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.is_empty() {
+                continue;
+            }
+            let perr = |reason: String| ReplayError::Parse {
+                path: name.into(),
+                line: k + 1,
+                reason,
+            };
+            if f.len() < FIRST_RANGE + BEAMS {
+                return Err(perr(format!(
+                    "{} fields, a scan line needs {}",
+                    f.len(),
+                    FIRST_RANGE + BEAMS
+                )));
+            }
+            let num = |i: usize| -> Result<f64, ReplayError> {
+                f[i].parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| perr(format!("field {i} is not a number")))
+            };
+            let time_s = num(0)? * 1e-6;
+            let wheels = [num(2)? * rad_per_tick, num(3)? * rad_per_tick];
+            let mut ranges_mm = Vec::with_capacity(BEAMS);
+            for i in 0..BEAMS {
+                let r = num(FIRST_RANGE + i)?;
+                ranges_mm.push(crate::scip::range_from_raw(r.clamp(0.0, 1e6) as u32));
+            }
+            let (v, omega) = match prev {
+                Some((t0, w0)) => {
+                    let (dl, dr) = (wheels[0] - w0[0], wheels[1] - w0[1]);
+                    let ds = cfg.dat_forward_m_per_rad * (dl + dr);
+                    let dth = cfg.dat_heading_gain * (dr - dl);
+                    // midpoint integration of the unicycle
+                    let mid = pose.2 + dth / 2.0;
+                    pose.0 += ds * mid.cos();
+                    pose.1 += ds * mid.sin();
+                    pose.2 += dth;
+                    let dt = time_s - t0;
+                    if dt > 0.0 {
+                        (ds / dt, dth / dt)
+                    } else {
+                        (0.0, 0.0)
+                    }
+                }
+                None => (0.0, 0.0),
+            };
+            prev = Some((time_s, wheels));
+            records.push(LogRecord::Odom(LogOdom {
+                time_s,
+                x: pose.0,
+                y: pose.1,
+                theta: pose.2,
+                v,
+                omega,
+                wheel_angle: wheels,
+            }));
+            records.push(LogRecord::Scan(LogScan {
+                time_s,
+                ranges_mm,
+                angle_min: ((44.0 - 384.0) * step) as f32,
+                angle_increment: step as f32,
+                range_min_m: 0.02,
+                range_max_m: cfg.dat_range_max_m as f32,
+                scan_time_s: 0.1,
+            }));
+        }
+        Ok(Self { records })
+    }
+
+    /// Sets each scan's `scan_time_s` to the median spacing of the log's scans (CARMEN does
+    /// not record it).
+    fn fill_scan_times(&mut self) {
+        let times: Vec<f64> = self.scans().map(|s| s.time_s).collect();
+        let mut d: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+        if d.is_empty() {
+            return;
+        }
+        d.sort_by(f64::total_cmp);
+        let median = d[d.len() / 2] as f32;
+        for r in &mut self.records {
+            if let LogRecord::Scan(s) = r {
+                s.scan_time_s = median;
+            }
+        }
+    }
+
+    /// The scans, in order.
+    pub fn scans(&self) -> impl Iterator<Item = &LogScan> {
+        self.records.iter().filter_map(|r| match r {
+            LogRecord::Scan(s) => Some(s),
+            _ => None,
+        })
+    }
+
+    /// Number of scans.
+    pub fn scan_count(&self) -> usize {
+        self.scans().count()
+    }
+
+    /// Number of odometry readings.
+    pub fn odom_count(&self) -> usize {
+        self.records.len() - self.scan_count()
+    }
+
+    /// Time from the first to the last record, s.
+    pub fn duration_s(&self) -> f64 {
+        match (self.records.first(), self.records.last()) {
+            (Some(a), Some(b)) => b.time_s() - a.time_s(),
+            _ => 0.0,
+        }
+    }
+}
+
+/// Hands out a log's records at the recorded pace on a caller-supplied clock.
+///
+/// Record `k` is due at `start + (t_k - t_0) / speed` (host ns); with speed 0 one record is
+/// due every `fast_gap_ms`. With `looped`, the log starts again one median scan period after
+/// its last record, forever.
+#[derive(Debug)]
+pub struct Replayer {
+    log: RecordedLog,
+    speed: f64,
+    looped: bool,
+    fast_gap_ns: u64,
+    next: usize,
+    start_ns: Option<u64>,
+    /// Host time of the previous fast (speed 0) record.
+    last_fast_ns: u64,
+    /// Completed passes through the log.
+    pub passes: u64,
+    /// Records handed out.
+    pub emitted: u64,
+}
+
+impl Replayer {
+    /// A replayer over `log`; the first call to [`Replayer::next_due`] starts the clock.
+    pub fn new(log: RecordedLog, speed: f64, looped: bool, fast_gap_ms: f64) -> Self {
+        Self {
+            log,
+            speed: speed.max(0.0),
+            looped,
+            fast_gap_ns: (fast_gap_ms.max(0.0) * 1e6) as u64,
+            next: 0,
+            start_ns: None,
+            last_fast_ns: 0,
+            passes: 0,
+            emitted: 0,
+        }
+    }
+
+    /// The log.
+    pub fn log(&self) -> &RecordedLog {
+        &self.log
+    }
+
+    /// Whether every record has been handed out (never, when looping).
+    pub fn finished(&self) -> bool {
+        !self.looped && self.next >= self.log.records.len()
+    }
+
+    fn t0(&self) -> f64 {
+        self.log.records.first().map_or(0.0, |r| r.time_s())
+    }
+
+    fn pass_length_s(&self) -> f64 {
+        let period = self.log.scans().next().map_or(0.1, |s| {
+            if s.scan_time_s > 0.0 {
+                s.scan_time_s as f64
+            } else {
+                0.1
+            }
+        });
+        self.log.duration_s() + period
+    }
+
+    /// Host time at which record `k` of the current pass is due.
+    fn due_ns(&self, k: usize) -> u64 {
+        let start = self.start_ns.unwrap_or(0);
+        if self.speed == 0.0 {
+            return self.last_fast_ns + self.fast_gap_ns;
+        }
+        let rel = self.log.records[k].time_s() - self.t0()
+            + self.passes as f64 * self.pass_length_s();
+        start + (rel.max(0.0) / self.speed * 1e9) as u64
+    }
+
+    /// The next record if it is due at `now_ns`, with the host time it was due (use it as the
+    /// header stamp: it keeps the recorded spacing whatever the wake-up jitter).
+    pub fn next_due(&mut self, now_ns: u64) -> Option<(LogRecord, u64)> {
+        if self.start_ns.is_none() {
+            self.start_ns = Some(now_ns);
+            self.last_fast_ns = now_ns.saturating_sub(self.fast_gap_ns);
+        }
+        if self.next >= self.log.records.len() {
+            if !self.looped || self.log.records.is_empty() {
+                return None;
+            }
+            self.next = 0;
+            self.passes += 1;
+        }
+        let due = self.due_ns(self.next);
+        if due > now_ns {
+            return None;
+        }
+        let rec = self.log.records[self.next].clone();
+        self.next += 1;
+        self.emitted += 1;
+        if self.speed == 0.0 {
+            self.last_fast_ns = now_ns;
+            return Some((rec, now_ns));
+        }
+        Some((rec, due))
+    }
+
+    /// Host time the next record is due (`None` when finished), for sleeping until then.
+    pub fn next_wake_ns(&self) -> Option<u64> {
+        if self.finished() || self.log.records.is_empty() {
+            return None;
+        }
+        self.start_ns?;
+        if self.next >= self.log.records.len() {
+            return Some(self.start_ns.unwrap_or(0)); // loop restart is due now-ish
+        }
+        Some(self.due_ns(self.next))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn data(name: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tests/data")
+            .join(name)
+    }
+
+    #[test]
+    fn intel_log_has_910_scans_and_14541_odometry_readings() {
+        let log = RecordedLog::load(&data("intel-corrected.log.gz"), &ReplayConfig::default())
+            .unwrap();
+        assert_eq!(log.scan_count(), 910);
+        assert_eq!(log.odom_count(), 14541);
+        let s = log.scans().next().unwrap();
+        assert_eq!(s.ranges_mm.len(), 180);
+        assert_eq!(s.ranges_mm[0], 1090); // "FLASER 180 1.09 ..."
+        assert!((s.angle_increment.to_degrees() - 1.0).abs() < 1e-5);
+        assert!((s.angle_min.to_degrees() + 90.0).abs() < 1e-4);
+        assert!((s.time_s - 32.9068).abs() < 1e-9);
+        // time-ordered
+        assert!(log
+            .records
+            .windows(2)
+            .all(|w| w[0].time_s() <= w[1].time_s()));
+    }
+
+    #[test]
+    fn breezy_log_has_756_scans_over_74_6_s() {
+        let log = RecordedLog::load(&data("exp1.dat"), &ReplayConfig::default()).unwrap();
+        assert_eq!(log.scan_count(), 756);
+        assert_eq!(log.odom_count(), 756);
+        // 212387282 us to 287007421 us
+        assert!((log.duration_s() - 74.620139).abs() < 1e-6, "{}", log.duration_s());
+        let s = log.scans().next().unwrap();
+        assert_eq!(s.ranges_mm.len(), 682);
+        assert!((s.angle_min.to_degrees() + 119.53125).abs() < 1e-4);
+        // the first line's ranges start "0 0 0 ..." (error codes) and are invalid
+        assert_eq!(s.ranges_mm[0], shared_types::RANGE_INVALID);
+        // mean scan spacing ~ 0.0988 s (about 10 Hz)
+        let mean = log.duration_s() / 755.0;
+        assert!((mean - 0.0988).abs() < 0.001, "{mean}");
+    }
+
+    #[test]
+    fn replay_at_recorded_pace_on_a_virtual_clock() {
+        let log = RecordedLog::load(&data("exp1.dat"), &ReplayConfig::default()).unwrap();
+        let times: Vec<f64> = log.scans().map(|s| s.time_s).collect();
+        let mut r = Replayer::new(log, 1.0, false, 2.0);
+        let start = 1_000_000_000u64;
+        let mut now = start;
+        let mut scans = Vec::new();
+        // Step a virtual clock in 10 ms ticks, as a service loop would wake.
+        while !r.finished() && now < start + 100_000_000_000 {
+            while let Some((rec, stamp)) = r.next_due(now) {
+                assert!(stamp <= now && now - stamp < 10_000_000, "late or early");
+                if let LogRecord::Scan(_) = rec {
+                    scans.push(stamp);
+                }
+            }
+            now += 10_000_000;
+        }
+        assert_eq!(scans.len(), 756);
+        // Stamps keep the recorded spacing exactly (to the ns rounding).
+        for (k, s) in scans.iter().enumerate() {
+            let want = start + ((times[k] - times[0]) * 1e9) as u64;
+            assert!(s.abs_diff(want) <= 1, "scan {k}");
+        }
+        let span_s = (scans[755] - scans[0]) as f64 * 1e-9;
+        assert!((span_s - 74.620139).abs() < 1e-6);
+        // finished within one tick of the last record's due time
+        assert!(now - scans[755] <= 20_000_000);
+    }
+
+    #[test]
+    fn speed_factor_scales_the_pace_and_loop_repeats() {
+        let log = RecordedLog::load(&data("intel-corrected.log.gz"), &ReplayConfig::default())
+            .unwrap();
+        let dur = log.duration_s();
+        let mut r = Replayer::new(log, 4.0, true, 2.0);
+        let start = 0u64;
+        let mut now = start;
+        let mut scans = 0;
+        let mut first_pass_end = None;
+        while r.passes < 1 || scans < 910 + 10 {
+            while let Some((rec, _)) = r.next_due(now) {
+                if let LogRecord::Scan(_) = rec {
+                    scans += 1;
+                    if scans == 910 {
+                        first_pass_end = Some(now);
+                    }
+                }
+            }
+            now += 20_000_000;
+            assert!(now < 2_000_000_000_000, "replay never looped");
+        }
+        // The first pass of the Intel log (~dur s recorded) took dur / 4 on the clock.
+        let t = first_pass_end.unwrap() as f64 * 1e-9;
+        assert!(t <= dur / 4.0 + 0.05, "{t} vs {}", dur / 4.0);
+        assert!(t >= dur / 4.0 - 5.0, "{t} vs {}", dur / 4.0);
+        assert_eq!(r.passes, 1);
+    }
+
+    #[test]
+    fn speed_zero_is_unpaced() {
+        let log = RecordedLog::load(&data("exp1.dat"), &ReplayConfig::default()).unwrap();
+        let n = log.records.len();
+        let mut r = Replayer::new(log, 0.0, false, 1.0);
+        let mut now = 5u64;
+        let mut got = 0;
+        while !r.finished() {
+            while r.next_due(now).is_some() {
+                got += 1;
+            }
+            now += 1_000_000;
+        }
+        assert_eq!(got, n);
+        // one record per ms: 1512 records in about 1.5 s instead of 74.6 s
+        assert!((now as f64 * 1e-9) < 1.6);
+    }
+
+    #[test]
+    fn breezy_odometry_integrates_the_ticks() {
+        let cfg = ReplayConfig::default();
+        let log = RecordedLog::load(&data("exp1.dat"), &cfg).unwrap();
+        let odo: Vec<&LogOdom> = log
+            .records
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Odom(o) => Some(o),
+                _ => None,
+            })
+            .collect();
+        // first line "212387282 14710 29221 25178 ...": left 29221, right 25178 ticks
+        let rad = std::f64::consts::TAU / 4000.0;
+        assert!((odo[0].wheel_angle[0] - 29221.0 * rad).abs() < 1e-9);
+        assert!((odo[0].wheel_angle[1] - 25178.0 * rad).abs() < 1e-9);
+        assert_eq!((odo[0].x, odo[0].y), (0.0, 0.0));
+        // The rover moves: the path length is the sum of forward steps.
+        let last = odo.last().unwrap();
+        assert!(last.x.hypot(last.y) > 1.0, "rover barely moved: {last:?}");
+        assert!(odo.iter().all(|o| o.v.abs() < 3.0), "implausible speed");
+    }
+
+    #[test]
+    fn bad_lines_are_reported_with_their_number() {
+        let text = "# comment\nFLASER 3 1.0 2.0\n";
+        let e = RecordedLog::parse_carmen(text.as_bytes(), &ReplayConfig::default(), "x.log")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("x.log:2:"), "{e}");
+        let e = RecordedLog::parse_dat("1 2 3\n".as_bytes(), &ReplayConfig::default(), "y.dat")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("y.dat:1:"), "{e}");
+    }
+}
