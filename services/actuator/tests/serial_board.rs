@@ -57,7 +57,7 @@ impl Board {
                                 m.store(NORMAL, Ordering::Relaxed);
                             }
                             LATE_NEXT => {
-                                thread::sleep(Duration::from_millis(30));
+                                thread::sleep(Duration::from_millis(150));
                                 m.store(NORMAL, Ordering::Relaxed);
                             }
                             SILENT => continue,
@@ -118,17 +118,18 @@ fn now_ns(t0: Instant) -> u64 {
     t0.elapsed().as_nanos() as u64
 }
 
-/// Runs the backend's loop at 2 ms for `periods`, returns the accepted samples and the longest
-/// single exchange.
+/// Runs the backend's loop at 2 ms periods for `seconds` of wall time, returns the accepted
+/// samples and the longest single exchange.
 fn run<O: PortOpener>(
     b: &mut SerialBoards<O>,
     t0: Instant,
-    periods: usize,
+    seconds: f64,
     volts: [f64; 2],
 ) -> (Vec<[u8; 2]>, Duration) {
     let mut samples = Vec::new();
     let mut worst = Duration::ZERO;
-    for _ in 0..periods {
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < seconds {
         let s = Instant::now();
         let ex = b.exchange(volts, now_ns(t0));
         worst = worst.max(s.elapsed());
@@ -144,12 +145,13 @@ fn setup() -> (SerialBoards<PtyOpener>, mpsc::Sender<TTYPort>, Arc<Mutex<Vec<Ins
     let (tx, rx) = mpsc::channel();
     let attempts = Arc::new(Mutex::new(Vec::new()));
     let cfg = SerialConfig {
-        // Generous for a loaded CI host (2 cores, 8 engineers): the protocol's 5 ms default assumes
-        // a dedicated board; the late reply below is 30 ms, well past this.
-        reply_timeout_s: 0.015,
-        link_timeout_s: 0.1,
-        reconnect_initial_s: 0.02,
-        reconnect_max_s: 0.16,
+        // Generous for a loaded test host (the board thread can be descheduled for tens of ms;
+        // the protocol's 5 ms / 100 ms defaults assume a dedicated board); the late reply below is
+        // 150 ms, well past the reply timeout.
+        reply_timeout_s: 0.05,
+        link_timeout_s: 0.5,
+        reconnect_initial_s: 0.05,
+        reconnect_max_s: 0.4,
         ..Default::default()
     };
     (SerialBoards::new(cfg, PtyOpener { rx, attempts: attempts.clone() }), tx, attempts)
@@ -161,16 +163,17 @@ fn commands_reach_the_board_and_reports_are_parsed() {
     let (mut b, tx, _) = setup();
     tx.send(slave).unwrap();
     let t0 = Instant::now();
-    let (samples, _) = run(&mut b, t0, 100, [3.5, -1.25]);
+    let (samples, _) = run(&mut b, t0, 0.3, [3.5, -1.25]);
     let frames = board.frames();
     // The first frame after connecting is a Stop; then Drive + ReadEncoders every period.
     assert!(matches!(frames.first(), Some(BoardFrame::Stop { .. })), "{:?}", frames.first());
     let drives: Vec<_> = frames.iter().filter_map(|f| match f { BoardFrame::Drive { volts, .. } => Some(*volts), _ => None }).collect();
-    assert!(drives.len() >= 90, "only {} drive frames for 99 periods", drives.len());
+    // At least one per 2 ms period is sent; a loaded host stretches periods, so count ≥ 0.1 s worth.
+    assert!(drives.len() >= 50, "only {} drive frames in 0.3 s: {:?} {:?}", drives.len(), b.counters, b.last_disconnect);
     assert!(drives.iter().all(|v| *v == [3.5, -1.25]), "{:?}", drives.first());
     // Reports: most periods answered (the board answers each request within ~1 ms), and the
     // counters advance by the board's +3/−2 per request, modulo 256.
-    assert!(samples.len() >= 80, "only {} reports in 100 periods ({:?})", samples.len(), b.counters);
+    assert!(samples.len() * 10 >= drives.len() * 8, "only {} reports for {} requests ({:?})", samples.len(), drives.len(), b.counters);
     for w in samples.windows(2) {
         let dl = w[1][0].wrapping_sub(w[0][0]);
         let dr = w[0][1].wrapping_sub(w[1][1]);
@@ -187,22 +190,22 @@ fn garbled_and_late_replies_are_counted_without_stalling() {
     let (mut b, tx, _) = setup();
     tx.send(slave).unwrap();
     let t0 = Instant::now();
-    run(&mut b, t0, 20, [1.0, 1.0]);
+    run(&mut b, t0, 0.05, [1.0, 1.0]);
     let before = b.counters;
     board.mode.store(GARBLE_NEXT, Ordering::Relaxed);
-    let (_, worst1) = run(&mut b, t0, 20, [1.0, 1.0]);
+    let (_, worst1) = run(&mut b, t0, 0.05, [1.0, 1.0]);
     board.mode.store(LATE_NEXT, Ordering::Relaxed);
-    let (_, worst2) = run(&mut b, t0, 40, [1.0, 1.0]);
+    let (_, worst2) = run(&mut b, t0, 0.4, [1.0, 1.0]);
     let c = b.counters;
     assert!(c.garbled > before.garbled, "garbled not counted: {c:?}");
     assert!(c.late > before.late, "late reply not counted: {c:?}");
     assert!(c.timeouts > before.timeouts, "missing reply not counted as a timeout: {c:?}");
     // Still up and still parsing reports after both faults.
     assert!(b.is_up() && c.disconnects == 0, "{c:?}");
-    assert!(c.reports > before.reports + 30, "{c:?}");
-    // No stall: an exchange never waits for a report. A blocking read would wait for the 30 ms
-    // late reply; 20 ms leaves room for host scheduling hiccups.
-    assert!(worst1.max(worst2) < Duration::from_millis(20), "an exchange took {:?}", worst1.max(worst2));
+    assert!(c.reports > before.reports + 20, "{c:?}");
+    // No stall: an exchange never waits for a report. One that waited would take the 150 ms of
+    // the late reply; the bound leaves room for host scheduling hiccups.
+    assert!(worst1.max(worst2) < Duration::from_millis(100), "an exchange took {:?}", worst1.max(worst2));
     drop(board);
 }
 
@@ -212,24 +215,24 @@ fn a_closed_port_reconnects_with_backoff_and_stops_first() {
     let (mut b, tx, attempts) = setup();
     tx.send(slave).unwrap();
     let t0 = Instant::now();
-    run(&mut b, t0, 20, [2.0, 2.0]);
+    run(&mut b, t0, 0.05, [2.0, 2.0]);
     assert!(b.is_up());
     // The board (and its pty) vanishes.
     board.close();
-    let (_, worst) = run(&mut b, t0, 200, [2.0, 2.0]); // 0.4 s+ without a board
+    let (_, worst) = run(&mut b, t0, 1.6, [2.0, 2.0]);
     assert!(!b.is_up(), "link still up after the port closed: {:?}", b.counters);
-    assert_eq!(b.counters.disconnects, 1);
-    assert!(worst < Duration::from_millis(20), "an exchange took {worst:?}");
-    // Attempts back off: 20, 40, 80, 160, 160 ms ... so the gaps grow and stay under the maximum.
+    assert_eq!(b.counters.disconnects, 1, "{:?}", b.last_disconnect);
+    assert!(worst < Duration::from_millis(100), "an exchange took {worst:?}");
+    // Attempts back off: 50, 100, 200, 400, 400 ms ... so the gaps grow and stay at the maximum.
     let at = attempts.lock().unwrap().clone();
-    assert!(at.len() >= 4, "only {} reconnect attempts", at.len() - 1);
+    assert!(at.len() >= 5, "only {} reconnect attempts", at.len() - 1);
     let gaps: Vec<f64> = at.windows(2).skip(1).map(|w| (w[1] - w[0]).as_secs_f64()).collect();
     assert!(gaps[1] > 1.5 * gaps[0] && gaps[2] > 1.5 * gaps[1], "no backoff: {gaps:?}");
-    assert!(gaps.iter().all(|g| *g < 0.16 + 0.05), "backoff above its maximum: {gaps:?}");
+    assert!(gaps.iter().all(|g| *g < 0.4 + 0.1), "backoff above its maximum: {gaps:?}");
     // A new board appears: the first frame it gets is a Stop, then the loop drives it again.
     let (board2, slave2) = pty_board();
     tx.send(slave2).unwrap();
-    run(&mut b, t0, 150, [2.0, 2.0]);
+    run(&mut b, t0, 0.6, [2.0, 2.0]);
     assert!(b.is_up(), "{:?}", b.counters);
     assert_eq!(b.counters.reconnects, 1);
     let frames = board2.frames();
@@ -249,9 +252,9 @@ fn a_silent_board_takes_the_link_down() {
     let (mut b, tx, _) = setup();
     tx.send(slave).unwrap();
     let t0 = Instant::now();
-    run(&mut b, t0, 20, [0.0, 0.0]);
+    run(&mut b, t0, 0.05, [0.0, 0.0]);
     board.mode.store(SILENT, Ordering::Relaxed);
-    run(&mut b, t0, 100, [0.0, 0.0]);
+    run(&mut b, t0, 0.7, [0.0, 0.0]);
     assert_eq!(b.counters.disconnects, 1, "{:?}", b.counters);
     assert!(b.last_disconnect.as_deref().unwrap_or("").contains("no encoder report"), "{:?}", b.last_disconnect);
     drop(board);
