@@ -15,6 +15,7 @@
 pub mod geometry;
 pub mod map;
 pub mod msg;
+pub mod supervisor;
 pub mod time;
 pub mod topics;
 
