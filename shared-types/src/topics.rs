@@ -17,7 +17,7 @@ pub const NAMESPACE_ENV: &str = "WHEELCHAIR_NS";
 pub const DEFAULT_NAMESPACE: &str = "wheelchair";
 
 /// The namespace of this process: `WHEELCHAIR_NS`, or `wheelchair`. Only ASCII letters, digits,
-/// `-` and `_` are allowed (the name becomes part of file names), at most 32 characters.
+/// `-` and `_` are allowed (the name becomes part of file names), at most 24 characters (iceoryx2 puts it twice into Unix socket paths, which are limited to 108 bytes).
 pub fn namespace() -> Result<String, String> {
     let ns = std::env::var(NAMESPACE_ENV).unwrap_or_else(|_| DEFAULT_NAMESPACE.to_string());
     validate_namespace(&ns)?;
@@ -27,13 +27,13 @@ pub fn namespace() -> Result<String, String> {
 /// Checks a namespace name (see [`namespace`]).
 pub fn validate_namespace(ns: &str) -> Result<(), String> {
     if ns.is_empty()
-        || ns.len() > 32
+        || ns.len() > 24
         || !ns
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
     {
         return Err(format!(
-            "{NAMESPACE_ENV}={ns:?} is not a valid namespace: use 1 to 32 ASCII letters, digits, '-' or '_'"
+            "{NAMESPACE_ENV}={ns:?} is not a valid namespace: use 1 to 24 ASCII letters, digits, '-' or '_'"
         ));
     }
     Ok(())

@@ -46,7 +46,7 @@ impl TestEnv {
         let clean: String = tag
             .chars()
             .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-            .take(16)
+            .take(8)
             .collect();
         let namespace = format!("t{}_{}_{}", clean, std::process::id(), unique());
         wheelchair_runtime::namespace::remove_namespace_files(&namespace);

@@ -1,23 +1,34 @@
 //! iceoryx2 set-up per namespace.
 //!
-//! Each namespace gets its own iceoryx2 root directory (`/tmp/iceoryx2/wheelchair/<ns>/`) and
-//! its own shared-memory file prefix (`wc_<ns>_`), so nodes, services and `/dev/shm` files of
+//! Each namespace gets its own iceoryx2 root directory (`/tmp/iceoryx2/wc/<ns>/`) and
+//! its own file prefix (`w<ns>.`; namespaces never contain a dot, so no prefix is the start of
+//! another), kept short because iceoryx2 builds Unix socket paths (108 bytes at most) from both, so nodes, services and `/dev/shm` files of
 //! parallel runs are fully separate, a supervisor only ever cleans up its own namespace, and a
 //! test can check that nothing of its namespace is left behind.
 
 use iceoryx2::prelude::*;
 use std::path::PathBuf;
 
+/// iceoryx2 root directory of namespace `ns`.
+pub fn root_dir(ns: &str) -> String {
+    format!("/tmp/iceoryx2/wc/{ns}/")
+}
+
+/// Prefix of every iceoryx2 file (shared memory included) of namespace `ns`.
+pub fn file_prefix(ns: &str) -> String {
+    format!("w{ns}.")
+}
+
 /// The iceoryx2 configuration of namespace `ns`.
 pub fn config(ns: &str) -> anyhow::Result<Config> {
     shared_types::topics::validate_namespace(ns).map_err(anyhow::Error::msg)?;
     let mut cfg = Config::default();
-    let root = format!("/tmp/iceoryx2/wheelchair/{ns}/");
+    let root = root_dir(ns);
     cfg.global.set_root_path(
         &iceoryx2::prelude::Path::new(root.as_bytes())
             .map_err(|e| anyhow::anyhow!("iceoryx2 root path {root}: {e:?}"))?,
     );
-    let prefix = format!("wc_{ns}_");
+    let prefix = file_prefix(ns);
     cfg.global.prefix = FileName::new(prefix.as_bytes())
         .map_err(|e| anyhow::anyhow!("iceoryx2 prefix {prefix}: {e:?}"))?;
     Ok(cfg)
@@ -55,7 +66,7 @@ pub fn node_count(ns: &str) -> anyhow::Result<usize> {
 
 /// Shared-memory files of namespace `ns` in `/dev/shm` (empty after a clean shutdown).
 pub fn shm_files(ns: &str) -> Vec<PathBuf> {
-    let prefix = format!("wc_{ns}_");
+    let prefix = file_prefix(ns);
     std::fs::read_dir("/dev/shm")
         .map(|rd| {
             rd.filter_map(|e| e.ok())
@@ -76,5 +87,5 @@ pub fn remove_namespace_files(ns: &str) {
     for f in shm_files(ns) {
         let _ = std::fs::remove_file(f);
     }
-    let _ = std::fs::remove_dir_all(format!("/tmp/iceoryx2/wheelchair/{ns}"));
+    let _ = std::fs::remove_dir_all(root_dir(ns));
 }
