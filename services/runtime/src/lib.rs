@@ -114,7 +114,7 @@ impl Runtime {
     /// the service's `health/<service>` and `latency/<service>` publishers.
     pub fn new(service: &str) -> anyhow::Result<Self> {
         init_tracing();
-        let namespace = topics::namespace().map_err(|e| UsageError(e))?;
+        let namespace = topics::namespace().map_err(UsageError)?;
         Self::with_namespace(service, &namespace)
     }
 
