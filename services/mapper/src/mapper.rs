@@ -1,0 +1,244 @@
+//! The live mapper: matches scans to the localizer's poses by time stamp, fuses them into the
+//! grid, and says when the grid should be published and saved. No IPC, no clock of its own:
+//! every method takes the time it should act on, so tests drive it deterministically.
+
+use crate::config::{MapperConfig, Mode};
+use crate::grid::OccupancyMap;
+use crate::insert::{wrap_angle, InsertStats, Pose2, ScanInserter};
+use shared_types::{LaserScan, OccupancyGrid, PoseEstimate, PoseStatus};
+use std::collections::VecDeque;
+
+/// Poses kept for matching (10 Hz localizer: 3 s).
+const POSE_HISTORY: usize = 32;
+/// Scans kept while they wait for their pose (10 Hz laser: 0.8 s).
+const PENDING_SCANS: usize = 8;
+
+/// A pose with its data time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StampedPose {
+    pub stamp_ns: u64,
+    pub pose: Pose2,
+}
+
+/// Running totals, reported as Health counters by the binary.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MapperCounters {
+    /// Scans fused into the grid.
+    pub scans_inserted: u64,
+    /// Scans dropped: no pose close enough in time, a `lost` pose, or the wait queue full.
+    pub scans_dropped: u64,
+    /// Cells updated by the latest fused scan.
+    pub cells_last_scan: u64,
+}
+
+/// Outcome of matching a scan to the pose history.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Match {
+    Pose(Pose2),
+    Wait,
+    Drop,
+}
+
+/// The live mapper (see the module doc).
+pub struct Mapper {
+    mode: Mode,
+    map: OccupancyMap,
+    inserter: ScanInserter,
+    laser_offset: Pose2,
+    tolerance_ns: u64,
+    wait_ns: u64,
+    skip_lost: bool,
+    poses: VecDeque<StampedPose>,
+    pending: VecDeque<LaserScan>,
+    counters: MapperCounters,
+    save_interval_ns: u64,
+    last_save_ns: Option<u64>,
+    saved_version: u64,
+}
+
+impl Mapper {
+    /// A mapper on `map` (blank, a prior, or a reloaded map) with the keys of `cfg`.
+    pub fn new(cfg: &MapperConfig, map: OccupancyMap) -> Self {
+        let margin = (cfg.growth_margin_m / map.view().resolution).round() as u32;
+        let map = map.with_limits(cfg.max_width_cells, cfg.max_height_cells, margin);
+        let saved_version = map.version();
+        Self {
+            mode: cfg.mode,
+            map,
+            inserter: ScanInserter::new(cfg.sensor_model()),
+            laser_offset: cfg.laser_offset(),
+            tolerance_ns: shared_types::time::s_to_ns(cfg.pose_tolerance_s),
+            wait_ns: shared_types::time::s_to_ns(cfg.pose_wait_s),
+            skip_lost: cfg.skip_lost_poses,
+            poses: VecDeque::with_capacity(POSE_HISTORY),
+            pending: VecDeque::with_capacity(PENDING_SCANS),
+            counters: MapperCounters::default(),
+            save_interval_ns: shared_types::time::s_to_ns(cfg.save_interval_s),
+            last_save_ns: None,
+            saved_version,
+        }
+    }
+
+    /// The grid.
+    pub fn map(&self) -> &OccupancyMap {
+        &self.map
+    }
+
+    /// The mode this mapper runs in.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Running totals.
+    pub fn counters(&self) -> MapperCounters {
+        self.counters
+    }
+
+    /// A pose from the localizer. Poses arriving out of order are ignored; a `lost` pose is
+    /// remembered as a gap (scans near it are dropped) when `skip_lost_poses` is set.
+    pub fn on_pose(&mut self, p: &PoseEstimate) -> bool {
+        let stamp_ns = p.header.stamp_ns;
+        if self.poses.back().is_some_and(|b| b.stamp_ns >= stamp_ns) {
+            return false;
+        }
+        if self.skip_lost && p.status() == PoseStatus::Lost {
+            // Forget the history: no scan may be matched across a lost stretch.
+            self.poses.clear();
+            return false;
+        }
+        if self.poses.len() == POSE_HISTORY {
+            self.poses.pop_front();
+        }
+        self.poses.push_back(StampedPose {
+            stamp_ns,
+            pose: Pose2::new(p.x, p.y, p.theta),
+        });
+        true
+    }
+
+    /// A scan from the sensor at time `now_ns`: queued until a pose for its stamp is known, then
+    /// fused. Returns the number of scans fused by this call (queued ones included).
+    pub fn on_scan(&mut self, scan: &LaserScan, now_ns: u64) -> usize {
+        if self.pending.len() == PENDING_SCANS {
+            self.pending.pop_front();
+            self.counters.scans_dropped += 1;
+        }
+        self.pending.push_back(*scan);
+        self.process_pending(now_ns)
+    }
+
+    /// Fuses every queued scan whose pose is now known (call after new poses, or on a tick).
+    pub fn process_pending(&mut self, now_ns: u64) -> usize {
+        let mut fused = 0;
+        while let Some(scan) = self.pending.front() {
+            match self.match_pose(scan.header.stamp_ns, now_ns) {
+                Match::Wait => break,
+                Match::Drop => {
+                    self.pending.pop_front();
+                    self.counters.scans_dropped += 1;
+                }
+                Match::Pose(pose) => {
+                    let scan = self.pending.pop_front().expect("front exists");
+                    self.insert_at(&scan, &pose);
+                    fused += 1;
+                }
+            }
+        }
+        fused
+    }
+
+    /// The robot's pose at `t` from the history: interpolated between the poses bracketing it,
+    /// else the nearest within the tolerance once the scan has waited long enough.
+    fn match_pose(&self, t: u64, now_ns: u64) -> Match {
+        let after = self.poses.iter().position(|p| p.stamp_ns >= t);
+        match after {
+            Some(0) => {
+                let b = self.poses[0];
+                if b.stamp_ns - t <= self.tolerance_ns {
+                    Match::Pose(b.pose)
+                } else {
+                    // Older than every pose we hold: nothing older will come.
+                    Match::Drop
+                }
+            }
+            Some(k) => {
+                let (a, b) = (self.poses[k - 1], self.poses[k]);
+                let span = (b.stamp_ns - a.stamp_ns) as f64;
+                let f = (t - a.stamp_ns) as f64 / span;
+                if b.stamp_ns - a.stamp_ns > 4 * self.tolerance_ns.max(1) {
+                    // A gap in the poses: only use an end that is close.
+                    if t - a.stamp_ns <= self.tolerance_ns {
+                        return Match::Pose(a.pose);
+                    }
+                    if b.stamp_ns - t <= self.tolerance_ns {
+                        return Match::Pose(b.pose);
+                    }
+                    return Match::Drop;
+                }
+                Match::Pose(Pose2::new(
+                    a.pose.x + f * (b.pose.x - a.pose.x),
+                    a.pose.y + f * (b.pose.y - a.pose.y),
+                    wrap_angle(a.pose.theta + f * wrap_angle(b.pose.theta - a.pose.theta)),
+                ))
+            }
+            None => {
+                if now_ns.saturating_sub(t) < self.wait_ns {
+                    return Match::Wait;
+                }
+                match self.poses.back() {
+                    Some(a) if t - a.stamp_ns <= self.tolerance_ns => Match::Pose(a.pose),
+                    _ => Match::Drop,
+                }
+            }
+        }
+    }
+
+    /// Fuses `scan` taken with the robot (base frame) at `robot` in the map frame: applies the
+    /// laser's mounting offset, grows the grid if the scan reaches its edge, inserts.
+    pub fn insert_at(&mut self, scan: &LaserScan, robot: &Pose2) -> InsertStats {
+        let laser = robot.compose(&self.laser_offset);
+        let (x0, y0, x1, y1) = self.inserter.reach(scan, &laser);
+        let res = self.map.view().resolution;
+        self.map
+            .ensure_contains(x0 - res, y0 - res, x1 + res, y1 + res);
+        let stats = self.inserter.insert(&mut self.map, scan, &laser);
+        self.counters.scans_inserted += 1;
+        self.counters.cells_last_scan = stats.cells_updated as u64;
+        stats
+    }
+
+    /// Writes the grid in place into `msg` (e.g. a loaned sample): geometry, cells, version.
+    pub fn write_grid(&self, msg: &mut OccupancyGrid) {
+        let v = self.map.view();
+        msg.width = v.width;
+        msg.height = v.height;
+        msg.resolution = v.resolution;
+        msg.origin_x = v.origin_x;
+        msg.origin_y = v.origin_y;
+        msg.version = self.map.version();
+        msg.cells[..v.cells.len()].copy_from_slice(&v.cells);
+    }
+
+    /// Whether a periodic save is due at `now_ns`: mapping mode, the grid changed since the
+    /// last save, and `save_interval_s` passed since it (the first interval counts from the
+    /// first call).
+    pub fn save_due(&mut self, now_ns: u64) -> bool {
+        if self.mode != Mode::Mapping {
+            return false;
+        }
+        let last = *self.last_save_ns.get_or_insert(now_ns);
+        self.map.version() != self.saved_version
+            && now_ns.saturating_sub(last) >= self.save_interval_ns
+    }
+
+    /// Whether the grid changed since the last save.
+    pub fn unsaved(&self) -> bool {
+        self.map.version() != self.saved_version
+    }
+
+    /// Records a successful save at `now_ns` of the grid as it is now.
+    pub fn mark_saved(&mut self, now_ns: u64) {
+        self.last_save_ns = Some(now_ns);
+        self.saved_version = self.map.version();
+    }
+}
