@@ -1,1 +1,56 @@
-pub fn placeholder() {}
+//! KLD-sampling Monte Carlo localization for the wheelchair (the seed's chapter 4,
+//! algorithm 4.1, after Fox 2003).
+//!
+//! **Inputs**: laser scans (`scan`), wheel odometry (`odom`), and a map: a static map file
+//! (`[localizer] map`) or the mapper's occupancy grid (`grid`). **Output**: the pose of the base
+//! in the map frame with its covariance, status and particle count (`pose`, a history-1 topic),
+//! at scan rate.
+//!
+//! * [`filter`]: the sampling loop of algorithm 4.1 — draw by weight, propagate with
+//!   [`motion::sample_motion_model_odometry`], weight with the measurement model, count occupied
+//!   `(x, y, theta)` bins `k` and stop at `M >= M_x(k, epsilon, delta)` and `M >= M_min`
+//!   ([`kld`]); random injection from short- and long-term fit averages (augmented MCL) for the
+//!   kidnapped robot; the estimate is the weighted mean and covariance of the dominant cluster.
+//! * [`measurement`]: likelihood field over the map's distance transform (default) or the
+//!   ray-cast beam model, on an evenly spread subset of the usable beams.
+//! * [`localizer`]: the service logic — filter update after a configured travel or rotation,
+//!   the published pose propagated with odometry in between, status
+//!   (initializing / global / tracking / lost), initial and restored poses.
+//! * [`eval`], [`carmen`]: `wheelchair-localizer eval` on CARMEN logs with reference poses.
+//! * [`sim`]: a synthetic building, drive, laser and odometry for tests and benchmarks.
+//!
+//! Run: `wheelchair-localizer run --config deploy/config/sim.toml`;
+//! offline: `wheelchair-localizer eval --map MAP.yaml --log LOG --scans odd --odom-noise
+//! 0.01,0.01,0.01,0.01 --seed 1 --json`.
+//!
+//! # Health counters
+//!
+//! | index | meaning |
+//! |---|---|
+//! | 0 | scans received |
+//! | 1 | filter updates run |
+//! | 2 | particles in the filter now |
+//! | 3 | odometry messages received |
+//! | 4 | status: 0 initializing, 1 global, 2 tracking, 3 lost |
+//! | 5 | random particles injected in total (augmented MCL) |
+//! | 6 | duration of the last filter update, µs |
+//! | 7 | times the status went to lost |
+//!
+//! Errors (`Health::errors`) count scans skipped (no map, no usable beam), scans without
+//! odometry, and failed map loads.
+
+pub mod carmen;
+pub mod config;
+pub mod eval;
+pub mod filter;
+pub mod kld;
+pub mod localizer;
+pub mod measurement;
+pub mod motion;
+pub mod pose;
+pub mod sim;
+pub mod state;
+
+pub use config::LocalizerConfig;
+pub use localizer::{Localizer, LocalizerOutput};
+pub use pose::Pose;

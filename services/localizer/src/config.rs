@@ -1,0 +1,238 @@
+//! The `[localizer]` configuration section. Every field has a default; unknown keys are an error.
+
+use crate::filter::FilterParams;
+use crate::measurement::{MeasurementParams, ModelKind};
+use crate::motion::MotionNoise;
+use serde::Deserialize;
+
+/// `[localizer]` section of the robot or simulation config.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct LocalizerConfig {
+    /// Static map (map_server YAML), relative to the config file. Default: none, use the
+    /// mapper's `grid` topic.
+    pub map: Option<String>,
+    /// Known start pose `[x m, y m, theta rad]` in the map frame. Default: none (global
+    /// localization, unless a pose is restored).
+    pub initial_pose: Option<[f64; 3]>,
+    /// Spread of the initial / restored particle cloud `[xy std m, heading std rad]`.
+    /// Default `[0.2, 0.1]`.
+    pub initial_std: [f64; 2],
+    /// Laser pose in the base frame `[x m, y m, theta rad]`. Default `[0, 0, 0]`.
+    pub laser_offset: [f64; 3],
+    /// `M_min`, fewest particles per update. Default 100.
+    pub min_particles: usize,
+    /// `M_max`, most particles per update and size of a global initialization. Default 30000.
+    pub max_particles: usize,
+    /// Particles of a cloud around a known or restored pose. Default 1000.
+    pub pose_particles: usize,
+    /// KLD error bound epsilon (algorithm 4.1). Default 0.05.
+    pub kld_epsilon: f64,
+    /// KLD confidence delta; `z_{1-delta}` is its standard-normal upper quantile. Default 0.01.
+    pub kld_delta: f64,
+    /// Histogram bin edge in x and y, m. Default 0.5.
+    pub bin_xy_m: f64,
+    /// Histogram bin edge in heading, degrees. Default 10.
+    pub bin_theta_deg: f64,
+    /// Odometry motion-model noise `[alpha1 rad²/rad², alpha2 rad²/m², alpha3 m²/m²,
+    /// alpha4 m²/rad²]`. Default `[0.05, 0.05, 0.05, 0.05]`.
+    pub odom_alpha: [f64; 4],
+    /// Measurement model: `likelihood_field` or `beam`. Default `likelihood_field`.
+    pub model: ModelKind,
+    /// Beams scored per scan, spread evenly over the usable beams; 0 = all. Default 60.
+    pub beams: usize,
+    /// Std of a hit, m. Default 0.1.
+    pub sigma_hit_m: f64,
+    /// Mixture weight of a hit. Default 0.9.
+    pub z_hit: f64,
+    /// Mixture weight of a random reading. Default 0.1.
+    pub z_rand: f64,
+    /// Beam model: weight of a short reading. Default 0.05.
+    pub z_short: f64,
+    /// Beam model: weight of a max-range reading. Default 0.05.
+    pub z_max: f64,
+    /// Beam model: rate of short readings, 1/m. Default 0.5.
+    pub lambda_short: f64,
+    /// Likelihood field: distances are clipped here, m. Default 2.0.
+    pub max_dist_m: f64,
+    /// Exponent on the summed log likelihood (1 = independent beams). Default 1.0.
+    pub weight_exponent: f64,
+    /// Likelihood field: interpolate bilinearly between cells. Default true.
+    pub interpolate: bool,
+    /// Run a filter update after this much travel, m. Default 0.1.
+    pub update_min_d_m: f64,
+    /// ... or this much rotation, rad. Default 0.1.
+    pub update_min_a_rad: f64,
+    /// Long-term fit average smoothing (augmented MCL). Default 0.001.
+    pub alpha_slow: f64,
+    /// Short-term fit average smoothing (augmented MCL). Default 0.1.
+    pub alpha_fast: f64,
+    /// Largest fraction of random particles injected per update. Default 0.5.
+    pub max_injection: f64,
+    /// Converged when the dominant cluster holds at least this share of the weight. Default 0.9.
+    pub converged_weight: f64,
+    /// ... and its position std is at most this, m. Default 0.3.
+    pub converged_std_m: f64,
+    /// ... and its heading std is at most this, rad. Default 0.2.
+    pub converged_std_rad: f64,
+    /// Lost when the short-term fit falls below this share of the long-term fit. Default 0.6.
+    pub lost_fit_ratio: f64,
+    /// Lost when the short-term fit (per-beam geometric-mean likelihood relative to a perfect
+    /// hit, 0..1) falls below this. Default 0.05.
+    pub lost_fit_min: f64,
+    /// File that keeps the last tracked pose across restarts (JSON, written atomically about
+    /// once a second), relative to the config file. Default: none (the history-1 `pose` topic
+    /// alone restores it).
+    pub state_file: Option<String>,
+    /// A restored pose older than this is ignored, s. Default 600.
+    pub restore_max_age_s: f64,
+    /// Rebuild the likelihood field from the mapper's grid at most this often, s. Default 5.
+    pub grid_rebuild_s: f64,
+    /// Input silence after which the service reports degraded, s. Default 0.5.
+    pub input_timeout_s: f64,
+    /// Seed of the filter's random generator. Default 1.
+    pub seed: u64,
+}
+
+impl Default for LocalizerConfig {
+    fn default() -> Self {
+        let f = FilterParams::default();
+        let m = MeasurementParams::default();
+        Self {
+            map: None,
+            initial_pose: None,
+            initial_std: [0.2, 0.1],
+            laser_offset: [0.0; 3],
+            min_particles: f.min_particles,
+            max_particles: f.max_particles,
+            pose_particles: 1000,
+            kld_epsilon: f.kld_epsilon,
+            kld_delta: f.kld_delta,
+            bin_xy_m: f.bin_xy_m,
+            bin_theta_deg: f.bin_theta_rad.to_degrees(),
+            odom_alpha: [f.noise.alpha1, f.noise.alpha2, f.noise.alpha3, f.noise.alpha4],
+            model: m.kind,
+            beams: m.beams,
+            sigma_hit_m: m.sigma_hit_m,
+            z_hit: m.z_hit,
+            z_rand: m.z_rand,
+            z_short: m.z_short,
+            z_max: m.z_max,
+            lambda_short: m.lambda_short,
+            max_dist_m: m.max_dist_m,
+            weight_exponent: m.weight_exponent,
+            interpolate: m.interpolate,
+            update_min_d_m: 0.1,
+            update_min_a_rad: 0.1,
+            alpha_slow: f.alpha_slow,
+            alpha_fast: f.alpha_fast,
+            max_injection: f.max_injection,
+            converged_weight: 0.9,
+            converged_std_m: 0.3,
+            converged_std_rad: 0.2,
+            lost_fit_ratio: 0.6,
+            lost_fit_min: 0.05,
+            state_file: None,
+            restore_max_age_s: 600.0,
+            grid_rebuild_s: 5.0,
+            input_timeout_s: 0.5,
+            seed: 1,
+        }
+    }
+}
+
+/// A configuration value that is out of range: names the key and why.
+#[derive(Debug, thiserror::Error)]
+#[error("[localizer] {key}: {reason}")]
+pub struct ConfigError {
+    pub key: &'static str,
+    pub reason: String,
+}
+
+impl LocalizerConfig {
+    /// Checks ranges that serde cannot.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |key, reason: &str| Err(ConfigError { key, reason: reason.to_string() });
+        if self.min_particles == 0 || self.min_particles > self.max_particles {
+            return bad("min_particles", "must be at least 1 and at most max_particles");
+        }
+        if !(self.kld_epsilon > 0.0) {
+            return bad("kld_epsilon", "must be positive");
+        }
+        if !(self.kld_delta > 0.0 && self.kld_delta < 1.0) {
+            return bad("kld_delta", "must be in (0, 1)");
+        }
+        if !(self.bin_xy_m > 0.0) {
+            return bad("bin_xy_m", "must be positive");
+        }
+        if !(self.bin_theta_deg > 0.0 && self.bin_theta_deg <= 360.0) {
+            return bad("bin_theta_deg", "must be in (0, 360]");
+        }
+        if self.odom_alpha.iter().any(|a| !(a.is_finite() && *a >= 0.0)) {
+            return bad("odom_alpha", "all four must be finite and >= 0");
+        }
+        if !(self.sigma_hit_m > 0.0) {
+            return bad("sigma_hit_m", "must be positive");
+        }
+        if !(self.z_hit > 0.0) || self.z_rand < 0.0 || self.z_short < 0.0 || self.z_max < 0.0 {
+            return bad("z_hit", "mixture weights must be >= 0 and z_hit > 0");
+        }
+        if !(self.max_dist_m > 0.0) {
+            return bad("max_dist_m", "must be positive");
+        }
+        if !(self.weight_exponent > 0.0) {
+            return bad("weight_exponent", "must be positive");
+        }
+        if self.update_min_d_m < 0.0 || self.update_min_a_rad < 0.0 {
+            return bad("update_min_d_m", "update thresholds must be >= 0");
+        }
+        if !(0.0..=1.0).contains(&self.alpha_slow) || !(0.0..=1.0).contains(&self.alpha_fast) {
+            return bad("alpha_fast", "alpha_slow and alpha_fast must be in [0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.max_injection) {
+            return bad("max_injection", "must be in [0, 1]");
+        }
+        if self.initial_std.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+            return bad("initial_std", "must be finite and >= 0");
+        }
+        if let Some(p) = self.initial_pose {
+            if p.iter().any(|v| !v.is_finite()) {
+                return bad("initial_pose", "must be three finite numbers");
+            }
+        }
+        Ok(())
+    }
+
+    /// The filter parameters this config describes.
+    pub fn filter_params(&self) -> FilterParams {
+        FilterParams {
+            min_particles: self.min_particles,
+            max_particles: self.max_particles,
+            kld_epsilon: self.kld_epsilon,
+            kld_delta: self.kld_delta,
+            bin_xy_m: self.bin_xy_m,
+            bin_theta_rad: self.bin_theta_deg.to_radians(),
+            noise: MotionNoise::from_array(self.odom_alpha),
+            alpha_slow: self.alpha_slow,
+            alpha_fast: self.alpha_fast,
+            max_injection: self.max_injection,
+        }
+    }
+
+    /// The measurement parameters this config describes.
+    pub fn measurement_params(&self) -> MeasurementParams {
+        MeasurementParams {
+            kind: self.model,
+            beams: self.beams,
+            sigma_hit_m: self.sigma_hit_m,
+            z_hit: self.z_hit,
+            z_rand: self.z_rand,
+            z_short: self.z_short,
+            z_max: self.z_max,
+            lambda_short: self.lambda_short,
+            max_dist_m: self.max_dist_m,
+            weight_exponent: self.weight_exponent,
+            interpolate: self.interpolate,
+        }
+    }
+}

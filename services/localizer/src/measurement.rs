@@ -1,0 +1,521 @@
+//! Measurement models: how well a scan fits the map from a particle's pose.
+//!
+//! * **Likelihood field** (Thrun, Burgard and Fox, table 6.3; the default): each beam endpoint is
+//!   scored by its distance `d` to the nearest occupied cell, `p = z_hit N(d; 0, sigma_hit) +
+//!   z_rand / z_max`. The distances come from the exact Euclidean distance transform of the map
+//!   (`shared_types::geometry::obstacle_distance_m`), computed once per map; the per-cell log
+//!   score is tabulated too, so scoring a beam is one table lookup. Invalid readings and
+//!   max-range readings (no return) carry no endpoint and are skipped.
+//! * **Beam model** (table 6.1; for comparison): the expected range is ray cast in the map
+//!   (`shared_types::geometry::raycast`) and the measured range is scored by the mixture of a
+//!   Gaussian hit, an exponential short reading, a max-range spike and a uniform random reading.
+//!   It costs one ray cast per beam and particle.
+//!
+//! Scores are reported relative to a perfect hit (`q = p / p(d = 0)`, so `0 < q <= 1`), which
+//! makes the per-beam geometric mean `exp(mean ln q)` an absolute fit quality that the augmented
+//! MCL averages compare across scans with different beam counts.
+
+use crate::pose::Pose;
+use rand::Rng;
+use shared_types::geometry::{obstacle_distance_m, raycast};
+use shared_types::map::GridMap;
+
+/// Which measurement model weights the particles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// Likelihood field over the distance transform (fast, smooth; the default).
+    LikelihoodField,
+    /// Ray-cast beam model (slow; for comparison).
+    Beam,
+}
+
+/// Parameters of the measurement models.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeasurementParams {
+    /// Model used to weight particles.
+    pub kind: ModelKind,
+    /// Beams scored per scan, spread evenly over the usable beams (0 = all).
+    pub beams: usize,
+    /// Std of a hit around the true range / the nearest obstacle, m.
+    pub sigma_hit_m: f64,
+    /// Mixture weight of a hit.
+    pub z_hit: f64,
+    /// Mixture weight of a uniformly random reading.
+    pub z_rand: f64,
+    /// Beam model: mixture weight of an unexpected short reading.
+    pub z_short: f64,
+    /// Beam model: mixture weight of a max-range reading.
+    pub z_max: f64,
+    /// Beam model: rate of the short-reading exponential, 1/m.
+    pub lambda_short: f64,
+    /// Distances beyond this are clipped in the likelihood field, m.
+    pub max_dist_m: f64,
+    /// Exponent applied to the summed log score before weighting (1 = independent beams;
+    /// below 1 flattens an over-confident product of correlated beams).
+    pub weight_exponent: f64,
+    /// Likelihood field: interpolate bilinearly between cells instead of the nearest cell.
+    pub interpolate: bool,
+}
+
+impl Default for MeasurementParams {
+    fn default() -> Self {
+        Self {
+            kind: ModelKind::LikelihoodField,
+            beams: 60,
+            sigma_hit_m: 0.1,
+            z_hit: 0.9,
+            z_rand: 0.1,
+            z_short: 0.05,
+            z_max: 0.05,
+            lambda_short: 0.5,
+            max_dist_m: 2.0,
+            weight_exponent: 1.0,
+            interpolate: true,
+        }
+    }
+}
+
+/// The map as the filter sees it: the grid, its distance transform, the tabulated likelihood
+/// field and the list of free cells (for uniform sampling).
+pub struct MapField {
+    /// The occupancy grid.
+    pub map: GridMap,
+    /// Distance from each cell to the nearest occupied cell, m (clipped at `max_dist_m`).
+    pub distance_m: Vec<f32>,
+    /// `ln q(d)` per cell for the current parameters and maximum range.
+    log_q: Vec<f32>,
+    /// `ln q` of an endpoint outside the map (the random-reading floor).
+    log_q_outside: f32,
+    /// Maximum range the table was built for, m.
+    table_range_max_m: f64,
+    /// Indices of free cells.
+    free_cells: Vec<u32>,
+    params: MeasurementParams,
+    inv_res: f64,
+}
+
+/// Errors building a [`MapField`].
+#[derive(Debug, thiserror::Error)]
+pub enum FieldError {
+    /// The map has no free cell, so there is nowhere to put particles.
+    #[error("the map has no free cell")]
+    NoFreeSpace,
+    /// The map has no occupied cell, so nothing can be matched.
+    #[error("the map has no occupied cell")]
+    NoObstacles,
+}
+
+impl MapField {
+    /// Precomputes the distance transform and the likelihood table of `map`.
+    pub fn new(map: GridMap, params: MeasurementParams) -> Result<Self, FieldError> {
+        let free_cells: Vec<u32> = map
+            .cells
+            .iter()
+            .enumerate()
+            .filter(|(_, &v)| GridMap::is_free_value(v))
+            .map(|(k, _)| k as u32)
+            .collect();
+        if free_cells.is_empty() {
+            return Err(FieldError::NoFreeSpace);
+        }
+        if !map.cells.iter().any(|&v| GridMap::is_occupied_value(v)) {
+            return Err(FieldError::NoObstacles);
+        }
+        let max_d = params.max_dist_m as f32;
+        let distance_m: Vec<f32> = obstacle_distance_m(&map)
+            .into_iter()
+            .map(|d| d.min(max_d))
+            .collect();
+        let inv_res = 1.0 / map.resolution;
+        let mut f = Self {
+            map,
+            distance_m,
+            log_q: Vec::new(),
+            log_q_outside: 0.0,
+            table_range_max_m: 0.0,
+            free_cells,
+            params,
+            inv_res,
+        };
+        f.build_table(5.6);
+        Ok(f)
+    }
+
+    /// The parameters the field was built with.
+    pub fn params(&self) -> &MeasurementParams {
+        &self.params
+    }
+
+    /// Number of free cells.
+    pub fn free_cell_count(&self) -> usize {
+        self.free_cells.len()
+    }
+
+    /// Ratio of the random-reading density to the peak hit density, `z_rand / z_max` expressed
+    /// in units of `z_hit N(0; sigma)`.
+    fn floor_ratio(&self, range_max_m: f64) -> f64 {
+        let p = &self.params;
+        let peak = p.z_hit / ((2.0 * std::f64::consts::PI).sqrt() * p.sigma_hit_m);
+        (p.z_rand / range_max_m.max(0.1)) / peak
+    }
+
+    /// (Re)builds the `ln q` table for a sensor with maximum range `range_max_m` (the random
+    /// component's density depends on it).
+    fn build_table(&mut self, range_max_m: f64) {
+        let floor = self.floor_ratio(range_max_m);
+        let s2 = 2.0 * self.params.sigma_hit_m * self.params.sigma_hit_m;
+        let norm = (1.0 + floor).ln();
+        self.log_q = self
+            .distance_m
+            .iter()
+            .map(|&d| {
+                let d = d as f64;
+                ((-d * d / s2).exp() + floor).ln() as f32 - norm as f32
+            })
+            .collect();
+        let dmax = self.params.max_dist_m;
+        self.log_q_outside = (((-dmax * dmax / s2).exp() + floor).ln() - norm) as f32;
+        self.table_range_max_m = range_max_m;
+    }
+
+    /// The maximum range the likelihood table was last built for, m.
+    pub fn table_range_max(&self) -> f64 {
+        self.table_range_max_m
+    }
+
+    /// Makes sure the table matches the sensor's maximum range.
+    pub fn ensure_range(&mut self, range_max_m: f64) {
+        if (range_max_m - self.table_range_max_m).abs() > 1e-6 {
+            self.build_table(range_max_m);
+        }
+    }
+
+    /// `ln q` of a world point (table lookup; the floor outside the map).
+    #[inline]
+    pub fn log_q_at(&self, x: f64, y: f64) -> f32 {
+        let fi = (x - self.map.origin_x) * self.inv_res;
+        let fj = (y - self.map.origin_y) * self.inv_res;
+        if fi >= 0.0 && fj >= 0.0 {
+            let (i, j) = (fi as usize, fj as usize);
+            if i < self.map.width as usize && j < self.map.height as usize {
+                return self.log_q[j * self.map.width as usize + i];
+            }
+        }
+        self.log_q_outside
+    }
+
+    /// `ln q` of a world point, bilinearly interpolated between the four nearest cell centres
+    /// (removes the half-cell quantization of [`log_q_at`](Self::log_q_at)).
+    #[inline]
+    pub fn log_q_interpolated(&self, x: f64, y: f64) -> f32 {
+        let fi = (x - self.map.origin_x) * self.inv_res - 0.5;
+        let fj = (y - self.map.origin_y) * self.inv_res - 0.5;
+        let (w, h) = (self.map.width as usize, self.map.height as usize);
+        if fi >= 0.0 && fj >= 0.0 {
+            let (i, j) = (fi as usize, fj as usize);
+            if i + 1 < w && j + 1 < h {
+                let (u, v) = ((fi - i as f64) as f32, (fj - j as f64) as f32);
+                let k = j * w + i;
+                let t = &self.log_q;
+                let a = t[k] + u * (t[k + 1] - t[k]);
+                let b = t[k + w] + u * (t[k + w + 1] - t[k + w]);
+                return a + v * (b - a);
+            }
+        }
+        self.log_q_at(x, y)
+    }
+
+    /// Whether a world point lies in a free cell.
+    pub fn is_free(&self, x: f64, y: f64) -> bool {
+        self.map
+            .cell_of(x, y)
+            .is_some_and(|(i, j)| GridMap::is_free_value(self.map.get(i, j)))
+    }
+
+    /// A pose drawn uniformly over free space and heading (global localization, injection).
+    pub fn random_free_pose<R: Rng + ?Sized>(&self, rng: &mut R) -> Pose {
+        let k = self.free_cells[rng.random_range(0..self.free_cells.len())] as usize;
+        let w = self.map.width as usize;
+        let res = self.map.resolution;
+        let x = self.map.origin_x + ((k % w) as f64 + rng.random::<f64>()) * res;
+        let y = self.map.origin_y + ((k / w) as f64 + rng.random::<f64>()) * res;
+        let theta = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        Pose::new(x, y, theta)
+    }
+}
+
+/// One beam of a prepared scan in the robot's base frame.
+#[derive(Clone, Copy, Debug)]
+struct BaseBeam {
+    /// Endpoint in the base frame (likelihood field), m.
+    ex: f64,
+    ey: f64,
+    /// Beam direction in the base frame, rad (beam model).
+    angle: f64,
+    /// Measured range, m, or `f64::INFINITY` for a max-range reading (beam model only).
+    range: f64,
+}
+
+/// A scan reduced to the beams the model scores, transformed into the base frame once per
+/// update instead of once per particle.
+#[derive(Clone, Debug, Default)]
+pub struct PreparedScan {
+    beams: Vec<BaseBeam>,
+    /// Laser origin in the base frame (beam model).
+    laser: Pose,
+    /// The sensor's maximum range, m.
+    pub range_max_m: f64,
+}
+
+/// A scan in metres: `ranges[i]` at `angle_min + i * angle_increment` in the laser frame;
+/// a non-finite or non-positive value or one below `range_min_m` is invalid, one at or above
+/// `range_max_m` is a max-range reading (no return).
+#[derive(Clone, Debug, Default)]
+pub struct ScanBeams {
+    pub angle_min: f64,
+    pub angle_increment: f64,
+    pub range_min_m: f64,
+    pub range_max_m: f64,
+    pub ranges: Vec<f32>,
+}
+
+impl ScanBeams {
+    /// From a wire [`shared_types::LaserScan`] (millimetres; `RANGE_INVALID` marks invalid).
+    pub fn from_laser_scan(scan: &shared_types::LaserScan) -> Self {
+        let mut b = Self::default();
+        b.fill_from(scan);
+        b
+    }
+
+    /// Refills this buffer from a wire scan without reallocating.
+    pub fn fill_from(&mut self, scan: &shared_types::LaserScan) {
+        self.angle_min = scan.angle_min as f64;
+        self.angle_increment = scan.angle_increment as f64;
+        self.range_min_m = scan.range_min_m as f64;
+        self.range_max_m = scan.range_max_m as f64;
+        self.ranges.clear();
+        self.ranges.extend(scan.ranges().iter().map(|&r| {
+            if r == shared_types::RANGE_INVALID {
+                f32::NAN
+            } else {
+                r as f32 * 1e-3
+            }
+        }));
+    }
+
+    /// Classifies beam `i`: `Some(Some(r))` a return at `r`, `Some(None)` a max-range reading,
+    /// `None` invalid.
+    pub fn reading(&self, i: usize) -> Option<Option<f64>> {
+        let r = *self.ranges.get(i)? as f64;
+        if !r.is_finite() || r <= 0.0 || r < self.range_min_m {
+            None
+        } else if r >= self.range_max_m - 1e-3 {
+            // Within a millimetre of the maximum (f32 rounding of the wire value): no return.
+            Some(None)
+        } else {
+            Some(Some(r))
+        }
+    }
+}
+
+impl PreparedScan {
+    /// Selects `params.beams` beams evenly among the usable ones (returns only for the
+    /// likelihood field, returns and max-range readings for the beam model) and transforms them
+    /// through the laser mount `mount` (laser pose in the base frame).
+    pub fn prepare(&mut self, scan: &ScanBeams, mount: &Pose, params: &MeasurementParams) {
+        self.beams.clear();
+        self.laser = *mount;
+        self.range_max_m = scan.range_max_m;
+        let usable: Vec<(usize, Option<f64>)> = (0..scan.ranges.len())
+            .filter_map(|i| {
+                let r = scan.reading(i)?;
+                (r.is_some() || params.kind == ModelKind::Beam).then_some((i, r))
+            })
+            .collect();
+        let n = usable.len();
+        let take = if params.beams == 0 { n } else { params.beams.min(n) };
+        for k in 0..take {
+            // Evenly spread, centred in each stride.
+            let (i, r) = usable[(k * n + n / 2) / take.max(1)];
+            let a = scan.angle_min + i as f64 * scan.angle_increment;
+            let range = r.unwrap_or(f64::INFINITY);
+            let (s, c) = a.sin_cos();
+            let (ex, ey) = if range.is_finite() {
+                let e = mount.compose(&Pose::new(range * c, range * s, 0.0));
+                (e.x, e.y)
+            } else {
+                (0.0, 0.0)
+            };
+            self.beams.push(BaseBeam {
+                ex,
+                ey,
+                angle: mount.theta + a,
+                range,
+            });
+        }
+    }
+
+    /// Number of beams scored.
+    pub fn len(&self) -> usize {
+        self.beams.len()
+    }
+
+    /// Whether no beam is usable (then the scan carries no information).
+    pub fn is_empty(&self) -> bool {
+        self.beams.is_empty()
+    }
+
+    /// Summed `ln q` of all scored beams seen from `pose`.
+    pub fn log_score(&self, field: &MapField, pose: &Pose) -> f64 {
+        match field.params.kind {
+            ModelKind::LikelihoodField => self.likelihood_field(field, pose),
+            ModelKind::Beam => self.beam_model(field, pose),
+        }
+    }
+
+    /// Table 6.3: one lookup per beam endpoint.
+    fn likelihood_field(&self, field: &MapField, pose: &Pose) -> f64 {
+        let (s, c) = pose.theta.sin_cos();
+        let mut sum = 0f32;
+        for b in &self.beams {
+            let x = pose.x + c * b.ex - s * b.ey;
+            let y = pose.y + s * b.ex + c * b.ey;
+            sum += if field.params.interpolate {
+                field.log_q_interpolated(x, y)
+            } else {
+                field.log_q_at(x, y)
+            };
+        }
+        sum as f64
+    }
+
+    /// Table 6.1: the four-component mixture against a ray-cast expected range.
+    fn beam_model(&self, field: &MapField, pose: &Pose) -> f64 {
+        let p = &field.params;
+        let zmax = self.range_max_m.max(0.1);
+        let lo = pose.compose(&self.laser);
+        let norm_hit = 1.0 / ((2.0 * std::f64::consts::PI).sqrt() * p.sigma_hit_m);
+        let rand = p.z_rand / zmax;
+        let peak = p.z_hit * norm_hit + rand;
+        let mut sum = 0.0;
+        for b in &self.beams {
+            let expected = raycast(
+                &field.map,
+                lo.x,
+                lo.y,
+                pose.theta + b.angle,
+                zmax,
+                GridMap::is_occupied_value,
+            );
+            let mut prob = rand;
+            if b.range.is_finite() {
+                let e = b.range - expected;
+                prob += p.z_hit * norm_hit * (-e * e / (2.0 * p.sigma_hit_m * p.sigma_hit_m)).exp();
+                if b.range < expected {
+                    let eta = 1.0 / (1.0 - (-p.lambda_short * expected).exp()).max(1e-9);
+                    prob += p.z_short * eta * p.lambda_short * (-p.lambda_short * b.range).exp();
+                }
+            } else {
+                // A max-range reading: the spike, and a hit when nothing is in range.
+                prob += p.z_max;
+                if expected >= zmax - 1e-6 {
+                    prob += p.z_hit * norm_hit;
+                }
+            }
+            sum += (prob / peak).min(1.0).ln();
+        }
+        sum
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::CELL_MAX;
+
+    /// A 5 m x 4 m room with walls one cell thick, free inside.
+    pub(crate) fn room() -> GridMap {
+        let (w, h) = (100u32, 80u32);
+        let mut m = GridMap::unknown(w, h, 0.05, 0.0, 0.0);
+        for j in 0..h {
+            for i in 0..w {
+                let wall = i == 0 || j == 0 || i == w - 1 || j == h - 1;
+                let k = m.index(i, j);
+                m.cells[k] = if wall { CELL_MAX } else { 0 };
+            }
+        }
+        m
+    }
+
+    fn scan_from(map: &GridMap, pose: &Pose, n: usize) -> ScanBeams {
+        let inc = std::f64::consts::TAU / n as f64;
+        ScanBeams {
+            angle_min: -std::f64::consts::PI,
+            angle_increment: inc,
+            range_min_m: 0.02,
+            range_max_m: 5.6,
+            ranges: (0..n)
+                .map(|i| {
+                    let a = pose.theta - std::f64::consts::PI + i as f64 * inc;
+                    raycast(map, pose.x, pose.y, a, 5.6, GridMap::is_occupied_value) as f32
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn true_pose_scores_best_in_both_models() {
+        let truth = Pose::new(1.7, 1.3, 0.4);
+        for kind in [ModelKind::LikelihoodField, ModelKind::Beam] {
+            let params = MeasurementParams {
+                kind,
+                beams: 36,
+                ..Default::default()
+            };
+            let field = MapField::new(room(), params).unwrap();
+            let scan = scan_from(&field.map, &truth, 360);
+            let mut prep = PreparedScan::default();
+            prep.prepare(&scan, &Pose::default(), &params);
+            assert_eq!(prep.len(), 36);
+            let best = prep.log_score(&field, &truth);
+            for off in [
+                Pose::new(0.2, 0.0, 0.0),
+                Pose::new(0.0, -0.2, 0.0),
+                Pose::new(0.0, 0.0, 0.1),
+            ] {
+                let p = Pose::new(truth.x + off.x, truth.y + off.y, truth.theta + off.theta);
+                let s = prep.log_score(&field, &p);
+                assert!(s < best - 1.0, "{kind:?}: {off:?} scores {s} vs truth {best}");
+            }
+            // Scores are relative to a perfect hit, so never positive.
+            assert!(best <= 1e-6, "{best}");
+        }
+    }
+
+    #[test]
+    fn invalid_and_max_range_beams_are_skipped_by_the_likelihood_field() {
+        let params = MeasurementParams {
+            beams: 0,
+            ..Default::default()
+        };
+        let scan = ScanBeams {
+            angle_min: 0.0,
+            angle_increment: 0.1,
+            range_min_m: 0.02,
+            range_max_m: 5.6,
+            ranges: vec![f32::NAN, 0.0, 0.01, 5.6, 9.0, 1.0, f32::INFINITY],
+        };
+        let mut prep = PreparedScan::default();
+        prep.prepare(&scan, &Pose::default(), &params);
+        assert_eq!(prep.len(), 1, "only the 1.0 m return is an endpoint");
+        let beam = MeasurementParams {
+            kind: ModelKind::Beam,
+            beams: 0,
+            ..Default::default()
+        };
+        prep.prepare(&scan, &Pose::default(), &beam);
+        // 5.6 and 9.0 are max-range readings; an infinite range is invalid.
+        assert_eq!(prep.len(), 3, "the beam model also scores the two max-range readings");
+    }
+}
