@@ -35,7 +35,12 @@ pub struct DeadmanConfig {
 
 impl Default for DeadmanConfig {
     fn default() -> Self {
-        Self { timeout_s: 0.2, ramp_s: 0.03, max_wheel_speed_rad_s: 10.0, max_accel_rad_s2: 5.0 }
+        Self {
+            timeout_s: 0.2,
+            ramp_s: 0.03,
+            max_wheel_speed_rad_s: 10.0,
+            max_accel_rad_s2: 5.0,
+        }
     }
 }
 
@@ -167,7 +172,9 @@ impl Deadman {
                 self.begin_hold(HoldReason::Silence, now_ns);
             }
         }
-        let dt = self.last_ns.map_or(0.0, |t| now_ns.saturating_sub(t) as f64 * 1e-9);
+        let dt = self
+            .last_ns
+            .map_or(0.0, |t| now_ns.saturating_sub(t) as f64 * 1e-9);
         self.last_ns = Some(now_ns);
         self.last = match (self.hold, self.ramp_from) {
             (None, _) if self.cfg.max_accel_rad_s2 > 0.0 => {
@@ -182,7 +189,11 @@ impl Deadman {
             (Some(_), None) => [0.0; 2],
             (Some(_), Some((t0, from))) => {
                 let elapsed = now_ns.saturating_sub(t0) as f64 * 1e-9;
-                let k = if self.cfg.ramp_s > 0.0 { (1.0 - elapsed / self.cfg.ramp_s).max(0.0) } else { 0.0 };
+                let k = if self.cfg.ramp_s > 0.0 {
+                    (1.0 - elapsed / self.cfg.ramp_s).max(0.0)
+                } else {
+                    0.0
+                };
                 from.map(|w| w * k)
             }
         };
@@ -195,7 +206,10 @@ impl Deadman {
     /// none comes within `timeout_s` the deadman ramps to zero as usual. Wheels at rest (or a
     /// non-finite speed) keep the start-up hold: zero until the first command.
     pub fn take_over(&mut self, speeds: [f64; 2], now_ns: u64) {
-        if self.hold != Some(HoldReason::StartUp) || !speeds.iter().all(|w| w.is_finite()) || speeds == [0.0; 2] {
+        if self.hold != Some(HoldReason::StartUp)
+            || !speeds.iter().all(|w| w.is_finite())
+            || speeds == [0.0; 2]
+        {
             return;
         }
         let lim = self.cfg.max_wheel_speed_rad_s;
@@ -238,11 +252,17 @@ mod tests {
 
     /// Settings with the slew limit off, so tests see commanded values at once.
     fn instant() -> DeadmanConfig {
-        DeadmanConfig { max_accel_rad_s2: 0.0, ..Default::default() }
+        DeadmanConfig {
+            max_accel_rad_s2: 0.0,
+            ..Default::default()
+        }
     }
 
     fn cmd(l: f64, r: f64) -> WheelCommand {
-        WheelCommand { omega: [l, r], ..Default::default() }
+        WheelCommand {
+            omega: [l, r],
+            ..Default::default()
+        }
     }
 
     #[test]
@@ -253,8 +273,14 @@ mod tests {
         }
         assert_eq!(d.hold_reason(), Some(HoldReason::StartUp));
         assert!(d.deadman_active());
-        assert_eq!(d.counters.activations, 0, "start-up hold is not a deadman activation");
-        assert_eq!(d.on_command(&cmd(1.0, 2.0), 200 * MS), CommandVerdict::Accepted);
+        assert_eq!(
+            d.counters.activations, 0,
+            "start-up hold is not a deadman activation"
+        );
+        assert_eq!(
+            d.on_command(&cmd(1.0, 2.0), 200 * MS),
+            CommandVerdict::Accepted
+        );
         assert_eq!(d.setpoint(202 * MS), [1.0, 2.0]);
         assert!(!d.deadman_active());
     }
@@ -269,7 +295,10 @@ mod tests {
         assert_eq!(d.setpoint(200 * MS), [4.0, -4.0]);
         assert_eq!(d.counters.activations, 1);
         let mid = d.setpoint(215 * MS);
-        assert!((mid[0] - 2.0).abs() < 1e-9 && (mid[1] + 2.0).abs() < 1e-9, "{mid:?}");
+        assert!(
+            (mid[0] - 2.0).abs() < 1e-9 && (mid[1] + 2.0).abs() < 1e-9,
+            "{mid:?}"
+        );
         assert_eq!(d.setpoint(230 * MS), [0.0; 2]);
         assert_eq!(d.setpoint(400 * MS), [0.0; 2]);
         assert_eq!(d.counters.activations, 1, "one activation per silence");
@@ -283,19 +312,32 @@ mod tests {
     fn non_finite_commands_are_rejected_counted_and_do_not_feed_the_deadman() {
         let mut d = Deadman::new(instant());
         d.on_command(&cmd(1.0, 1.0), 0);
-        for (k, bad) in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY].into_iter().enumerate() {
+        for (k, bad) in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY]
+            .into_iter()
+            .enumerate()
+        {
             let t = (50 + 50 * k as u64) * MS;
             assert_eq!(d.on_command(&cmd(bad, 1.0), t), CommandVerdict::Rejected);
-            assert_eq!(d.setpoint(t), [1.0, 1.0], "a rejected command keeps the previous target");
+            assert_eq!(
+                d.setpoint(t),
+                [1.0, 1.0],
+                "a rejected command keeps the previous target"
+            );
         }
         assert_eq!(d.counters.rejected, 3);
         d.setpoint(200 * MS);
-        assert_eq!(d.counters.activations, 1, "rejected commands must not keep the chair alive");
+        assert_eq!(
+            d.counters.activations, 1,
+            "rejected commands must not keep the chair alive"
+        );
     }
 
     #[test]
     fn setpoints_are_clamped_to_the_limit() {
-        let mut d = Deadman::new(DeadmanConfig { max_wheel_speed_rad_s: 5.0, ..instant() });
+        let mut d = Deadman::new(DeadmanConfig {
+            max_wheel_speed_rad_s: 5.0,
+            ..instant()
+        });
         assert_eq!(d.on_command(&cmd(7.0, -9.0), 0), CommandVerdict::Clamped);
         assert_eq!(d.setpoint(MS), [5.0, -5.0]);
         assert_eq!(d.counters.clamped, 1);
@@ -306,7 +348,11 @@ mod tests {
         let mut d = Deadman::new(instant());
         d.on_command(&cmd(3.0, 3.0), 0);
         d.setpoint(MS);
-        let stop = WheelCommand { omega: [3.0, 3.0], stop: 1, ..Default::default() };
+        let stop = WheelCommand {
+            omega: [3.0, 3.0],
+            stop: 1,
+            ..Default::default()
+        };
         assert_eq!(d.on_command(&stop, 10 * MS), CommandVerdict::Stop);
         assert_eq!(d.setpoint(10 * MS), [3.0, 3.0]);
         assert_eq!(d.setpoint(40 * MS), [0.0; 2]);
@@ -326,7 +372,10 @@ mod tests {
         d.on_command(&cmd(2.0, 2.0), 0);
         d.setpoint(MS);
         d.shutdown(2 * MS);
-        assert_eq!(d.on_command(&cmd(5.0, 5.0), 3 * MS), CommandVerdict::Ignored);
+        assert_eq!(
+            d.on_command(&cmd(5.0, 5.0), 3 * MS),
+            CommandVerdict::Ignored
+        );
         assert_eq!(d.setpoint(32 * MS), [0.0; 2]);
         assert_eq!(d.hold_reason(), Some(HoldReason::Shutdown));
     }
@@ -349,7 +398,10 @@ mod tests {
         d.setpoint(0);
         d.on_command(&cmd(1.0, -1.0), 0);
         let first = d.setpoint(2 * MS);
-        assert!((first[0] - 0.01).abs() < 1e-12 && (first[1] + 0.01).abs() < 1e-12, "{first:?}");
+        assert!(
+            (first[0] - 0.01).abs() < 1e-12 && (first[1] + 0.01).abs() < 1e-12,
+            "{first:?}"
+        );
         let mut sp = first;
         for k in 2..=100 {
             d.on_command(&cmd(1.0, -1.0), k * 2 * MS);

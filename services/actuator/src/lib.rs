@@ -1,5 +1,228 @@
-//! wheelchair-actuator library (crate doc written below once the loop lands).
+//! The wheelchair's fast loop: wheel commands in, drive voltages out, odometry back.
+//!
+//! `wheelchair-actuator run` subscribes to `WheelCommand` (50 Hz, from the controller), runs one
+//! PI wheel-speed loop per wheel at the design's sample period (T = 1/(20 × bandwidth) = 1.97 ms,
+//! about 500 Hz; seed eq. 8.12 in Tustin form, ch. 9.2, from `wheelchair-model`), reads the
+//! wheels' 8-bit encoder counters each period, integrates odometry from the ticks and publishes
+//! `Odometry` and `MotorState` at 50 Hz. Two backends drive the motor boards the same way each
+//! period (read the newest counters, send the voltages):
+//!
+//! * `--backend serial[:DEVICE]`: the motor output and input interface boards over a serial line,
+//!   with the framed protocol of [`protocol`] (documented there: start byte, type, sequence,
+//!   length, payload, CRC-16; Drive, Stop, ReadEncoders, EncoderReport; timeouts). Another board is
+//!   supported by replacing that one module. [`serial`] reconnects with backoff and sends a Stop
+//!   first after every (re)connect.
+//! * `--backend sim`: `MotorDrive` out and `EncoderTicks` in, to and from `wheelchair-world`'s
+//!   simulated boards (which have the real boards' 100 ms watchdog).
+//!
+//! Safety ([`deadman`]): zero at start-up until the first valid command; no valid command for
+//! 200 ms ramps the set-points to zero (over 30 ms); `WheelCommand.stop` ramps to zero; NaN or
+//! infinite commands are rejected and counted; set-points are clamped to the configured limit and
+//! slew-limited; on SIGTERM the loop brakes to a standstill (at most `shutdown_brake_s`), then
+//! sends 0 V and (serial) a Stop frame. A restarted actuator reads the encoders for one speed window
+//! without driving, then takes over bumplessly from what the boards apply (the previous actuator's
+//! last `MotorState` voltages while the boards' watchdog has not yet zeroed them, else 0 V), with
+//! the set-point starting at the measured wheel speeds.
+//!
+//! Gains ([`wheel_loop::GainSet`]): the seed's design is made on the bare motor; on the chair the
+//! wheel carries 150x the rotor's inertia and that design is damped ≈ 0.1, so by default the loop
+//! places a critically damped double pole for the loaded wheel ([`wheel_loop::loaded_gains`]).
+//! `wheelchair-actuator design --json` prints the seed design with rise and settling times
+//! measured on a simulated step of the discretized loop, and the gains the loop runs.
+//!
+//! Health counters (slot: meaning), see [`counters`]: 0 commands accepted, 1 commands rejected
+//! (NaN/inf), 2 deadman activations, 3 set-points clamped, 4 encoder reply timeouts, 5 bad replies
+//! (garbled + late frames + encoder gaps), 6 board link downs, 7 reconnects. `errors` = rejected +
+//! timeouts + bad replies + link downs. State is `degraded` while the boards are unreachable.
+//!
+//! Configuration: `[actuator]`, `[actuator.chair]`, `[actuator.serial]`, every key documented in
+//! `services/actuator/config.toml`. Tests: `cargo test -p wheelchair-actuator` (unit, and the
+//! serial backend against an emulated board on a pseudo-terminal); process tests in
+//! `tests/tests/actuator_*.rs`; jitter benchmark: `cargo bench -p wheelchair-actuator`.
+
+pub mod config;
 pub mod deadman;
 pub mod protocol;
 pub mod serial;
 pub mod wheel_loop;
+
+use serde::Serialize;
+use wheelchair_model::pi;
+
+/// Health counter slots of the actuator (`Health.counters[i]`).
+pub mod counters {
+    /// Valid wheel commands accepted (incl. clamped and stop).
+    pub const COMMANDS_ACCEPTED: usize = 0;
+    /// Wheel commands rejected for a NaN or infinite speed.
+    pub const COMMANDS_REJECTED: usize = 1;
+    /// Deadman activations (one per silence of `deadman_timeout_s`).
+    pub const DEADMAN_ACTIVATIONS: usize = 2;
+    /// Commands with a wheel clamped to `max_wheel_speed_rad_s`.
+    pub const SETPOINTS_CLAMPED: usize = 3;
+    /// Encoder requests unanswered within `reply_timeout_s` (sim: periods with no fresh EncoderTicks
+    /// for that long).
+    pub const REPLY_TIMEOUTS: usize = 4;
+    /// Garbled frames, late reports, and encoder gaps too long to difference the 8-bit counters.
+    pub const BAD_REPLIES: usize = 5;
+    /// Times the board link went down (I/O error or `link_timeout_s` without a report).
+    pub const LINK_DOWNS: usize = 6;
+    /// Successful reconnections after a link down.
+    pub const RECONNECTS: usize = 7;
+}
+
+/// Which boards the loop drives.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// Serial motor boards; the device overrides `[actuator.serial] output_port`.
+    Serial(Option<String>),
+    /// wheelchair-world's simulated boards.
+    Sim,
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.split_once(':') {
+            None if s == "sim" => Ok(Backend::Sim),
+            None if s == "serial" => Ok(Backend::Serial(None)),
+            Some(("serial", dev)) if !dev.is_empty() => Ok(Backend::Serial(Some(dev.to_string()))),
+            _ => Err(format!("unknown backend {s:?}: use serial[:DEVICE] or sim")),
+        }
+    }
+}
+
+impl std::fmt::Display for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Backend::Sim => write!(f, "sim"),
+            Backend::Serial(None) => write!(f, "serial"),
+            Backend::Serial(Some(d)) => write!(f, "serial:{d}"),
+        }
+    }
+}
+
+/// The gains the loop runs with (part of [`DesignReport`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct RunningGains {
+    /// "loaded" or "seed".
+    pub gains: String,
+    /// V per rad/s.
+    pub kp: f64,
+    /// s.
+    pub ti_s: f64,
+    /// s.
+    pub period_s: f64,
+}
+
+/// What `design --json` prints: the seed's design on the motor of `[actuator.chair.motor]`, with
+/// rise and settling measured on a simulated step of the discretized loop (`pi::measured_step`:
+/// 5 rad/s step, PI sampled at T with zero-order hold, motor integrated by RK2).
+#[derive(Clone, Debug, Serialize)]
+pub struct DesignReport {
+    /// Open-loop poles [slow, fast], rad/s (eq. 8.10-8.11).
+    pub open_loop_poles: [f64; 2],
+    /// Proportional gain, V per rad/s.
+    pub kp: f64,
+    /// Integral time, s.
+    pub ti_s: f64,
+    /// Sample period, s.
+    pub sample_period_s: f64,
+    /// 10-90 % rise time measured on the discretized loop, s (seed 0.021).
+    pub rise_time_s: f64,
+    /// 2 % settling time measured on the discretized loop, s (seed 0.038).
+    pub settling_time_s: f64,
+    /// Closed-loop poles [dominant, fast], rad/s.
+    pub closed_loop_poles: [f64; 2],
+    /// Dominant closed-loop time constant, s (seed 0.00981).
+    pub tau_cl_s: f64,
+    /// Open-loop −3 dB bandwidth, rad/s.
+    pub bandwidth_rad_s: f64,
+    /// The gains the loop runs with this config.
+    pub running: RunningGains,
+}
+
+/// Builds the [`DesignReport`] for a config.
+pub fn design_report(
+    cfg: &config::ActuatorConfig,
+) -> Result<DesignReport, config::ConfigValueError> {
+    let d = pi::design(&cfg.chair.motor).map_err(config::ConfigValueError::Model)?;
+    let m = pi::measured_step(&cfg.chair.motor, &d);
+    let lc = cfg.loop_config()?;
+    Ok(DesignReport {
+        open_loop_poles: d.open_loop_poles,
+        kp: d.kp,
+        ti_s: d.ti_s,
+        sample_period_s: d.sample_period_s,
+        rise_time_s: m.rise_time_s,
+        settling_time_s: m.settling_time_s,
+        closed_loop_poles: d.closed_loop_poles,
+        tau_cl_s: d.tau_cl_s,
+        bandwidth_rad_s: d.bandwidth_rad_s,
+        running: RunningGains {
+            gains: match cfg.gains {
+                wheel_loop::GainSet::Seed => "seed".into(),
+                wheel_loop::GainSet::Loaded => "loaded".into(),
+            },
+            kp: lc.gains.kp,
+            ti_s: lc.gains.ti_s,
+            period_s: lc.gains.period_s,
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn backends_parse_and_print() {
+        assert_eq!("sim".parse::<Backend>().unwrap(), Backend::Sim);
+        assert_eq!("serial".parse::<Backend>().unwrap(), Backend::Serial(None));
+        let b: Backend = "serial:/dev/ttyS1".parse().unwrap();
+        assert_eq!(b.to_string(), "serial:/dev/ttyS1");
+        assert!("urg"
+            .parse::<Backend>()
+            .unwrap_err()
+            .contains("serial[:DEVICE] or sim"));
+        assert!("serial:".parse::<Backend>().is_err());
+    }
+
+    #[test]
+    fn design_report_reproduces_the_seed() {
+        let r = design_report(&config::ActuatorConfig::default()).unwrap();
+        // eq. 8.10-8.11: -25.4056 and -872.7764, to 4 significant digits.
+        assert!(
+            (r.open_loop_poles[0] + 25.4056).abs() < 0.5e-4 * 25.4056,
+            "{:?}",
+            r.open_loop_poles
+        );
+        assert!(
+            (r.open_loop_poles[1] + 872.7764).abs() < 0.5e-4 * 872.7764,
+            "{:?}",
+            r.open_loop_poles
+        );
+        // Seed ch. 13.2: rise 0.021 s, settling 0.038 s; within 10 % on the discretized loop.
+        assert!(
+            (r.rise_time_s - 0.021).abs() < 0.1 * 0.021,
+            "rise {}",
+            r.rise_time_s
+        );
+        assert!(
+            (r.settling_time_s - 0.038).abs() < 0.1 * 0.038,
+            "settling {}",
+            r.settling_time_s
+        );
+        assert!((r.sample_period_s - 0.002).abs() < 0.05 * 0.002);
+        let j = serde_json::to_value(&r).unwrap();
+        for k in [
+            "open_loop_poles",
+            "kp",
+            "ti_s",
+            "sample_period_s",
+            "rise_time_s",
+            "settling_time_s",
+        ] {
+            assert!(j.get(k).is_some(), "missing {k}");
+        }
+    }
+}

@@ -110,7 +110,11 @@ pub fn crc16(data: &[u8]) -> u16 {
     for &b in data {
         crc ^= (b as u16) << 8;
         for _ in 0..8 {
-            crc = if crc & 0x8000 != 0 { (crc << 1) ^ 0x1021 } else { crc << 1 };
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x1021
+            } else {
+                crc << 1
+            };
         }
     }
     crc
@@ -142,7 +146,10 @@ fn encode(ty: FrameType, seq: u8, payload: &[u8]) -> Frame {
     let crc = crc16(&bytes[1..end]);
     bytes[end] = (crc >> 8) as u8;
     bytes[end + 1] = crc as u8;
-    Frame { bytes, len: (end + 2) as u8 }
+    Frame {
+        bytes,
+        len: (end + 2) as u8,
+    }
 }
 
 /// Volts to the wire's millivolts, clamped to ±[`MAX_DRIVE_VOLTS`]; non-finite gives 0 (safe).
@@ -172,7 +179,11 @@ pub fn encode_read_encoders(seq: u8) -> Frame {
 
 /// An `EncoderReport` (what a board sends; used by the emulated board in tests).
 pub fn encode_encoder_report(seq: u8, counters: [u8; 2], status: u8) -> Frame {
-    encode(FrameType::EncoderReport, seq, &[counters[0], counters[1], status])
+    encode(
+        FrameType::EncoderReport,
+        seq,
+        &[counters[0], counters[1], status],
+    )
 }
 
 /// A decoded, CRC-checked frame.
@@ -210,9 +221,11 @@ fn parse(ty: FrameType, seq: u8, p: &[u8]) -> BoardFrame {
         },
         FrameType::Stop => BoardFrame::Stop { seq },
         FrameType::ReadEncoders => BoardFrame::ReadEncoders { seq },
-        FrameType::EncoderReport => {
-            BoardFrame::EncoderReport(BoardReply { seq, counters: [p[0], p[1]], status: p[2] })
-        }
+        FrameType::EncoderReport => BoardFrame::EncoderReport(BoardReply {
+            seq,
+            counters: [p[0], p[1]],
+            status: p[2],
+        }),
     }
 }
 
@@ -232,7 +245,10 @@ pub struct Decoder {
 impl Decoder {
     /// An empty decoder.
     pub fn new() -> Self {
-        Self { buf: Vec::with_capacity(4 * MAX_FRAME), ..Default::default() }
+        Self {
+            buf: Vec::with_capacity(4 * MAX_FRAME),
+            ..Default::default()
+        }
     }
 
     /// Appends `bytes` and returns every complete valid frame now in the buffer, in order.
@@ -277,7 +293,11 @@ impl Decoder {
                 i += 1;
                 continue;
             }
-            out.push(parse(ty.expect("checked above"), rest[2], &rest[4..4 + len]));
+            out.push(parse(
+                ty.expect("checked above"),
+                rest[2],
+                &rest[4..4 + len],
+            ));
             i += total;
         }
         self.buf.drain(..i);
@@ -317,10 +337,17 @@ mod tests {
         assert_eq!(
             out,
             vec![
-                BoardFrame::Drive { seq: 7, volts: [3.25, -11.999] },
+                BoardFrame::Drive {
+                    seq: 7,
+                    volts: [3.25, -11.999]
+                },
                 BoardFrame::Stop { seq: 8 },
                 BoardFrame::ReadEncoders { seq: 9 },
-                BoardFrame::EncoderReport(BoardReply { seq: 9, counters: [250, 3], status: 1 }),
+                BoardFrame::EncoderReport(BoardReply {
+                    seq: 9,
+                    counters: [250, 3],
+                    status: 1
+                }),
             ]
         );
         assert_eq!((d.bad_frames, d.skipped_bytes), (0, 0));

@@ -13,7 +13,7 @@ use crate::protocol::{self, BoardFrame, Decoder};
 use serde::{Deserialize, Serialize};
 use serialport::SerialPort;
 use std::collections::VecDeque;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::time::Duration;
 
 /// `[actuator.serial]`: the boards' ports and timeouts.
@@ -89,7 +89,8 @@ fn open_device(path: &str, cfg: &SerialConfig) -> Result<Box<dyn SerialPort>, St
 impl PortOpener for DeviceOpener {
     fn open(&mut self) -> Result<BoardPorts, String> {
         let output = open_device(&self.cfg.output_port, &self.cfg)?;
-        let input = if self.cfg.input_port.is_empty() || self.cfg.input_port == self.cfg.output_port {
+        let input = if self.cfg.input_port.is_empty() || self.cfg.input_port == self.cfg.output_port
+        {
             None
         } else {
             Some(open_device(&self.cfg.input_port, &self.cfg)?)
@@ -182,7 +183,10 @@ impl<O: PortOpener> SerialBoards<O> {
         Self {
             cfg,
             opener,
-            link: Link::Down { next_attempt_ns: 0, backoff_ns },
+            link: Link::Down {
+                next_attempt_ns: 0,
+                backoff_ns,
+            },
             decoder: Decoder::new(),
             frames: Vec::with_capacity(16),
             outstanding: VecDeque::with_capacity(32),
@@ -212,13 +216,22 @@ impl<O: PortOpener> SerialBoards<O> {
         self.last_disconnect = Some(why);
         self.counters.disconnects += 1;
         let backoff_ns = ns(self.cfg.reconnect_initial_s);
-        self.link = Link::Down { next_attempt_ns: now_ns + backoff_ns, backoff_ns };
+        self.link = Link::Down {
+            next_attempt_ns: now_ns + backoff_ns,
+            backoff_ns,
+        };
         self.outstanding.clear();
         self.decoder.clear();
     }
 
     fn try_connect(&mut self, now_ns: u64) -> bool {
-        let Link::Down { next_attempt_ns, backoff_ns } = self.link else { return true };
+        let Link::Down {
+            next_attempt_ns,
+            backoff_ns,
+        } = self.link
+        else {
+            return true;
+        };
         if now_ns < next_attempt_ns {
             return false;
         }
@@ -231,11 +244,18 @@ impl<O: PortOpener> SerialBoards<O> {
                     self.counters.connect_failures += 1;
                     self.last_error = Some(format!("stop after connect: {e}"));
                     let next = (backoff_ns * 2).min(ns(self.cfg.reconnect_max_s));
-                    self.link = Link::Down { next_attempt_ns: now_ns + backoff_ns, backoff_ns: next };
+                    self.link = Link::Down {
+                        next_attempt_ns: now_ns + backoff_ns,
+                        backoff_ns: next,
+                    };
                     return false;
                 }
                 // Bytes already queued from before belong to no request of ours.
-                let _ = ports.input.as_ref().unwrap_or(&ports.output).clear(serialport::ClearBuffer::Input);
+                let _ = ports
+                    .input
+                    .as_ref()
+                    .unwrap_or(&ports.output)
+                    .clear(serialport::ClearBuffer::Input);
                 if self.ever_connected {
                     self.counters.reconnects += 1;
                     tracing::info!("motor boards: reconnected");
@@ -243,7 +263,10 @@ impl<O: PortOpener> SerialBoards<O> {
                 self.ever_connected = true;
                 self.decoder.clear();
                 self.outstanding.clear();
-                self.link = Link::Up { ports, last_report_ns: now_ns };
+                self.link = Link::Up {
+                    ports,
+                    last_report_ns: now_ns,
+                };
                 true
             }
             Err(e) => {
@@ -251,14 +274,28 @@ impl<O: PortOpener> SerialBoards<O> {
                 tracing::debug!("motor boards: connect failed: {e}");
                 self.last_error = Some(e);
                 let next = (backoff_ns * 2).min(ns(self.cfg.reconnect_max_s).max(1));
-                self.link = Link::Down { next_attempt_ns: now_ns + backoff_ns, backoff_ns: next };
+                self.link = Link::Down {
+                    next_attempt_ns: now_ns + backoff_ns,
+                    backoff_ns: next,
+                };
                 false
             }
         }
     }
 
-    /// One loop period at `now_ns`: collect reports, then send `Drive(volts)` and `ReadEncoders`.
+    /// One loop period at `now_ns`: [`SerialBoards::receive`], then [`SerialBoards::send`] `volts`
+    /// unless the link is down or was just reopened.
     pub fn exchange(&mut self, volts: [f64; 2], now_ns: u64) -> Exchange {
+        let mut ex = self.receive(now_ns);
+        if !ex.down && !ex.reconnected && !self.send(volts, now_ns) {
+            ex.down = true;
+        }
+        ex
+    }
+
+    /// The first half of a period: (re)connect if due, read what has arrived and match reports to
+    /// requests. Never blocks.
+    pub fn receive(&mut self, now_ns: u64) -> Exchange {
         let mut out = Exchange::default();
         if !self.is_up() {
             if !self.try_connect(now_ns) {
@@ -271,9 +308,16 @@ impl<O: PortOpener> SerialBoards<O> {
         }
         // 1. Read what has arrived.
         let read = {
-            let Link::Up { ports, .. } = &mut self.link else { unreachable!() };
+            let Link::Up { ports, .. } = &mut self.link else {
+                unreachable!()
+            };
             let port = ports.input.as_mut().unwrap_or(&mut ports.output);
-            read_available(port.as_mut(), &mut self.rx, &mut self.decoder, &mut self.frames)
+            read_available(
+                port.as_mut(),
+                &mut self.rx,
+                &mut self.decoder,
+                &mut self.frames,
+            )
         };
         if let Err(e) = read {
             self.go_down(now_ns, e);
@@ -285,7 +329,9 @@ impl<O: PortOpener> SerialBoards<O> {
         let timeout_ns = ns(self.cfg.reply_timeout_s);
         let mut frames = std::mem::take(&mut self.frames);
         for f in frames.drain(..) {
-            let BoardFrame::EncoderReport(r) = f else { continue };
+            let BoardFrame::EncoderReport(r) = f else {
+                continue;
+            };
             match self.outstanding.iter().position(|&(s, _)| s == r.seq) {
                 Some(i) if now_ns.saturating_sub(self.outstanding[i].1) <= timeout_ns => {
                     // Older requests than the one answered will not be answered any more.
@@ -295,7 +341,10 @@ impl<O: PortOpener> SerialBoards<O> {
                     if r.status & protocol::STATUS_WATCHDOG != 0 {
                         self.counters.board_watchdog_trips += 1;
                     }
-                    out.sample = Some(EncoderSample { counters: r.counters, received_ns: now_ns });
+                    out.sample = Some(EncoderSample {
+                        counters: r.counters,
+                        received_ns: now_ns,
+                    });
                     if let Link::Up { last_report_ns, .. } = &mut self.link {
                         *last_report_ns = now_ns;
                     }
@@ -313,39 +362,60 @@ impl<O: PortOpener> SerialBoards<O> {
                 break;
             }
         }
-        let Link::Up { last_report_ns, .. } = &self.link else { unreachable!() };
+        let Link::Up { last_report_ns, .. } = &self.link else {
+            unreachable!()
+        };
         if now_ns.saturating_sub(*last_report_ns) > ns(self.cfg.link_timeout_s) {
-            self.go_down(now_ns, format!("no encoder report for {:.0} ms", self.cfg.link_timeout_s * 1e3));
+            self.go_down(
+                now_ns,
+                format!(
+                    "no encoder report for {:.0} ms",
+                    self.cfg.link_timeout_s * 1e3
+                ),
+            );
             out.down = true;
-            return out;
         }
-        // 2. Drive, then ask for the counters.
+        out
+    }
+
+    /// The second half of a period: `Drive(volts)` then `ReadEncoders`. Returns false (and takes the
+    /// link down) on a write error; does nothing while the link is down.
+    pub fn send(&mut self, volts: [f64; 2], now_ns: u64) -> bool {
+        if !self.is_up() {
+            return false;
+        }
         let drive = protocol::encode_drive(self.next_seq(), volts);
         let req_seq = self.next_seq();
         let request = protocol::encode_read_encoders(req_seq);
         let written = {
-            let Link::Up { ports, .. } = &mut self.link else { unreachable!() };
+            let Link::Up { ports, .. } = &mut self.link else {
+                unreachable!()
+            };
             write_frames(ports, drive.as_bytes(), request.as_bytes())
         };
         if let Err(e) = written {
             self.go_down(now_ns, e);
-            out.down = true;
-            return out;
+            return false;
         }
-        if self.outstanding.len() == self.outstanding.capacity() {
+        if self.outstanding.len() >= 32 {
             self.outstanding.pop_front();
             self.counters.timeouts += 1;
         }
         self.outstanding.push_back((req_seq, now_ns));
-        out
+        true
     }
 
     /// Sends a `Stop` frame now (shutdown); errors are returned, not retried.
     pub fn stop(&mut self) -> Result<(), String> {
         let seq = self.next_seq();
-        let Link::Up { ports, .. } = &mut self.link else { return Err("link down".into()) };
+        let Link::Up { ports, .. } = &mut self.link else {
+            return Err("link down".into());
+        };
         let f = protocol::encode_stop(seq);
-        ports.output.write_all(f.as_bytes()).map_err(|e| e.to_string())?;
+        ports
+            .output
+            .write_all(f.as_bytes())
+            .map_err(|e| e.to_string())?;
         ports.output.flush().map_err(|e| e.to_string())
     }
 }
@@ -376,10 +446,16 @@ fn read_available(
 }
 
 fn write_frames(ports: &mut BoardPorts, drive: &[u8], request: &[u8]) -> Result<(), String> {
-    ports.output.write_all(drive).map_err(|e| format!("write: {e}"))?;
+    ports
+        .output
+        .write_all(drive)
+        .map_err(|e| format!("write: {e}"))?;
     match ports.input.as_mut() {
         Some(p) => p.write_all(request).map_err(|e| format!("write: {e}"))?,
-        None => ports.output.write_all(request).map_err(|e| format!("write: {e}"))?,
+        None => ports
+            .output
+            .write_all(request)
+            .map_err(|e| format!("write: {e}"))?,
     }
     Ok(())
 }

@@ -44,7 +44,11 @@ pub struct LoopGains {
 /// `ω̇ = b0·V − a0·ω`. With the PI `V = Kp·(e + ∫e/Ti)` the closed loop is
 /// `s² + (a0 + b0·Kp)·s + b0·Kp/Ti`; placing both roots at `−ω_n` gives
 /// `Kp = (2ω_n − a0)/b0` and `Ti = b0·Kp/ω_n²`. The period stays the seed's (ω_n ≪ 1/T).
-pub fn loaded_gains(chair: &ChairParams, bandwidth_rad_s: f64, period_s: f64) -> Result<LoopGains, ModelError> {
+pub fn loaded_gains(
+    chair: &ChairParams,
+    bandwidth_rad_s: f64,
+    period_s: f64,
+) -> Result<LoopGains, ModelError> {
     chair.validate()?;
     if !(bandwidth_rad_s.is_finite() && bandwidth_rad_s > 0.0) {
         return Err(ModelError::InvalidParameter {
@@ -63,7 +67,12 @@ pub fn loaded_gains(chair: &ChairParams, bandwidth_rad_s: f64, period_s: f64) ->
         )));
     }
     let kp = (2.0 * wn - a0) / b0;
-    Ok(LoopGains { kp, ti_s: b0 * kp / (wn * wn), period_s, voltage_limit: pi::DesignSpec::SEED.voltage_limit })
+    Ok(LoopGains {
+        kp,
+        ti_s: b0 * kp / (wn * wn),
+        period_s,
+        voltage_limit: pi::DesignSpec::SEED.voltage_limit,
+    })
 }
 
 /// Settings of the loop (built from the `[actuator]` config by [`crate::config`]).
@@ -98,7 +107,10 @@ struct SpeedWindow {
 
 impl SpeedWindow {
     fn new(window_s: f64) -> Self {
-        Self { window_ns: (window_s.max(0.0) * 1e9) as u64, samples: VecDeque::with_capacity(64) }
+        Self {
+            window_ns: (window_s.max(0.0) * 1e9) as u64,
+            samples: VecDeque::with_capacity(64),
+        }
     }
 
     fn push(&mut self, t_ns: u64, angle: f64) -> f64 {
@@ -168,13 +180,20 @@ impl WheelLoop {
         let rad_per_tick = std::f64::consts::TAU / n as f64;
         // The signed 8-bit difference is unambiguous below 128 ticks between reads; allow 100 at
         // 1.5x the speed limit (a wheel can overrun its set-point).
-        let max_speed = 1.5 * cfg.chair.max_wheel_speed_rad_s.max(cfg.deadman.max_wheel_speed_rad_s);
+        let max_speed = 1.5
+            * cfg
+                .chair
+                .max_wheel_speed_rad_s
+                .max(cfg.deadman.max_wheel_speed_rad_s);
         let max_gap_ns = (100.0 * rad_per_tick / max_speed * 1e9) as u64;
         Self {
             deadman: Deadman::new(cfg.deadman),
             pis: [pi.clone(), pi],
             decoders: [TickDecoder::new(n), TickDecoder::new(n)],
-            speed: [SpeedWindow::new(cfg.speed_window_s), SpeedWindow::new(cfg.speed_window_s)],
+            speed: [
+                SpeedWindow::new(cfg.speed_window_s),
+                SpeedWindow::new(cfg.speed_window_s),
+            ],
             last_read_ns: None,
             max_gap_ns,
             odom: OdometryState::default(),
@@ -210,7 +229,9 @@ impl WheelLoop {
                 }
             }
         }
-        let dt = self.last_read_ns.map_or(0.0, |t| now_ns.saturating_sub(t) as f64 * 1e-9);
+        let dt = self
+            .last_read_ns
+            .map_or(0.0, |t| now_ns.saturating_sub(t) as f64 * 1e-9);
         self.last_read_ns = Some(now_ns);
         let mut dphi = [0.0; 2];
         for k in 0..2 {
@@ -219,7 +240,10 @@ impl WheelLoop {
             self.odom.wheel_angle[k] = r.angle_rad;
             self.odom.wheel_speed[k] = self.speed[k].push(now_ns, r.angle_rad);
         }
-        let (r, b) = (self.cfg.chair.wheel_radius_m, self.cfg.chair.half_axle_width_m);
+        let (r, b) = (
+            self.cfg.chair.wheel_radius_m,
+            self.cfg.chair.half_axle_width_m,
+        );
         let ds = r * (dphi[0] + dphi[1]) / 2.0;
         let dth = r * (dphi[1] - dphi[0]) / (2.0 * b);
         let mid = self.odom.theta + dth / 2.0;
@@ -264,8 +288,8 @@ impl WheelLoop {
         let volts = volts.map(|v| if v.is_finite() { v } else { 0.0 });
         self.deadman.take_over(self.odom.wheel_speed, now_ns);
         self.setpoint = self.deadman.setpoint(now_ns);
-        for k in 0..2 {
-            self.pis[k].preload(volts[k], self.setpoint[k], self.odom.wheel_speed[k]);
+        for (k, pi) in self.pis.iter_mut().enumerate() {
+            pi.preload(volts[k], self.setpoint[k], self.odom.wheel_speed[k]);
         }
         self.volts = volts;
     }
@@ -369,7 +393,10 @@ mod tests {
     }
 
     fn cmd(l: f64, r: f64) -> WheelCommand {
-        WheelCommand { omega: [l, r], ..Default::default() }
+        WheelCommand {
+            omega: [l, r],
+            ..Default::default()
+        }
     }
 
     /// Closed loop on the model's chair: the loop reads the simulated encoders every period and
@@ -421,11 +448,19 @@ mod tests {
         let w = plant.wheel_speeds();
         // Settled: within 2 % of the set-point (the loop is critically damped at 10 rad/s, and the
         // 5 rad/s² slew plus the 12 V limit take about 1 s).
-        assert!((w[0] - 2.0).abs() < 0.04 && (w[1] - 2.0).abs() < 0.04, "wheel speeds {w:?}");
+        assert!(
+            (w[0] - 2.0).abs() < 0.04 && (w[1] - 2.0).abs() < 0.04,
+            "wheel speeds {w:?}"
+        );
         // Odometry against the true pose: only quantization separates them (no slip): 1 tick is
         // 0.12 mm at the rim.
         let o = lp.odometry();
-        assert!((o.x - plant.x()).abs() < 0.002, "x {} vs {}", o.x, plant.x());
+        assert!(
+            (o.x - plant.x()).abs() < 0.002,
+            "x {} vs {}",
+            o.x,
+            plant.x()
+        );
         assert!(o.y.abs() < 0.002 && o.theta.abs() < 0.01, "{o:?}");
         assert!((o.v - plant.v()).abs() < 0.02, "v {} vs {}", o.v, plant.v());
     }
@@ -441,7 +476,12 @@ mod tests {
             lp.on_command(&cmd(-1.0, 1.0), now);
         });
         let o = lp.odometry();
-        assert!((wrap_angle(o.theta - plant.theta())).abs() < 0.01, "{} vs {}", o.theta, plant.theta());
+        assert!(
+            (wrap_angle(o.theta - plant.theta())).abs() < 0.01,
+            "{} vs {}",
+            o.theta,
+            plant.theta()
+        );
         assert!(plant.theta().abs() > 0.5, "did not spin: {}", plant.theta());
         assert!(o.x.abs() < 0.003 && o.y.abs() < 0.003, "{o:?}");
     }
@@ -471,12 +511,18 @@ mod tests {
         let m = c.chair.loaded_motor_params();
         let decel = m.km * 12.0 / (m.rm * m.jm);
         // No faster than physics allows, no slower than deadman + ramp + physics + 0.3 s of PI tail.
-        assert!(stop_s > 0.2 + 0.8 / decel, "stop in {stop_s} s is faster than 12 V allows");
+        assert!(
+            stop_s > 0.2 + 0.8 / decel,
+            "stop in {stop_s} s is faster than 12 V allows"
+        );
         assert!(stop_s < 0.23 + 1.0 / decel + 0.3, "stop took {stop_s} s");
         // "Stopped" = below one speed quantum (1 tick per 20 ms window, 0.038 rad/s): what the
         // encoders can tell from zero.
         let w = plant.wheel_speeds();
-        assert!(w[0].abs() < 0.038 && w[1].abs() < 0.038, "still moving {w:?}");
+        assert!(
+            w[0].abs() < 0.038 && w[1].abs() < 0.038,
+            "still moving {w:?}"
+        );
         assert_eq!(lp.deadman.counters.activations, 1);
         assert!(lp.volts()[0].abs() < 1.0, "volts at rest {:?}", lp.volts());
     }
@@ -493,7 +539,10 @@ mod tests {
         let u = lp.control(4 * MS);
         // The set-point starts at the measured speed, so the error is zero and the output stays
         // at the voltage taken over: no step, no kick.
-        assert!((u[0] - 3.0).abs() < 1e-9 && (u[1] - 3.0).abs() < 1e-9, "{u:?}");
+        assert!(
+            (u[0] - 3.0).abs() < 1e-9 && (u[1] - 3.0).abs() < 1e-9,
+            "{u:?}"
+        );
         assert!((lp.setpoint()[0] - lp.odometry().wheel_speed[0]).abs() < 1e-9);
     }
 

@@ -50,7 +50,9 @@ impl Board {
                     f.lock().unwrap().push(fr);
                     if let BoardFrame::ReadEncoders { seq } = fr {
                         counters = [counters[0].wrapping_add(3), counters[1].wrapping_sub(2)];
-                        let mut reply = protocol::encode_encoder_report(seq, counters, 0).as_bytes().to_vec();
+                        let mut reply = protocol::encode_encoder_report(seq, counters, 0)
+                            .as_bytes()
+                            .to_vec();
                         match m.load(Ordering::Relaxed) {
                             GARBLE_NEXT => {
                                 reply[5] ^= 0x10;
@@ -69,7 +71,12 @@ impl Board {
             }
             // Dropping `master` closes the pty: the actuator's side sees the board vanish.
         });
-        Self { frames, mode, quit, handle: Some(handle) }
+        Self {
+            frames,
+            mode,
+            quit,
+            handle: Some(handle),
+        }
     }
 
     fn frames(&self) -> Vec<BoardFrame> {
@@ -102,7 +109,10 @@ impl PortOpener for PtyOpener {
     fn open(&mut self) -> Result<BoardPorts, String> {
         self.attempts.lock().unwrap().push(Instant::now());
         match self.rx.try_recv() {
-            Ok(slave) => Ok(BoardPorts { output: Box::new(slave), input: None }),
+            Ok(slave) => Ok(BoardPorts {
+                output: Box::new(slave),
+                input: None,
+            }),
             Err(_) => Err("no such device".into()),
         }
     }
@@ -141,7 +151,11 @@ fn run<O: PortOpener>(
     (samples, worst)
 }
 
-fn setup() -> (SerialBoards<PtyOpener>, mpsc::Sender<TTYPort>, Arc<Mutex<Vec<Instant>>>) {
+fn setup() -> (
+    SerialBoards<PtyOpener>,
+    mpsc::Sender<TTYPort>,
+    Arc<Mutex<Vec<Instant>>>,
+) {
     let (tx, rx) = mpsc::channel();
     let attempts = Arc::new(Mutex::new(Vec::new()));
     let cfg = SerialConfig {
@@ -154,7 +168,17 @@ fn setup() -> (SerialBoards<PtyOpener>, mpsc::Sender<TTYPort>, Arc<Mutex<Vec<Ins
         reconnect_max_s: 0.4,
         ..Default::default()
     };
-    (SerialBoards::new(cfg, PtyOpener { rx, attempts: attempts.clone() }), tx, attempts)
+    (
+        SerialBoards::new(
+            cfg,
+            PtyOpener {
+                rx,
+                attempts: attempts.clone(),
+            },
+        ),
+        tx,
+        attempts,
+    )
 }
 
 #[test]
@@ -166,18 +190,47 @@ fn commands_reach_the_board_and_reports_are_parsed() {
     let (samples, _) = run(&mut b, t0, 0.3, [3.5, -1.25]);
     let frames = board.frames();
     // The first frame after connecting is a Stop; then Drive + ReadEncoders every period.
-    assert!(matches!(frames.first(), Some(BoardFrame::Stop { .. })), "{:?}", frames.first());
-    let drives: Vec<_> = frames.iter().filter_map(|f| match f { BoardFrame::Drive { volts, .. } => Some(*volts), _ => None }).collect();
+    assert!(
+        matches!(frames.first(), Some(BoardFrame::Stop { .. })),
+        "{:?}",
+        frames.first()
+    );
+    let drives: Vec<_> = frames
+        .iter()
+        .filter_map(|f| match f {
+            BoardFrame::Drive { volts, .. } => Some(*volts),
+            _ => None,
+        })
+        .collect();
     // At least one per 2 ms period is sent; a loaded host stretches periods, so count ≥ 0.1 s worth.
-    assert!(drives.len() >= 50, "only {} drive frames in 0.3 s: {:?} {:?}", drives.len(), b.counters, b.last_disconnect);
-    assert!(drives.iter().all(|v| *v == [3.5, -1.25]), "{:?}", drives.first());
+    assert!(
+        drives.len() >= 50,
+        "only {} drive frames in 0.3 s: {:?} {:?}",
+        drives.len(),
+        b.counters,
+        b.last_disconnect
+    );
+    assert!(
+        drives.iter().all(|v| *v == [3.5, -1.25]),
+        "{:?}",
+        drives.first()
+    );
     // Reports: most periods answered (the board answers each request within ~1 ms), and the
     // counters advance by the board's +3/−2 per request, modulo 256.
-    assert!(samples.len() * 10 >= drives.len() * 8, "only {} reports for {} requests ({:?})", samples.len(), drives.len(), b.counters);
+    assert!(
+        samples.len() * 10 >= drives.len() * 8,
+        "only {} reports for {} requests ({:?})",
+        samples.len(),
+        drives.len(),
+        b.counters
+    );
     for w in samples.windows(2) {
         let dl = w[1][0].wrapping_sub(w[0][0]);
         let dr = w[0][1].wrapping_sub(w[1][1]);
-        assert!(dl % 3 == 0 && dl > 0 && dr % 2 == 0 && dr > 0 && dl / 3 == dr / 2, "{w:?}");
+        assert!(
+            dl % 3 == 0 && dl > 0 && dr % 2 == 0 && dr > 0 && dl / 3 == dr / 2,
+            "{w:?}"
+        );
     }
     assert_eq!(b.counters.garbled, 0);
     assert_eq!(b.counters.disconnects, 0);
@@ -199,13 +252,20 @@ fn garbled_and_late_replies_are_counted_without_stalling() {
     let c = b.counters;
     assert!(c.garbled > before.garbled, "garbled not counted: {c:?}");
     assert!(c.late > before.late, "late reply not counted: {c:?}");
-    assert!(c.timeouts > before.timeouts, "missing reply not counted as a timeout: {c:?}");
+    assert!(
+        c.timeouts > before.timeouts,
+        "missing reply not counted as a timeout: {c:?}"
+    );
     // Still up and still parsing reports after both faults.
     assert!(b.is_up() && c.disconnects == 0, "{c:?}");
     assert!(c.reports > before.reports + 20, "{c:?}");
     // No stall: an exchange never waits for a report. One that waited would take the 150 ms of
     // the late reply; the bound leaves room for host scheduling hiccups.
-    assert!(worst1.max(worst2) < Duration::from_millis(100), "an exchange took {:?}", worst1.max(worst2));
+    assert!(
+        worst1.max(worst2) < Duration::from_millis(100),
+        "an exchange took {:?}",
+        worst1.max(worst2)
+    );
     drop(board);
 }
 
@@ -220,15 +280,32 @@ fn a_closed_port_reconnects_with_backoff_and_stops_first() {
     // The board (and its pty) vanishes.
     board.close();
     let (_, worst) = run(&mut b, t0, 1.6, [2.0, 2.0]);
-    assert!(!b.is_up(), "link still up after the port closed: {:?}", b.counters);
+    assert!(
+        !b.is_up(),
+        "link still up after the port closed: {:?}",
+        b.counters
+    );
     assert_eq!(b.counters.disconnects, 1, "{:?}", b.last_disconnect);
-    assert!(worst < Duration::from_millis(100), "an exchange took {worst:?}");
+    assert!(
+        worst < Duration::from_millis(100),
+        "an exchange took {worst:?}"
+    );
     // Attempts back off: 50, 100, 200, 400, 400 ms ... so the gaps grow and stay at the maximum.
     let at = attempts.lock().unwrap().clone();
     assert!(at.len() >= 5, "only {} reconnect attempts", at.len() - 1);
-    let gaps: Vec<f64> = at.windows(2).skip(1).map(|w| (w[1] - w[0]).as_secs_f64()).collect();
-    assert!(gaps[1] > 1.5 * gaps[0] && gaps[2] > 1.5 * gaps[1], "no backoff: {gaps:?}");
-    assert!(gaps.iter().all(|g| *g < 0.4 + 0.1), "backoff above its maximum: {gaps:?}");
+    let gaps: Vec<f64> = at
+        .windows(2)
+        .skip(1)
+        .map(|w| (w[1] - w[0]).as_secs_f64())
+        .collect();
+    assert!(
+        gaps[1] > 1.5 * gaps[0] && gaps[2] > 1.5 * gaps[1],
+        "no backoff: {gaps:?}"
+    );
+    assert!(
+        gaps.iter().all(|g| *g < 0.4 + 0.1),
+        "backoff above its maximum: {gaps:?}"
+    );
     // A new board appears: the first frame it gets is a Stop, then the loop drives it again.
     let (board2, slave2) = pty_board();
     tx.send(slave2).unwrap();
@@ -236,13 +313,21 @@ fn a_closed_port_reconnects_with_backoff_and_stops_first() {
     assert!(b.is_up(), "{:?}", b.counters);
     assert_eq!(b.counters.reconnects, 1);
     let frames = board2.frames();
-    assert!(matches!(frames.first(), Some(BoardFrame::Stop { .. })), "first frame {:?}", frames.first());
+    assert!(
+        matches!(frames.first(), Some(BoardFrame::Stop { .. })),
+        "first frame {:?}",
+        frames.first()
+    );
     assert!(frames.iter().any(|f| matches!(f, BoardFrame::Drive { .. })));
     // Shutdown: a Stop frame is the last thing the board gets.
     b.stop().unwrap();
     thread::sleep(Duration::from_millis(20));
     let frames = board2.frames();
-    assert!(matches!(frames.last(), Some(BoardFrame::Stop { .. })), "last frame {:?}", frames.last());
+    assert!(
+        matches!(frames.last(), Some(BoardFrame::Stop { .. })),
+        "last frame {:?}",
+        frames.last()
+    );
     drop(board2);
 }
 
@@ -256,6 +341,13 @@ fn a_silent_board_takes_the_link_down() {
     board.mode.store(SILENT, Ordering::Relaxed);
     run(&mut b, t0, 0.7, [0.0, 0.0]);
     assert_eq!(b.counters.disconnects, 1, "{:?}", b.counters);
-    assert!(b.last_disconnect.as_deref().unwrap_or("").contains("no encoder report"), "{:?}", b.last_disconnect);
+    assert!(
+        b.last_disconnect
+            .as_deref()
+            .unwrap_or("")
+            .contains("no encoder report"),
+        "{:?}",
+        b.last_disconnect
+    );
     drop(board);
 }

@@ -1,0 +1,213 @@
+//! The `[actuator]` configuration section (documented key by key in `services/actuator/config.toml`).
+
+use crate::deadman::DeadmanConfig;
+use crate::serial::SerialConfig;
+use crate::wheel_loop::{loaded_gains, GainSet, LoopConfig, LoopGains};
+use serde::{Deserialize, Serialize};
+use wheelchair_model::{pi, ChairParams, ModelError};
+
+/// `[actuator]`: loop, deadman, publication rates, the chair as the actuator believes it is
+/// (`[actuator.chair]`, same keys as `[world.chair]`) and the serial boards (`[actuator.serial]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActuatorConfig {
+    /// Backend when `--backend` is not given: "serial[:DEVICE]" or "sim". Default "serial".
+    pub backend: String,
+    /// Loop period, s; 0 = the seed's rule on the motor model, T = 1/(20 × bandwidth) = 1.97 ms.
+    /// Default 0.
+    pub period_s: f64,
+    /// PI gains: "loaded" (placed for the chair's inertia, the default) or "seed" (the seed's
+    /// bare-motor design, badly damped on the chair; for comparison).
+    pub gains: GainSet,
+    /// Closed-loop double pole of the "loaded" gains, rad/s. Default 10 (time constant 0.1 s; the
+    /// 12 V limit, not the gains, bounds how fast the 115 kg chair can change speed).
+    pub loaded_bandwidth_rad_s: f64,
+    /// Deadman: no valid wheel command for this long ramps the wheels to zero, s. Default 0.2.
+    pub deadman_timeout_s: f64,
+    /// Duration of the set-point ramp to zero (deadman, stop, shutdown), s. Default 0.03.
+    pub stop_ramp_s: f64,
+    /// Set-point limit per wheel, rad/s. Default 10 (1.6 m/s with 0.16 m wheels).
+    pub max_wheel_speed_rad_s: f64,
+    /// Slew limit of followed set-points, rad/s²; 0 = none. Default 5.
+    pub max_accel_rad_s2: f64,
+    /// Window over which wheel speed is differenced from encoder ticks, s. Default 0.02 (one tick
+    /// in the window is 0.038 rad/s at 8192 ticks/rev).
+    pub speed_window_s: f64,
+    /// Odometry publication rate, Hz. Default 50.
+    pub odometry_rate_hz: f64,
+    /// MotorState publication rate, Hz. Default 50.
+    pub motor_state_rate_hz: f64,
+    /// On SIGTERM, keep braking under closed loop for at most this long before the final 0 V (and
+    /// the serial Stop frame), s. Default 0.5.
+    pub shutdown_brake_s: f64,
+    /// At start-up, the previous actuator's last MotorState voltages are taken over if it is younger
+    /// than this (the boards' watchdog has not zeroed them yet), s. Default 0.1.
+    pub takeover_max_age_s: f64,
+    /// The chair (geometry, encoders, motors). Default: `ChairParams::default()`, as `[world.chair]`.
+    pub chair: ChairParams,
+    /// The serial boards.
+    pub serial: SerialConfig,
+}
+
+impl Default for ActuatorConfig {
+    fn default() -> Self {
+        let d = DeadmanConfig::default();
+        Self {
+            backend: "serial".into(),
+            period_s: 0.0,
+            gains: GainSet::Loaded,
+            loaded_bandwidth_rad_s: 10.0,
+            deadman_timeout_s: d.timeout_s,
+            stop_ramp_s: d.ramp_s,
+            max_wheel_speed_rad_s: d.max_wheel_speed_rad_s,
+            max_accel_rad_s2: d.max_accel_rad_s2,
+            speed_window_s: 0.02,
+            odometry_rate_hz: 50.0,
+            motor_state_rate_hz: 50.0,
+            shutdown_brake_s: 0.5,
+            takeover_max_age_s: 0.1,
+            chair: ChairParams::default(),
+            serial: SerialConfig::default(),
+        }
+    }
+}
+
+/// A value in `[actuator]` that makes no sense.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigValueError {
+    /// A key out of range.
+    #[error("[actuator] {key} = {value}: {why}")]
+    Range {
+        /// The key.
+        key: &'static str,
+        /// Its value.
+        value: f64,
+        /// The valid range.
+        why: &'static str,
+    },
+    /// The chair or the design is invalid.
+    #[error("[actuator.chair]: {0}")]
+    Model(#[from] ModelError),
+}
+
+impl ActuatorConfig {
+    /// Checks every key and builds the loop's settings.
+    pub fn loop_config(&self) -> Result<LoopConfig, ConfigValueError> {
+        let positive = [
+            ("deadman_timeout_s", self.deadman_timeout_s),
+            ("max_wheel_speed_rad_s", self.max_wheel_speed_rad_s),
+            ("speed_window_s", self.speed_window_s),
+            ("odometry_rate_hz", self.odometry_rate_hz),
+            ("motor_state_rate_hz", self.motor_state_rate_hz),
+            ("loaded_bandwidth_rad_s", self.loaded_bandwidth_rad_s),
+            ("serial.baud", self.serial.baud as f64),
+            ("serial.reply_timeout_s", self.serial.reply_timeout_s),
+            ("serial.link_timeout_s", self.serial.link_timeout_s),
+            (
+                "serial.reconnect_initial_s",
+                self.serial.reconnect_initial_s,
+            ),
+            ("serial.reconnect_max_s", self.serial.reconnect_max_s),
+        ];
+        for (key, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(ConfigValueError::Range {
+                    key,
+                    value,
+                    why: "must be finite and > 0",
+                });
+            }
+        }
+        let non_negative = [
+            ("period_s", self.period_s),
+            ("stop_ramp_s", self.stop_ramp_s),
+            ("max_accel_rad_s2", self.max_accel_rad_s2),
+            ("shutdown_brake_s", self.shutdown_brake_s),
+            ("takeover_max_age_s", self.takeover_max_age_s),
+            ("serial.write_timeout_s", self.serial.write_timeout_s),
+        ];
+        for (key, value) in non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(ConfigValueError::Range {
+                    key,
+                    value,
+                    why: "must be finite and >= 0",
+                });
+            }
+        }
+        if self.period_s > 0.02 {
+            return Err(ConfigValueError::Range {
+                key: "period_s",
+                value: self.period_s,
+                why: "must be <= 0.02 (the wheel loop runs at >= 50 Hz)",
+            });
+        }
+        self.chair.validate()?;
+        let seed = pi::design(&self.chair.motor)?;
+        let period_s = if self.period_s > 0.0 {
+            self.period_s
+        } else {
+            seed.sample_period_s
+        };
+        let gains = match self.gains {
+            GainSet::Seed => LoopGains {
+                kp: seed.kp,
+                ti_s: seed.ti_s,
+                period_s,
+                voltage_limit: seed.voltage_limit,
+            },
+            GainSet::Loaded => loaded_gains(&self.chair, self.loaded_bandwidth_rad_s, period_s)?,
+        };
+        Ok(LoopConfig {
+            chair: self.chair,
+            gains,
+            deadman: DeadmanConfig {
+                timeout_s: self.deadman_timeout_s,
+                ramp_s: self.stop_ramp_s,
+                max_wheel_speed_rad_s: self.max_wheel_speed_rad_s,
+                max_accel_rad_s2: self.max_accel_rad_s2,
+            },
+            speed_window_s: self.speed_window_s,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fragment_parses_to_the_defaults() {
+        // services/actuator/config.toml shows every key with its default.
+        let text = include_str!("../config.toml");
+        let table: toml::Table = text.parse().unwrap();
+        let section = table["actuator"].clone();
+        let cfg: ActuatorConfig = section.try_into().unwrap();
+        assert_eq!(cfg, ActuatorConfig::default());
+    }
+
+    #[test]
+    fn default_loop_runs_at_the_seed_period() {
+        let lc = ActuatorConfig::default().loop_config().unwrap();
+        // T = 1/(20 × 25.38 rad/s) = 1.970 ms (seed: "about 2 ms").
+        assert!(
+            (lc.gains.period_s - 0.00197).abs() < 1e-5,
+            "{}",
+            lc.gains.period_s
+        );
+    }
+
+    #[test]
+    fn bad_values_name_the_key() {
+        let cfg = ActuatorConfig {
+            deadman_timeout_s: -1.0,
+            ..Default::default()
+        };
+        let e = cfg.loop_config().unwrap_err().to_string();
+        assert!(e.contains("deadman_timeout_s"), "{e}");
+        let mut cfg = ActuatorConfig::default();
+        cfg.chair.wheel_radius_m = f64::NAN;
+        let e = cfg.loop_config().unwrap_err().to_string();
+        assert!(e.contains("wheel_radius_m"), "{e}");
+    }
+}
