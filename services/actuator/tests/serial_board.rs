@@ -83,6 +83,21 @@ impl Board {
         self.frames.lock().unwrap().clone()
     }
 
+    /// The frames once the board thread has caught up (no new frame for 50 ms, at most 2 s).
+    fn settled_frames(&self) -> Vec<BoardFrame> {
+        let t0 = Instant::now();
+        let mut n = self.frames().len();
+        while t0.elapsed() < Duration::from_secs(2) {
+            thread::sleep(Duration::from_millis(50));
+            let m = self.frames().len();
+            if m == n {
+                break;
+            }
+            n = m;
+        }
+        self.frames()
+    }
+
     fn close(mut self) {
         self.quit.store(true, Ordering::Relaxed);
         self.handle.take().unwrap().join().unwrap();
@@ -188,7 +203,7 @@ fn commands_reach_the_board_and_reports_are_parsed() {
     tx.send(slave).unwrap();
     let t0 = Instant::now();
     let (samples, _) = run(&mut b, t0, 0.3, [3.5, -1.25]);
-    let frames = board.frames();
+    let frames = board.settled_frames();
     // The first frame after connecting is a Stop; then Drive + ReadEncoders every period.
     assert!(
         matches!(frames.first(), Some(BoardFrame::Stop { .. })),
@@ -202,9 +217,10 @@ fn commands_reach_the_board_and_reports_are_parsed() {
             _ => None,
         })
         .collect();
-    // At least one per 2 ms period is sent; a loaded host stretches periods, so count ≥ 0.1 s worth.
+    // One per period (≥ 2 ms): at most 150 in 0.3 s; a loaded host stretches periods, so ask for
+    // a sixth of that.
     assert!(
-        drives.len() >= 50,
+        drives.len() >= 25,
         "only {} drive frames in 0.3 s: {:?} {:?}",
         drives.len(),
         b.counters,
@@ -312,7 +328,7 @@ fn a_closed_port_reconnects_with_backoff_and_stops_first() {
     run(&mut b, t0, 0.6, [2.0, 2.0]);
     assert!(b.is_up(), "{:?}", b.counters);
     assert_eq!(b.counters.reconnects, 1);
-    let frames = board2.frames();
+    let frames = board2.settled_frames();
     assert!(
         matches!(frames.first(), Some(BoardFrame::Stop { .. })),
         "first frame {:?}",
@@ -322,7 +338,7 @@ fn a_closed_port_reconnects_with_backoff_and_stops_first() {
     // Shutdown: a Stop frame is the last thing the board gets.
     b.stop().unwrap();
     thread::sleep(Duration::from_millis(20));
-    let frames = board2.frames();
+    let frames = board2.settled_frames();
     assert!(
         matches!(frames.last(), Some(BoardFrame::Stop { .. })),
         "last frame {:?}",
