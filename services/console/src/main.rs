@@ -1,0 +1,374 @@
+//! `wheelchair-console`: serves the rider's console page and wires it to the topics.
+//! The IPC loop runs on the main thread; the HTTP server runs on its own threads and talks to
+//! the loop only through [`Hub`]: the loop posts snapshots and the map image, the HTTP side
+//! posts the two things a page may ask for, a goal and a stop.
+
+use clap::{Parser, Subcommand};
+use serde::Deserialize;
+use shared_types::map::GridMap;
+use shared_types::msg::{Goal, StopRequest};
+use shared_types::time::monotonic_ns;
+use shared_types::topics;
+use std::io::Read;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::mpsc;
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
+use wheelchair_console::{check_goal, grid_png, parse_goal, parse_stop, ConsoleState};
+use wheelchair_runtime::{config, Cycle, Flow, Runtime};
+
+const PAGE: &str = include_str!("page.html");
+const SERVICES: [&str; 7] = [
+    "world",
+    "sensor",
+    "mapper",
+    "localizer",
+    "planner",
+    "controller",
+    "actuator",
+];
+
+#[derive(Parser)]
+#[command(
+    name = "wheelchair-console",
+    about = "The rider's live map console (a web page on localhost)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Serve the console.
+    Run {
+        /// Robot or simulation config (section [console]).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Address to listen on; overrides the config (default 127.0.0.1:8080, localhost only).
+        #[arg(long)]
+        listen: Option<String>,
+    },
+    /// Check the [console] section of a config file and exit (0 ok, 2 bad).
+    CheckConfig {
+        #[arg(long)]
+        config: PathBuf,
+    },
+}
+
+/// The `[console]` section.
+#[derive(Deserialize, Debug, Clone)]
+#[serde(default, deny_unknown_fields)]
+struct ConsoleConfig {
+    /// Address the page is served on. Default "127.0.0.1:8080" (localhost only).
+    listen: String,
+    /// Snapshots pushed to the page per second. Default 5.
+    push_hz: f64,
+    /// Laser position ahead of the axle centre, m, to draw the scan. Default 0.0.
+    laser_offset_x: f64,
+    /// How long to wait for the planner's answer to a goal, s. Default 2.0.
+    goal_reply_timeout_s: f64,
+}
+
+impl Default for ConsoleConfig {
+    fn default() -> Self {
+        Self {
+            listen: "127.0.0.1:8080".into(),
+            push_hz: 5.0,
+            laser_offset_x: 0.0,
+            goal_reply_timeout_s: 2.0,
+        }
+    }
+}
+
+type Reply = mpsc::Sender<(u16, String)>;
+
+enum Request {
+    Goal(f64, f64, Reply),
+    Stop(bool, Reply),
+}
+
+#[derive(Default)]
+struct HubState {
+    snapshot: String,
+    seq: u64,
+    map_png: Arc<Vec<u8>>,
+    requests: Vec<Request>,
+}
+
+/// What the IPC loop and the HTTP threads share.
+#[derive(Default)]
+struct Hub {
+    state: Mutex<HubState>,
+    changed: Condvar,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    wheelchair_runtime::exit_code("wheelchair-console", run(cli.cmd))
+}
+
+fn run(cmd: Cmd) -> anyhow::Result<()> {
+    match cmd {
+        Cmd::CheckConfig { config: path } => {
+            let c: ConsoleConfig = config::load_section(Some(&path), "console")?;
+            if c.push_hz <= 0.0 || !c.push_hz.is_finite() {
+                return Err(config::ConfigError(format!(
+                    "config {}: [console] push_hz must be > 0",
+                    path.display()
+                ))
+                .into());
+            }
+            Ok(())
+        }
+        Cmd::Run {
+            config: path,
+            listen,
+        } => {
+            let mut cfg: ConsoleConfig = config::load_section(path.as_deref(), "console")?;
+            if let Some(l) = listen {
+                cfg.listen = l;
+            }
+            serve(cfg)
+        }
+    }
+}
+
+fn serve(cfg: ConsoleConfig) -> anyhow::Result<()> {
+    let rt = Runtime::new("console")?;
+    let server = tiny_http::Server::http(&cfg.listen).map_err(|e| {
+        wheelchair_runtime::UsageError(format!("cannot listen on {}: {e}", cfg.listen))
+    })?;
+    tracing::info!("console at http://{}/", cfg.listen);
+    let hub = Arc::new(Hub::default());
+    {
+        let hub = hub.clone();
+        std::thread::spawn(move || {
+            for req in server.incoming_requests() {
+                let hub = hub.clone();
+                std::thread::spawn(move || handle(req, &hub));
+            }
+        });
+    }
+
+    let grid = rt.subscriber(&topics::GRID)?;
+    let pose = rt.subscriber(&topics::POSE)?;
+    let scan = rt.subscriber(&topics::SCAN)?;
+    let path = rt.subscriber(&topics::PATH)?;
+    let health: Vec<_> = SERVICES
+        .iter()
+        .map(|s| rt.subscriber(&topics::health(s)))
+        .collect::<Result<_, _>>()?;
+    let latency: Vec<_> = SERVICES
+        .iter()
+        .map(|s| rt.subscriber(&topics::latency(s)))
+        .collect::<Result<_, _>>()?;
+    let goal_out = rt.publisher(&topics::GOAL)?;
+    let stop_out = rt.publisher(&topics::STOP)?;
+
+    let mut state = ConsoleState::default();
+    let mut pending: Option<(u64, u64, Reply)> = None; // goal id, deadline, reply
+    let push_every_ns = (1e9 / cfg.push_hz) as u64;
+    let mut last_push = 0u64;
+    let reply_timeout_ns = (cfg.goal_reply_timeout_s * 1e9) as u64;
+    let mut requests_seen = 0u64;
+    rt.run(
+        Cycle::every(Duration::from_millis(50)).input(&path, None).input(&grid, None),
+        |_| {
+            let now = monotonic_ns();
+            if let Some(g) = grid.latest()? {
+                let map = GridMap::from_msg(&g);
+                if state.on_grid(map, g.version) {
+                    let png = Arc::new(grid_png(state.map.as_ref().expect("just set")));
+                    hub.state.lock().expect("hub").map_png = png;
+                }
+            }
+            while let Some(p) = pose.take()? {
+                state.on_pose(&p);
+            }
+            if let Some(s) = scan.latest()? {
+                state.on_scan(&s, cfg.laser_offset_x);
+            }
+            while let Some(p) = path.take()? {
+                state.on_path(&p);
+                if let Some((id, _, reply)) = &pending {
+                    if p.goal_id == *id {
+                        let status = p.status().name();
+                        state.message = format!("planner: {status}");
+                        let code = if status == "ok" { 200 } else { 422 };
+                        let _ = reply.send((code, serde_json::json!({"status": status}).to_string()));
+                        pending = None;
+                    }
+                }
+            }
+            for h in &health {
+                while let Some(m) = h.take()? {
+                    state.on_health(&m, now);
+                }
+            }
+            for l in &latency {
+                if let Some(m) = l.latest()? {
+                    state.on_latency(&m);
+                }
+            }
+            if let Some((_, deadline, reply)) = &pending {
+                if now > *deadline {
+                    let _ = reply.send((504, serde_json::json!({"status": "no_answer", "message": "the planner did not answer"}).to_string()));
+                    state.message = "the planner did not answer".into();
+                    pending = None;
+                }
+            }
+            let requests = std::mem::take(&mut hub.state.lock().expect("hub").requests);
+            for r in requests {
+                requests_seen += 1;
+                match r {
+                    Request::Stop(stop, reply) => {
+                        stop_out.send_copy(None, now, &StopRequest { stop: stop as u8, ..bytemuck::Zeroable::zeroed() })?;
+                        state.stopped = stop;
+                        state.message = if stop { "stopped by the rider".into() } else { "resumed".into() };
+                        let _ = reply.send((200, serde_json::json!({"stopped": stop}).to_string()));
+                    }
+                    Request::Goal(x, y, reply) => match check_goal(state.map.as_ref(), x, y) {
+                        Err(e) => {
+                            state.message = format!("refused: {e}");
+                            let _ = reply.send((422, serde_json::json!({"status": e.status(), "message": e.to_string()}).to_string()));
+                        }
+                        Ok(()) => {
+                            let id = now;
+                            goal_out.send_copy(None, now, &Goal { goal_id: id, x, y, ..bytemuck::Zeroable::zeroed() })?;
+                            state.goal = Some((x, y));
+                            state.message = format!("goal ({x:.2}, {y:.2}) sent");
+                            if let Some((_, _, old)) = pending.take() {
+                                let _ = old.send((409, serde_json::json!({"status": "superseded"}).to_string()));
+                            }
+                            pending = Some((id, now + reply_timeout_ns, reply));
+                        }
+                    },
+                }
+            }
+            rt.set_counter(0, requests_seen);
+            if now - last_push >= push_every_ns {
+                last_push = now;
+                let snap = state.snapshot(now).to_string();
+                let mut h = hub.state.lock().expect("hub");
+                h.snapshot = snap;
+                h.seq += 1;
+                hub.changed.notify_all();
+            }
+            Ok(Flow::Continue)
+        },
+    )
+}
+
+fn json_response(code: u16, body: String) -> tiny_http::Response<std::io::Cursor<Vec<u8>>> {
+    tiny_http::Response::from_string(body)
+        .with_status_code(code)
+        .with_header(header("Content-Type", "application/json"))
+}
+
+fn header(k: &str, v: &str) -> tiny_http::Header {
+    tiny_http::Header::from_bytes(k.as_bytes(), v.as_bytes()).expect("static header")
+}
+
+fn handle(mut req: tiny_http::Request, hub: &Hub) {
+    use tiny_http::Method;
+    let url = req.url().split('?').next().unwrap_or("").to_string();
+    let method = req.method().clone();
+    let result = match (method, url.as_str()) {
+        (Method::Get, "/") => req.respond(
+            tiny_http::Response::from_string(PAGE)
+                .with_header(header("Content-Type", "text/html; charset=utf-8")),
+        ),
+        (Method::Get, "/map.png") => {
+            let png = hub.state.lock().expect("hub").map_png.clone();
+            req.respond(
+                tiny_http::Response::from_data(png.as_ref().clone())
+                    .with_header(header("Content-Type", "image/png"))
+                    .with_header(header("Cache-Control", "no-store")),
+            )
+        }
+        (Method::Get, "/events") => {
+            let reader = SseReader {
+                hub,
+                seq: 0,
+                buf: Vec::new(),
+                pos: 0,
+            };
+            req.respond(tiny_http::Response::new(
+                tiny_http::StatusCode(200),
+                vec![
+                    header("Content-Type", "text/event-stream"),
+                    header("Cache-Control", "no-store"),
+                ],
+                reader,
+                None,
+                None,
+            ))
+        }
+        (Method::Post, "/goal") | (Method::Post, "/stop") => {
+            let mut body = String::new();
+            let _ = req.as_reader().take(4096).read_to_string(&mut body);
+            let (tx, rx) = mpsc::channel();
+            let parsed = if url == "/goal" {
+                parse_goal(&body).map(|(x, y)| Request::Goal(x, y, tx))
+            } else {
+                parse_stop(&body).map(|s| Request::Stop(s, tx))
+            };
+            match parsed {
+                Err(e) => req.respond(json_response(
+                    400,
+                    serde_json::json!({"status": e.status(), "message": e.to_string()}).to_string(),
+                )),
+                Ok(r) => {
+                    hub.state.lock().expect("hub").requests.push(r);
+                    let (code, body) = rx
+                        .recv_timeout(Duration::from_secs(5))
+                        .unwrap_or((504, serde_json::json!({"status": "no_answer", "message": "the console loop did not answer"}).to_string()));
+                    req.respond(json_response(code, body))
+                }
+            }
+        }
+        (_, "/" | "/map.png" | "/events" | "/goal" | "/stop") => req.respond(json_response(
+            405,
+            "{\"status\":\"method_not_allowed\"}".into(),
+        )),
+        _ => req.respond(json_response(404, "{\"status\":\"not_found\"}".into())),
+    };
+    if let Err(e) = result {
+        tracing::debug!("http: {e}");
+    }
+}
+
+/// Streams snapshots as server-sent events, one `data:` line per snapshot, with a comment
+/// line every 15 s of silence so proxies and browsers keep the connection.
+struct SseReader<'a> {
+    hub: &'a Hub,
+    seq: u64,
+    buf: Vec<u8>,
+    pos: usize,
+}
+
+impl Read for SseReader<'_> {
+    fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+        if self.pos >= self.buf.len() {
+            let guard = self.hub.state.lock().expect("hub");
+            let (guard, timeout) = self
+                .hub
+                .changed
+                .wait_timeout_while(guard, Duration::from_secs(15), |s| s.seq == self.seq)
+                .expect("hub");
+            self.buf = if timeout.timed_out() {
+                b": keep-alive\n\n".to_vec()
+            } else {
+                self.seq = guard.seq;
+                format!("data: {}\n\n", guard.snapshot).into_bytes()
+            };
+            self.pos = 0;
+        }
+        let n = out.len().min(self.buf.len() - self.pos);
+        out[..n].copy_from_slice(&self.buf[self.pos..self.pos + n]);
+        self.pos += n;
+        Ok(n)
+    }
+}
