@@ -102,6 +102,17 @@ impl UrgEmulator {
         faults: Vec<(u64, Fault)>,
         first_timestamp_ms: u32,
     ) -> std::io::Result<Self> {
+        Self::start_with(capture, faults, first_timestamp_ms, false)
+    }
+
+    /// Like [`UrgEmulator::start`]; with `scip1` the sensor powers up speaking SCIP 1.1 (it
+    /// answers every command but `SCIP2.0` with a one-character status) until told `SCIP2.0`.
+    pub fn start_with(
+        capture: &[u8],
+        faults: Vec<(u64, Fault)>,
+        first_timestamp_ms: u32,
+        scip1: bool,
+    ) -> std::io::Result<Self> {
         let data = capture_lines(capture);
         if data.is_empty() {
             return Err(std::io::Error::other("capture has no data lines"));
@@ -124,6 +135,8 @@ impl UrgEmulator {
                     next_scan: Instant::now(),
                     silent_until: None,
                     cmd: Vec::new(),
+                    scip1_at_power_on: scip1,
+                    scip1,
                     path,
                     stats,
                 }
@@ -155,6 +168,8 @@ struct Emu {
     next_scan: Instant,
     silent_until: Option<Instant>,
     cmd: Vec<u8>,
+    scip1_at_power_on: bool,
+    scip1: bool,
     path: Arc<Mutex<String>>,
     stats: Arc<EmulatorStats>,
 }
@@ -199,6 +214,7 @@ impl Emu {
                         }
                         self.dev = Some(d);
                         self.streaming = false;
+                        self.scip1 = self.scip1_at_power_on;
                         self.stats.reappearances.fetch_add(1, Ordering::Relaxed);
                     }
                     Err(_) => std::thread::sleep(Duration::from_millis(50)),
@@ -239,6 +255,18 @@ impl Emu {
     }
 
     fn answer(&mut self, cmd: &[u8]) {
+        if self.scip1 {
+            // SCIP 1.1: one-character status, no sum; only SCIP2.0 is understood here.
+            let mut r = cmd.to_vec();
+            if cmd == b"SCIP2.0" {
+                self.scip1 = false;
+                r.extend_from_slice(b"\n0\n\n");
+            } else {
+                r.extend_from_slice(b"\nE\n\n");
+            }
+            self.write(&r);
+            return;
+        }
         let r = match cmd {
             b"QT" => {
                 self.streaming = false;
@@ -304,11 +332,7 @@ impl Emu {
     fn send_scan(&mut self) {
         let no = self.scan_no;
         self.scan_no += 1;
-        let fault = self
-            .faults
-            .iter()
-            .find(|(n, _)| *n == no)
-            .map(|(_, f)| *f);
+        let fault = self.faults.iter().find(|(n, _)| *n == no).map(|(_, f)| *f);
         let mut lines = vec![with_sum(&encode_value(self.ts, 4))];
         self.ts = (self.ts + 100) & 0x00FF_FFFF;
         lines.extend(self.data.iter().cloned());

@@ -204,15 +204,24 @@ mod tests {
 
     #[test]
     fn config_fragment_parses_and_unknown_keys_fail() {
-        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml"))
-            .unwrap();
-        let c: SensorConfig =
-            wheelchair_runtime::config::parse_section(&text, "sensor").unwrap();
-        assert_eq!(c, SensorConfig {
-            sim: sim::SimConfig { map: c.sim.map.clone(), ..Default::default() },
-            replay: replay::ReplayConfig { log: c.replay.log.clone(), ..Default::default() },
-            ..SensorConfig::default()
-        }, "the fragment documents the defaults");
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config.toml")).unwrap();
+        let c: SensorConfig = wheelchair_runtime::config::parse_section(&text, "sensor").unwrap();
+        assert_eq!(
+            c,
+            SensorConfig {
+                sim: sim::SimConfig {
+                    map: c.sim.map.clone(),
+                    ..Default::default()
+                },
+                replay: replay::ReplayConfig {
+                    log: c.replay.log.clone(),
+                    ..Default::default()
+                },
+                ..SensorConfig::default()
+            },
+            "the fragment documents the defaults"
+        );
         let e = wheelchair_runtime::config::parse_section::<SensorConfig>(
             "[sensor.urg]\nbaudrate = 1\n",
             "sensor",

@@ -102,13 +102,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::CheckConfig { config } => {
             let cfg = load_config(Some(&config))?;
             validate(&cfg, Some(&config))?;
-            println!("{}: [sensor] ok (backend {})", config.display(), cfg.backend);
+            println!(
+                "{}: [sensor] ok (backend {})",
+                config.display(),
+                cfg.backend
+            );
             Ok(())
         }
         Cmd::Dump { port, config, json } => dump(&port, config.as_deref(), json),
         Cmd::Check { file, json } => {
-            let bytes = std::fs::read(&file)
-                .map_err(|e| UsageError(format!("{}: {e}", file.display())))?;
+            let bytes =
+                std::fs::read(&file).map_err(|e| UsageError(format!("{}: {e}", file.display())))?;
             let c = check_capture(&bytes)
                 .map_err(|e| UsageError(format!("{}: {e}", file.display())))?;
             if json {
@@ -160,10 +164,15 @@ fn validate(cfg: &SensorConfig, path: Option<&Path>) -> anyhow::Result<()> {
 
 fn load_map(cfg: &SensorConfig, path: Option<&Path>) -> anyhow::Result<GridMap> {
     if cfg.sim.map.is_empty() {
-        return Err(config_error(path, "sim.map", "the sim backend needs a world map"));
+        return Err(config_error(
+            path,
+            "sim.map",
+            "the sim backend needs a world map",
+        ));
     }
     let p = resolve(path, &cfg.sim.map);
-    GridMap::load_yaml(&p).map_err(|e| config_error(path, "sim.map", &format!("{}: {e}", p.display())))
+    GridMap::load_yaml(&p)
+        .map_err(|e| config_error(path, "sim.map", &format!("{}: {e}", p.display())))
 }
 
 fn run(
@@ -190,7 +199,11 @@ fn run(
         }
         Backend::Sim => {
             let map = load_map(&cfg, path)?;
-            run_sim(SimLaser::new(map, cfg.sim.clone()).map_err(|e| config_error(path, "sim", &e.to_string()))?, &cfg)
+            run_sim(
+                SimLaser::new(map, cfg.sim.clone())
+                    .map_err(|e| config_error(path, "sim", &e.to_string()))?,
+                &cfg,
+            )
         }
         Backend::Replay(log) => {
             let log_path = match log {
@@ -207,9 +220,14 @@ fn run(
             if !(speed >= 0.0 && speed.is_finite()) {
                 return Err(UsageError(format!("--speed {speed}: must be 0 or positive")).into());
             }
-            let log = RecordedLog::load(&log_path, &cfg.replay)
-                .map_err(|e| UsageError(e.to_string()))?;
-            let replayer = Replayer::new(log, speed, looped || cfg.replay.r#loop, cfg.replay.fast_gap_ms);
+            let log =
+                RecordedLog::load(&log_path, &cfg.replay).map_err(|e| UsageError(e.to_string()))?;
+            let replayer = Replayer::new(
+                log,
+                speed,
+                looped || cfg.replay.r#loop,
+                cfg.replay.fast_gap_ms,
+            );
             run_replay(replayer, cfg.replay.fast_gap_ms)
         }
     }

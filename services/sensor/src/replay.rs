@@ -488,8 +488,8 @@ impl Replayer {
         if self.speed == 0.0 {
             return self.last_fast_ns + self.fast_gap_ns;
         }
-        let rel = self.log.records[k].time_s() - self.t0()
-            + self.passes as f64 * self.pass_length_s();
+        let rel =
+            self.log.records[k].time_s() - self.t0() + self.passes as f64 * self.pass_length_s();
         start + (rel.max(0.0) / self.speed * 1e9) as u64
     }
 
@@ -546,8 +546,8 @@ mod tests {
 
     #[test]
     fn intel_log_has_910_scans_and_14541_odometry_readings() {
-        let log = RecordedLog::load(&data("intel-corrected.log.gz"), &ReplayConfig::default())
-            .unwrap();
+        let log =
+            RecordedLog::load(&data("intel-corrected.log.gz"), &ReplayConfig::default()).unwrap();
         assert_eq!(log.scan_count(), 910);
         assert_eq!(log.odom_count(), 14541);
         let s = log.scans().next().unwrap();
@@ -569,7 +569,11 @@ mod tests {
         assert_eq!(log.scan_count(), 756);
         assert_eq!(log.odom_count(), 756);
         // 212387282 us to 287007421 us
-        assert!((log.duration_s() - 74.620139).abs() < 1e-6, "{}", log.duration_s());
+        assert!(
+            (log.duration_s() - 74.620139).abs() < 1e-6,
+            "{}",
+            log.duration_s()
+        );
         let s = log.scans().next().unwrap();
         assert_eq!(s.ranges_mm.len(), 682);
         assert!((s.angle_min.to_degrees() + 119.53125).abs() < 1e-4);
@@ -612,8 +616,8 @@ mod tests {
 
     #[test]
     fn speed_factor_scales_the_pace_and_loop_repeats() {
-        let log = RecordedLog::load(&data("intel-corrected.log.gz"), &ReplayConfig::default())
-            .unwrap();
+        let log =
+            RecordedLog::load(&data("intel-corrected.log.gz"), &ReplayConfig::default()).unwrap();
         let dur = log.duration_s();
         let mut r = Replayer::new(log, 4.0, true, 2.0);
         let start = 0u64;

@@ -316,11 +316,7 @@ pub fn parse_reply(lines: &[Vec<u8>]) -> Result<Reply, ScipError> {
         [a, b, s] => (Status::new(&[*a, *b]), checksum(&[*a, *b]) == *s),
         _ => return Err(ScipError::Malformed("status line")),
     };
-    if status
-        .code
-        .iter()
-        .any(|&c| c != 0 && !c.is_ascii_graphic())
-    {
+    if status.code.iter().any(|&c| c != 0 && !c.is_ascii_graphic()) {
         return Err(ScipError::Malformed("status line"));
     }
     Ok(Reply {

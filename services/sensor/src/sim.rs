@@ -186,8 +186,7 @@ impl SimLaser {
         let c = &self.cfg;
         let max_mm = (c.range_max_m * 1000.0).round() as u16;
         for (slot, &r) in msg.ranges_mm.iter_mut().zip(&truth) {
-            *slot = if c.invalid_fraction > 0.0 && self.rng.random::<f64>() < c.invalid_fraction
-            {
+            *slot = if c.invalid_fraction > 0.0 && self.rng.random::<f64>() < c.invalid_fraction {
                 RANGE_INVALID
             } else if r >= c.range_max_m {
                 max_mm // no return within range
@@ -374,8 +373,7 @@ mod tests {
                 }
                 let t = (x - y) / (s - c);
                 let (cx, cy) = (x + c * t, y + s * t);
-                if t >= cfg.range_max_m || !(0.0..5.0).contains(&cx) || !(0.0..5.0).contains(&cy)
-                {
+                if t >= cfg.range_max_m || !(0.0..5.0).contains(&cx) || !(0.0..5.0).contains(&cy) {
                     continue;
                 }
                 checked += 1;

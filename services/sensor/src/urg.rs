@@ -390,7 +390,9 @@ impl UrgDriver {
                 )))
             }
             Ok(n) => n,
-            Err(e) if e.kind() == io::ErrorKind::TimedOut || e.kind() == io::ErrorKind::WouldBlock => {
+            Err(e)
+                if e.kind() == io::ErrorKind::TimedOut || e.kind() == io::ErrorKind::WouldBlock =>
+            {
                 return Ok(0)
             }
             Err(e) if e.kind() == io::ErrorKind::Interrupted => return Ok(0),
@@ -423,7 +425,9 @@ impl UrgDriver {
                 }
             }
             if Instant::now() >= deadline {
-                return Err(UrgError::NoReply(String::from_utf8_lossy(echo).into_owned()));
+                return Err(UrgError::NoReply(
+                    String::from_utf8_lossy(echo).into_owned(),
+                ));
             }
             self.read_some()?;
         }
@@ -470,7 +474,9 @@ impl UrgDriver {
             }
         }
         if !in_scip2 {
-            return Err(UrgError::NoReply("QT (sensor silent at every bit rate)".into()));
+            return Err(UrgError::NoReply(
+                "QT (sensor silent at every bit rate)".into(),
+            ));
         }
 
         let vv = self.request(&Command::Version)?;
@@ -649,7 +655,10 @@ impl UrgDriver {
                     Err(e) => {
                         self.port = None;
                         UrgStats::inc(&self.stats.connect_failures);
-                        tracing::warn!("URG connect failed: {e}; retrying in {} ms", self.backoff_ms);
+                        tracing::warn!(
+                            "URG connect failed: {e}; retrying in {} ms",
+                            self.backoff_ms
+                        );
                         sleep_unless_stopped(Duration::from_millis(self.backoff_ms), stop);
                         self.backoff_ms = (self.backoff_ms * 2).min(self.cfg.backoff_max_ms);
                         continue;

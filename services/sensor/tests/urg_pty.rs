@@ -17,7 +17,9 @@ fn capture_ranges() -> Vec<u16> {
     let mut s = ReplySplitter::new();
     let mut lines = Vec::new();
     s.push(CAPTURE, |r| lines = r);
-    decode_scan(&parse_reply(&lines).unwrap()).unwrap().ranges_mm
+    decode_scan(&parse_reply(&lines).unwrap())
+        .unwrap()
+        .ranges_mm
 }
 
 #[test]
@@ -101,7 +103,10 @@ fn driver_streams_survives_faults_and_resumes() {
     assert!(st.io_errors >= 1, "vanished port not noticed: {st:?}");
     assert!(st.reconnects >= 2, "{st:?}");
     assert!(st.vv_sum_warnings >= 1, "bad VV sum not reported: {st:?}");
-    assert_eq!(st.baud, 115_200, "RS-232 link not switched to the fastest rate");
+    assert_eq!(
+        st.baud, 115_200,
+        "RS-232 link not switched to the fastest rate"
+    );
     assert_eq!(st.scans as usize, scans.len());
     assert_eq!(driver.version().serial, "H0807228");
 
@@ -119,7 +124,10 @@ fn driver_streams_survives_faults_and_resumes() {
     d_host.sort_unstable();
     assert_eq!(d_sensor[d_sensor.len() / 2], 100);
     let med_host_ms = d_host[d_host.len() / 2] as f64 * 1e-6;
-    assert!((med_host_ms - 100.0).abs() < 10.0, "median host spacing {med_host_ms} ms");
+    assert!(
+        (med_host_ms - 100.0).abs() < 10.0,
+        "median host spacing {med_host_ms} ms"
+    );
     // The stream crossed the 24-bit wrap without a jump: unwrapped stamps pass 2^24.
     assert!(scans.iter().any(|s| s.sensor_ms >= 1 << 24));
     // Host stamps never run ahead of the receive time. The receive time carries the host's
@@ -130,10 +138,43 @@ fn driver_streams_survives_faults_and_resumes() {
     lags.sort_unstable();
     let median_lag_ms = lags[lags.len() / 2] as f64 * 1e-6;
     assert!(median_lag_ms < 30.0, "median stamp lag {median_lag_ms} ms");
-    assert!(lags[lags.len() - 1] < 1_000_000_000, "a stamp lags its receipt by > 1 s");
+    assert!(
+        lags[lags.len() - 1] < 1_000_000_000,
+        "a stamp lags its receipt by > 1 s"
+    );
     // Geometry from PP.
     let s = &scans[0];
     assert!((s.angle_min.to_degrees() + 119.53125).abs() < 1e-3);
     assert!((s.angle_increment.to_degrees() - 0.3515625).abs() < 1e-5);
     assert_eq!(s.range_max_m, 5.6);
+}
+
+#[test]
+fn driver_switches_a_scip1_sensor_to_scip2_over_usb() {
+    let emu = UrgEmulator::start_with(CAPTURE, Vec::new(), 5_000, true).expect("pty pair");
+    let path = emu.path.clone();
+    let cfg = UrgConfig {
+        device: emu.device_path(),
+        link: LinkKind::Usb, // no SS on USB
+        reply_timeout_ms: 300,
+        ..UrgConfig::default()
+    };
+    let opener: PortOpener = Box::new(move |c: &UrgConfig| {
+        let p = path.lock().unwrap().clone();
+        open_serial(&p, c.baud, Duration::from_millis(c.read_timeout_ms))
+    });
+    let mut driver = UrgDriver::with_opener(cfg, opener);
+    driver.connect(true).expect("connect to a SCIP 1.1 sensor");
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut scans = Vec::new();
+    while scans.len() < 5 {
+        assert!(
+            Instant::now() < deadline,
+            "no stream after the SCIP 2.0 switch"
+        );
+        scans.extend(driver.poll().expect("stream"));
+    }
+    assert_eq!(scans[0].ranges_mm, capture_ranges());
+    assert_eq!(emu.stats.baud_changes.load(Ordering::Relaxed), 0);
+    assert_eq!(driver.stats().snapshot().baud, 19200);
 }
