@@ -1,0 +1,242 @@
+//! The controller's configuration: section `[controller]` of the robot's TOML file.
+//!
+//! Every tunable lives here with its unit and default; `services/controller/config.toml` is the
+//! documented fragment the deploy configs are assembled from. Unknown keys are an error.
+
+use serde::Deserialize;
+
+/// Why a configuration was refused by [`ControllerConfig::validate`].
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("controller.{key}: {reason}")]
+pub struct ConfigError {
+    /// The offending key.
+    pub key: &'static str,
+    /// What is wrong with its value.
+    pub reason: String,
+}
+
+/// Section `[controller]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Control loop rate, Hz (default 50). The loop also recomputes at once on each new pose.
+    pub rate_hz: f64,
+
+    // --- reference and velocity profile -------------------------------------------------
+    /// Largest speed of the reference point along the path, m/s (default 0.5).
+    pub max_speed_m_s: f64,
+    /// Largest tangential acceleration of the reference, m/s^2 (default 0.3).
+    pub max_accel_m_s2: f64,
+    /// Largest tangential deceleration of the reference, used before curves and to come to
+    /// rest at the goal, m/s^2 (default 0.3).
+    pub max_decel_m_s2: f64,
+    /// Largest centripetal acceleration in curves, v^2 * curvature, m/s^2 (default 0.25).
+    pub max_lateral_accel_m_s2: f64,
+    /// Largest yaw rate the reference may ask for in a curve, v * curvature, rad/s (default 0.8).
+    pub max_yaw_rate_rad_s: f64,
+    /// Speed the reference keeps at the very end of the path so it arrives in finite time,
+    /// m/s (default 0.03).
+    pub creep_speed_m_s: f64,
+    /// Spacing the planner's path is resampled at before smoothing, m (default 0.05).
+    pub path_resample_m: f64,
+    /// Passes of endpoint-preserving Laplacian smoothing over the resampled path; rounds the
+    /// grid planner's corners so the spline has bounded curvature (default 8).
+    pub path_smoothing_passes: u32,
+    /// The reference waits (decelerates to rest) while the tracking error of P_l exceeds this,
+    /// so it never runs away from a chair that is held back, m (default 0.4).
+    pub max_tracking_error_m: f64,
+
+    // --- input-output linearization -----------------------------------------------------
+    /// L: distance of the controlled point P_l ahead of the centre of mass, m (default 0.15).
+    /// P_l is d + L ahead of the axle centre (eq. 7.22); d comes from the chair model.
+    pub lookahead_l_m: f64,
+    /// The two closed-loop poles of each decoupled output channel, 1/s (both negative;
+    /// default [-2.5, -3.0]). K_p = p1 * p2, K_d = -(p1 + p2).
+    pub poles: [f64; 2],
+    /// Largest wheel-speed set-point magnitude, rad/s (default 4.5). Both wheels are scaled
+    /// together when one exceeds it, so the path curvature is kept.
+    pub max_wheel_speed_rad_s: f64,
+    /// Lag of the actuator's wheel-speed loops, s (default 0.2 = 2 / ω_n for the actuator's
+    /// critically damped loop at ω_n = 10 rad/s). The set-point leads the integrated η by
+    /// lag * η̇ to make up for it; 0 sends the integrated η as it is.
+    pub actuator_lag_s: f64,
+    /// Largest backward speed of the axle centre, m/s (default 0.05): the laser looks forward
+    /// only, so reversing is limited to the small corrections the linearization asks for.
+    pub max_reverse_speed_m_s: f64,
+
+    // --- safety ---------------------------------------------------------------------------
+    /// Command zero when the newest localizer pose is older than this, ms (default 300).
+    pub pose_timeout_ms: u64,
+    /// Command zero when the newest scan is older than this, ms (default 500; 0 disables the
+    /// check, for offline runs without a laser).
+    pub scan_timeout_ms: u64,
+    /// Odometry kept for carrying a delayed pose forward, s (default 2.0).
+    pub odometry_buffer_s: f64,
+    /// Goal reached when P_l is this close to the path's goal, m (default 0.10).
+    pub goal_tolerance_m: f64,
+    /// Deceleration assumed for the stopping distance v^2 / (2 a), m/s^2 (default 0.5).
+    pub braking_decel_m_s2: f64,
+    /// Clearance kept in front of the chair on top of the braking distance, m (default 0.25).
+    pub stop_margin_m: f64,
+    /// Distance from the axle centre to the chair's front edge (footrests), m (default 0.55).
+    pub chair_front_m: f64,
+    /// Half the chair's width, m (default 0.35).
+    pub chair_half_width_m: f64,
+    /// Extra lateral clearance of the swept corridor, m (default 0.05).
+    pub side_margin_m: f64,
+    /// Laser position ahead of the axle centre in the base frame, m (default 0.30).
+    pub laser_x_m: f64,
+    /// Laser position left of the axle centre, m (default 0.0).
+    pub laser_y_m: f64,
+    /// Laser yaw in the base frame, rad (default 0.0).
+    pub laser_yaw_rad: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 50.0,
+            max_speed_m_s: 0.5,
+            max_accel_m_s2: 0.3,
+            max_decel_m_s2: 0.3,
+            max_lateral_accel_m_s2: 0.25,
+            max_yaw_rate_rad_s: 0.8,
+            creep_speed_m_s: 0.03,
+            path_resample_m: 0.05,
+            path_smoothing_passes: 8,
+            max_tracking_error_m: 0.4,
+            lookahead_l_m: 0.15,
+            poles: [-2.5, -3.0],
+            max_wheel_speed_rad_s: 4.5,
+            actuator_lag_s: 0.0,
+            max_reverse_speed_m_s: 0.05,
+            pose_timeout_ms: 300,
+            scan_timeout_ms: 500,
+            odometry_buffer_s: 2.0,
+            goal_tolerance_m: 0.10,
+            braking_decel_m_s2: 0.5,
+            stop_margin_m: 0.25,
+            chair_front_m: 0.55,
+            chair_half_width_m: 0.35,
+            side_margin_m: 0.05,
+            laser_x_m: 0.30,
+            laser_y_m: 0.0,
+            laser_yaw_rad: 0.0,
+        }
+    }
+}
+
+impl ControllerConfig {
+    /// Proportional gain K_p = p1 * p2 of each output channel, 1/s^2.
+    pub fn kp(&self) -> f64 {
+        self.poles[0] * self.poles[1]
+    }
+
+    /// Derivative gain K_d = -(p1 + p2) of each output channel, 1/s.
+    pub fn kd(&self) -> f64 {
+        -(self.poles[0] + self.poles[1])
+    }
+
+    /// Checks ranges that serde cannot: positive rates and limits, stable poles.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive: [(&'static str, f64); 13] = [
+            ("rate_hz", self.rate_hz),
+            ("max_speed_m_s", self.max_speed_m_s),
+            ("max_accel_m_s2", self.max_accel_m_s2),
+            ("max_decel_m_s2", self.max_decel_m_s2),
+            ("max_lateral_accel_m_s2", self.max_lateral_accel_m_s2),
+            ("max_yaw_rate_rad_s", self.max_yaw_rate_rad_s),
+            ("path_resample_m", self.path_resample_m),
+            ("max_tracking_error_m", self.max_tracking_error_m),
+            ("max_wheel_speed_rad_s", self.max_wheel_speed_rad_s),
+            ("odometry_buffer_s", self.odometry_buffer_s),
+            ("goal_tolerance_m", self.goal_tolerance_m),
+            ("braking_decel_m_s2", self.braking_decel_m_s2),
+            ("chair_half_width_m", self.chair_half_width_m),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ConfigError {
+                    key,
+                    reason: format!("must be a positive number, got {v}"),
+                });
+            }
+        }
+        let non_negative: [(&'static str, f64); 7] = [
+            ("actuator_lag_s", self.actuator_lag_s),
+            ("creep_speed_m_s", self.creep_speed_m_s),
+            ("lookahead_l_m", self.lookahead_l_m),
+            ("max_reverse_speed_m_s", self.max_reverse_speed_m_s),
+            ("stop_margin_m", self.stop_margin_m),
+            ("chair_front_m", self.chair_front_m),
+            ("side_margin_m", self.side_margin_m),
+        ];
+        for (key, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ConfigError {
+                    key,
+                    reason: format!("must be zero or positive, got {v}"),
+                });
+            }
+        }
+        for (key, v) in [
+            ("laser_x_m", self.laser_x_m),
+            ("laser_y_m", self.laser_y_m),
+            ("laser_yaw_rad", self.laser_yaw_rad),
+        ] {
+            if !v.is_finite() {
+                return Err(ConfigError {
+                    key,
+                    reason: format!("must be finite, got {v}"),
+                });
+            }
+        }
+        if !self.poles.iter().all(|p| p.is_finite() && *p < 0.0) {
+            return Err(ConfigError {
+                key: "poles",
+                reason: format!(
+                    "both poles must be negative (stable), got {:?}",
+                    self.poles
+                ),
+            });
+        }
+        if self.creep_speed_m_s > self.max_speed_m_s {
+            return Err(ConfigError {
+                key: "creep_speed_m_s",
+                reason: "must not exceed max_speed_m_s".into(),
+            });
+        }
+        if self.pose_timeout_ms == 0 {
+            return Err(ConfigError {
+                key: "pose_timeout_ms",
+                reason: "must be positive".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_gains_follow_the_poles() {
+        let c = ControllerConfig::default();
+        c.validate().unwrap();
+        // (s + 2.5)(s + 3) = s^2 + 5.5 s + 7.5
+        assert!((c.kp() - 7.5).abs() < 1e-12);
+        assert!((c.kd() - 5.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unstable_poles_and_unknown_keys_are_refused() {
+        let c = ControllerConfig {
+            poles: [1.0, -2.0],
+            ..Default::default()
+        };
+        assert_eq!(c.validate().unwrap_err().key, "poles");
+        let e = toml::from_str::<ControllerConfig>("max_sped_m_s = 1.0").unwrap_err();
+        assert!(e.to_string().contains("max_sped_m_s"), "{e}");
+    }
+}

@@ -1,0 +1,864 @@
+//! The controller as one pure struct: feed it messages and a clock, ask it for a wheel command.
+//!
+//! [`Controller`] owns the pose estimate ([`DeadReckoning`]), the reference on the current
+//! path ([`Reference`]), the newest scan's points and the rider's stop request. Each call of
+//! [`Controller::tick`] first decides whether the chair may move at all (the safety stops of
+//! DESIGN.md, in the order of [`StopReason`]); if it may, it advances the reference, evaluates
+//! the linearizing law (eq. 7.27), integrates u into the body-speed set-point, limits it, and
+//! checks the swept corridor against the scan. Any stop zeroes the set-point and freezes the
+//! reference; on resume the reference restarts from rest at the chair's projection on the path.
+
+use crate::config::ControllerConfig;
+use crate::curve::Curve;
+use crate::dead_reckoning::{DeadReckoning, Pose2};
+use crate::linearization::Linearization;
+use crate::obstacle::{first_blocking, Corridor, ScanPoints};
+use crate::reference::Reference;
+use shared_types::msg::{
+    Header, LaserScan, Odometry, Path, PathStatus, PoseEstimate, PoseStatus, StopRequest,
+    HEALTH_FLAG_GOAL_REACHED,
+};
+use wheelchair_model::kinematics::wheel_speeds;
+use wheelchair_model::ChairParams;
+
+/// Why the controller commands zero. The order is the priority: the first that applies is
+/// reported. [`StopReason::code`] is the value of Health counter 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// The rider's console asked to stop (`topics::STOP`, stop = 1).
+    StopRequested,
+    /// No localizer pose yet.
+    NoPose,
+    /// The newest localizer pose is older than `pose_timeout_ms`.
+    PoseStale,
+    /// The localizer reports `Lost`.
+    Lost,
+    /// The localizer is initializing or localizing globally: its pose means nothing yet.
+    NotLocalized,
+    /// No path, or the newest path's status is not `Ok` (carried).
+    NoPath(PathStatus),
+    /// P_l is within `goal_tolerance_m` of the goal (held until a new goal id).
+    GoalReached,
+    /// No scan within `scan_timeout_ms`: the obstacle check would be blind.
+    ScanStale,
+    /// The scan shows an obstacle inside the stopping distance in the direction of travel.
+    Obstacle,
+}
+
+impl StopReason {
+    /// Numeric code for Health counter 1 (0 means moving).
+    pub fn code(self) -> u64 {
+        match self {
+            Self::StopRequested => 1,
+            Self::NoPose => 2,
+            Self::PoseStale => 3,
+            Self::Lost => 4,
+            Self::NotLocalized => 5,
+            Self::NoPath(_) => 6,
+            Self::GoalReached => 7,
+            Self::ScanStale => 8,
+            Self::Obstacle => 9,
+        }
+    }
+
+    /// Short name for logs and the Health text.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::StopRequested => "stop requested",
+            Self::NoPose => "no pose",
+            Self::PoseStale => "pose stale",
+            Self::Lost => "localizer lost",
+            Self::NotLocalized => "not localized",
+            Self::NoPath(_) => "no valid path",
+            Self::GoalReached => "goal reached",
+            Self::ScanStale => "scan stale",
+            Self::Obstacle => "obstacle",
+        }
+    }
+
+    /// True for the stops that protect the rider from a fault (not the rider's own stop
+    /// button, not arrival, not the wait for a first pose or path).
+    pub fn is_safety_stop(self) -> bool {
+        matches!(
+            self,
+            Self::PoseStale | Self::Lost | Self::ScanStale | Self::Obstacle
+        ) || matches!(self, Self::NoPath(s) if s != PathStatus::NoGoal)
+    }
+}
+
+/// What one tick asks of the wheels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WheelCommandOut {
+    /// Left, right wheel-speed set-points, rad/s (zero when stopped).
+    pub omega: [f64; 2],
+    /// True asks the actuator for a ramped stop (`WheelCommand::stop = 1`).
+    pub stop: bool,
+    /// Why, when stopped.
+    pub reason: Option<StopReason>,
+    /// Header of the pose this command was computed from: publish with it as the parent so
+    /// the command's origin stamps trace back to the scan that produced the pose.
+    pub origin: Option<Header>,
+    /// Body-speed set-point (v m/s, ω rad/s) behind `omega`.
+    pub eta: [f64; 2],
+    /// |y_ref - y| when moving, m.
+    pub tracking_error_m: f64,
+}
+
+/// Health counter indices (`Health::counters[i]`), documented in the crate docs.
+pub mod counter {
+    /// Ticks (wheel commands computed).
+    pub const TICKS: usize = 0;
+    /// Stop reason code of the newest command (0 = moving; see `StopReason::code`).
+    pub const STOP_REASON: usize = 1;
+    /// Tracking error of P_l at the newest moving tick, mm.
+    pub const TRACKING_ERROR_MM: usize = 2;
+    /// Localizer poses received.
+    pub const POSES: usize = 3;
+    /// Odometry messages received.
+    pub const ODOMETRY: usize = 4;
+    /// Paths received (any status).
+    pub const PATHS: usize = 5;
+    /// Safety stops begun (transitions from moving into a fault stop).
+    pub const SAFETY_STOPS: usize = 6;
+    /// Ticks whose wheel set-point was limited by `max_wheel_speed_rad_s`.
+    pub const SATURATED: usize = 7;
+}
+
+/// The path being followed.
+#[derive(Clone, Debug)]
+struct ActivePath {
+    goal_id: u64,
+    goal: [f64; 2],
+    reference: Reference,
+    /// The reference has been anchored to the chair at least once.
+    anchored: bool,
+}
+
+#[derive(Clone, Debug)]
+enum PathState {
+    None,
+    Invalid(PathStatus),
+    Active(Box<ActivePath>),
+}
+
+/// The path-tracking controller (see the module doc).
+#[derive(Clone, Debug)]
+pub struct Controller {
+    cfg: ControllerConfig,
+    chair: ChairParams,
+    lin: Linearization,
+    dr: DeadReckoning,
+    pose_header: Option<Header>,
+    pose_status: PoseStatus,
+    path: PathState,
+    scan: Option<ScanPoints>,
+    stop_requested: bool,
+    goal_reached_id: Option<u64>,
+    /// Body-speed set-point η = (v, ω), the integral of u.
+    eta: [f64; 2],
+    last_tick_ns: Option<u64>,
+    moving: bool,
+    obstacle_latched: bool,
+    last_reason: Option<StopReason>,
+    counters: [u64; 8],
+}
+
+/// Why a controller cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    /// The controller's own configuration.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// The chair parameters.
+    #[error("chair parameters: {0}")]
+    Chair(#[from] wheelchair_model::ModelError),
+    /// P_l on the axle: Φ is singular (eq. 7.24).
+    #[error("controller.lookahead_l_m: d + L = {0} m puts P_l on the axle, Φ is singular")]
+    Singular(f64),
+}
+
+impl Controller {
+    /// A controller for `chair` with `cfg`.
+    pub fn new(cfg: ControllerConfig, chair: ChairParams) -> Result<Self, ControllerError> {
+        cfg.validate()?;
+        chair.validate()?;
+        let offset = chair.com_offset_m + cfg.lookahead_l_m;
+        if offset.abs() < 1e-3 {
+            return Err(ControllerError::Singular(offset));
+        }
+        let lin = Linearization {
+            offset_m: offset,
+            kp: cfg.kp(),
+            kd: cfg.kd(),
+        };
+        Ok(Self {
+            dr: DeadReckoning::new(cfg.odometry_buffer_s),
+            cfg,
+            chair,
+            lin,
+            pose_header: None,
+            pose_status: PoseStatus::Initializing,
+            path: PathState::None,
+            scan: None,
+            stop_requested: false,
+            goal_reached_id: None,
+            eta: [0.0; 2],
+            last_tick_ns: None,
+            moving: false,
+            obstacle_latched: false,
+            last_reason: None,
+            counters: [0; 8],
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    /// The linearization (P_l offset and gains) in use.
+    pub fn linearization(&self) -> &Linearization {
+        &self.lin
+    }
+
+    /// A localizer pose (map frame). Call [`Controller::tick`] right after it for the
+    /// immediate recomputation.
+    pub fn on_pose(&mut self, pose: &PoseEstimate) {
+        self.counters[counter::POSES] += 1;
+        self.pose_status = pose.status();
+        self.pose_header = Some(pose.header);
+        self.dr.on_pose(
+            pose.header.stamp_ns,
+            Pose2 {
+                x: pose.x,
+                y: pose.y,
+                theta: pose.theta,
+            },
+        );
+    }
+
+    /// Wheel odometry (odom frame), used to carry the pose forward.
+    pub fn on_odometry(&mut self, odom: &Odometry) {
+        self.counters[counter::ODOMETRY] += 1;
+        self.dr.on_odometry(
+            odom.header.stamp_ns,
+            Pose2 {
+                x: odom.x,
+                y: odom.y,
+                theta: odom.theta,
+            },
+        );
+    }
+
+    /// The newest scan (replaces the previous one for the obstacle check).
+    pub fn on_scan(&mut self, scan: &LaserScan) {
+        self.scan = Some(ScanPoints::from_scan(scan, &self.cfg));
+    }
+
+    /// The rider's stop (1) or resume (0) request.
+    pub fn on_stop(&mut self, req: &StopRequest) {
+        self.stop_requested = req.stop != 0;
+    }
+
+    /// A new or replanned path. A path for the same goal id replaces the curve and keeps the
+    /// reference's speed; a new goal id clears "goal reached".
+    pub fn on_path(&mut self, path: &Path) {
+        self.counters[counter::PATHS] += 1;
+        if self.goal_reached_id.is_some_and(|id| id != path.goal_id) {
+            self.goal_reached_id = None;
+        }
+        let status = path.status();
+        if status != PathStatus::Ok || path.points().is_empty() {
+            let status = if status == PathStatus::Ok {
+                PathStatus::Unreachable
+            } else {
+                status
+            };
+            self.path = PathState::Invalid(status);
+            return;
+        }
+        let curve = match Curve::from_points(
+            path.points(),
+            self.cfg.path_resample_m,
+            self.cfg.path_smoothing_passes,
+        ) {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::warn!("path for goal {} refused: {e}", path.goal_id);
+                self.path = PathState::Invalid(PathStatus::Unreachable);
+                return;
+            }
+        };
+        let previous = match &self.path {
+            PathState::Active(a) if a.goal_id == path.goal_id && a.anchored => {
+                Some((a.reference.sample().y, a.reference.speed()))
+            }
+            _ => None,
+        };
+        // Replanned: continue from where the reference was, at its speed. New goal: from the
+        // chair's P_l, at the chair's current forward speed (so a goal change while driving
+        // does not brake hard).
+        let (anchor, v0, anchored) = match previous {
+            Some((y, v)) => (Some(y), v, true),
+            None => (
+                self.current_output(),
+                self.eta[0].max(0.0),
+                self.moving && self.current_output().is_some(),
+            ),
+        };
+        let s0 = anchor.map_or(0.0, |q| curve.project(q, 0.0, 2.0));
+        let reference = Reference::new(curve, &self.cfg, s0, if self.moving { v0 } else { 0.0 });
+        self.path = PathState::Active(Box::new(ActivePath {
+            goal_id: path.goal_id,
+            goal: [path.goal_x, path.goal_y],
+            reference,
+            anchored,
+        }));
+    }
+
+    /// y = P_l of the current pose estimate.
+    fn current_output(&self) -> Option<[f64; 2]> {
+        self.dr
+            .current()
+            .map(|(_, p)| self.lin.output(p.x, p.y, p.theta))
+    }
+
+    /// The current pose estimate (map frame) and the time it is valid at.
+    pub fn pose(&self) -> Option<(u64, Pose2)> {
+        self.dr.current()
+    }
+
+    /// The first stop condition that holds before any motion is computed.
+    fn precondition(&self, now_ns: u64) -> Option<StopReason> {
+        if self.stop_requested {
+            return Some(StopReason::StopRequested);
+        }
+        let Some(stamp) = self.dr.pose_stamp_ns() else {
+            return Some(StopReason::NoPose);
+        };
+        if now_ns.saturating_sub(stamp) > self.cfg.pose_timeout_ms * 1_000_000 {
+            return Some(StopReason::PoseStale);
+        }
+        match self.pose_status {
+            PoseStatus::Tracking => {}
+            PoseStatus::Lost => return Some(StopReason::Lost),
+            PoseStatus::Initializing | PoseStatus::Global => {
+                return Some(StopReason::NotLocalized)
+            }
+        }
+        match &self.path {
+            PathState::None => return Some(StopReason::NoPath(PathStatus::NoGoal)),
+            PathState::Invalid(s) => return Some(StopReason::NoPath(*s)),
+            PathState::Active(a) => {
+                if self.goal_reached_id == Some(a.goal_id) {
+                    return Some(StopReason::GoalReached);
+                }
+            }
+        }
+        if self.cfg.scan_timeout_ms > 0 {
+            let fresh = self.scan.as_ref().is_some_and(|s| {
+                now_ns.saturating_sub(s.stamp_ns) <= self.cfg.scan_timeout_ms * 1_000_000
+            });
+            if !fresh {
+                return Some(StopReason::ScanStale);
+            }
+        }
+        None
+    }
+
+    /// One control step at time `now_ns` (the 50 Hz loop, and right after each new pose).
+    pub fn tick(&mut self, now_ns: u64) -> WheelCommandOut {
+        self.counters[counter::TICKS] += 1;
+        let dt = self
+            .last_tick_ns
+            .map_or(0.0, |t| now_ns.saturating_sub(t) as f64 * 1e-9)
+            .min(0.1);
+        self.last_tick_ns = Some(now_ns);
+        let origin = self.pose_header;
+
+        let mut reason = self.precondition(now_ns);
+        let mut tracking_error = 0.0;
+        let mut wheels = [0.0; 2];
+        if reason.is_none() {
+            match self.motion(dt) {
+                Ok((w, err)) => {
+                    wheels = w;
+                    tracking_error = err;
+                }
+                Err(r) => reason = Some(r),
+            }
+        }
+
+        let out = match reason {
+            Some(r) => {
+                if self.moving && r.is_safety_stop() {
+                    self.counters[counter::SAFETY_STOPS] += 1;
+                }
+                if self.last_reason != Some(r) {
+                    tracing::info!("stop: {}", r.name());
+                }
+                self.eta = [0.0; 2];
+                self.moving = false;
+                WheelCommandOut {
+                    omega: [0.0; 2],
+                    stop: true,
+                    reason: Some(r),
+                    origin,
+                    eta: [0.0; 2],
+                    tracking_error_m: 0.0,
+                }
+            }
+            None => {
+                self.moving = true;
+                self.counters[counter::TRACKING_ERROR_MM] = (tracking_error * 1e3).round() as u64;
+                WheelCommandOut {
+                    omega: wheels,
+                    stop: false,
+                    reason: None,
+                    origin,
+                    eta: self.eta,
+                    tracking_error_m: tracking_error,
+                }
+            }
+        };
+        self.counters[counter::STOP_REASON] = reason.map_or(0, StopReason::code);
+        self.last_reason = reason;
+        out
+    }
+
+    /// The moving branch of [`Controller::tick`]: reference, law, limits, goal and obstacle
+    /// checks. Returns the wheel set-points and the tracking error, or why it must stop.
+    fn motion(&mut self, dt: f64) -> Result<([f64; 2], f64), StopReason> {
+        let (_, pose) = self.dr.current().ok_or(StopReason::NoPose)?;
+        let y = self.lin.output(pose.x, pose.y, pose.theta);
+        let was_moving = self.moving;
+        let PathState::Active(active) = &mut self.path else {
+            return Err(StopReason::NoPath(PathStatus::NoGoal));
+        };
+        if !was_moving || !active.anchored {
+            // Resume after a stop (or first motion on this path): from rest, at the chair.
+            let s = active.reference.s();
+            let (lo, hi) = if active.anchored {
+                (s - 0.5, s + 2.0)
+            } else {
+                (0.0, 2.0)
+            };
+            let s_here = active.reference.curve().project(y, lo, hi);
+            active.reference.restart_at(s_here);
+            active.anchored = true;
+            self.eta = [0.0; 2];
+        }
+
+        // Tracking error before advancing: the reference waits while the chair lags.
+        let before = active.reference.sample();
+        let lag = (before.y[0] - y[0]).hypot(before.y[1] - y[1]);
+        active
+            .reference
+            .advance(dt, lag > self.cfg.max_tracking_error_m);
+        let r = active.reference.sample();
+        let err = (r.y[0] - y[0]).hypot(r.y[1] - y[1]);
+
+        // Goal: the reference has come to rest at the end of the path and P_l is close to
+        // the goal.
+        let to_goal = (active.goal[0] - y[0]).hypot(active.goal[1] - y[1]);
+        if to_goal <= self.cfg.goal_tolerance_m && active.reference.finished() {
+            self.goal_reached_id = Some(active.goal_id);
+            tracing::info!("goal {} reached ({:.3} m)", active.goal_id, to_goal);
+            return Err(StopReason::GoalReached);
+        }
+
+        // eq. 7.27, integrated: η(k+1) = η(k) + u dt feeds the wheel-speed loops.
+        let law = self
+            .lin
+            .law([pose.x, pose.y, pose.theta], self.eta, r.y, r.dy, r.ddy);
+        let eta = [self.eta[0] + law.u[0] * dt, self.eta[1] + law.u[1] * dt];
+        let mut saturated = false;
+        let eta = self.limit(eta, &mut saturated);
+        self.eta = eta;
+        // The wheel-speed loops lag their set-point by about `actuator_lag_s`; leading the
+        // set-point by lag * η̇ makes the measured η follow the integrated η (first-order
+        // inverse of the inner loop, see the crate doc on eq. 7.29-7.31).
+        let lag = self.cfg.actuator_lag_s;
+        let lead = self.limit(
+            [eta[0] + lag * law.u[0], eta[1] + lag * law.u[1]],
+            &mut saturated,
+        );
+        let wheels = wheel_speeds(
+            lead[0],
+            lead[1],
+            self.chair.wheel_radius_m,
+            self.chair.half_axle_width_m,
+        );
+        if saturated {
+            self.counters[counter::SATURATED] += 1;
+        }
+
+        if let Some(scan) = &self.scan {
+            let speed = if self.obstacle_latched {
+                self.cfg.max_speed_m_s
+            } else {
+                eta[0].abs()
+            };
+            let forward = eta[0] >= 0.0;
+            let kappa = if eta[0].abs() > 0.05 {
+                eta[1] / eta[0]
+            } else {
+                0.0
+            };
+            let corridor = Corridor::for_speed(&self.cfg, speed);
+            if first_blocking(&scan.points, forward, kappa, corridor).is_some() {
+                self.obstacle_latched = true;
+                return Err(StopReason::Obstacle);
+            }
+        }
+        self.obstacle_latched = false;
+        Ok((wheels, err))
+    }
+
+    /// Limits a body-speed set-point: no faster backwards than `max_reverse_speed_m_s`, and
+    /// both wheels scaled together below `max_wheel_speed_rad_s` (the arc ω / v is kept).
+    fn limit(&self, eta: [f64; 2], saturated: &mut bool) -> [f64; 2] {
+        let mut eta = [eta[0].max(-self.cfg.max_reverse_speed_m_s), eta[1]];
+        let w = wheel_speeds(
+            eta[0],
+            eta[1],
+            self.chair.wheel_radius_m,
+            self.chair.half_axle_width_m,
+        );
+        let peak = w[0].abs().max(w[1].abs());
+        if peak > self.cfg.max_wheel_speed_rad_s {
+            let k = self.cfg.max_wheel_speed_rad_s / peak;
+            eta = [eta[0] * k, eta[1] * k];
+            *saturated = true;
+        }
+        eta
+    }
+
+    /// Health counters (see [`counter`] and the crate docs).
+    pub fn counters(&self) -> [u64; 8] {
+        self.counters
+    }
+
+    /// Health flags: [`HEALTH_FLAG_GOAL_REACHED`] while the current goal is reached.
+    pub fn flags(&self) -> u8 {
+        if self.goal_reached_id.is_some() {
+            HEALTH_FLAG_GOAL_REACHED
+        } else {
+            0
+        }
+    }
+
+    /// One line for the Health text: moving with speed and error, or the stop reason.
+    pub fn status_text(&self) -> String {
+        match self.last_reason {
+            None if self.moving => format!(
+                "tracking v={:.2} m/s err={} mm",
+                self.eta[0],
+                self.counters[counter::TRACKING_ERROR_MM]
+            ),
+            None => "starting".to_string(),
+            Some(StopReason::NoPath(s)) => format!("stopped: no valid path ({})", s.name()),
+            Some(r) => format!("stopped: {}", r.name()),
+        }
+    }
+
+    /// True while a fault stop holds (the service reports `Degraded`).
+    pub fn degraded(&self) -> bool {
+        self.last_reason.is_some_and(StopReason::is_safety_stop)
+    }
+
+    /// The reference's current point and speed, if a path is active (for logs and tests).
+    pub fn reference_point(&self) -> Option<([f64; 2], f64)> {
+        match &self.path {
+            PathState::Active(a) => Some((a.reference.sample().y, a.reference.speed())),
+            _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::msg::RANGE_INVALID;
+
+    const MS: u64 = 1_000_000;
+
+    fn controller() -> Controller {
+        Controller::new(ControllerConfig::default(), ChairParams::default()).unwrap()
+    }
+
+    fn pose(t: u64, x: f64, y: f64, theta: f64, status: PoseStatus) -> PoseEstimate {
+        PoseEstimate {
+            header: Header {
+                seq: t / MS,
+                stamp_ns: t,
+                sent_ns: t,
+                origin_stamp_ns: t.saturating_sub(30 * MS),
+                origin_seq: 7,
+            },
+            x,
+            y,
+            theta,
+            status: status as u8,
+            ..Default::default()
+        }
+    }
+
+    fn path(status: PathStatus, goal_id: u64, pts: &[[f64; 2]]) -> Box<Path> {
+        let mut p: Box<Path> = bytemuck::zeroed_box();
+        p.status = status as u8;
+        p.goal_id = goal_id;
+        p.count = pts.len() as u32;
+        p.points[..pts.len()].copy_from_slice(pts);
+        if let Some(g) = pts.last() {
+            p.goal_x = g[0];
+            p.goal_y = g[1];
+        }
+        p
+    }
+
+    /// A URG-04LX-like scan (682 beams over 240°) with no returns, except the beams within
+    /// 3° of `object` = (bearing rad, range m) in the laser frame.
+    fn scan(t: u64, object: Option<(f64, f64)>) -> LaserScan {
+        let mut s: LaserScan = bytemuck::Zeroable::zeroed();
+        s.header.stamp_ns = t;
+        s.count = 682;
+        s.angle_min = -120f32.to_radians();
+        s.angle_increment = (240f32 / 681.0).to_radians();
+        s.range_min_m = 0.02;
+        s.range_max_m = 5.6;
+        for i in 0..682 {
+            s.ranges_mm[i] = 5600;
+            if let Some((bearing, range)) = object {
+                if (s.angle(i) as f64 - bearing).abs() < 3f64.to_radians() {
+                    s.ranges_mm[i] = (range * 1e3) as u16;
+                }
+            }
+        }
+        s.ranges_mm[0] = RANGE_INVALID;
+        s
+    }
+
+    /// A controller with everything in order at t = 1 s: a 5 m straight path along +x from
+    /// P_l, a tracking pose, a clear scan.
+    fn ready() -> (Controller, u64) {
+        let mut c = controller();
+        let t = 1_000 * MS;
+        let off = c.linearization().offset_m;
+        c.on_path(&path(PathStatus::Ok, 1, &[[0.0, 0.0], [5.0, 0.0]]));
+        c.on_pose(&pose(t, -off, 0.0, 0.0, PoseStatus::Tracking));
+        c.on_scan(&scan(t, None));
+        (c, t)
+    }
+
+    fn drive(c: &mut Controller, t0: u64, ticks: u64) -> WheelCommandOut {
+        let mut out = c.tick(t0);
+        for k in 1..=ticks {
+            out = c.tick(t0 + k * 20 * MS);
+        }
+        out
+    }
+
+    #[test]
+    fn with_everything_in_order_it_drives_forward() {
+        let (mut c, t) = ready();
+        let out = drive(&mut c, t, 10);
+        assert_eq!(out.reason, None);
+        assert!(!out.stop);
+        assert!(out.omega[0] > 0.0 && out.omega[1] > 0.0, "{:?}", out.omega);
+        // Straight path: both wheels alike.
+        assert!((out.omega[0] - out.omega[1]).abs() < 1e-9);
+        assert_eq!(c.counters()[counter::STOP_REASON], 0);
+    }
+
+    #[test]
+    fn the_command_carries_the_pose_origin_for_latency_tracing() {
+        let (mut c, t) = ready();
+        let out = c.tick(t);
+        let h = out.origin.expect("origin header");
+        assert_eq!(h.stamp_ns, t);
+        assert_eq!(h.origin_stamp_ns, t - 30 * MS);
+        assert_eq!(h.origin_seq, 7);
+    }
+
+    #[test]
+    fn stops_when_the_pose_is_older_than_300_ms() {
+        let (mut c, t) = ready();
+        // Keep the scan fresh; only the pose ages.
+        c.on_scan(&scan(t + 290 * MS, None));
+        assert_eq!(c.tick(t + 300 * MS).reason, None);
+        c.on_scan(&scan(t + 301 * MS, None));
+        let out = c.tick(t + 301 * MS);
+        assert_eq!(out.reason, Some(StopReason::PoseStale));
+        assert!(out.stop && out.omega == [0.0, 0.0]);
+        assert_eq!(c.counters()[counter::SAFETY_STOPS], 1);
+        assert!(c.degraded());
+        // A fresh pose lifts it.
+        c.on_pose(&pose(t + 320 * MS, -0.27, 0.0, 0.0, PoseStatus::Tracking));
+        assert_eq!(c.tick(t + 330 * MS).reason, None);
+    }
+
+    #[test]
+    fn stops_without_any_pose() {
+        let mut c = controller();
+        c.on_path(&path(PathStatus::Ok, 1, &[[0.0, 0.0], [5.0, 0.0]]));
+        c.on_scan(&scan(0, None));
+        assert_eq!(c.tick(0).reason, Some(StopReason::NoPose));
+    }
+
+    #[test]
+    fn stops_when_the_localizer_is_lost_or_not_yet_localized() {
+        let (mut c, t) = ready();
+        c.on_pose(&pose(t, -0.27, 0.0, 0.0, PoseStatus::Lost));
+        let out = c.tick(t);
+        assert_eq!(out.reason, Some(StopReason::Lost));
+        assert!(out.stop);
+        for s in [PoseStatus::Initializing, PoseStatus::Global] {
+            c.on_pose(&pose(t, -0.27, 0.0, 0.0, s));
+            assert_eq!(c.tick(t).reason, Some(StopReason::NotLocalized));
+        }
+        c.on_pose(&pose(t, -0.27, 0.0, 0.0, PoseStatus::Tracking));
+        assert_eq!(c.tick(t).reason, None);
+    }
+
+    #[test]
+    fn stops_without_a_valid_path() {
+        let mut c = controller();
+        let t = 1_000 * MS;
+        c.on_pose(&pose(t, -0.27, 0.0, 0.0, PoseStatus::Tracking));
+        c.on_scan(&scan(t, None));
+        assert_eq!(
+            c.tick(t).reason,
+            Some(StopReason::NoPath(PathStatus::NoGoal))
+        );
+        c.on_path(&path(PathStatus::Ok, 1, &[[0.0, 0.0], [5.0, 0.0]]));
+        assert_eq!(drive(&mut c, t, 5).reason, None);
+        // Replanning fails: stop at once, counted as a safety stop.
+        c.on_path(&path(PathStatus::Unreachable, 1, &[]));
+        let out = c.tick(t + 120 * MS);
+        assert_eq!(out.reason, Some(StopReason::NoPath(PathStatus::Unreachable)));
+        assert!(out.stop);
+        assert_eq!(c.counters()[counter::SAFETY_STOPS], 1);
+        // An Ok status with no waypoints is not a path either.
+        c.on_path(&path(PathStatus::Ok, 1, &[]));
+        assert!(matches!(c.tick(t + 140 * MS).reason, Some(StopReason::NoPath(_))));
+        // The goal was cancelled.
+        c.on_path(&path(PathStatus::NoGoal, 1, &[]));
+        assert_eq!(
+            c.tick(t + 160 * MS).reason,
+            Some(StopReason::NoPath(PathStatus::NoGoal))
+        );
+    }
+
+    #[test]
+    fn stops_for_an_obstacle_inside_the_stopping_distance_ahead() {
+        let (mut c, t) = ready();
+        let laser_x = c.config().laser_x_m;
+        // At rest the corridor reaches chair_front + margin = 0.80 m from the axle.
+        // Object straight ahead at 0.45 m from the laser = 0.75 m from the axle: stop.
+        c.on_scan(&scan(t, Some((0.0, 0.45))));
+        let out = c.tick(t);
+        assert_eq!(out.reason, Some(StopReason::Obstacle));
+        assert!(out.stop);
+        // An object 1 m to the left is not in the direction of travel.
+        c.on_scan(&scan(t, Some((std::f64::consts::FRAC_PI_2, 1.0))));
+        assert_eq!(c.tick(t + 20 * MS).reason, None);
+        // An object at 0.95 m from the axle is outside the at-rest corridor (0.80 m) but inside
+        // the corridor at full speed (0.80 + 0.5^2 / (2 * 0.5) = 1.05 m): a chair that stopped
+        // for an obstacle waits until the full-speed corridor is clear (no stop-and-go).
+        c.on_scan(&scan(t, Some((0.0, 0.45))));
+        assert_eq!(c.tick(t + 40 * MS).reason, Some(StopReason::Obstacle));
+        c.on_scan(&scan(t + 60 * MS, Some((0.0, 0.95 - laser_x))));
+        assert_eq!(c.tick(t + 60 * MS).reason, Some(StopReason::Obstacle));
+        c.on_scan(&scan(t + 80 * MS, Some((0.0, 1.2 - laser_x))));
+        assert_eq!(c.tick(t + 80 * MS).reason, None);
+    }
+
+    #[test]
+    fn stops_when_the_scan_is_stale() {
+        let (mut c, t) = ready();
+        c.on_pose(&pose(t + 600 * MS, -0.27, 0.0, 0.0, PoseStatus::Tracking));
+        assert_eq!(c.tick(t + 600 * MS).reason, Some(StopReason::ScanStale));
+    }
+
+    #[test]
+    fn the_riders_stop_button_is_honoured_at_once_and_released_by_resume() {
+        let (mut c, t) = ready();
+        assert_eq!(drive(&mut c, t, 5).reason, None);
+        c.on_stop(&StopRequest {
+            stop: 1,
+            ..Default::default()
+        });
+        let out = c.tick(t + 101 * MS);
+        assert_eq!(out.reason, Some(StopReason::StopRequested));
+        assert!(out.stop && out.omega == [0.0, 0.0]);
+        // Not a fault: not counted as a safety stop, not degraded.
+        assert_eq!(c.counters()[counter::SAFETY_STOPS], 0);
+        assert!(!c.degraded());
+        c.on_stop(&StopRequest::default());
+        assert_eq!(c.tick(t + 120 * MS).reason, None);
+    }
+
+    #[test]
+    fn goal_reached_stops_and_is_reported_until_a_new_goal() {
+        // A kinematic chair that does exactly what it is told.
+        let mut c = controller();
+        let off = c.linearization().offset_m;
+        c.on_path(&path(PathStatus::Ok, 5, &[[0.0, 0.0], [1.0, 0.5]]));
+        let (mut x, mut y, mut th) = (-off, 0.0, 0.0);
+        let mut t = 1_000 * MS;
+        let mut reached_at = None;
+        for k in 0..2000 {
+            c.on_pose(&pose(t, x, y, th, PoseStatus::Tracking));
+            c.on_scan(&scan(t, None));
+            let out = c.tick(t);
+            if out.reason == Some(StopReason::GoalReached) {
+                reached_at = Some(k);
+                break;
+            }
+            assert_eq!(out.reason, None, "tick {k}");
+            let [v, w] = out.eta;
+            x += v * th.cos() * 0.02;
+            y += v * th.sin() * 0.02;
+            th += w * 0.02;
+            t += 20 * MS;
+        }
+        assert!(reached_at.is_some(), "goal never reached");
+        let p_l = [x + off * th.cos(), y + off * th.sin()];
+        assert!((p_l[0] - 1.0).hypot(p_l[1] - 0.5) <= 0.10);
+        assert_eq!(c.flags() & HEALTH_FLAG_GOAL_REACHED, HEALTH_FLAG_GOAL_REACHED);
+        assert_eq!(c.counters()[counter::STOP_REASON], 7);
+        // Replanned path for the same goal: still reached, still stopped.
+        c.on_path(&path(PathStatus::Ok, 5, &[[x, y], [1.0, 0.5]]));
+        assert_eq!(c.tick(t + 20 * MS).reason, Some(StopReason::GoalReached));
+        assert_eq!(c.flags(), HEALTH_FLAG_GOAL_REACHED);
+        // A new goal clears the flag and the chair moves again.
+        c.on_path(&path(PathStatus::Ok, 6, &[[1.0, 0.5], [3.0, 0.5]]));
+        assert_eq!(c.flags(), 0);
+        assert_eq!(c.tick(t + 40 * MS).reason, None);
+    }
+
+    #[test]
+    fn odometry_carries_the_pose_between_localizer_updates() {
+        let (mut c, t) = ready();
+        // Odometry frame rotated by 90° relative to the map; the chair moved 0.1 m forward
+        // since the localizer's stamp.
+        let odom = |stamp: u64, fwd: f64| Odometry {
+            header: Header {
+                stamp_ns: stamp,
+                ..Default::default()
+            },
+            x: 2.0,
+            y: 3.0 + fwd,
+            theta: std::f64::consts::FRAC_PI_2,
+            ..Default::default()
+        };
+        c.on_odometry(&odom(t - 20 * MS, 0.0));
+        c.on_odometry(&odom(t, 0.0));
+        c.on_odometry(&odom(t + 200 * MS, 0.1));
+        let (stamp, p) = c.pose().unwrap();
+        assert_eq!(stamp, t + 200 * MS);
+        assert!((p.x - (-0.27 + 0.1)).abs() < 1e-9 && p.y.abs() < 1e-9, "{p:?}");
+        assert_eq!(c.counters()[counter::ODOMETRY], 3);
+    }
+}

@@ -1,0 +1,318 @@
+//! A planner path turned into a smooth curve with arc length, tangent and curvature.
+//!
+//! The planner's waypoints sit on grid cells, so their direction changes in steps. The curve
+//! is built in three passes: resample at a fixed spacing (so later passes see uniform
+//! segments), endpoint-preserving Laplacian smoothing (rounds the cell corners, keeps the start
+//! and the goal where they are), and a natural cubic spline in x(u), y(u) over the chord
+//! length u of the smoothed points. The spline gives continuous tangent and curvature, which
+//! the velocity profile (curves are taken slower) and the feed-forward ÿ_ref need.
+
+/// Why a path cannot be turned into a curve.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum CurveError {
+    /// The path had no waypoints.
+    #[error("path has no waypoints")]
+    Empty,
+    /// A waypoint coordinate was NaN or infinite.
+    #[error("path waypoint {0} is not finite")]
+    NotFinite(usize),
+}
+
+/// Position, unit tangent and signed curvature at one arc length.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CurvePoint {
+    /// Position in the map frame, m.
+    pub p: [f64; 2],
+    /// Unit tangent (direction of travel).
+    pub t: [f64; 2],
+    /// Signed curvature, 1/m (positive turns left).
+    pub kappa: f64,
+}
+
+/// Natural cubic spline through (u_i, f_i): second derivatives at the knots.
+#[derive(Clone, Debug)]
+struct Spline {
+    f: Vec<f64>,
+    m: Vec<f64>,
+}
+
+impl Spline {
+    /// Solves the tridiagonal system of a natural spline (Thomas algorithm).
+    fn new(u: &[f64], f: &[f64]) -> Self {
+        let n = f.len();
+        let mut m = vec![0.0; n];
+        if n >= 3 {
+            let mut c = vec![0.0; n];
+            let mut d = vec![0.0; n];
+            for i in 1..n - 1 {
+                let h0 = u[i] - u[i - 1];
+                let h1 = u[i + 1] - u[i];
+                let a = h0;
+                let b = 2.0 * (h0 + h1);
+                let cc = h1;
+                let rhs = 6.0 * ((f[i + 1] - f[i]) / h1 - (f[i] - f[i - 1]) / h0);
+                let denom = b - a * c[i - 1];
+                c[i] = cc / denom;
+                d[i] = (rhs - a * d[i - 1]) / denom;
+            }
+            for i in (1..n - 1).rev() {
+                m[i] = d[i] - c[i] * m[i + 1];
+            }
+        }
+        Self { f: f.to_vec(), m }
+    }
+
+    /// Value, first and second derivative in segment `i` at local offset `x` of width `h`.
+    fn eval(&self, i: usize, x: f64, h: f64) -> [f64; 3] {
+        let (f0, f1, m0, m1) = (self.f[i], self.f[i + 1], self.m[i], self.m[i + 1]);
+        let a = (h - x) / h;
+        let b = x / h;
+        let v = a * f0
+            + b * f1
+            + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
+        let d1 = (f1 - f0) / h + (-(3.0 * a * a - 1.0) * m0 + (3.0 * b * b - 1.0) * m1) * h / 6.0;
+        let d2 = a * m0 + b * m1;
+        [v, d1, d2]
+    }
+}
+
+/// A smooth, arc-length-parameterized curve through a planner path.
+#[derive(Clone, Debug)]
+pub struct Curve {
+    /// Knot parameters (chord length of the smoothed points), m.
+    u: Vec<f64>,
+    /// Smoothed knot positions.
+    pts: Vec<[f64; 2]>,
+    sx: Spline,
+    sy: Spline,
+}
+
+impl Curve {
+    /// Builds the curve from waypoints: resampled every `spacing` metres, smoothed `passes`
+    /// times. A path whose waypoints all coincide gives a zero-length curve at that point.
+    pub fn from_points(points: &[[f64; 2]], spacing: f64, passes: u32) -> Result<Self, CurveError> {
+        if points.is_empty() {
+            return Err(CurveError::Empty);
+        }
+        if let Some(i) = points
+            .iter()
+            .position(|p| !(p[0].is_finite() && p[1].is_finite()))
+        {
+            return Err(CurveError::NotFinite(i));
+        }
+        let mut pts = resample(points, spacing);
+        for _ in 0..passes {
+            smooth_once(&mut pts);
+        }
+        let mut u = Vec::with_capacity(pts.len());
+        let mut acc = 0.0;
+        u.push(0.0);
+        for w in pts.windows(2) {
+            acc += dist(w[0], w[1]);
+            u.push(acc);
+        }
+        let xs: Vec<f64> = pts.iter().map(|p| p[0]).collect();
+        let ys: Vec<f64> = pts.iter().map(|p| p[1]).collect();
+        let sx = Spline::new(&u, &xs);
+        let sy = Spline::new(&u, &ys);
+        Ok(Self { u, pts, sx, sy })
+    }
+
+    /// Length of the curve, m.
+    pub fn length(&self) -> f64 {
+        *self.u.last().unwrap_or(&0.0)
+    }
+
+    /// The end point (the goal end of the path).
+    pub fn end(&self) -> [f64; 2] {
+        *self.pts.last().expect("a curve has at least one point")
+    }
+
+    /// Knot spacing along the curve, m (the resolution of [`Curve::curvature_samples`]).
+    pub fn knots(&self) -> &[f64] {
+        &self.u
+    }
+
+    /// Position, tangent and curvature at arc length `s` (clamped to the curve).
+    pub fn at(&self, s: f64) -> CurvePoint {
+        if self.pts.len() < 2 {
+            return CurvePoint {
+                p: self.pts[0],
+                t: [1.0, 0.0],
+                kappa: 0.0,
+            };
+        }
+        let s = s.clamp(0.0, self.length());
+        let i = match self.u.binary_search_by(|k| k.total_cmp(&s)) {
+            Ok(i) => i.min(self.u.len() - 2),
+            Err(i) => i.saturating_sub(1).min(self.u.len() - 2),
+        };
+        let h = self.u[i + 1] - self.u[i];
+        let x = s - self.u[i];
+        let [px, dx, ddx] = self.sx.eval(i, x, h);
+        let [py, dy, ddy] = self.sy.eval(i, x, h);
+        let speed = dx.hypot(dy).max(1e-12);
+        CurvePoint {
+            p: [px, py],
+            t: [dx / speed, dy / speed],
+            kappa: (dx * ddy - dy * ddx) / (speed * speed * speed),
+        }
+    }
+
+    /// Curvature at each knot, 1/m (input to the velocity profile).
+    pub fn curvature_samples(&self) -> Vec<f64> {
+        self.u.iter().map(|&s| self.at(s).kappa).collect()
+    }
+
+    /// Arc length of the point of the curve nearest to `q`, searching only knots within
+    /// `[lo, hi]` of arc length (the whole curve for `0..=f64::INFINITY`), refined on the
+    /// neighbouring segments.
+    pub fn project(&self, q: [f64; 2], lo: f64, hi: f64) -> f64 {
+        if self.pts.len() < 2 {
+            return 0.0;
+        }
+        let mut best = (f64::INFINITY, 0.0);
+        for i in 0..self.pts.len() - 1 {
+            if self.u[i + 1] < lo || self.u[i] > hi {
+                continue;
+            }
+            let (a, b) = (self.pts[i], self.pts[i + 1]);
+            let ab = [b[0] - a[0], b[1] - a[1]];
+            let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+            let t = if len2 > 0.0 {
+                (((q[0] - a[0]) * ab[0] + (q[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let c = [a[0] + t * ab[0], a[1] + t * ab[1]];
+            let d = dist(c, q);
+            if d < best.0 {
+                best = (d, self.u[i] + t * (self.u[i + 1] - self.u[i]));
+            }
+        }
+        best.1
+    }
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// Points every `spacing` metres along the polyline, both ends included, duplicates dropped.
+fn resample(points: &[[f64; 2]], spacing: f64) -> Vec<[f64; 2]> {
+    let mut poly: Vec<[f64; 2]> = Vec::with_capacity(points.len());
+    for &p in points {
+        if poly.last().is_none_or(|&l| dist(l, p) > 1e-9) {
+            poly.push(p);
+        }
+    }
+    if poly.len() < 2 {
+        return poly;
+    }
+    let total: f64 = poly.windows(2).map(|w| dist(w[0], w[1])).sum();
+    let n = ((total / spacing).ceil() as usize).max(1);
+    let step = total / n as f64;
+    let mut out = Vec::with_capacity(n + 1);
+    out.push(poly[0]);
+    let mut seg = 0;
+    let mut seg_start = 0.0;
+    for k in 1..n {
+        let target = k as f64 * step;
+        while seg + 1 < poly.len() - 1 && seg_start + dist(poly[seg], poly[seg + 1]) < target {
+            seg_start += dist(poly[seg], poly[seg + 1]);
+            seg += 1;
+        }
+        let len = dist(poly[seg], poly[seg + 1]);
+        let t = ((target - seg_start) / len).clamp(0.0, 1.0);
+        let (a, b) = (poly[seg], poly[seg + 1]);
+        out.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+    }
+    out.push(*poly.last().unwrap());
+    out
+}
+
+/// One pass of Laplacian smoothing with the ends fixed (each interior point moves half way
+/// towards the midpoint of its neighbours).
+fn smooth_once(pts: &mut [[f64; 2]]) {
+    if pts.len() < 3 {
+        return;
+    }
+    let prev = pts.to_vec();
+    for i in 1..pts.len() - 1 {
+        for k in 0..2 {
+            let mid = 0.5 * (prev[i - 1][k] + prev[i + 1][k]);
+            pts[i][k] = 0.5 * prev[i][k] + 0.5 * mid;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_circle_has_its_curvature_and_length() {
+        // Radius 2 m quarter circle, densely sampled: curvature 0.5 1/m, length pi.
+        let pts: Vec<[f64; 2]> = (0..=200)
+            .map(|k| {
+                let a = k as f64 / 200.0 * std::f64::consts::FRAC_PI_2;
+                [2.0 * a.sin(), 2.0 - 2.0 * a.cos()]
+            })
+            .collect();
+        let c = Curve::from_points(&pts, 0.05, 0).unwrap();
+        assert!((c.length() - std::f64::consts::PI).abs() < 1e-3, "{}", c.length());
+        // Away from the natural-spline ends, curvature within 5 %: the resampled points lie
+        // on chords of the 200-segment input, up to 15 µm inside the circle, which over 5 cm
+        // knots is worth about 4 * 15e-6 / 0.05^2 = 0.024 1/m of curvature.
+        for s in [0.5, 1.0, 1.5, 2.0, 2.5] {
+            let k = c.at(s).kappa;
+            assert!((k - 0.5).abs() < 0.025, "kappa({s}) = {k}");
+        }
+        let mid = c.at(c.length() / 2.0);
+        let a = std::f64::consts::FRAC_PI_4;
+        assert!((mid.p[0] - 2.0 * a.sin()).abs() < 1e-3);
+        assert!((mid.t[0] - a.cos()).abs() < 1e-3);
+    }
+
+    #[test]
+    fn smoothing_keeps_the_ends_and_rounds_a_corner() {
+        let pts = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]];
+        let c = Curve::from_points(&pts, 0.05, 8).unwrap();
+        assert_eq!(c.at(0.0).p, [0.0, 0.0]);
+        let e = c.end();
+        assert!((e[0] - 1.0).abs() < 1e-12 && (e[1] - 1.0).abs() < 1e-12);
+        let kmax = c
+            .curvature_samples()
+            .iter()
+            .fold(0.0f64, |m, k| m.max(k.abs()));
+        // A sharp corner becomes a bend of finite curvature (radius above 5 cm).
+        assert!(kmax.is_finite() && kmax < 20.0, "{kmax}");
+        // The bend stays close to the corner (within 10 cm).
+        let s = c.project([1.0, 0.0], 0.0, f64::INFINITY);
+        let p = c.at(s).p;
+        assert!(dist(p, [1.0, 0.0]) < 0.10, "{p:?}");
+    }
+
+    #[test]
+    fn projection_finds_the_nearest_arc_length() {
+        let c = Curve::from_points(&[[0.0, 0.0], [4.0, 0.0]], 0.05, 0).unwrap();
+        assert!((c.project([1.3, 0.4], 0.0, f64::INFINITY) - 1.3).abs() < 1e-9);
+        assert!((c.project([-1.0, 0.0], 0.0, f64::INFINITY)).abs() < 1e-12);
+        assert!((c.project([9.0, 0.0], 0.0, f64::INFINITY) - 4.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn degenerate_paths() {
+        assert_eq!(
+            Curve::from_points(&[], 0.05, 0).unwrap_err(),
+            CurveError::Empty
+        );
+        assert_eq!(
+            Curve::from_points(&[[0.0, f64::NAN]], 0.05, 0).unwrap_err(),
+            CurveError::NotFinite(0)
+        );
+        let c = Curve::from_points(&[[1.0, 2.0], [1.0, 2.0]], 0.05, 3).unwrap();
+        assert_eq!(c.length(), 0.0);
+        assert_eq!(c.at(5.0).p, [1.0, 2.0]);
+    }
+}

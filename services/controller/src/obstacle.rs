@@ -1,0 +1,146 @@
+//! Obstacle check on the newest scan: is anything inside the stopping distance in the
+//! direction of travel?
+//!
+//! The scan's beams are turned into points of the base frame once per scan (laser mounting
+//! from the config). Each cycle the controller asks whether any point lies in the corridor the
+//! chair's body would sweep along its current arc (curvature ω / v) before it could stop:
+//! arc length from the axle up to `chair_front + margin + v² / (2 a_brake)`, lateral offset from
+//! the arc within `half_width + side_margin`. Following the arc rather than a straight box
+//! keeps walls beside a bend from stopping the chair and catches what the chair turns into.
+
+use crate::config::ControllerConfig;
+use shared_types::msg::LaserScan;
+
+/// Scan points in the base frame, from the newest scan.
+#[derive(Clone, Debug, Default)]
+pub struct ScanPoints {
+    /// Data time of the scan, ns.
+    pub stamp_ns: u64,
+    /// Valid returns as (x forward, y left), m.
+    pub points: Vec<[f64; 2]>,
+}
+
+impl ScanPoints {
+    /// Converts the valid beams of `scan` with the laser mounting of `cfg`.
+    pub fn from_scan(scan: &LaserScan, cfg: &ControllerConfig) -> Self {
+        let mut points = Vec::with_capacity(scan.ranges().len());
+        for i in 0..scan.ranges().len() {
+            if let Some(r) = scan.range_m(i) {
+                let a = scan.angle(i) as f64 + cfg.laser_yaw_rad;
+                let r = r as f64;
+                points.push([cfg.laser_x_m + r * a.cos(), cfg.laser_y_m + r * a.sin()]);
+            }
+        }
+        Self {
+            stamp_ns: scan.header.stamp_ns,
+            points,
+        }
+    }
+}
+
+/// Geometry of the swept corridor.
+#[derive(Clone, Copy, Debug)]
+pub struct Corridor {
+    /// Arc length ahead of the axle that must be free, m.
+    pub reach_m: f64,
+    /// Half width of the corridor, m.
+    pub half_width_m: f64,
+}
+
+impl Corridor {
+    /// The corridor for travelling at speed `speed` (magnitude, m/s).
+    pub fn for_speed(cfg: &ControllerConfig, speed: f64) -> Self {
+        Self {
+            reach_m: cfg.chair_front_m
+                + cfg.stop_margin_m
+                + speed * speed / (2.0 * cfg.braking_decel_m_s2),
+            half_width_m: cfg.chair_half_width_m + cfg.side_margin_m,
+        }
+    }
+}
+
+/// The nearest point (by arc length along the path of travel) inside the corridor, if any.
+///
+/// `forward` is the sign of travel; `kappa` the signed curvature of the arc, 1/m. Returns the
+/// arc length of the first blocking point from the axle centre.
+pub fn first_blocking(points: &[[f64; 2]], forward: bool, kappa: f64, c: Corridor) -> Option<f64> {
+    let mut best: Option<f64> = None;
+    for &[px, py] in points {
+        // Backward travel mirrors x; the arc's curvature is unchanged (see module doc).
+        let px = if forward { px } else { -px };
+        let (along, lateral) = arc_coordinates(px, py, kappa);
+        if (0.0..=c.reach_m).contains(&along) && lateral <= c.half_width_m {
+            best = Some(best.map_or(along, |b: f64| b.min(along)));
+        }
+    }
+    best
+}
+
+/// Arc length along, and distance from, the arc of curvature `kappa` leaving the origin
+/// along +x, of the point (px, py). Points more than half a turn around count as far away.
+fn arc_coordinates(px: f64, py: f64, kappa: f64) -> (f64, f64) {
+    if kappa.abs() < 1e-3 {
+        return (px, py.abs());
+    }
+    let r = 1.0 / kappa; // centre at (0, r)
+    let dx = px;
+    let dy = py - r;
+    let lateral = (dx.hypot(dy) - r.abs()).abs();
+    let alpha = dy.atan2(dx);
+    let phi = if kappa > 0.0 {
+        (alpha + std::f64::consts::FRAC_PI_2).rem_euclid(2.0 * std::f64::consts::PI)
+    } else {
+        (std::f64::consts::FRAC_PI_2 - alpha).rem_euclid(2.0 * std::f64::consts::PI)
+    };
+    if phi > std::f64::consts::PI {
+        return (f64::INFINITY, lateral);
+    }
+    (phi * r.abs(), lateral)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn corridor() -> Corridor {
+        Corridor {
+            reach_m: 1.0,
+            half_width_m: 0.4,
+        }
+    }
+
+    #[test]
+    fn straight_corridor() {
+        let c = corridor();
+        assert_eq!(first_blocking(&[[0.9, 0.1]], true, 0.0, c), Some(0.9));
+        assert_eq!(first_blocking(&[[1.1, 0.0]], true, 0.0, c), None);
+        assert_eq!(first_blocking(&[[0.5, 0.5]], true, 0.0, c), None);
+        // Behind the axle: not in the way when going forward, in the way when reversing.
+        assert_eq!(first_blocking(&[[-0.5, 0.0]], true, 0.0, c), None);
+        assert_eq!(first_blocking(&[[-0.5, 0.0]], false, 0.0, c), Some(0.5));
+    }
+
+    #[test]
+    fn the_corridor_bends_with_the_arc() {
+        let c = corridor();
+        // Left turn of radius 1 m: the point 45 degrees round the circle is 0.785 m along.
+        let a = std::f64::consts::FRAC_PI_4;
+        let p = [a.sin(), 1.0 - a.cos()];
+        let d = first_blocking(&[p], true, 1.0, c).unwrap();
+        assert!((d - a).abs() < 1e-9, "{d}");
+        // A point front-left at (0.7, 0.45) is 0.11 m off the left arc (in the way) but
+        // 0.61 m off the right arc (clear).
+        assert_eq!(first_blocking(&[[0.7, 0.45]], true, -1.0, c), None);
+        assert!(first_blocking(&[[0.7, 0.45]], true, 1.0, c).is_some());
+    }
+
+    #[test]
+    fn stopping_distance_grows_with_speed() {
+        let cfg = ControllerConfig::default();
+        let slow = Corridor::for_speed(&cfg, 0.0);
+        let fast = Corridor::for_speed(&cfg, 0.5);
+        assert!((slow.reach_m - 0.80).abs() < 1e-12);
+        // 0.5^2 / (2 * 0.5) = 0.25 m more.
+        assert!((fast.reach_m - slow.reach_m - 0.25).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,421 @@
+//! Offline tracking runs: the [`Controller`] against the simulated chair of `wheelchair-model`,
+//! everything in one process on a virtual clock.
+//!
+//! The loop is the robot's, with the IPC taken out: the controller ticks at its rate and sends
+//! wheel-speed set-points; two [`WheelSpeedPi`] loops (the actuator's, designed by
+//! [`pi::design`] for the motor carrying the chair's load) turn set-points and measured wheel
+//! speeds into armature voltages every PI period; the [`Plant`] integrates the dynamics
+//! (eq. 6.26-6.29) with the DC motors (eq. 8.5) by RK2. The controller sees what it sees on the
+//! robot: odometry at its rate, integrated from the wheel angles, and a localizer pose at
+//! 10 Hz that describes the chair `pose_latency_s` in the past (the true pose then; the
+//! localizer's own error is not modelled here).
+//!
+//! The reference paths after the seed (ch. 13.1) are [`SeedPath::Line`] (constant heading),
+//! [`SeedPath::Cosine`] and [`SeedPath::Exponential`]; a file of `x y` lines can be tracked too.
+//! The chair starts at rest with P_l on the start of the path, heading along it.
+
+use crate::config::ControllerConfig;
+use crate::controller::{Controller, ControllerError, StopReason};
+use crate::dead_reckoning::wrap_angle;
+use serde::Serialize;
+use shared_types::msg::{
+    Header, Odometry, Path, PathStatus, PoseEstimate, PoseStatus, PATH_CAPACITY,
+};
+use std::collections::VecDeque;
+use wheelchair_model::{pi, ChairParams, Plant, SlipParams, WheelSpeedPi};
+
+/// The seed's reference paths (ch. 13.1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SeedPath {
+    /// Straight line of constant heading: y = 1 m for x in [0, 6] m.
+    Line,
+    /// y = 0.5 cos(2π x / 4) for x in [0, 8] m: two periods, tightest radius 0.81 m.
+    Cosine,
+    /// y = 1.5 (1 - e^(-x)) for x in [0, 6] m: a turn that straightens out.
+    Exponential,
+}
+
+impl SeedPath {
+    /// All three, for tests and reports.
+    pub const ALL: [SeedPath; 3] = [SeedPath::Line, SeedPath::Cosine, SeedPath::Exponential];
+
+    /// Parses `line`, `cosine` or `exponential`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "line" | "constant" => Some(Self::Line),
+            "cosine" => Some(Self::Cosine),
+            "exponential" => Some(Self::Exponential),
+            _ => None,
+        }
+    }
+
+    /// The name `from_name` accepts.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Line => "line",
+            Self::Cosine => "cosine",
+            Self::Exponential => "exponential",
+        }
+    }
+
+    /// Waypoints every 2 cm of x.
+    pub fn points(self) -> Vec<[f64; 2]> {
+        let (x_end, f): (f64, fn(f64) -> f64) = match self {
+            Self::Line => (6.0, |_| 1.0),
+            Self::Cosine => (8.0, |x| 0.5 * (2.0 * std::f64::consts::PI * x / 4.0).cos()),
+            Self::Exponential => (6.0, |x| 1.5 * (1.0 - (-x).exp())),
+        };
+        let n = (x_end / 0.02).round() as usize;
+        (0..=n)
+            .map(|k| {
+                let x = x_end * k as f64 / n as f64;
+                [x, f(x)]
+            })
+            .collect()
+    }
+}
+
+/// Why a tracking run could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackError {
+    /// The controller refused its configuration.
+    #[error(transparent)]
+    Controller(#[from] ControllerError),
+    /// The chair model refused its parameters, or the PI design failed.
+    #[error("chair model: {0}")]
+    Model(#[from] wheelchair_model::ModelError),
+    /// The path file could not be read or parsed.
+    #[error("{0}")]
+    PathFile(String),
+    /// The path has fewer than two distinct points or more than a path message holds.
+    #[error("path must have 2..={PATH_CAPACITY} points, has {0}")]
+    PathSize(usize),
+}
+
+/// Reads a path file: one `x y` (or `x,y`) pair in metres per line, `#` starts a comment.
+pub fn read_path_file(path: &std::path::Path) -> Result<Vec<[f64; 2]>, TrackError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| TrackError::PathFile(format!("{}: {e}", path.display())))?;
+    let mut pts = Vec::new();
+    for (no, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let nums: Vec<&str> = line
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|s| !s.is_empty())
+            .collect();
+        let parse = |s: &str| s.parse::<f64>().ok().filter(|v| v.is_finite());
+        match nums.as_slice() {
+            [x, y] => match (parse(x), parse(y)) {
+                (Some(x), Some(y)) => pts.push([x, y]),
+                _ => {
+                    return Err(TrackError::PathFile(format!(
+                        "{}:{}: expected two numbers, got {line:?}",
+                        path.display(),
+                        no + 1
+                    )))
+                }
+            },
+            _ => {
+                return Err(TrackError::PathFile(format!(
+                    "{}:{}: expected `x y`, got {line:?}",
+                    path.display(),
+                    no + 1
+                )))
+            }
+        }
+    }
+    Ok(pts)
+}
+
+/// Settings of the simulated loop around the controller.
+#[derive(Clone, Debug)]
+pub struct TrackSettings {
+    /// Period of the PI wheel-speed loops and of the plant's zero-order hold, s (default 2 ms,
+    /// the seed design's sample period).
+    pub pi_period_s: f64,
+    /// Closed-loop double pole of the PI wheel-speed loops placed on the loaded wheel, rad/s
+    /// (default 10, the actuator's default `loaded_bandwidth_rad_s`).
+    pub pi_bandwidth_rad_s: f64,
+    /// Age of each localizer pose when it reaches the controller, s (default 0.1: a scan
+    /// period).
+    pub pose_latency_s: f64,
+    /// Longest simulated time, s (default: path length / 0.1 m/s + 30 s).
+    pub timeout_s: Option<f64>,
+}
+
+impl Default for TrackSettings {
+    fn default() -> Self {
+        Self {
+            pi_period_s: 0.002,
+            pi_bandwidth_rad_s: 10.0,
+            pose_latency_s: 0.1,
+            timeout_s: None,
+        }
+    }
+}
+
+/// Figures of one tracking run.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrackReport {
+    /// Mean of |y_ref - y|² of P_l over all control ticks, cm².
+    pub mse_cm2: f64,
+    /// Largest |y_ref - y|, m.
+    pub max_error_m: f64,
+    /// Largest true wheel speed magnitude, rad/s.
+    pub max_wheel_speed_rad_s: f64,
+    /// Simulated time until the goal was reached (or the timeout), s.
+    pub duration_s: f64,
+    /// True if the controller reported the goal reached.
+    pub goal_reached: bool,
+    /// Largest |θ - path direction| at the point nearest the axle, after the first 2 s, rad
+    /// (the zero dynamics).
+    pub max_heading_error_rad: f64,
+    /// |θ - path direction| at the end, rad.
+    pub final_heading_error_rad: f64,
+    /// Distance of the true P_l from the goal at the end, m.
+    pub final_goal_distance_m: f64,
+    /// Control ticks the figures cover.
+    pub ticks: u64,
+}
+
+/// Runs the controller along `points` against the model chair `chair`.
+pub fn track(
+    points: &[[f64; 2]],
+    cfg: &ControllerConfig,
+    chair: &ChairParams,
+    settings: &TrackSettings,
+) -> Result<TrackReport, TrackError> {
+    if points.len() < 2 || points.len() > PATH_CAPACITY {
+        return Err(TrackError::PathSize(points.len()));
+    }
+    let mut cfg = cfg.clone();
+    cfg.scan_timeout_ms = 0; // no laser in this loop
+    let mut ctl = Controller::new(cfg.clone(), *chair)?;
+    let offset = ctl.linearization().offset_m;
+
+    // The geometry of the path, for the heading check (same curve as the controller's).
+    let curve = crate::curve::Curve::from_points(points, cfg.path_resample_m, cfg.path_smoothing_passes)
+        .map_err(|e| TrackError::PathFile(e.to_string()))?;
+    let start = curve.at(0.0);
+    let th0 = start.t[1].atan2(start.t[0]);
+
+    let mut plant = Plant::new(*chair, SlipParams::default(), 1)?;
+    plant.set_pose(
+        start.p[0] - offset * th0.cos(),
+        start.p[1] - offset * th0.sin(),
+        th0,
+    );
+    let (kp, ti) = loaded_pi_gains(chair, settings.pi_bandwidth_rad_s)?;
+    let limit = pi::DesignSpec::SEED.voltage_limit;
+    let mut pis = [0, 1].map(|_| WheelSpeedPi::with_gains(kp, ti, settings.pi_period_s, limit));
+
+    let mut path: Box<Path> = bytemuck::zeroed_box();
+    path.status = PathStatus::Ok as u8;
+    path.goal_id = 1;
+    path.count = points.len() as u32;
+    path.points[..points.len()].copy_from_slice(points);
+    let goal = *points.last().unwrap();
+    path.goal_x = goal[0];
+    path.goal_y = goal[1];
+    ctl.on_path(&path);
+
+    let ns = |s: f64| (s * 1e9).round() as u64;
+    let pi_ns = ns(settings.pi_period_s);
+    let ctl_ns = ns(1.0 / cfg.rate_hz);
+    let pose_ns = ns(0.1);
+    let latency_ns = ns(settings.pose_latency_s);
+    let timeout = settings
+        .timeout_s
+        .unwrap_or(curve.length() / 0.1 + 30.0);
+    let end_ns = ns(timeout);
+
+    // Odometry: integrated from the wheel angles in an odom frame starting at the origin.
+    let (r, b) = (chair.wheel_radius_m, chair.half_axle_width_m);
+    let mut odom = [0.0f64; 3];
+    let mut last_angles = plant.wheel_angles();
+    let mut pending: VecDeque<(u64, [f64; 3])> = VecDeque::new();
+    let mut seq = 0u64;
+
+    let mut setpoint = [0.0; 2];
+    let mut sum_e2 = 0.0;
+    let mut max_e: f64 = 0.0;
+    let mut max_w: f64 = 0.0;
+    let mut max_heading: f64 = 0.0;
+    let mut ticks = 0u64;
+    let mut reached = false;
+    let mut t = 0u64;
+    while t <= end_ns {
+        if t % pose_ns == 0 {
+            pending.push_back((t, [plant.x(), plant.y(), plant.theta()]));
+        }
+        while pending.front().is_some_and(|&(m, _)| m + latency_ns <= t) {
+            let (m, q) = pending.pop_front().unwrap();
+            seq += 1;
+            let pose = PoseEstimate {
+                header: Header {
+                    seq,
+                    stamp_ns: m,
+                    sent_ns: t,
+                    origin_stamp_ns: m,
+                    origin_seq: seq,
+                },
+                x: q[0],
+                y: q[1],
+                theta: q[2],
+                status: PoseStatus::Tracking as u8,
+                ..Default::default()
+            };
+            ctl.on_pose(&pose);
+        }
+        if t % ctl_ns == 0 {
+            let a = plant.wheel_angles();
+            let dl = (a[0] - last_angles[0]) * r;
+            let dr = (a[1] - last_angles[1]) * r;
+            last_angles = a;
+            let ds = 0.5 * (dl + dr);
+            let dth = (dr - dl) / (2.0 * b);
+            let mid = odom[2] + 0.5 * dth;
+            odom = [odom[0] + ds * mid.cos(), odom[1] + ds * mid.sin(), odom[2] + dth];
+            ctl.on_odometry(&Odometry {
+                header: Header {
+                    stamp_ns: t,
+                    ..Default::default()
+                },
+                x: odom[0],
+                y: odom[1],
+                theta: odom[2],
+                ..Default::default()
+            });
+            let cmd = ctl.tick(t);
+            if cmd.reason == Some(StopReason::GoalReached) {
+                reached = true;
+                break;
+            }
+            setpoint = if cmd.stop { [0.0; 2] } else { cmd.omega };
+            if let Some((y_ref, _)) = ctl.reference_point() {
+                let y = [
+                    plant.x() + offset * plant.theta().cos(),
+                    plant.y() + offset * plant.theta().sin(),
+                ];
+                let e2 = (y_ref[0] - y[0]).powi(2) + (y_ref[1] - y[1]).powi(2);
+                sum_e2 += e2;
+                max_e = max_e.max(e2.sqrt());
+                ticks += 1;
+            }
+            if t >= ns(2.0) {
+                max_heading = max_heading.max(heading_error(&curve, &plant));
+            }
+        }
+        let w = plant.wheel_speeds();
+        max_w = max_w.max(w[0].abs()).max(w[1].abs());
+        let volts = [pis[0].step(setpoint[0], w[0]), pis[1].step(setpoint[1], w[1])];
+        plant.step(settings.pi_period_s, volts);
+        t += pi_ns;
+    }
+    let y = [
+        plant.x() + offset * plant.theta().cos(),
+        plant.y() + offset * plant.theta().sin(),
+    ];
+    Ok(TrackReport {
+        mse_cm2: if ticks > 0 { sum_e2 / ticks as f64 * 1e4 } else { 0.0 },
+        max_error_m: max_e,
+        max_wheel_speed_rad_s: max_w,
+        duration_s: t as f64 * 1e-9,
+        goal_reached: reached,
+        max_heading_error_rad: max_heading,
+        final_heading_error_rad: heading_error(&curve, &plant),
+        final_goal_distance_m: (goal[0] - y[0]).hypot(goal[1] - y[1]),
+        ticks,
+    })
+}
+
+/// PI gains (Kp V/(rad/s), Ti s) for a critically damped double pole at `-wn` on the wheel as
+/// it is loaded on the ground: the actuator's default ("loaded") design. The seed's design on
+/// the bare motor ([`pi::design`]) leaves the loaded chair's loop badly damped, so the actuator
+/// does not use it. With `ω̇ = b0·V − a0·ω` (the loaded motor, electrical pole neglected) and
+/// `V = Kp (e + ∫e / Ti)`: `Kp = (2 wn − a0) / b0`, `Ti = b0 Kp / wn²`.
+pub fn loaded_pi_gains(chair: &ChairParams, wn: f64) -> Result<(f64, f64), TrackError> {
+    let m = chair.loaded_motor_params();
+    let b0 = m.km / (m.jm * m.rm);
+    let a0 = m.c() / (m.jm * m.rm);
+    if !(wn.is_finite() && 2.0 * wn > a0) {
+        return Err(TrackError::Model(wheelchair_model::ModelError::Design(format!(
+            "PI bandwidth {wn} rad/s must exceed half the open-loop pole {a0:.3} rad/s"
+        ))));
+    }
+    let kp = (2.0 * wn - a0) / b0;
+    Ok((kp, b0 * kp / (wn * wn)))
+}
+
+/// |θ - direction of the path at the point nearest the axle centre|, rad.
+fn heading_error(curve: &crate::curve::Curve, plant: &Plant) -> f64 {
+    let s = curve.project([plant.x(), plant.y()], 0.0, f64::INFINITY);
+    let c = curve.at(s);
+    wrap_angle(plant.theta() - c.t[1].atan2(c.t[0])).abs()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(p: SeedPath) -> TrackReport {
+        let r = track(
+            &p.points(),
+            &ControllerConfig::default(),
+            &ChairParams::default(),
+            &TrackSettings::default(),
+        )
+        .unwrap();
+        eprintln!("{}: {}", p.name(), serde_json::to_string(&r).unwrap());
+        r
+    }
+
+    /// The seed's figure of merit (ch. 13.1, 14): MSE of P_l with dynamics and PI loops in the
+    /// loop. The seed reports 6 cm²; the issue asks for at most 2 cm² on each path.
+    #[test]
+    fn seed_paths_are_tracked_within_2_cm2() {
+        for p in SeedPath::ALL {
+            let r = run(p);
+            assert!(r.goal_reached, "{}: goal not reached", p.name());
+            assert!(r.mse_cm2 <= 2.0, "{}: MSE {} cm^2", p.name(), r.mse_cm2);
+            // Arrival within the goal tolerance (0.10 m).
+            assert!(r.final_goal_distance_m <= 0.10, "{}: {}", p.name(), r.final_goal_distance_m);
+            // Never faster than the configured wheel limit (4.5 rad/s) by more than the PI's
+            // transient overshoot.
+            assert!(r.max_wheel_speed_rad_s <= 4.5 * 1.05, "{}: {}", p.name(), r.max_wheel_speed_rad_s);
+        }
+    }
+
+    /// Zero dynamics (the heading, not an output of eq. 7.22) stay bounded: after the start
+    /// the chair's heading stays within 0.3 rad (17°) of the path direction on every path and
+    /// ends within 0.1 rad of it. A diverging internal dynamics would show as the chair
+    /// turning round (errors towards π).
+    #[test]
+    fn zero_dynamics_stay_bounded() {
+        for p in SeedPath::ALL {
+            let r = run(p);
+            assert!(r.max_heading_error_rad < 0.3, "{}: {}", p.name(), r.max_heading_error_rad);
+            assert!(r.final_heading_error_rad < 0.1, "{}: {}", p.name(), r.final_heading_error_rad);
+        }
+    }
+
+    #[test]
+    fn path_files_parse_and_bad_lines_are_named() {
+        let dir = std::env::temp_dir().join(format!("ctl-track-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("good.txt");
+        std::fs::write(&good, "# x y\n0 0\n1.5,0.5\n\n2 1 # end\n").unwrap();
+        assert_eq!(
+            read_path_file(&good).unwrap(),
+            vec![[0.0, 0.0], [1.5, 0.5], [2.0, 1.0]]
+        );
+        let bad = dir.join("bad.txt");
+        std::fs::write(&bad, "0 0\n1 x\n").unwrap();
+        let e = read_path_file(&bad).unwrap_err().to_string();
+        assert!(e.contains("bad.txt:2"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
