@@ -1,1 +1,101 @@
-fn main() {}
+//! `wheelchair`: start and supervise the pipeline (`up`), read its status, restart or swap a
+//! service, send a goal. Thin wiring around the `wheelchair` library; see its crate docs.
+
+mod client;
+mod up;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "wheelchair",
+    about = "Supervisor and command line of the wheelchair navigation pipeline",
+    long_about = "Supervisor and command line of the wheelchair navigation pipeline.\n\n\
+        Every command works in the namespace named by WHEELCHAIR_NS (default `wheelchair`).\n\
+        Exit status: 0 success, 2 bad input or config (one line on stderr), 1 anything else."
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Start every service of the config's [launch] section and supervise them until SIGTERM.
+    ///
+    /// Checks the whole config first (the [launch] section here, every service's section with
+    /// `wheelchair-<svc> check-config`), then starts the binaries found next to this one in
+    /// dependency order (world, actuator, sensor, mapper, localizer, planner, controller),
+    /// each once the previous one publishes Health. Restarts a service that exits or hangs
+    /// (no Health for 1 s) with a doubling delay and a cap; on SIGTERM/SIGINT stops the
+    /// controller, then the actuator, then the rest. Under systemd (NOTIFY_SOCKET) it sends
+    /// READY=1, WATCHDOG=1 while the pipeline is healthy, STATUS= and STOPPING=1.
+    Up {
+        /// The robot or simulation config (TOML with a [launch] section).
+        #[arg(long, value_name = "FILE")]
+        config: PathBuf,
+        /// Use another backend for one service, e.g. `sensor=sim` or `sensor=replay:run.log`
+        /// (repeatable; relative paths are relative to the working directory).
+        #[arg(long, value_name = "SERVICE=BACKEND[:ARG]")]
+        replace: Vec<String>,
+    },
+    /// Print one row per service: pid, backend, state, restarts, uptime, cycle rate, age of
+    /// its last output. Exit 1 when no supervisor is running.
+    Status {
+        /// Print JSON (for scripts and tests) instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// How long to wait for the supervisor's status, seconds.
+        #[arg(long, default_value_t = 2.0, value_name = "S")]
+        timeout_s: f64,
+    },
+    /// Restart one service, optionally with another backend (the others keep running).
+    ///
+    /// Waits until the supervisor has restarted it and it is healthy again.
+    Restart {
+        /// world, actuator, sensor, mapper, localizer, planner or controller.
+        service: String,
+        /// New backend: sensor urg[:DEV] | sim | replay:LOG; actuator serial[:DEV] | sim.
+        #[arg(long, value_name = "NAME[:ARG]")]
+        backend: Option<String>,
+        /// How long to wait for the service to be healthy again, seconds.
+        #[arg(long, default_value_t = 10.0, value_name = "S")]
+        timeout_s: f64,
+    },
+    /// Send the chair to (X, Y) in the map frame, metres, optionally ending at heading THETA
+    /// (radians), and print the planner's answer.
+    ///
+    /// NaN, infinities and malformed numbers are refused (exit 2). Exit 1 when no planner
+    /// answers within the wait or the planner finds no path.
+    Goal {
+        /// X in the map frame, metres.
+        #[arg(allow_hyphen_values = true)]
+        x: String,
+        /// Y in the map frame, metres.
+        #[arg(allow_hyphen_values = true)]
+        y: String,
+        /// Final heading, radians (counter-clockwise from the map's x axis).
+        #[arg(allow_hyphen_values = true)]
+        theta: Option<String>,
+        /// How long to wait for the planner's answer, seconds.
+        #[arg(long, default_value_t = 3.0, value_name = "S")]
+        wait_s: f64,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.cmd {
+        Cmd::Up { config, replace } => up::up(&config, &replace),
+        Cmd::Status { json, timeout_s } => client::status(json, timeout_s),
+        Cmd::Restart {
+            service,
+            backend,
+            timeout_s,
+        } => client::restart(&service, backend.as_deref(), timeout_s),
+        Cmd::Goal { x, y, theta, wait_s } => client::goal(&x, &y, theta.as_deref(), wait_s),
+    };
+    wheelchair_runtime::exit_code("wheelchair", result)
+}

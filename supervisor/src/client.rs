@@ -1,0 +1,198 @@
+//! The command-line side: `wheelchair status`, `wheelchair restart`, `wheelchair goal`. Each
+//! opens a short-lived runtime node in the namespace, reads or writes one topic, and waits a
+//! bounded time for the answer.
+
+use shared_types::msg::{read_str, write_str, Goal};
+use shared_types::supervisor::{self as sv, RequestKind, SupervisedState, SupervisorStatus};
+use shared_types::time::monotonic_ns;
+use shared_types::topics;
+use std::time::{Duration, Instant};
+use wheelchair::machine::status_row;
+use wheelchair::report;
+use wheelchair::{Backend, Service};
+use wheelchair_runtime::{Runtime, Subscriber, UsageError};
+
+/// A status older than this means the supervisor is gone (it publishes every tick).
+const STALE: Duration = Duration::from_secs(2);
+
+fn wait_s(name: &str, v: f64) -> anyhow::Result<Duration> {
+    if !v.is_finite() || !(0.0..=3600.0).contains(&v) {
+        return Err(UsageError(format!("--{name} {v}: must be 0 to 3600 s")).into());
+    }
+    Ok(Duration::from_secs_f64(v))
+}
+
+fn cli_runtime(what: &str) -> anyhow::Result<Runtime> {
+    // A node per invocation; the pid keeps parallel invocations apart in logs.
+    Runtime::new(&format!("cli-{what}"))
+}
+
+/// Waits up to `timeout` for a fresh status; `None` when no supervisor answers.
+fn fresh_status(
+    sub: &Subscriber<SupervisorStatus>,
+    timeout: Duration,
+    accept: impl Fn(&SupervisorStatus) -> bool,
+) -> anyhow::Result<Option<(SupervisorStatus, u64)>> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        while let Some(s) = sub.take()? {
+            let age = monotonic_ns().saturating_sub(s.header().sent_ns);
+            if age < STALE.as_nanos() as u64 && accept(&s) {
+                return Ok(Some((*s, age)));
+            }
+        }
+        if Instant::now() >= deadline {
+            return Ok(None);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// `wheelchair status [--json]`
+pub fn status(json: bool, timeout_s: f64) -> anyhow::Result<()> {
+    let timeout = wait_s("timeout-s", timeout_s)?;
+    let ns = topics::namespace().map_err(UsageError)?;
+    let rt = cli_runtime("status")?;
+    let sub = rt.subscriber(&sv::STATUS)?;
+    let Some((st, age)) = fresh_status(&sub, timeout, |_| true)? else {
+        anyhow::bail!(
+            "no supervisor is running in namespace {ns} (no status within {} s)",
+            timeout.as_secs_f64()
+        );
+    };
+    if json {
+        println!("{}", report::status_json(&st, &ns, age));
+    } else {
+        print!("{}", report::status_table(&st, &ns));
+    }
+    Ok(())
+}
+
+/// `wheelchair restart SERVICE [--backend B]`
+pub fn restart(service: &str, backend: Option<&str>, timeout_s: f64) -> anyhow::Result<()> {
+    let timeout = wait_s("timeout-s", timeout_s)?;
+    let svc = Service::from_name(service).ok_or_else(|| {
+        UsageError(format!(
+            "unknown service {service} (known: {})",
+            Service::all_names()
+        ))
+    })?;
+    let cwd = std::env::current_dir()?;
+    let backend = backend
+        .map(|b| Backend::parse(svc, b, |p| cwd.join(p).display().to_string()))
+        .transpose()
+        .map_err(|e| UsageError(e.to_string()))?;
+    if let Some(b) = &backend {
+        if b.to_string().len() >= sv::BACKEND_CAPACITY {
+            return Err(UsageError(format!(
+                "--backend {b}: longer than {} bytes",
+                sv::BACKEND_CAPACITY - 1
+            ))
+            .into());
+        }
+    }
+    let ns = topics::namespace().map_err(UsageError)?;
+    let rt = cli_runtime("restart")?;
+    let status = rt.subscriber(&sv::STATUS)?;
+    let requests = rt.publisher(&sv::REQUEST)?;
+    let Some((before, _)) = fresh_status(&status, Duration::from_secs(2), |_| true)? else {
+        anyhow::bail!("no supervisor is running in namespace {ns}");
+    };
+    let old_pid = status_row(&before, service).map(|r| r.pid).unwrap_or(0);
+    let id = monotonic_ns();
+    requests.publish(None, id, |r| {
+        *r = bytemuck::Zeroable::zeroed();
+        r.request_id = id;
+        r.kind = RequestKind::Restart as u8;
+        write_str(&mut r.service, service);
+        if let Some(b) = &backend {
+            r.has_backend = 1;
+            write_str(&mut r.backend, &b.to_string());
+        }
+    })?;
+    let Some((answer, _)) = fresh_status(&status, Duration::from_secs(3), |s| {
+        s.last_request_id == id
+    })?
+    else {
+        anyhow::bail!("the supervisor in namespace {ns} did not answer the request within 3 s");
+    };
+    let text = read_str(&answer.last_request_text).to_string();
+    if answer.last_request_ok != 1 {
+        anyhow::bail!("refused: {text}");
+    }
+    println!("{text}");
+    let running_again = fresh_status(&status, timeout, |s| {
+        status_row(s, service).is_some_and(|r| {
+            SupervisedState::from_u8(r.state) == SupervisedState::Running && r.pid != old_pid
+        })
+    })?;
+    match running_again.and_then(|(s, _)| status_row(&s, service)) {
+        Some(r) => {
+            let b = read_str(&r.backend);
+            println!(
+                "{service} is running again as pid {}{}",
+                r.pid,
+                if b.is_empty() {
+                    String::new()
+                } else {
+                    format!(" with backend {b}")
+                }
+            );
+            Ok(())
+        }
+        None => anyhow::bail!(
+            "{service} was not healthy again within {} s (see `wheelchair status`)",
+            timeout.as_secs_f64()
+        ),
+    }
+}
+
+/// `wheelchair goal X Y [THETA]`
+pub fn goal(x: &str, y: &str, theta: Option<&str>, wait: f64) -> anyhow::Result<()> {
+    let usage = |e: report::GoalError| UsageError(e.0);
+    let gx = report::parse_coordinate("X", "metres", x).map_err(usage)?;
+    let gy = report::parse_coordinate("Y", "metres", y).map_err(usage)?;
+    let gtheta = theta
+        .map(|t| report::parse_coordinate("THETA", "radians", t))
+        .transpose()
+        .map_err(usage)?;
+    let wait = wait_s("wait-s", wait)?;
+    let rt = cli_runtime("goal")?;
+    let paths = rt.subscriber(&topics::PATH)?;
+    let goals = rt.publisher(&topics::GOAL)?;
+    let goal_id = monotonic_ns();
+    let goal = Goal {
+        goal_id,
+        x: gx,
+        y: gy,
+        theta: gtheta.unwrap_or(0.0),
+        has_theta: gtheta.is_some() as u8,
+        ..Default::default()
+    };
+    goals.send_copy(None, goal_id, &goal)?;
+    println!(
+        "goal {goal_id} sent: ({gx:.3}, {gy:.3}){}",
+        gtheta.map(|t| format!(" heading {t:.3} rad")).unwrap_or_default()
+    );
+    let deadline = Instant::now() + wait;
+    loop {
+        while let Some(p) = paths.take()? {
+            if p.goal_id == goal_id {
+                return match report::describe_path(&p) {
+                    Ok(line) => {
+                        println!("{line}");
+                        Ok(())
+                    }
+                    Err(line) => anyhow::bail!("{line}"),
+                };
+            }
+        }
+        if Instant::now() >= deadline {
+            anyhow::bail!(
+                "no planner answered goal {goal_id} within {} s (is the planner running? see `wheelchair status`)",
+                wait.as_secs_f64()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
