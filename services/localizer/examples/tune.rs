@@ -31,6 +31,7 @@ fn main() {
         let mut odom = OdometrySim::new(start, MotionNoise::from_array([0.02; 4]), seed + 1000);
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed + 2000);
         let (mut se, mut sa, mut n, mut parts, mut ups) = (0.0, 0.0, 0, 0, 0);
+        let (mut sal, mut scr, mut mal, mut mcr) = (0.0, 0.0, 0.0, 0.0);
         let mut conv = None;
         let t0 = std::time::Instant::now();
         for k in 0..scans {
@@ -45,6 +46,11 @@ fn main() {
             } else {
                 conv = None;
             }
+            let d = truth.between(&out.pose);
+            sal += d.x * d.x;
+            scr += d.y * d.y;
+            mal += d.x;
+            mcr += d.y;
             se += e * e;
             sa += a * a;
             n += 1;
@@ -55,6 +61,16 @@ fn main() {
         }
         let r = ((se / n as f64).sqrt(), (sa / n as f64).sqrt());
         all.push(r.0);
+        let nf = n as f64;
+        let st = loc.last_update();
+        println!("  final fit {:.3} fast {:.3} slow {:.3} status {:?}", st.fit, st.w_fast, st.w_slow, loc.status());
+        println!(
+            "  along rms {:.1} mean {:.1}, cross rms {:.1} mean {:.1} mm",
+            (sal / nf).sqrt() * 1e3,
+            mal / nf * 1e3,
+            (scr / nf).sqrt() * 1e3,
+            mcr / nf * 1e3
+        );
         println!(
             "seed {seed}: rmse {:.1} mm {:.2} deg, converged {conv:?}, tracking particles {:.0}, {:.0} ms",
             r.0 * 1e3,

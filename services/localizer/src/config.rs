@@ -41,8 +41,11 @@ pub struct LocalizerConfig {
     pub model: ModelKind,
     /// Beams scored per scan, spread evenly over the usable beams; 0 = all. Default 60.
     pub beams: usize,
-    /// Std of a hit, m. Default 0.1.
+    /// Std of a hit while tracking, m. Default 0.1.
     pub sigma_hit_m: f64,
+    /// Std of a hit during global localization and while lost (a smooth likelihood for sparse
+    /// particles), m. Default 0.3.
+    pub global_sigma_hit_m: f64,
     /// Mixture weight of a hit. Default 0.9.
     pub z_hit: f64,
     /// Mixture weight of a random reading. Default 0.1.
@@ -55,11 +58,15 @@ pub struct LocalizerConfig {
     pub lambda_short: f64,
     /// Likelihood field: distances are clipped here, m. Default 2.0.
     pub max_dist_m: f64,
-    /// Exponent on the summed log likelihood (1 = independent beams). Default 1.0.
+    /// Exponent on the summed log likelihood while tracking (1 = independent beams). Default 1.0.
     pub weight_exponent: f64,
+    /// The same during global localization and while lost: below 1 it flattens the weights so
+    /// that look-alike places survive until the robot has seen what tells them apart, instead of
+    /// the set collapsing onto the best of sparse particles after one scan. Default 0.1.
+    pub global_weight_exponent: f64,
     /// Likelihood field: interpolate bilinearly between cells. Default true.
     pub interpolate: bool,
-    /// Run a filter update after this much travel, m. Default 0.1.
+    /// Run a filter update after this much travel, m. Default 0.05 (every scan at 0.5 m/s).
     pub update_min_d_m: f64,
     /// ... or this much rotation, rad. Default 0.1.
     pub update_min_a_rad: f64,
@@ -69,6 +76,8 @@ pub struct LocalizerConfig {
     pub alpha_fast: f64,
     /// Largest fraction of random particles injected per update. Default 0.5.
     pub max_injection: f64,
+    /// Fraction of random particles injected per update at least while lost. Default 0.1.
+    pub lost_injection: f64,
     /// Converged when the dominant cluster holds at least this share of the weight. Default 0.9.
     pub converged_weight: f64,
     /// ... and its position std is at most this, m. Default 0.3.
@@ -78,7 +87,8 @@ pub struct LocalizerConfig {
     /// Lost when the short-term fit falls below this share of the long-term fit. Default 0.6.
     pub lost_fit_ratio: f64,
     /// Lost when the short-term fit (per-beam geometric-mean likelihood relative to a perfect
-    /// hit, 0..1) falls below this. Default 0.05.
+    /// hit, 0..1, with `sigma_hit_m`) falls below this. Default 0.5 (the simulated building fits
+    /// at 0.75 to 0.9 at the true pose and 0.25 to 0.5 at a look-alike place).
     pub lost_fit_min: f64,
     /// File that keeps the last tracked pose across restarts (JSON, written atomically about
     /// once a second), relative to the config file. Default: none (the history-1 `pose` topic
@@ -114,6 +124,7 @@ impl Default for LocalizerConfig {
             model: m.kind,
             beams: m.beams,
             sigma_hit_m: m.sigma_hit_m,
+            global_sigma_hit_m: m.global_sigma_hit_m,
             z_hit: m.z_hit,
             z_rand: m.z_rand,
             z_short: m.z_short,
@@ -121,17 +132,19 @@ impl Default for LocalizerConfig {
             lambda_short: m.lambda_short,
             max_dist_m: m.max_dist_m,
             weight_exponent: m.weight_exponent,
+            global_weight_exponent: 0.1,
             interpolate: m.interpolate,
-            update_min_d_m: 0.1,
+            update_min_d_m: 0.05,
             update_min_a_rad: 0.1,
             alpha_slow: f.alpha_slow,
             alpha_fast: f.alpha_fast,
             max_injection: f.max_injection,
+            lost_injection: 0.1,
             converged_weight: 0.9,
             converged_std_m: 0.3,
             converged_std_rad: 0.2,
             lost_fit_ratio: 0.6,
-            lost_fit_min: 0.05,
+            lost_fit_min: 0.5,
             state_file: None,
             restore_max_age_s: 600.0,
             grid_rebuild_s: 5.0,
@@ -171,7 +184,7 @@ impl LocalizerConfig {
         if self.odom_alpha.iter().any(|a| !(a.is_finite() && *a >= 0.0)) {
             return bad("odom_alpha", "all four must be finite and >= 0");
         }
-        if !(self.sigma_hit_m > 0.0) {
+        if !(self.sigma_hit_m > 0.0 && self.global_sigma_hit_m > 0.0) {
             return bad("sigma_hit_m", "must be positive");
         }
         if !(self.z_hit > 0.0) || self.z_rand < 0.0 || self.z_short < 0.0 || self.z_max < 0.0 {
@@ -183,13 +196,16 @@ impl LocalizerConfig {
         if !(self.weight_exponent > 0.0) {
             return bad("weight_exponent", "must be positive");
         }
+        if !(self.global_weight_exponent > 0.0) {
+            return bad("global_weight_exponent", "must be positive");
+        }
         if self.update_min_d_m < 0.0 || self.update_min_a_rad < 0.0 {
             return bad("update_min_d_m", "update thresholds must be >= 0");
         }
         if !(0.0..=1.0).contains(&self.alpha_slow) || !(0.0..=1.0).contains(&self.alpha_fast) {
             return bad("alpha_fast", "alpha_slow and alpha_fast must be in [0, 1]");
         }
-        if !(0.0..=1.0).contains(&self.max_injection) {
+        if !(0.0..=1.0).contains(&self.max_injection) || !(0.0..=1.0).contains(&self.lost_injection) {
             return bad("max_injection", "must be in [0, 1]");
         }
         if self.initial_std.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
@@ -225,6 +241,7 @@ impl LocalizerConfig {
             kind: self.model,
             beams: self.beams,
             sigma_hit_m: self.sigma_hit_m,
+            global_sigma_hit_m: self.global_sigma_hit_m,
             z_hit: self.z_hit,
             z_rand: self.z_rand,
             z_short: self.z_short,

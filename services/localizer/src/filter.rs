@@ -195,8 +195,9 @@ impl ParticleFilter {
         self.reset_averages();
     }
 
-    /// Forgets the fit averages (a new initialization is not a kidnapping).
-    fn reset_averages(&mut self) {
+    /// Forgets the fit averages (a new initialization or a change of likelihood is not a
+    /// kidnapping); the next update starts them at its fit.
+    pub fn reset_averages(&mut self) {
         self.w_slow = 0.0;
         self.w_fast = 0.0;
     }
@@ -214,8 +215,18 @@ impl ParticleFilter {
         pack_bin(ix, iy, it)
     }
 
-    /// One step of algorithm 4.1 for odometry increment `u` and the prepared scan `scan`.
-    pub fn update(&mut self, u: &OdometryIncrement, scan: &PreparedScan, field: &MapField) -> UpdateStats {
+    /// One step of algorithm 4.1 for odometry increment `u` and the prepared scan `scan`;
+    /// `gamma` is the exponent on the summed log likelihood (1 for independent beams).
+    /// At least `min_injection` of the draws are random poses (the localizer asks for some while
+    /// lost).
+    pub fn update(
+        &mut self,
+        u: &OdometryIncrement,
+        scan: &PreparedScan,
+        field: &MapField,
+        gamma: f64,
+        min_injection: f64,
+    ) -> UpdateStats {
         if self.particles.is_empty() {
             return UpdateStats::default();
         }
@@ -229,11 +240,9 @@ impl ParticleFilter {
             self.cdf.push(acc);
         }
         let total = acc;
-        let inject = if self.w_slow > 0.0 {
-            (1.0 - self.w_fast / self.w_slow).clamp(0.0, p.max_injection)
-        } else {
-            0.0
-        };
+        // Table 8.3 line 12: inject with probability max(0, 1 - w_fast / w_slow).
+        let ratio = if self.w_slow > 0.0 { 1.0 - self.w_fast / self.w_slow } else { 0.0 };
+        let inject = ratio.max(min_injection).clamp(0.0, p.max_injection);
         self.bins.clear();
         self.next.clear();
         self.next_log.clear();
@@ -262,7 +271,6 @@ impl ParticleFilter {
             }
         }
         // Weights: w_i ∝ exp(gamma * sum ln q), normalized via the largest log score.
-        let gamma = field.params().weight_exponent;
         let nb = scan.len().max(1) as f64;
         let max_log = self.next_log.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         let mut sum = 0.0;

@@ -254,7 +254,11 @@ impl Localizer {
                     Some(l) => OdometryIncrement::between(&l, &odom),
                     None => OdometryIncrement { rot1: 0.0, trans: 0.0, rot2: 0.0 },
                 };
-                let stats = self.filter.update(&u, &self.prepared, field);
+                let tracking = self.status == PoseStatus::Tracking;
+                self.prepared.coarse = !tracking;
+                let gamma = if tracking { self.cfg.weight_exponent } else { self.cfg.global_weight_exponent };
+                let inject = if self.status == PoseStatus::Lost { self.cfg.lost_injection } else { 0.0 };
+                let stats = self.filter.update(&u, &self.prepared, field, gamma, inject);
                 self.estimate = self.filter.estimate();
                 self.last_update_odom = Some(odom);
                 self.first_update_due = false;
@@ -287,7 +291,12 @@ impl Localizer {
         let converged = e.cluster_weight >= c.converged_weight
             && e.position_std() <= c.converged_std_m
             && e.heading_std() <= c.converged_std_rad;
-        let fit_ok = s.w_fast >= c.lost_fit_ratio * s.w_slow && s.w_fast >= c.lost_fit_min;
+        // The fit is comparable with lost_fit_min only on the fine likelihood (tracking).
+        let fit_ok = if self.status == PoseStatus::Tracking {
+            s.w_fast >= c.lost_fit_ratio * s.w_slow && s.w_fast >= c.lost_fit_min
+        } else {
+            true
+        };
         let was_global = matches!(self.status, PoseStatus::Global | PoseStatus::Initializing);
         let next = if converged && fit_ok {
             PoseStatus::Tracking
@@ -298,6 +307,10 @@ impl Localizer {
         };
         if next == PoseStatus::Lost && self.status != PoseStatus::Lost {
             self.counters.lost_events += 1;
+        }
+        if (next == PoseStatus::Tracking) != (self.status == PoseStatus::Tracking) {
+            // The likelihood changes between fine and coarse: the fit averages restart.
+            self.filter.reset_averages();
         }
         self.status = next;
     }

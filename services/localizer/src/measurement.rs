@@ -17,7 +17,7 @@
 
 use crate::pose::Pose;
 use rand::Rng;
-use shared_types::geometry::{obstacle_distance_m, raycast};
+use shared_types::geometry::{obstacle_distance_m, raycast, squared_distance_transform};
 use shared_types::map::GridMap;
 
 /// Which measurement model weights the particles.
@@ -37,8 +37,11 @@ pub struct MeasurementParams {
     pub kind: ModelKind,
     /// Beams scored per scan, spread evenly over the usable beams (0 = all).
     pub beams: usize,
-    /// Std of a hit around the true range / the nearest obstacle, m.
+    /// Std of a hit around the true range / the nearest obstacle, m (tracking).
     pub sigma_hit_m: f64,
+    /// The same during global localization and while lost (coarse: sparse particles need a
+    /// smooth likelihood), m.
+    pub global_sigma_hit_m: f64,
     /// Mixture weight of a hit.
     pub z_hit: f64,
     /// Mixture weight of a uniformly random reading.
@@ -64,6 +67,7 @@ impl Default for MeasurementParams {
             kind: ModelKind::LikelihoodField,
             beams: 60,
             sigma_hit_m: 0.1,
+            global_sigma_hit_m: 0.3,
             z_hit: 0.9,
             z_rand: 0.1,
             z_short: 0.05,
@@ -76,17 +80,32 @@ impl Default for MeasurementParams {
     }
 }
 
-/// The map as the filter sees it: the grid, its distance transform, the tabulated likelihood
-/// field and the list of free cells (for uniform sampling).
+/// Entries of the tabulated `ln q(d)` curve over `d^2` in `[0, max_dist^2]`.
+const CURVE_LEN: usize = 4096;
+
+/// The map as the filter sees it: the grid, the signed distance to the nearest obstacle surface,
+/// the tabulated likelihood curve and the list of free cells (for uniform sampling).
+///
+/// A laser beam ends on the *surface* of an obstacle, which is the boundary of an occupied cell,
+/// half a cell before its centre (the ray caster returns the entry distance too). Scoring the
+/// endpoint against the distance between cell centres would pull every particle half a cell
+/// towards the walls it sees, a bias of 2.5 cm at 5 cm cells. So the field holds
+/// `d_occupied - res/2` in non-occupied cells and `-(d_non_occupied - res/2)` inside obstacles:
+/// interpolated bilinearly it is zero on the cell boundary, where the likelihood peaks.
 pub struct MapField {
     /// The occupancy grid.
     pub map: GridMap,
-    /// Distance from each cell to the nearest occupied cell, m (clipped at `max_dist_m`).
+    /// Signed distance from each cell centre to the nearest obstacle surface, m (negative inside
+    /// obstacles; clipped to `[-max_dist_m, max_dist_m]`), from
+    /// `shared_types::geometry::obstacle_distance_m` and `squared_distance_transform`.
     pub distance_m: Vec<f32>,
-    /// `ln q(d)` per cell for the current parameters and maximum range.
-    log_q: Vec<f32>,
-    /// `ln q` of an endpoint outside the map (the random-reading floor).
-    log_q_outside: f32,
+    /// `ln q` over `d^2`, `CURVE_LEN` entries up to `max_dist_m^2`: `[fine, coarse]`, for
+    /// `sigma_hit_m` (tracking) and `global_sigma_hit_m` (global localization, lost).
+    curve: [Vec<f32>; 2],
+    /// Table index per unit of `d^2`.
+    curve_scale: f32,
+    /// `ln q` of an endpoint outside the map (the random-reading floor at `max_dist_m`).
+    log_q_outside: [f32; 2],
     /// Maximum range the table was built for, m.
     table_range_max_m: f64,
     /// Indices of free cells.
@@ -107,7 +126,7 @@ pub enum FieldError {
 }
 
 impl MapField {
-    /// Precomputes the distance transform and the likelihood table of `map`.
+    /// Precomputes the signed distance field and the likelihood curve of `map`.
     pub fn new(map: GridMap, params: MeasurementParams) -> Result<Self, FieldError> {
         let free_cells: Vec<u32> = map
             .cells
@@ -123,16 +142,29 @@ impl MapField {
             return Err(FieldError::NoObstacles);
         }
         let max_d = params.max_dist_m as f32;
-        let distance_m: Vec<f32> = obstacle_distance_m(&map)
-            .into_iter()
-            .map(|d| d.min(max_d))
+        let half = 0.5 * map.resolution as f32;
+        let res = map.resolution as f32;
+        let outside = obstacle_distance_m(&map);
+        let inside = squared_distance_transform(map.width, map.height, |k| {
+            !GridMap::is_occupied_value(map.cells[k])
+        });
+        let distance_m: Vec<f32> = (0..map.cells.len())
+            .map(|k| {
+                let d = if GridMap::is_occupied_value(map.cells[k]) {
+                    -(inside[k].sqrt() * res - half)
+                } else {
+                    outside[k] - half
+                };
+                d.clamp(-max_d, max_d)
+            })
             .collect();
         let inv_res = 1.0 / map.resolution;
         let mut f = Self {
             map,
             distance_m,
-            log_q: Vec::new(),
-            log_q_outside: 0.0,
+            curve: [Vec::new(), Vec::new()],
+            curve_scale: 0.0,
+            log_q_outside: [0.0; 2],
             table_range_max_m: 0.0,
             free_cells,
             params,
@@ -154,29 +186,36 @@ impl MapField {
 
     /// Ratio of the random-reading density to the peak hit density, `z_rand / z_max` expressed
     /// in units of `z_hit N(0; sigma)`.
-    fn floor_ratio(&self, range_max_m: f64) -> f64 {
+    fn floor_ratio(&self, range_max_m: f64, sigma: f64) -> f64 {
         let p = &self.params;
-        let peak = p.z_hit / ((2.0 * std::f64::consts::PI).sqrt() * p.sigma_hit_m);
+        let peak = p.z_hit / ((2.0 * std::f64::consts::PI).sqrt() * sigma);
         (p.z_rand / range_max_m.max(0.1)) / peak
     }
 
-    /// (Re)builds the `ln q` table for a sensor with maximum range `range_max_m` (the random
-    /// component's density depends on it).
+    /// (Re)builds the `ln q` curve for a sensor with maximum range `range_max_m` (the random
+    /// component's density depends on it): `q(d) = (exp(-d^2 / 2 sigma^2) + f) / (1 + f)` with
+    /// `f = (z_rand / z_max) / (z_hit N(0; sigma))`, table 6.3 relative to a perfect hit.
     fn build_table(&mut self, range_max_m: f64) {
-        let floor = self.floor_ratio(range_max_m);
-        let s2 = 2.0 * self.params.sigma_hit_m * self.params.sigma_hit_m;
-        let norm = (1.0 + floor).ln();
-        self.log_q = self
-            .distance_m
-            .iter()
-            .map(|&d| {
-                let d = d as f64;
-                ((-d * d / s2).exp() + floor).ln() as f32 - norm as f32
-            })
-            .collect();
-        let dmax = self.params.max_dist_m;
-        self.log_q_outside = (((-dmax * dmax / s2).exp() + floor).ln() - norm) as f32;
+        let dmax2 = self.params.max_dist_m * self.params.max_dist_m;
+        for (c, sigma) in [self.params.sigma_hit_m, self.params.global_sigma_hit_m].into_iter().enumerate() {
+            let floor = self.floor_ratio(range_max_m, sigma);
+            let s2 = 2.0 * sigma * sigma;
+            let norm = (1.0 + floor).ln();
+            let lq = |d2: f64| (((-d2 / s2).exp() + floor).ln() - norm) as f32;
+            self.curve[c] = (0..=CURVE_LEN)
+                .map(|k| lq(k as f64 / CURVE_LEN as f64 * dmax2))
+                .collect();
+            self.log_q_outside[c] = lq(dmax2);
+        }
+        self.curve_scale = (CURVE_LEN as f64 / dmax2) as f32;
         self.table_range_max_m = range_max_m;
+    }
+
+    /// `ln q` of a signed distance on curve `c` (0 fine, 1 coarse).
+    #[inline]
+    fn curve_at(&self, d: f32, c: usize) -> f32 {
+        let k = ((d * d * self.curve_scale) as usize).min(CURVE_LEN);
+        self.curve[c][k]
     }
 
     /// The maximum range the likelihood table was last built for, m.
@@ -191,24 +230,25 @@ impl MapField {
         }
     }
 
-    /// `ln q` of a world point (table lookup; the floor outside the map).
+    /// `ln q` of a world point from the distance of the cell it falls in (the floor outside the
+    /// map).
     #[inline]
-    pub fn log_q_at(&self, x: f64, y: f64) -> f32 {
+    pub fn log_q_at(&self, x: f64, y: f64, c: usize) -> f32 {
         let fi = (x - self.map.origin_x) * self.inv_res;
         let fj = (y - self.map.origin_y) * self.inv_res;
         if fi >= 0.0 && fj >= 0.0 {
             let (i, j) = (fi as usize, fj as usize);
             if i < self.map.width as usize && j < self.map.height as usize {
-                return self.log_q[j * self.map.width as usize + i];
+                return self.curve_at(self.distance_m[j * self.map.width as usize + i], c);
             }
         }
-        self.log_q_outside
+        self.log_q_outside[c]
     }
 
-    /// `ln q` of a world point, bilinearly interpolated between the four nearest cell centres
-    /// (removes the half-cell quantization of [`log_q_at`](Self::log_q_at)).
+    /// `ln q` of a world point with the signed distance interpolated bilinearly between the
+    /// four nearest cell centres (zero on the obstacle surface, no half-cell quantization).
     #[inline]
-    pub fn log_q_interpolated(&self, x: f64, y: f64) -> f32 {
+    pub fn log_q_interpolated(&self, x: f64, y: f64, c: usize) -> f32 {
         let fi = (x - self.map.origin_x) * self.inv_res - 0.5;
         let fj = (y - self.map.origin_y) * self.inv_res - 0.5;
         let (w, h) = (self.map.width as usize, self.map.height as usize);
@@ -217,13 +257,13 @@ impl MapField {
             if i + 1 < w && j + 1 < h {
                 let (u, v) = ((fi - i as f64) as f32, (fj - j as f64) as f32);
                 let k = j * w + i;
-                let t = &self.log_q;
+                let t = &self.distance_m;
                 let a = t[k] + u * (t[k + 1] - t[k]);
                 let b = t[k + w] + u * (t[k + w + 1] - t[k + w]);
-                return a + v * (b - a);
+                return self.curve_at(a + v * (b - a), c);
             }
         }
-        self.log_q_at(x, y)
+        self.log_q_at(x, y, c)
     }
 
     /// Whether a world point lies in a free cell.
@@ -264,6 +304,8 @@ pub struct PreparedScan {
     beams: Vec<BaseBeam>,
     /// Laser origin in the base frame (beam model).
     laser: Pose,
+    /// Score with the coarse likelihood (global localization, lost) instead of the fine one.
+    pub coarse: bool,
     /// The sensor's maximum range, m.
     pub range_max_m: f64,
 }
@@ -377,14 +419,15 @@ impl PreparedScan {
     /// Table 6.3: one lookup per beam endpoint.
     fn likelihood_field(&self, field: &MapField, pose: &Pose) -> f64 {
         let (s, c) = pose.theta.sin_cos();
+        let curve = self.coarse as usize;
         let mut sum = 0f32;
         for b in &self.beams {
             let x = pose.x + c * b.ex - s * b.ey;
             let y = pose.y + s * b.ex + c * b.ey;
             sum += if field.params.interpolate {
-                field.log_q_interpolated(x, y)
+                field.log_q_interpolated(x, y, curve)
             } else {
-                field.log_q_at(x, y)
+                field.log_q_at(x, y, curve)
             };
         }
         sum as f64
@@ -393,9 +436,10 @@ impl PreparedScan {
     /// Table 6.1: the four-component mixture against a ray-cast expected range.
     fn beam_model(&self, field: &MapField, pose: &Pose) -> f64 {
         let p = &field.params;
+        let sigma = if self.coarse { p.global_sigma_hit_m } else { p.sigma_hit_m };
         let zmax = self.range_max_m.max(0.1);
         let lo = pose.compose(&self.laser);
-        let norm_hit = 1.0 / ((2.0 * std::f64::consts::PI).sqrt() * p.sigma_hit_m);
+        let norm_hit = 1.0 / ((2.0 * std::f64::consts::PI).sqrt() * sigma);
         let rand = p.z_rand / zmax;
         let peak = p.z_hit * norm_hit + rand;
         let mut sum = 0.0;
@@ -411,7 +455,7 @@ impl PreparedScan {
             let mut prob = rand;
             if b.range.is_finite() {
                 let e = b.range - expected;
-                prob += p.z_hit * norm_hit * (-e * e / (2.0 * p.sigma_hit_m * p.sigma_hit_m)).exp();
+                prob += p.z_hit * norm_hit * (-e * e / (2.0 * sigma * sigma)).exp();
                 if b.range < expected {
                     let eta = 1.0 / (1.0 - (-p.lambda_short * expected).exp()).max(1e-9);
                     prob += p.z_short * eta * p.lambda_short * (-p.lambda_short * b.range).exp();

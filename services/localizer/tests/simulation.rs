@@ -171,6 +171,7 @@ fn the_published_pose_follows_odometry_between_updates() {
     let start = drive.pose;
     let mut cfg = LocalizerConfig::default();
     cfg.initial_pose = Some([start.x, start.y, start.theta]);
+    cfg.update_min_d_m = 0.1;
     let mut loc = Localizer::new(&cfg);
     loc.set_map(world.clone()).unwrap();
     let laser = LaserSim::default();
