@@ -4,6 +4,7 @@
 //! documented fragment the deploy configs are assembled from. Unknown keys are an error.
 
 use serde::Deserialize;
+use wheelchair_model::ChairParams;
 
 /// Why a configuration was refused by [`ControllerConfig::validate`].
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -90,6 +91,12 @@ pub struct ControllerConfig {
     pub laser_y_m: f64,
     /// Laser yaw in the base frame, rad (default 0.0).
     pub laser_yaw_rad: f64,
+
+    /// The chair's geometry (table `[controller.chair]`, the model's `ChairParams`; default
+    /// the model's default chair). The controller uses the wheel radius and half axle width
+    /// (wheel speeds) and the centre-of-mass offset d (P_l sits d + L ahead of the axle); the
+    /// same values as `[actuator.chair]` and, in simulation, `[world.chair]`.
+    pub chair: ChairParams,
 }
 
 impl Default for ControllerConfig {
@@ -122,6 +129,7 @@ impl Default for ControllerConfig {
             laser_x_m: 0.30,
             laser_y_m: 0.0,
             laser_yaw_rad: 0.0,
+            chair: ChairParams::default(),
         }
     }
 }
@@ -206,6 +214,10 @@ impl ControllerConfig {
                 reason: "must not exceed max_speed_m_s".into(),
             });
         }
+        self.chair.validate().map_err(|e| ConfigError {
+            key: "chair",
+            reason: e.to_string(),
+        })?;
         if self.pose_timeout_ms == 0 {
             return Err(ConfigError {
                 key: "pose_timeout_ms",
