@@ -1,0 +1,414 @@
+//! The simulated world on a caller-supplied clock: the plant integrated in fixed substeps up to
+//! "now", the motor boards, the judge, and which outputs are due. `main.rs` feeds it monotonic
+//! time and MotorDrive commands and publishes what [`World::advance_to`] returns.
+
+use shared_types::map::GridMap;
+use wheelchair_model::plant::Plant;
+
+use crate::boards::MotorBoards;
+use crate::config::WorldConfig;
+use crate::judge::{Judge, TrajectorySample};
+
+/// The true state at one instant (what TruthPose carries).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// Monotonic time of this state, ns.
+    pub stamp_ns: u64,
+    /// Axle-centre x, m.
+    pub x: f64,
+    /// Axle-centre y, m.
+    pub y: f64,
+    /// Heading, rad, wrapped to (−π, π].
+    pub theta: f64,
+    /// Forward speed, m/s.
+    pub v: f64,
+    /// Yaw rate, rad/s.
+    pub omega: f64,
+    /// Wheel rotation rates `[left, right]`, rad/s.
+    pub wheel_speed: [f64; 2],
+}
+
+/// The running verdict (what RunVerdict carries).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verdict {
+    /// Monotonic time, ns.
+    pub stamp_ns: u64,
+    /// Simulated time integrated so far, s.
+    pub sim_time_s: f64,
+    /// Distance travelled by the axle centre, m.
+    pub distance_m: f64,
+    /// Smallest footprint clearance so far, m (+∞ in an empty world).
+    pub min_clearance_m: f64,
+    /// Distinct contacts so far.
+    pub collisions: u32,
+    /// Whether the footprint touches an occupied cell now.
+    pub in_collision: bool,
+}
+
+/// Outputs due after an [`World::advance_to`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Due {
+    /// Encoder counters `[left, right]` and their read time, ns.
+    pub encoder: Option<([u8; 2], u64)>,
+    /// The true pose.
+    pub truth: Option<Truth>,
+    /// The verdict.
+    pub verdict: Option<Verdict>,
+}
+
+/// Counters reported in the world's Health (see the crate doc for the slot numbers).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WorldCounters {
+    /// Drive commands accepted.
+    pub drive_commands: u64,
+    /// Drive commands rejected (non-finite).
+    pub drive_rejected: u64,
+    /// Board watchdog trips.
+    pub watchdog_trips: u64,
+    /// EncoderTicks due (published).
+    pub encoder_reads: u64,
+    /// TruthPose due (published).
+    pub truth_poses: u64,
+    /// Physics substeps integrated.
+    pub substeps: u64,
+    /// Collisions so far.
+    pub collisions: u64,
+    /// Times the loop was more than `max_lag_s` behind and skipped the gap.
+    pub lag_skips: u64,
+}
+
+/// The simulated chair, boards and building.
+pub struct World {
+    plant: Plant,
+    boards: MotorBoards,
+    judge: Judge,
+    sim_ns: u64,
+    substep_ns: u64,
+    max_lag_ns: u64,
+    encoder_period_ns: u64,
+    truth_period_ns: u64,
+    verdict_period_ns: u64,
+    next_encoder_ns: u64,
+    next_truth_ns: u64,
+    next_verdict_ns: u64,
+    counters: WorldCounters,
+}
+
+fn ms_to_ns(ms: f64) -> u64 {
+    (ms * 1e6).round().max(1.0) as u64
+}
+
+impl World {
+    /// A world at monotonic time `now_ns` with the chair at `cfg.start`, at rest, boards at 0 V.
+    /// `cfg` must have passed [`WorldConfig::validate`].
+    pub fn new(
+        cfg: &WorldConfig,
+        map: Option<&GridMap>,
+        now_ns: u64,
+    ) -> Result<Self, wheelchair_model::ModelError> {
+        let mut plant = Plant::new(cfg.chair, cfg.slip, cfg.seed)?;
+        plant.set_pose(cfg.start[0], cfg.start[1], cfg.start[2]);
+        let substep_ns = (1e9 / cfg.physics_rate_hz).round().max(1.0) as u64;
+        plant.max_substep_s = substep_ns as f64 * 1e-9;
+        let boards = MotorBoards::new(
+            ms_to_ns(cfg.board_watchdog_ms),
+            cfg.voltage_limit_v,
+            cfg.chair.encoder_ticks_per_rev,
+            cfg.encoder_noise_ticks,
+            cfg.seed
+                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                .wrapping_add(17),
+        );
+        let mut judge = Judge::new(map, cfg.footprint_radius_m);
+        judge.on_pose(cfg.start[0], cfg.start[1]);
+        Ok(Self {
+            plant,
+            boards,
+            judge,
+            sim_ns: now_ns,
+            substep_ns,
+            max_lag_ns: (cfg.max_lag_s * 1e9) as u64,
+            encoder_period_ns: ms_to_ns(cfg.encoder_period_ms),
+            truth_period_ns: ms_to_ns(1e3 / cfg.truth_rate_hz),
+            verdict_period_ns: ms_to_ns(1e3 / cfg.verdict_rate_hz),
+            next_encoder_ns: now_ns,
+            next_truth_ns: now_ns,
+            next_verdict_ns: now_ns,
+            counters: WorldCounters::default(),
+        })
+    }
+
+    /// A MotorDrive command arriving at `now_ns`: the plant first runs up to `now_ns` with the old
+    /// voltages (so the new ones take effect exactly when they arrive). Returns what became due.
+    pub fn on_drive(&mut self, volts: [f64; 2], now_ns: u64) -> Due {
+        let due = self.advance_to(now_ns);
+        self.boards.on_drive(volts, now_ns);
+        due
+    }
+
+    /// Integrates up to `now_ns` in substeps of `1/physics_rate_hz` (the last one shorter; a step
+    /// is also split where the board watchdog cuts the voltage) and returns the outputs due.
+    pub fn advance_to(&mut self, now_ns: u64) -> Due {
+        if now_ns.saturating_sub(self.sim_ns) > self.max_lag_ns {
+            // Stalled (SIGSTOP, overload): skip the gap rather than simulate it in a burst.
+            self.counters.lag_skips += 1;
+            self.sim_ns = now_ns - self.substep_ns;
+        }
+        while self.sim_ns < now_ns {
+            let mut h = self.substep_ns.min(now_ns - self.sim_ns);
+            if let Some(dl) = self.boards.watchdog_deadline_ns() {
+                if dl > self.sim_ns && dl < self.sim_ns + h {
+                    h = dl - self.sim_ns;
+                }
+            }
+            let volts = self.boards.applied(self.sim_ns);
+            self.plant.step(h as f64 * 1e-9, volts);
+            self.sim_ns += h;
+            self.counters.substeps += 1;
+            self.judge.on_pose(self.plant.x(), self.plant.y());
+        }
+        // Let the boards notice a watchdog expiry that falls exactly on now.
+        self.boards.applied(self.sim_ns);
+        let mut due = Due::default();
+        if now_ns >= self.next_encoder_ns {
+            let c = self.boards.read_encoders(self.plant.wheel_angles());
+            due.encoder = Some((c, now_ns));
+            self.counters.encoder_reads += 1;
+            self.next_encoder_ns = next_after(self.next_encoder_ns, self.encoder_period_ns, now_ns);
+        }
+        if now_ns >= self.next_truth_ns {
+            let t = self.truth(now_ns);
+            self.judge.record(TrajectorySample {
+                t_s: self.plant.time_s(),
+                x: t.x,
+                y: t.y,
+                theta: t.theta,
+                v: t.v,
+                omega: t.omega,
+            });
+            due.truth = Some(t);
+            self.counters.truth_poses += 1;
+            self.next_truth_ns = next_after(self.next_truth_ns, self.truth_period_ns, now_ns);
+        }
+        if now_ns >= self.next_verdict_ns {
+            due.verdict = Some(self.verdict(now_ns));
+            self.next_verdict_ns = next_after(self.next_verdict_ns, self.verdict_period_ns, now_ns);
+        }
+        due
+    }
+
+    /// The true state now.
+    pub fn truth(&self, stamp_ns: u64) -> Truth {
+        let p = &self.plant;
+        Truth {
+            stamp_ns,
+            x: p.x(),
+            y: p.y(),
+            theta: wrap_angle(p.theta()),
+            v: p.v(),
+            omega: p.omega(),
+            wheel_speed: p.wheel_speeds(),
+        }
+    }
+
+    /// The verdict now.
+    pub fn verdict(&self, stamp_ns: u64) -> Verdict {
+        Verdict {
+            stamp_ns,
+            sim_time_s: self.plant.time_s(),
+            distance_m: self.judge.distance_m(),
+            min_clearance_m: self.judge.min_clearance_m(),
+            collisions: self.judge.collisions(),
+            in_collision: self.judge.in_collision(),
+        }
+    }
+
+    /// Health counters.
+    pub fn counters(&self) -> WorldCounters {
+        WorldCounters {
+            drive_commands: self.boards.commands,
+            drive_rejected: self.boards.rejected,
+            watchdog_trips: self.boards.watchdog_trips,
+            collisions: self.judge.collisions() as u64,
+            ..self.counters
+        }
+    }
+
+    /// The plant (for inspection).
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The judge (trajectory, clearance).
+    pub fn judge(&self) -> &Judge {
+        &self.judge
+    }
+
+    /// Voltages the boards apply now, V.
+    pub fn applied_volts(&self) -> [f64; 2] {
+        self.plant.volts()
+    }
+}
+
+/// The next period boundary after `now`, keeping the phase of `prev` unless we fell behind by
+/// more than a period (then restart from `now`).
+fn next_after(prev: u64, period: u64, now: u64) -> u64 {
+    let next = prev + period;
+    if next > now {
+        next
+    } else {
+        now + period
+    }
+}
+
+/// Wraps an angle to (−π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let w = a - t * (a / t).round();
+    if w <= -std::f64::consts::PI {
+        w + t
+    } else {
+        w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use wheelchair_model::encoder::TickDecoder;
+
+    const MS: u64 = 1_000_000;
+    const T0: u64 = 5_000_000_000;
+
+    #[test]
+    fn publication_rates_follow_the_config() {
+        // Wakes every 2 ms for 1 s: 500 encoder reads; truth and verdict are due at once on the
+        // first wake and then once per period: 1 + 100 truth poses, 1 + 10 verdicts.
+        let mut w = World::new(&WorldConfig::default(), None, T0).unwrap();
+        let (mut e, mut t, mut v) = (0, 0, 0);
+        for k in 1..=500 {
+            let d = w.advance_to(T0 + k * 2 * MS);
+            e += d.encoder.is_some() as u32;
+            t += d.truth.is_some() as u32;
+            v += d.verdict.is_some() as u32;
+        }
+        assert_eq!((e, t, v), (500, 101, 11));
+        assert_eq!(w.counters().substeps, 1000, "1 ms substeps");
+    }
+
+    #[test]
+    fn drive_moves_the_chair_and_encoders_track_the_wheels() {
+        let cfg = WorldConfig {
+            start: [1.0, 2.0, 0.0],
+            ..Default::default()
+        };
+        let mut w = World::new(&cfg, None, T0).unwrap();
+        let mut dec = [TickDecoder::new(8192), TickDecoder::new(8192)];
+        let mut first = None;
+        for k in 1..=1000u64 {
+            let now = T0 + k * 2 * MS;
+            let d = if k % 10 == 0 {
+                w.on_drive([6.0, 6.0], now)
+            } else {
+                w.advance_to(now)
+            };
+            if let Some((c, _)) = d.encoder {
+                for i in 0..2 {
+                    dec[i].update(c[i], 0.002);
+                }
+                first.get_or_insert(w.plant().wheel_angles());
+            }
+        }
+        let p = w.plant();
+        // 6 V on the loaded chair: steady 0.95·6 V·r ≈ 1.2 m/s, mechanical τ ≈ 6 s, so about
+        // 0.36 m in 2 s.
+        assert!(
+            p.x() > 1.3 && (p.y() - 2.0).abs() < 1e-9,
+            "moved straight: {} {}",
+            p.x(),
+            p.y()
+        );
+        let tick = std::f64::consts::TAU / 8192.0;
+        for (i, d) in dec.iter().enumerate() {
+            let truth = p.wheel_angles()[i] - first.unwrap()[i];
+            assert!(
+                (d.angle_rad() - truth).abs() <= 2.0 * tick,
+                "wheel {i}: {} vs {truth}",
+                d.angle_rad()
+            );
+        }
+    }
+
+    #[test]
+    fn board_watchdog_cuts_voltage_100ms_after_the_last_command() {
+        let mut w = World::new(&WorldConfig::default(), None, T0).unwrap();
+        w.on_drive([8.0, 8.0], T0);
+        w.advance_to(T0 + 99 * MS);
+        assert_eq!(w.applied_volts(), [8.0, 8.0]);
+        let v_at_cut = w.plant().v();
+        w.advance_to(T0 + 101 * MS);
+        assert_eq!(w.applied_volts(), [0.0, 0.0]);
+        assert_eq!(w.counters().watchdog_trips, 1);
+        // With 0 V the motors brake through back-EMF (a short circuit through Rm): the chair slows.
+        for k in 51..1500 {
+            w.advance_to(T0 + k * 2 * MS);
+        }
+        assert!(
+            w.plant().v() < 0.8 * v_at_cut,
+            "{} vs {v_at_cut}",
+            w.plant().v()
+        );
+    }
+
+    #[test]
+    fn driving_into_a_wall_counts_a_collision() {
+        use shared_types::msg::CELL_MAX;
+        let mut m = GridMap::unknown(300, 40, 0.05, 0.0, 0.0);
+        for j in 0..40 {
+            for i in 0..300 {
+                let k = m.index(i, j);
+                m.cells[k] = if i == 60 { CELL_MAX } else { 0 };
+            }
+        }
+        // Wall face at x = 3.0; start 1 m before it facing it; the map ends at x = 15 (far enough
+        // that its edge, which also counts as a wall, is never reached in 8 s).
+        let cfg = WorldConfig {
+            start: [2.0, 1.0, 0.0],
+            ..Default::default()
+        };
+        let mut w = World::new(&cfg, Some(&m), T0).unwrap();
+        let mut last = None;
+        for k in 1..=4000u64 {
+            let now = T0 + k * 2 * MS;
+            let d = if k % 10 == 0 {
+                w.on_drive([10.0, 10.0], now)
+            } else {
+                w.advance_to(now)
+            };
+            last = d.verdict.or(last);
+        }
+        let v = last.unwrap();
+        assert!(
+            w.plant().x() > 3.0,
+            "the world does not stop the chair: x = {}",
+            w.plant().x()
+        );
+        assert_eq!(v.collisions, 1);
+        assert!(v.min_clearance_m < 0.0);
+    }
+
+    #[test]
+    fn a_stall_is_skipped_not_replayed() {
+        let mut w = World::new(&WorldConfig::default(), None, T0).unwrap();
+        w.advance_to(T0 + 10 * MS);
+        w.advance_to(T0 + 10_000 * MS);
+        assert_eq!(w.counters().lag_skips, 1);
+        assert!(w.plant().time_s() < 0.02, "sim time {}", w.plant().time_s());
+    }
+
+    #[test]
+    fn wrap_angle_range() {
+        assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
+        assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-15);
+    }
+}
