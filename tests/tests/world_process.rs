@@ -1,0 +1,121 @@
+//! `wheelchair-world` as a process: it publishes the truth at the start pose, encoder counters
+//! every 2 ms and the verdict; drive voltages move the chair and the encoders see it; when drive
+//! commands stop, the boards' own 100 ms watchdog cuts the voltage; bad config exits 2.
+
+use shared_types::msg::{read_str, Health};
+use shared_types::topics;
+use std::time::{Duration, Instant};
+use wheelchair_tests::{wait_for, TestEnv};
+
+#[test]
+fn bad_config_exits_2_naming_the_key() {
+    let env = TestEnv::new("wld_cfg");
+    let cfg = env.dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[world]\nphysics_rate_hz = 200.0\n").unwrap();
+    let out = env
+        .command("wheelchair-world")
+        .args(["check-config", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("physics_rate_hz") && err.contains("bad.toml"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
+
+#[test]
+fn live_world_drives_reports_and_its_boards_time_out() {
+    let mut env = TestEnv::new("wld_live");
+    let cfg = env.dir.path().join("world.toml");
+    std::fs::write(&cfg, "[world]\nstart = [1.0, 2.0, 0.5]\n").unwrap();
+    let rt = env.runtime("world_test");
+    let truth = rt.subscriber(&topics::TRUTH_POSE).unwrap();
+    let ticks = rt.subscriber(&topics::ENCODER_TICKS).unwrap();
+    let verdict = rt.subscriber(&topics::RUN_VERDICT).unwrap();
+    let health = rt.subscriber(&topics::health("world")).unwrap();
+    let drive = rt.publisher(&topics::MOTOR_DRIVE).unwrap();
+    env.spawn(
+        "world",
+        "wheelchair-world",
+        &["run", "--config", cfg.to_str().unwrap()],
+    );
+
+    // At rest at the start pose.
+    let t0 = wait_for(Duration::from_secs(10), "first TruthPose", || {
+        truth.latest().unwrap().map(|t| *t)
+    });
+    assert!(
+        (t0.x - 1.0).abs() < 1e-9 && (t0.y - 2.0).abs() < 1e-9 && (t0.theta - 0.5).abs() < 1e-9,
+        "{t0:?}"
+    );
+    wait_for(Duration::from_secs(5), "RunVerdict", || {
+        verdict.latest().unwrap().map(|_| ())
+    });
+
+    // Encoder counters at ~500 Hz: count them over 0.5 s (generous bounds: a loaded 2-core host).
+    while ticks.take().unwrap().is_some() {}
+    let start = Instant::now();
+    let mut n = 0;
+    while start.elapsed() < Duration::from_millis(500) {
+        while ticks.take().unwrap().is_some() {
+            n += 1;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(
+        (150..=260).contains(&n),
+        "{n} EncoderTicks in 0.5 s (expected ~250)"
+    );
+
+    // Drive 8 V on both wheels for 1 s, a command every 20 ms: the chair moves along θ = 0.5 and
+    // the encoder counters change.
+    let c0 = wait_for(Duration::from_secs(1), "ticks", || {
+        ticks.latest().unwrap().map(|t| t.counter)
+    });
+    let begin = Instant::now();
+    while begin.elapsed() < Duration::from_secs(1) {
+        drive
+            .publish(None, shared_types::time::monotonic_ns(), |m| {
+                m.voltage = [8.0, 8.0]
+            })
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let moving = wait_for(Duration::from_secs(1), "TruthPose while driving", || {
+        truth.latest().unwrap().map(|t| *t)
+    });
+    assert!(moving.v > 0.05 && moving.wheel_speed[0] > 0.3, "{moving:?}");
+    let heading = (moving.y - 2.0).atan2(moving.x - 1.0);
+    assert!((heading - 0.5).abs() < 1e-6, "travel heading {heading}");
+    let c1 = wait_for(Duration::from_secs(1), "ticks", || {
+        ticks.latest().unwrap().map(|t| t.counter)
+    });
+    assert_ne!(c0, c1, "encoder counters must move");
+
+    // Commands stop: the boards' watchdog trips (Health counter 2) within its 100 ms (+ slack).
+    let h: Health = wait_for(
+        Duration::from_secs(2),
+        "world Health showing a watchdog trip",
+        || {
+            let mut found = None;
+            while let Some(h) = health.take().unwrap() {
+                if h.counters[2] >= 1 {
+                    found = Some(*h);
+                }
+            }
+            found
+        },
+    );
+    assert!(
+        h.counters[0] >= 30,
+        "drive commands accepted: {}",
+        h.counters[0]
+    );
+    assert_eq!(h.counters[1], 0, "none rejected");
+    assert!(h.counters[5] > 1000, "physics substeps: {}", h.counters[5]);
+    assert_eq!(read_str(&h.service), "world");
+}
