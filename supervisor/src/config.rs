@@ -16,7 +16,8 @@
 //!
 //! [launch.sensor]
 //! enabled = true                # default true (false for world)
-//! backend = "urg"               # sensor: urg[:DEV] | sim | replay:LOG; actuator: serial[:DEV] | sim
+//! backend = "urg"               # sensor: urg[:DEV] | sim | replay[:LOG]; actuator: serial[:DEV] | sim
+//!                               # default: the service's own [sensor] backend
 //! args = []                     # extra arguments after `run --config FILE [--backend B]`
 //! restart = "always"            # always | on-failure | never
 //! # restart_max, restart_window_s: per-service overrides of the [launch] values
@@ -53,7 +54,8 @@ pub struct Timing {
 pub struct ServiceLaunch {
     pub service: Service,
     pub enabled: bool,
-    /// `--backend` value (services that have backends always have one).
+    /// `--backend` value: `[launch.<svc>] backend`, else the service's own `[<svc>] backend`,
+    /// else none (no `--backend`: the service's built-in default).
     pub backend: Option<Backend>,
     /// Extra arguments (or, with `binary`, the whole argument list).
     pub args: Vec<String>,
@@ -274,15 +276,26 @@ pub fn parse(text: &str, path: &Path) -> Result<LaunchConfig, String> {
                 .map_err(|e| format!("[launch.{service}]: {}", one_line(&e.to_string())))?,
             None => ServiceTable::default(),
         };
-        let backend = match (&t.backend, service.backends().first()) {
+        // [launch.<svc>] backend, else the service's own [<svc>] backend (so the status table
+        // shows what runs), else none: the service's built-in default.
+        let own = root
+            .get(service.name())
+            .and_then(|t| t.get("backend"))
+            .map(|v| {
+                v.as_str()
+                    .map(str::to_string)
+                    .ok_or_else(|| format!("[{service}] backend must be a string"))
+            })
+            .transpose()?;
+        let backend = match (&t.backend, own) {
             (Some(spec), _) => Some(
                 Backend::parse(service, spec, resolve)
                     .map_err(|e| format!("[launch.{service}] backend: {e}"))?,
             ),
-            (None, Some(default)) => Some(Backend {
-                name: default.name.to_string(),
-                arg: None,
-            }),
+            (None, Some(spec)) => Some(
+                Backend::parse(service, &spec, resolve)
+                    .map_err(|e| format!("[{service}] backend: {e}"))?,
+            ),
             (None, None) => None,
         };
         if t.binary.as_deref() == Some("") {
@@ -374,8 +387,8 @@ mod tests {
     }
 
     #[test]
-    fn defaults_launch_the_six_services_with_hardware_backends() {
-        let c = cfg("[launch]\n").unwrap();
+    fn defaults_launch_the_six_services_with_their_own_backends() {
+        let c = cfg("[launch]\n[sensor]\nbackend = \"urg\"\n").unwrap();
         let enabled: Vec<_> = c.enabled().map(|s| s.service.name()).collect();
         assert_eq!(
             enabled,
@@ -399,6 +412,10 @@ mod tests {
             PathBuf::from("/usr/local/bin/wheelchair-mapper")
         );
         assert_eq!(c.service(Service::Actuator).policy, RestartPolicy::default());
+        // No backend anywhere: no --backend, the service's built-in default.
+        assert_eq!(c.service(Service::Actuator).backend, None);
+        let e = cfg("[launch]\n[actuator]\nbackend = \"can\"\n").unwrap_err();
+        assert!(e.contains("[actuator] backend") && e.contains("can"), "{e}");
     }
 
     #[test]
@@ -477,10 +494,7 @@ mod tests {
             c.service(Service::Sensor).backend.as_ref().unwrap().to_string(),
             "replay:/home/me/run.log"
         );
-        assert_eq!(
-            c.service(Service::Actuator).backend.as_ref().unwrap().to_string(),
-            "serial"
-        );
+        assert_eq!(c.service(Service::Actuator).backend, None);
         let e = c.replace("sensr=sim", str::to_string).unwrap_err().0;
         assert!(e.contains("unknown service sensr"), "{e}");
         let e = c.replace("sensor=lidar", str::to_string).unwrap_err().0;

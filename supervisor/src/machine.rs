@@ -367,11 +367,11 @@ impl Supervisor {
                     },
                     if failed.is_empty() {
                         format!(
-                            "start-up done in {} ms",
+                            "every service started in {} ms",
                             ms(now_ns.saturating_sub(self.started_ns))
                         )
                     } else {
-                        format!("start-up done; failed: {}", failed.join(", "))
+                        format!("every service started; failed: {}", failed.join(", "))
                     },
                 ));
             }

@@ -82,7 +82,7 @@ impl Service {
                 },
                 BackendKind {
                     name: "replay",
-                    arg: ArgRule::RequiredPath,
+                    arg: ArgRule::Path,
                 },
             ],
             Service::Actuator => &[
@@ -118,8 +118,9 @@ pub enum ArgRule {
     None,
     /// `urg[:DEVICE]`, `serial[:DEVICE]`: optional (the service's config has the default).
     Optional,
-    /// `replay:LOG`: a file, resolved against the directory it was given relative to.
-    RequiredPath,
+    /// `replay[:LOG]`: optional too (the service's section may name the log), but a file:
+    /// resolved against the directory it was given relative to.
+    Path,
 }
 
 /// One backend a service accepts.
@@ -162,8 +163,6 @@ pub enum BackendError {
         name: String,
         spec: String,
     },
-    #[error("backend {name} of service {service} needs an argument: {name}:FILE")]
-    MissingArg { service: Service, name: String },
 }
 
 impl Backend {
@@ -202,13 +201,7 @@ impl Backend {
                     spec: spec.to_string(),
                 })
             }
-            (ArgRule::RequiredPath, None) => {
-                return Err(BackendError::MissingArg {
-                    service,
-                    name: name.to_string(),
-                })
-            }
-            (ArgRule::RequiredPath, Some(a)) => Some(resolve(a)),
+            (ArgRule::Path, Some(a)) => Some(resolve(a)),
             (_, a) => a.map(str::to_string),
         };
         Ok(Backend {
@@ -261,10 +254,11 @@ mod tests {
             Backend::parse(Service::Sensor, "lidar", keep),
             Err(BackendError::Unknown { .. })
         ));
-        assert!(matches!(
-            Backend::parse(Service::Sensor, "replay", keep),
-            Err(BackendError::MissingArg { .. })
-        ));
+        // The log may come from the sensor's own section.
+        assert_eq!(
+            Backend::parse(Service::Sensor, "replay", keep).unwrap().arg,
+            None
+        );
         assert!(matches!(
             Backend::parse(Service::Actuator, "sim:x", keep),
             Err(BackendError::UnexpectedArg { .. })
