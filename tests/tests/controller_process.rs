@@ -2,9 +2,7 @@
 //! service on real topics: it drives with a fresh pose, traces its command back to the scan,
 //! honours the rider's stop button at once, and stops when the pose goes stale.
 
-use shared_types::msg::{
-    Header, PathStatus, PoseStatus, WheelCommand, HEALTH_FLAG_GOAL_REACHED,
-};
+use shared_types::msg::{Header, PathStatus, PoseStatus, WheelCommand, HEALTH_FLAG_GOAL_REACHED};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
 use std::time::Duration;
@@ -48,7 +46,10 @@ fn bad_config_key_exits_2_naming_it() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("max_sped_m_s") && err.contains("bad.toml"), "{err}");
+    assert!(
+        err.contains("max_sped_m_s") && err.contains("bad.toml"),
+        "{err}"
+    );
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
 
@@ -84,7 +85,12 @@ fn live_service_drives_traces_stops_on_request_and_on_a_stale_pose() {
 
     // Wait until the service loop runs (its first command: all its subscribers exist, so a
     // path sent now reaches it), then give it a 5 m straight path.
-    let first = command_where(&cmds, Duration::from_secs(20), "the first wheel command", |_| true);
+    let first = command_where(
+        &cmds,
+        Duration::from_secs(20),
+        "the first wheel command",
+        |_| true,
+    );
     assert_eq!(first.stop, 1, "no pose, no path: it must command a stop");
     path_pub
         .publish(None, monotonic_ns(), |p| {
@@ -150,7 +156,10 @@ fn live_service_drives_traces_stops_on_request_and_on_a_stale_pose() {
         }
         found
     });
-    assert!((moving.omega[0] - moving.omega[1]).abs() < 1e-9, "{moving:?}");
+    assert!(
+        (moving.omega[0] - moving.omega[1]).abs() < 1e-9,
+        "{moving:?}"
+    );
     // End-to-end tracing: the command's origin is one of the scans we sent, with its sequence.
     let h = moving.header;
     assert!(
@@ -166,11 +175,18 @@ fn live_service_drives_traces_stops_on_request_and_on_a_stale_pose() {
         })
         .unwrap();
     publish_inputs(scan_seq + 1);
-    command_where(&cmds, Duration::from_secs(2), "a stop command after stop=1", |c| {
-        c.stop == 1 && c.omega == [0.0, 0.0]
-    });
+    command_where(
+        &cmds,
+        Duration::from_secs(2),
+        "a stop command after stop=1",
+        |c| c.stop == 1 && c.omega == [0.0, 0.0],
+    );
     let h = wait_for(Duration::from_secs(2), "health showing the stop", || {
-        health.take().unwrap().filter(|h| h.counters[1] == 1).map(|h| *h)
+        health
+            .take()
+            .unwrap()
+            .filter(|h| h.counters[1] == 1)
+            .map(|h| *h)
     });
     assert_eq!(h.flags & HEALTH_FLAG_GOAL_REACHED, 0);
     // Resume.
@@ -196,12 +212,26 @@ fn live_service_drives_traces_stops_on_request_and_on_a_stale_pose() {
 
     // The localizer falls silent: within the 300 ms timeout (plus scheduling slack) the
     // commands stop, and health reports the stale pose (reason code 3).
-    let c = command_where(&cmds, Duration::from_secs(3), "a stop for the stale pose", |c| {
-        c.stop == 1
-    });
+    let c = command_where(
+        &cmds,
+        Duration::from_secs(3),
+        "a stop for the stale pose",
+        |c| c.stop == 1,
+    );
     let age_ms = c.header.stamp_ns.saturating_sub(last_pose_ns) as f64 * 1e-6;
-    assert!(age_ms > 300.0, "stopped when the pose was only {age_ms} ms old");
-    wait_for(Duration::from_secs(2), "health reason code 3 (pose stale)", || {
-        health.take().unwrap().filter(|h| h.counters[1] == 3).map(|_| ())
-    });
+    assert!(
+        age_ms > 300.0,
+        "stopped when the pose was only {age_ms} ms old"
+    );
+    wait_for(
+        Duration::from_secs(2),
+        "health reason code 3 (pose stale)",
+        || {
+            health
+                .take()
+                .unwrap()
+                .filter(|h| h.counters[1] == 3)
+                .map(|_| ())
+        },
+    );
 }

@@ -30,7 +30,10 @@ fn setup() -> (Controller, Box<Path>) {
     ctl.on_scan(&scan);
     ctl.on_stop(&StopRequest::default());
     ctl.on_pose(&PoseEstimate {
-        header: Header { stamp_ns: 1, ..Default::default() },
+        header: Header {
+            stamp_ns: 1,
+            ..Default::default()
+        },
         x: -0.27,
         y: 0.5,
         status: PoseStatus::Tracking as u8,

@@ -77,15 +77,19 @@ pub struct ControllerConfig {
     pub goal_tolerance_m: f64,
     /// Deceleration assumed for the stopping distance v^2 / (2 a), m/s^2 (default 0.5).
     pub braking_decel_m_s2: f64,
-    /// Clearance kept in front of the chair on top of the braking distance, m (default 0.25).
+    /// Clearance kept in front of the chair on top of the braking distance, m (default 0.20).
     pub stop_margin_m: f64,
-    /// Distance from the axle centre to the chair's front edge (footrests), m (default 0.55).
+    /// Distance from the axle centre to the chair's front edge, m (default 0.35: the
+    /// simulated chair's 0.30 m footprint radius plus its bumper).
     pub chair_front_m: f64,
-    /// Half the chair's width, m (default 0.35).
+    /// Half the width of the swept corridor before `side_margin_m`, m (default 0.20, the
+    /// planner's robot radius). Keep it within the clearance the planner promises (robot radius
+    /// plus its dilation margin), or the chair stops beside walls the planner considers clear.
     pub chair_half_width_m: f64,
     /// Extra lateral clearance of the swept corridor, m (default 0.05).
     pub side_margin_m: f64,
-    /// Laser position ahead of the axle centre in the base frame, m (default 0.30).
+    /// Laser position ahead of the axle centre in the base frame, m (default 0.145, the
+    /// sensor's default mounting).
     pub laser_x_m: f64,
     /// Laser position left of the axle centre, m (default 0.0).
     pub laser_y_m: f64,
@@ -122,11 +126,11 @@ impl Default for ControllerConfig {
             odometry_buffer_s: 2.0,
             goal_tolerance_m: 0.10,
             braking_decel_m_s2: 0.5,
-            stop_margin_m: 0.25,
-            chair_front_m: 0.55,
-            chair_half_width_m: 0.35,
+            stop_margin_m: 0.20,
+            chair_front_m: 0.35,
+            chair_half_width_m: 0.20,
             side_margin_m: 0.05,
-            laser_x_m: 0.30,
+            laser_x_m: 0.145,
             laser_y_m: 0.0,
             laser_yaw_rad: 0.0,
             chair: ChairParams::default(),
@@ -202,10 +206,7 @@ impl ControllerConfig {
         if !self.poles.iter().all(|p| p.is_finite() && *p < 0.0) {
             return Err(ConfigError {
                 key: "poles",
-                reason: format!(
-                    "both poles must be negative (stable), got {:?}",
-                    self.poles
-                ),
+                reason: format!("both poles must be negative (stable), got {:?}", self.poles),
             });
         }
         if self.creep_speed_m_s > self.max_speed_m_s {
@@ -239,6 +240,14 @@ mod tests {
         // (s + 2.5)(s + 3) = s^2 + 5.5 s + 7.5
         assert!((c.kp() - 7.5).abs() < 1e-12);
         assert!((c.kd() - 5.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_documented_fragment_is_the_defaults() {
+        let text = include_str!("../config.toml");
+        let root: toml::Table = text.parse().unwrap();
+        let cfg: ControllerConfig = root["controller"].clone().try_into().unwrap();
+        assert_eq!(cfg, ControllerConfig::default());
     }
 
     #[test]

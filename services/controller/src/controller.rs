@@ -342,9 +342,7 @@ impl Controller {
         match self.pose_status {
             PoseStatus::Tracking => {}
             PoseStatus::Lost => return Some(StopReason::Lost),
-            PoseStatus::Initializing | PoseStatus::Global => {
-                return Some(StopReason::NotLocalized)
-            }
+            PoseStatus::Initializing | PoseStatus::Global => return Some(StopReason::NotLocalized),
         }
         match &self.path {
             PathState::None => return Some(StopReason::NoPath(PathStatus::NoGoal)),
@@ -736,12 +734,18 @@ mod tests {
         // Replanning fails: stop at once, counted as a safety stop.
         c.on_path(&path(PathStatus::Unreachable, 1, &[]));
         let out = c.tick(t + 120 * MS);
-        assert_eq!(out.reason, Some(StopReason::NoPath(PathStatus::Unreachable)));
+        assert_eq!(
+            out.reason,
+            Some(StopReason::NoPath(PathStatus::Unreachable))
+        );
         assert!(out.stop);
         assert_eq!(c.counters()[counter::SAFETY_STOPS], 1);
         // An Ok status with no waypoints is not a path either.
         c.on_path(&path(PathStatus::Ok, 1, &[]));
-        assert!(matches!(c.tick(t + 140 * MS).reason, Some(StopReason::NoPath(_))));
+        assert!(matches!(
+            c.tick(t + 140 * MS).reason,
+            Some(StopReason::NoPath(_))
+        ));
         // The goal was cancelled.
         c.on_path(&path(PathStatus::NoGoal, 1, &[]));
         assert_eq!(
@@ -754,23 +758,23 @@ mod tests {
     fn stops_for_an_obstacle_inside_the_stopping_distance_ahead() {
         let (mut c, t) = ready();
         let laser_x = c.config().laser_x_m;
-        // At rest the corridor reaches chair_front + margin = 0.80 m from the axle.
-        // Object straight ahead at 0.45 m from the laser = 0.75 m from the axle: stop.
-        c.on_scan(&scan(t, Some((0.0, 0.45))));
+        // At rest the corridor reaches chair_front + margin = 0.55 m from the axle.
+        // Object straight ahead at 0.50 m from the axle: stop.
+        c.on_scan(&scan(t, Some((0.0, 0.50 - laser_x))));
         let out = c.tick(t);
         assert_eq!(out.reason, Some(StopReason::Obstacle));
         assert!(out.stop);
         // An object 1 m to the left is not in the direction of travel.
         c.on_scan(&scan(t, Some((std::f64::consts::FRAC_PI_2, 1.0))));
         assert_eq!(c.tick(t + 20 * MS).reason, None);
-        // An object at 0.95 m from the axle is outside the at-rest corridor (0.80 m) but inside
-        // the corridor at full speed (0.80 + 0.5^2 / (2 * 0.5) = 1.05 m): a chair that stopped
+        // An object at 0.70 m from the axle is outside the at-rest corridor (0.55 m) but inside
+        // the corridor at full speed (0.55 + 0.5^2 / (2 * 0.5) = 0.80 m): a chair that stopped
         // for an obstacle waits until the full-speed corridor is clear (no stop-and-go).
-        c.on_scan(&scan(t, Some((0.0, 0.45))));
+        c.on_scan(&scan(t, Some((0.0, 0.50 - laser_x))));
         assert_eq!(c.tick(t + 40 * MS).reason, Some(StopReason::Obstacle));
-        c.on_scan(&scan(t + 60 * MS, Some((0.0, 0.95 - laser_x))));
+        c.on_scan(&scan(t + 60 * MS, Some((0.0, 0.70 - laser_x))));
         assert_eq!(c.tick(t + 60 * MS).reason, Some(StopReason::Obstacle));
-        c.on_scan(&scan(t + 80 * MS, Some((0.0, 1.2 - laser_x))));
+        c.on_scan(&scan(t + 80 * MS, Some((0.0, 0.90 - laser_x))));
         assert_eq!(c.tick(t + 80 * MS).reason, None);
     }
 
@@ -826,7 +830,10 @@ mod tests {
         assert!(reached_at.is_some(), "goal never reached");
         let p_l = [x + off * th.cos(), y + off * th.sin()];
         assert!((p_l[0] - 1.0).hypot(p_l[1] - 0.5) <= 0.10);
-        assert_eq!(c.flags() & HEALTH_FLAG_GOAL_REACHED, HEALTH_FLAG_GOAL_REACHED);
+        assert_eq!(
+            c.flags() & HEALTH_FLAG_GOAL_REACHED,
+            HEALTH_FLAG_GOAL_REACHED
+        );
         assert_eq!(c.counters()[counter::STOP_REASON], 7);
         // Replanned path for the same goal: still reached, still stopped.
         c.on_path(&path(PathStatus::Ok, 5, &[[x, y], [1.0, 0.5]]));
@@ -858,7 +865,10 @@ mod tests {
         c.on_odometry(&odom(t + 200 * MS, 0.1));
         let (stamp, p) = c.pose().unwrap();
         assert_eq!(stamp, t + 200 * MS);
-        assert!((p.x - (-0.27 + 0.1)).abs() < 1e-9 && p.y.abs() < 1e-9, "{p:?}");
+        assert!(
+            (p.x - (-0.27 + 0.1)).abs() < 1e-9 && p.y.abs() < 1e-9,
+            "{p:?}"
+        );
         assert_eq!(c.counters()[counter::ODOMETRY], 3);
     }
 }

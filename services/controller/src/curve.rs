@@ -67,9 +67,7 @@ impl Spline {
         let (f0, f1, m0, m1) = (self.f[i], self.f[i + 1], self.m[i], self.m[i + 1]);
         let a = (h - x) / h;
         let b = x / h;
-        let v = a * f0
-            + b * f1
-            + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
+        let v = a * f0 + b * f1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
         let d1 = (f1 - f0) / h + (-(3.0 * a * a - 1.0) * m0 + (3.0 * b * b - 1.0) * m1) * h / 6.0;
         let d2 = a * m0 + b * m1;
         [v, d1, d2]
@@ -260,7 +258,11 @@ mod tests {
             })
             .collect();
         let c = Curve::from_points(&pts, 0.05, 0).unwrap();
-        assert!((c.length() - std::f64::consts::PI).abs() < 1e-3, "{}", c.length());
+        assert!(
+            (c.length() - std::f64::consts::PI).abs() < 1e-3,
+            "{}",
+            c.length()
+        );
         // Away from the natural-spline ends, curvature within 5 %: the resampled points lie
         // on chords of the 200-segment input, up to 15 µm inside the circle, which over 5 cm
         // knots is worth about 4 * 15e-6 / 0.05^2 = 0.024 1/m of curvature.

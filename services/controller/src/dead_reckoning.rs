@@ -47,7 +47,8 @@ impl Pose2 {
 
 /// Wraps an angle into (-π, π].
 pub fn wrap_angle(a: f64) -> f64 {
-    let w = (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+    let w =
+        (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
     if w <= -std::f64::consts::PI {
         w + 2.0 * std::f64::consts::PI
     } else {
@@ -146,13 +147,23 @@ mod tests {
     use super::*;
 
     fn close(a: Pose2, b: Pose2, tol: f64) -> bool {
-        (a.x - b.x).abs() < tol && (a.y - b.y).abs() < tol && wrap_angle(a.theta - b.theta).abs() < tol
+        (a.x - b.x).abs() < tol
+            && (a.y - b.y).abs() < tol
+            && wrap_angle(a.theta - b.theta).abs() < tol
     }
 
     #[test]
     fn compose_and_between_are_inverse() {
-        let a = Pose2 { x: 1.0, y: -2.0, theta: 2.5 };
-        let b = Pose2 { x: -0.3, y: 0.7, theta: -3.0 };
+        let a = Pose2 {
+            x: 1.0,
+            y: -2.0,
+            theta: 2.5,
+        };
+        let b = Pose2 {
+            x: -0.3,
+            y: 0.7,
+            theta: -3.0,
+        };
         assert!(close(a.compose(a.between(b)), b, 1e-12));
         assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
     }
@@ -161,18 +172,44 @@ mod tests {
     fn a_delayed_pose_is_carried_forward_by_odometry() {
         // The chair drives along +x at 0.5 m/s; odometry has a rotated, shifted frame
         // (drifted), the localizer reports the true pose 150 ms late.
-        let drift = Pose2 { x: 3.0, y: 1.0, theta: 0.7 };
+        let drift = Pose2 {
+            x: 3.0,
+            y: 1.0,
+            theta: 0.7,
+        };
         let mut dr = DeadReckoning::new(2.0);
         for k in 0..=50u64 {
             let t = k * 20_000_000;
-            let truth = Pose2 { x: 0.5 * t as f64 * 1e-9, y: 0.0, theta: 0.0 };
+            let truth = Pose2 {
+                x: 0.5 * t as f64 * 1e-9,
+                y: 0.0,
+                theta: 0.0,
+            };
             dr.on_odometry(t, drift.compose(truth));
         }
         // Pose measured at t = 0.85 s (between odometry samples), true x = 0.425.
-        dr.on_pose(850_000_000, Pose2 { x: 0.425, y: 0.0, theta: 0.0 });
+        dr.on_pose(
+            850_000_000,
+            Pose2 {
+                x: 0.425,
+                y: 0.0,
+                theta: 0.0,
+            },
+        );
         let (t, p) = dr.current().unwrap();
         assert_eq!(t, 1_000_000_000);
-        assert!(close(p, Pose2 { x: 0.5, y: 0.0, theta: 0.0 }, 1e-9), "{p:?}");
+        assert!(
+            close(
+                p,
+                Pose2 {
+                    x: 0.5,
+                    y: 0.0,
+                    theta: 0.0
+                },
+                1e-9
+            ),
+            "{p:?}"
+        );
         assert_eq!(dr.pose_before_buffer, 0);
     }
 
@@ -180,7 +217,11 @@ mod tests {
     fn without_odometry_the_pose_is_used_as_is() {
         let mut dr = DeadReckoning::new(2.0);
         assert!(dr.current().is_none());
-        let p = Pose2 { x: 1.0, y: 2.0, theta: 0.1 };
+        let p = Pose2 {
+            x: 1.0,
+            y: 2.0,
+            theta: 0.1,
+        };
         dr.on_pose(5, p);
         assert_eq!(dr.current(), Some((5, p)));
     }

@@ -92,7 +92,12 @@ fn load(path: Option<&Path>) -> anyhow::Result<ControllerConfig> {
     Ok(cfg)
 }
 
-fn offline(reference: &str, config: Option<&Path>, latency_ms: f64, json: bool) -> anyhow::Result<()> {
+fn offline(
+    reference: &str,
+    config: Option<&Path>,
+    latency_ms: f64,
+    json: bool,
+) -> anyhow::Result<()> {
     let cfg = load(config)?;
     let points = match SeedPath::from_name(reference) {
         Some(p) => p.points(),

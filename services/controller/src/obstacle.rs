@@ -139,7 +139,8 @@ mod tests {
         let cfg = ControllerConfig::default();
         let slow = Corridor::for_speed(&cfg, 0.0);
         let fast = Corridor::for_speed(&cfg, 0.5);
-        assert!((slow.reach_m - 0.80).abs() < 1e-12);
+        // chair_front 0.35 + margin 0.20.
+        assert!((slow.reach_m - 0.55).abs() < 1e-12);
         // 0.5^2 / (2 * 0.5) = 0.25 m more.
         assert!((fast.reach_m - slow.reach_m - 0.25).abs() < 1e-12);
     }

@@ -183,10 +183,7 @@ impl Reference {
         ReferenceSample {
             y: c.p,
             dy: [self.v * c.t[0], self.v * c.t[1]],
-            ddy: [
-                self.a * c.t[0] + vv * n[0],
-                self.a * c.t[1] + vv * n[1],
-            ],
+            ddy: [self.a * c.t[0] + vv * n[0], self.a * c.t[1] + vv * n[1]],
             s: self.s,
             v: self.v,
         }

@@ -197,8 +197,9 @@ pub fn track(
     let offset = ctl.linearization().offset_m;
 
     // The geometry of the path, for the heading check (same curve as the controller's).
-    let curve = crate::curve::Curve::from_points(points, cfg.path_resample_m, cfg.path_smoothing_passes)
-        .map_err(|e| TrackError::PathFile(e.to_string()))?;
+    let curve =
+        crate::curve::Curve::from_points(points, cfg.path_resample_m, cfg.path_smoothing_passes)
+            .map_err(|e| TrackError::PathFile(e.to_string()))?;
     let start = curve.at(0.0);
     let th0 = start.t[1].atan2(start.t[0]);
 
@@ -227,9 +228,7 @@ pub fn track(
     let ctl_ns = ns(1.0 / cfg.rate_hz);
     let pose_ns = ns(0.1);
     let latency_ns = ns(settings.pose_latency_s);
-    let timeout = settings
-        .timeout_s
-        .unwrap_or(curve.length() / 0.1 + 30.0);
+    let timeout = settings.timeout_s.unwrap_or(curve.length() / 0.1 + 30.0);
     let end_ns = ns(timeout);
 
     // Odometry: integrated from the wheel angles in an odom frame starting at the origin.
@@ -247,8 +246,10 @@ pub fn track(
     let mut ticks = 0u64;
     let mut reached = false;
     let mut t = 0u64;
+    let (mut next_pose, mut next_ctl) = (0u64, 0u64);
     while t <= end_ns {
-        if t % pose_ns == 0 {
+        if t >= next_pose {
+            next_pose += pose_ns;
             pending.push_back((t, [plant.x(), plant.y(), plant.theta()]));
         }
         while pending.front().is_some_and(|&(m, _)| m + latency_ns <= t) {
@@ -270,7 +271,8 @@ pub fn track(
             };
             ctl.on_pose(&pose);
         }
-        if t % ctl_ns == 0 {
+        if t >= next_ctl {
+            next_ctl += ctl_ns;
             let a = plant.wheel_angles();
             let dl = (a[0] - last_angles[0]) * r;
             let dr = (a[1] - last_angles[1]) * r;
@@ -278,7 +280,11 @@ pub fn track(
             let ds = 0.5 * (dl + dr);
             let dth = (dr - dl) / (2.0 * b);
             let mid = odom[2] + 0.5 * dth;
-            odom = [odom[0] + ds * mid.cos(), odom[1] + ds * mid.sin(), odom[2] + dth];
+            odom = [
+                odom[0] + ds * mid.cos(),
+                odom[1] + ds * mid.sin(),
+                odom[2] + dth,
+            ];
             ctl.on_odometry(&Odometry {
                 header: Header {
                     stamp_ns: t,
@@ -311,7 +317,10 @@ pub fn track(
         }
         let w = plant.wheel_speeds();
         max_w = max_w.max(w[0].abs()).max(w[1].abs());
-        let volts = [pis[0].step(setpoint[0], w[0]), pis[1].step(setpoint[1], w[1])];
+        let volts = [
+            pis[0].step(setpoint[0], w[0]),
+            pis[1].step(setpoint[1], w[1]),
+        ];
         plant.step(settings.pi_period_s, volts);
         t += pi_ns;
     }
@@ -320,7 +329,11 @@ pub fn track(
         plant.y() + offset * plant.theta().sin(),
     ];
     Ok(TrackReport {
-        mse_cm2: if ticks > 0 { sum_e2 / ticks as f64 * 1e4 } else { 0.0 },
+        mse_cm2: if ticks > 0 {
+            sum_e2 / ticks as f64 * 1e4
+        } else {
+            0.0
+        },
         max_error_m: max_e,
         max_wheel_speed_rad_s: max_w,
         duration_s: t as f64 * 1e-9,
@@ -342,9 +355,9 @@ pub fn loaded_pi_gains(chair: &ChairParams, wn: f64) -> Result<(f64, f64), Track
     let b0 = m.km / (m.jm * m.rm);
     let a0 = m.c() / (m.jm * m.rm);
     if !(wn.is_finite() && 2.0 * wn > a0) {
-        return Err(TrackError::Model(wheelchair_model::ModelError::Design(format!(
-            "PI bandwidth {wn} rad/s must exceed half the open-loop pole {a0:.3} rad/s"
-        ))));
+        return Err(TrackError::Model(wheelchair_model::ModelError::Design(
+            format!("PI bandwidth {wn} rad/s must exceed half the open-loop pole {a0:.3} rad/s"),
+        )));
     }
     let kp = (2.0 * wn - a0) / b0;
     Ok((kp, b0 * kp / (wn * wn)))
@@ -382,10 +395,20 @@ mod tests {
             assert!(r.goal_reached, "{}: goal not reached", p.name());
             assert!(r.mse_cm2 <= 2.0, "{}: MSE {} cm^2", p.name(), r.mse_cm2);
             // Arrival within the goal tolerance (0.10 m).
-            assert!(r.final_goal_distance_m <= 0.10, "{}: {}", p.name(), r.final_goal_distance_m);
+            assert!(
+                r.final_goal_distance_m <= 0.10,
+                "{}: {}",
+                p.name(),
+                r.final_goal_distance_m
+            );
             // Never faster than the configured wheel limit (4.5 rad/s) by more than the PI's
             // transient overshoot.
-            assert!(r.max_wheel_speed_rad_s <= 4.5 * 1.05, "{}: {}", p.name(), r.max_wheel_speed_rad_s);
+            assert!(
+                r.max_wheel_speed_rad_s <= 4.5 * 1.05,
+                "{}: {}",
+                p.name(),
+                r.max_wheel_speed_rad_s
+            );
         }
     }
 
@@ -397,8 +420,18 @@ mod tests {
     fn zero_dynamics_stay_bounded() {
         for p in SeedPath::ALL {
             let r = run(p);
-            assert!(r.max_heading_error_rad < 0.3, "{}: {}", p.name(), r.max_heading_error_rad);
-            assert!(r.final_heading_error_rad < 0.1, "{}: {}", p.name(), r.final_heading_error_rad);
+            assert!(
+                r.max_heading_error_rad < 0.3,
+                "{}: {}",
+                p.name(),
+                r.max_heading_error_rad
+            );
+            assert!(
+                r.final_heading_error_rad < 0.1,
+                "{}: {}",
+                p.name(),
+                r.final_heading_error_rad
+            );
         }
     }
 
