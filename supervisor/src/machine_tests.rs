@@ -99,7 +99,7 @@ const SIX: [Service; 6] = [
 
 #[test]
 fn start_up_follows_dependency_order_and_waits_for_each_health() {
-    let mut sim = Sim::new("[launch.world]\nenabled = true\n");
+    let mut sim = Sim::new("[launch.world]\nenabled = true\n[launch.console]\nenabled = true\n");
     sim.tick();
     assert_eq!(sim.spawned(), [Service::World]);
     // Without Health the next service is not started.
@@ -109,6 +109,7 @@ fn start_up_follows_dependency_order_and_waits_for_each_health() {
     // Every service healthy at once: they still come up one per tick, in order.
     let mut all = vec![Service::World];
     all.extend(SIX);
+    all.push(Service::Console);
     sim.run(1000, &all);
     assert_eq!(sim.spawned(), Service::START_ORDER);
     assert_eq!(sim.sup.phase, SupervisorPhase::Running);
@@ -272,14 +273,15 @@ fn a_failed_service_can_be_restarted_by_request() {
 
 #[test]
 fn shutdown_stops_controller_then_actuator_then_the_rest_in_reverse() {
-    let mut sim = Sim::new("[launch.world]\nenabled = true\n");
+    let mut sim = Sim::new("[launch.world]\nenabled = true\n[launch.console]\nenabled = true\n");
     let mut all = vec![Service::World];
     all.extend(SIX);
+    all.push(Service::Console);
     sim.run(1000, &all);
     let a = sim.sup.begin_shutdown(sim.now);
     sim.apply(a);
     let mut order = vec![];
-    for _ in 0..7 {
+    for _ in 0..8 {
         let (s, pid, sig) = *sim.signals.last().unwrap();
         assert_eq!(sig, Signal::Term);
         order.push(s);
@@ -292,7 +294,7 @@ fn shutdown_stops_controller_then_actuator_then_the_rest_in_reverse() {
     }
     assert_eq!(order, Service::STOP_ORDER);
     assert!(sim.sup.is_done());
-    assert_eq!(sim.spawns.len(), 7, "nothing restarted during shutdown");
+    assert_eq!(sim.spawns.len(), 8, "nothing restarted during shutdown");
     assert!(sim
         .sup
         .units()
@@ -325,7 +327,7 @@ fn the_status_table_reports_each_service() {
     sim.exit(Service::Mapper, Exit::Signal(9));
     let mut st: SupervisorStatus = bytemuck::Zeroable::zeroed();
     sim.sup.fill_status(sim.now, 42, &mut st);
-    assert_eq!(st.count, 7);
+    assert_eq!(st.count, 8);
     assert_eq!(st.pid, 42);
     let sensor = status_row(&st, "sensor").unwrap();
     assert_eq!(shared_types::msg::read_str(&sensor.backend), "sim");

@@ -13,12 +13,14 @@ pub enum Service {
     Localizer,
     Planner,
     Controller,
+    /// The rider's console page (optional: it only reads topics and sends goals and stops).
+    Console,
 }
 
 impl Service {
     /// Start order: each service's inputs come from services before it (the world first, as it
     /// stands in for the hardware; the controller last, so it starts on a complete pipeline).
-    pub const START_ORDER: [Service; 7] = [
+    pub const START_ORDER: [Service; 8] = [
         Service::World,
         Service::Actuator,
         Service::Sensor,
@@ -26,13 +28,15 @@ impl Service {
         Service::Localizer,
         Service::Planner,
         Service::Controller,
+        Service::Console,
     ];
 
     /// Stop order: the controller first (no new wheel commands), then the actuator (wheels at
     /// zero while its motor boards are still there), then the rest in reverse start order.
-    pub const STOP_ORDER: [Service; 7] = [
+    pub const STOP_ORDER: [Service; 8] = [
         Service::Controller,
         Service::Actuator,
+        Service::Console,
         Service::Planner,
         Service::Localizer,
         Service::Mapper,
@@ -50,6 +54,7 @@ impl Service {
             Service::Localizer => "localizer",
             Service::Planner => "planner",
             Service::Controller => "controller",
+            Service::Console => "console",
         }
     }
 
@@ -99,9 +104,10 @@ impl Service {
         }
     }
 
-    /// Whether the service runs by default when its `[launch.<name>]` table does not say.
+    /// Whether the service runs by default when its `[launch.<name>]` table does not say: the
+    /// six pipeline services do; the world (simulation only) and the console do not.
     pub fn enabled_by_default(self) -> bool {
-        self != Service::World
+        !matches!(self, Service::World | Service::Console)
     }
 }
 
