@@ -1,1 +1,281 @@
-fn main() {}
+//! `wheelchair-planner`: plans paths on the harmonic potential of the dilated configuration
+//! space. Thin wiring; the algorithms live in the library (see its crate doc).
+
+use clap::{Parser, Subcommand};
+use shared_types::map::GridMap;
+use shared_types::msg::{Header, PathStatus, ServiceState};
+use shared_types::time::monotonic_ns;
+use shared_types::{topics, Path as PathMsg};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+use wheelchair_planner::cspace::ConfigSpace;
+use wheelchair_planner::planner::{plan_path, GoalAction, PlanOutcome, Planner, PlannerConfig};
+use wheelchair_planner::render;
+use wheelchair_runtime::config::load_section;
+use wheelchair_runtime::{exit_code, Cycle, Flow, Runtime, UsageError, Wake};
+
+const SERVICE: &str = "planner";
+
+/// Path planner: harmonic potential (Laplace, seed alg. 5.1) on the dilated configuration
+/// space, solved by red-black SOR in scaled log space, path by gradient ascent.
+#[derive(Parser)]
+#[command(name = "wheelchair-planner", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Subscribe to grid, pose and goal; publish a Path (with a status) for every outcome.
+    Run {
+        /// Config file with a [planner] section (default: built-in defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Check a config file: exit 0, or 2 with one line naming the file and key.
+    CheckConfig {
+        /// Config file to check.
+        #[arg(long)]
+        config: PathBuf,
+    },
+    /// Plan once on a map file and print the outcome.
+    Plan {
+        /// map_server YAML file.
+        #[arg(long)]
+        map: PathBuf,
+        /// Start X,Y in metres (map frame).
+        #[arg(long, value_parser = parse_xy, allow_hyphen_values = true)]
+        start: [f64; 2],
+        /// Goal X,Y in metres (map frame).
+        #[arg(long, value_parser = parse_xy, allow_hyphen_values = true)]
+        goal: [f64; 2],
+        /// Config file with a [planner] section (robot radius, solver and path settings).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print {"status", "length_m", "min_clearance_m", "iterations", "solve_ms", ...} as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Also draw map, configuration space, potential and path into this PNG.
+        #[arg(long)]
+        png: Option<PathBuf>,
+        /// Pixels per cell in the PNG.
+        #[arg(long, default_value_t = 2)]
+        scale: u32,
+    },
+}
+
+fn parse_xy(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 2 {
+        return Err(format!("{s:?}: expected X,Y"));
+    }
+    let x: f64 = parts[0].trim().parse().map_err(|_| format!("{s:?}: X is not a number"))?;
+    let y: f64 = parts[1].trim().parse().map_err(|_| format!("{s:?}: Y is not a number"))?;
+    Ok([x, y])
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    exit_code("wheelchair-planner", dispatch(cli))
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    match cli.cmd {
+        Cmd::Run { config } => run(load_config(config.as_deref())?),
+        Cmd::CheckConfig { config } => {
+            load_config(Some(&config))?;
+            println!("{}: [planner] ok", config.display());
+            Ok(())
+        }
+        Cmd::Plan {
+            map,
+            start,
+            goal,
+            config,
+            json,
+            png,
+            scale,
+        } => plan_offline(&map, start, goal, load_config(config.as_deref())?, json, png.as_deref(), scale),
+    }
+}
+
+fn load_config(path: Option<&Path>) -> anyhow::Result<PlannerConfig> {
+    let cfg: PlannerConfig = load_section(path, SERVICE)?;
+    cfg.validate().map_err(|e| {
+        let file = path.map_or("<defaults>".to_string(), |p| p.display().to_string());
+        UsageError(format!("config {file}: [planner] {e}"))
+    })?;
+    Ok(cfg)
+}
+
+fn plan_offline(
+    map_path: &Path,
+    start: [f64; 2],
+    goal: [f64; 2],
+    cfg: PlannerConfig,
+    json: bool,
+    png: Option<&Path>,
+    scale: u32,
+) -> anyhow::Result<()> {
+    let map = GridMap::load_yaml(map_path).map_err(|e| UsageError(e.to_string()))?;
+    let t0 = Instant::now();
+    let cs = ConfigSpace::build(&map, cfg.robot_radius_m, cfg.unknown_is_obstacle);
+    let cspace_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut cache = None;
+    let out = plan_path(&cs, 1, start, goal, &cfg, &mut cache);
+    let clearance = if out.status == PathStatus::Ok {
+        Some(cs.min_clearance_along(&out.points, 10.0))
+    } else {
+        None
+    };
+    if json {
+        let v = serde_json::json!({
+            "status": out.status.name(),
+            "length_m": out.length_m,
+            "min_clearance_m": clearance,
+            "iterations": out.sweeps,
+            "solve_ms": out.solve_ms,
+            "converged": out.converged,
+            "waypoints": out.points.len(),
+            "cspace_ms": cspace_ms,
+            "robot_radius_m": cfg.robot_radius_m,
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "{}: {} waypoints, {:.2} m, min clearance {}, {} sweeps in {:.1} ms",
+            out.status.name(),
+            out.points.len(),
+            out.length_m,
+            clearance.map_or("-".to_string(), |c| format!("{c:.3} m")),
+            out.sweeps,
+            out.solve_ms
+        );
+    }
+    if let Some(png) = png {
+        render::write_png(png, &map, &cs, cache.as_ref().map(|c| &c.potential), &out.points, scale)?;
+    }
+    Ok(())
+}
+
+/// Writes an outcome into the loaned Path sample.
+fn fill_path(msg: &mut PathMsg, out: &PlanOutcome, goal_id: u64) {
+    let n = if out.status == PathStatus::Ok {
+        out.points.len().min(msg.points.len())
+    } else {
+        0
+    };
+    msg.status = out.status as u8;
+    msg._pad = [0; 3];
+    msg.count = n as u32;
+    msg.goal_id = goal_id;
+    msg.goal_x = out.goal[0];
+    msg.goal_y = out.goal[1];
+    msg.points[..n].copy_from_slice(&out.points[..n]);
+}
+
+fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
+    let rt = Runtime::new(SERVICE)?;
+    let grids = rt.subscriber(&topics::GRID)?;
+    let poses = rt.subscriber(&topics::POSE)?;
+    let goals = rt.subscriber(&topics::GOAL)?;
+    let path_out = rt.publisher(&topics::PATH)?;
+    let mut planner = Planner::new(cfg);
+    let mut origin: Option<Header> = None;
+    let mut waiting_for_pose = false;
+    rt.set_text("no goal");
+    rt.run(
+        Cycle::every(Duration::from_millis(100))
+            .input(&goals, None)
+            .input(&grids, None)
+            .input(&poses, None),
+        |_wake: Wake| {
+            let now = monotonic_ns();
+            let mut plan_now = false;
+            if let Some(g) = grids.latest()? {
+                if planner.on_grid(&g) {
+                    tracing::info!("new grid version {} blocks the current path: replanning", g.version);
+                    plan_now = true;
+                }
+            }
+            if let Some(p) = poses.latest()? {
+                planner.on_pose(p.x, p.y);
+                origin = Some(*p.header());
+                if waiting_for_pose {
+                    plan_now = true;
+                }
+            }
+            while let Some(g) = goals.take()? {
+                let goal_id = g.goal_id;
+                match planner.on_goal(&g) {
+                    GoalAction::Accepted => {
+                        tracing::info!(goal_id, x = g.x, y = g.y, "new goal");
+                        plan_now = true;
+                    }
+                    GoalAction::Unchanged => {}
+                    GoalAction::Cancelled => {
+                        tracing::info!(goal_id, "goal cancelled");
+                        waiting_for_pose = false;
+                        publish(&path_out, origin.as_ref(), now, &PlanOutcome::status_only(PathStatus::NoGoal, [g.x, g.y]), goal_id)?;
+                        planner.note_published();
+                        rt.set_text("no goal");
+                    }
+                    GoalAction::Refused => {
+                        tracing::warn!(goal_id, x = g.x, y = g.y, "goal refused: coordinates are not finite");
+                        waiting_for_pose = false;
+                        publish(&path_out, origin.as_ref(), now, &PlanOutcome::status_only(PathStatus::GoalOutsideMap, [g.x, g.y]), goal_id)?;
+                        planner.note_published();
+                        rt.set_text("goal refused (not finite)");
+                    }
+                }
+            }
+            if plan_now || planner.replan_due(now) {
+                match planner.plan(now) {
+                    Some(out) => {
+                        waiting_for_pose = false;
+                        let goal_id = planner.goal().map_or(0, |g| g.goal_id);
+                        if out.status != PathStatus::Ok {
+                            tracing::warn!(goal_id, status = out.status.name(), "no path");
+                        } else if !out.reused_field {
+                            tracing::info!(
+                                goal_id,
+                                sweeps = out.sweeps,
+                                solve_ms = out.solve_ms,
+                                warm = out.warm_started,
+                                length_m = out.length_m,
+                                "planned"
+                            );
+                        }
+                        publish(&path_out, origin.as_ref(), now, &out, goal_id)?;
+                        planner.note_published();
+                        rt.set_text(&format!("{} {:.1} m", out.status.name(), out.length_m));
+                    }
+                    None if planner.goal().is_some() => {
+                        waiting_for_pose = true;
+                        rt.set_text("waiting for pose");
+                    }
+                    None => {}
+                }
+            }
+            let stats = planner.stats;
+            for (i, v) in stats.counters().into_iter().enumerate() {
+                rt.set_counter(i, v);
+            }
+            rt.set_errors(grids.errors() + poses.errors() + goals.errors());
+            rt.set_state(if planner.cspace().is_some() { ServiceState::Running } else { ServiceState::Degraded });
+            Ok(Flow::Continue)
+        },
+    )
+}
+
+fn publish(
+    out_pub: &wheelchair_runtime::Publisher<PathMsg>,
+    origin: Option<&Header>,
+    now: u64,
+    out: &PlanOutcome,
+    goal_id: u64,
+) -> anyhow::Result<()> {
+    out_pub.publish(origin, now, |m| fill_path(m, out, goal_id))
+}

@@ -1,0 +1,526 @@
+//! The planning service's logic, without IPC: one planning request ([`plan_path`]) and the
+//! replanning state machine ([`Planner`]) that `main.rs` feeds with grids, poses, goals and ticks.
+
+use crate::cspace::ConfigSpace;
+use crate::harmonic::{self, Potential, SolverConfig};
+use crate::path::{self, PathConfig};
+use serde::Deserialize;
+use shared_types::map::GridMap;
+use shared_types::msg::{Goal, OccupancyGrid, PathStatus, PATH_CAPACITY};
+use std::time::Instant;
+
+/// The `[planner]` section of the service configuration. Every key is optional.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// Robot radius the obstacles are dilated by, metres (default 0.20, the seed's dilation).
+    pub robot_radius_m: f64,
+    /// Whether never-observed (and undecided) cells count as obstacles (default true).
+    pub unknown_is_obstacle: bool,
+    /// Replanning period while a goal is active, seconds (default 1.0; 0 disables periodic
+    /// replanning, leaving goal and map-change triggers).
+    pub replan_period_s: f64,
+    /// SOR over-relaxation factor, 0 < ω < 2; 0 chooses it from the map (default 0).
+    pub sor_omega: f64,
+    /// Largest relative residual of eq. 5.5 accepted as converged (default 1e-6).
+    pub tolerance: f64,
+    /// Sweep cap per solve (default 20000).
+    pub max_sweeps: u32,
+    /// Gradient-ascent step, cells (default 0.5).
+    pub step_cells: f64,
+    /// Waypoint spacing of the published path, metres (default 0.10; raised automatically when
+    /// the path would exceed the message's 4096 waypoints).
+    pub waypoint_spacing_m: f64,
+    /// Smoothing passes (default 20).
+    pub smoothing_passes: u32,
+    /// Smoothing step towards the neighbours' midpoint, 0..1 (default 0.5).
+    pub smoothing_weight: f64,
+    /// A goal inside the dilation zone (not in an obstacle cell) moves to the nearest free cell
+    /// within this distance, metres (default 0.30; 0 refuses such goals).
+    pub goal_snap_m: f64,
+    /// A start inside the dilation zone (the chair drifted close to a wall) begins the path at
+    /// the nearest free cell within this distance, metres (default 0.30).
+    pub start_snap_m: f64,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        Self {
+            robot_radius_m: 0.20,
+            unknown_is_obstacle: true,
+            replan_period_s: 1.0,
+            sor_omega: 0.0,
+            tolerance: 1e-6,
+            max_sweeps: 20_000,
+            step_cells: 0.5,
+            waypoint_spacing_m: 0.10,
+            smoothing_passes: 20,
+            smoothing_weight: 0.5,
+            goal_snap_m: 0.30,
+            start_snap_m: 0.30,
+        }
+    }
+}
+
+/// A configuration value out of its range.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("key `{key}`: {reason}")]
+pub struct ConfigError {
+    /// The offending key.
+    pub key: &'static str,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl PlannerConfig {
+    /// Checks ranges that serde cannot.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |key, reason: &str| {
+            Err(ConfigError {
+                key,
+                reason: reason.to_string(),
+            })
+        };
+        if !(self.robot_radius_m.is_finite() && self.robot_radius_m >= 0.0) {
+            return bad("robot_radius_m", "must be a finite distance >= 0");
+        }
+        if !(self.replan_period_s.is_finite() && self.replan_period_s >= 0.0) {
+            return bad("replan_period_s", "must be >= 0");
+        }
+        if !(self.sor_omega == 0.0 || (self.sor_omega > 0.0 && self.sor_omega < 2.0)) {
+            return bad("sor_omega", "must be 0 (automatic) or in (0, 2)");
+        }
+        if !(self.tolerance > 0.0 && self.tolerance < 1.0) {
+            return bad("tolerance", "must be in (0, 1)");
+        }
+        if self.max_sweeps == 0 {
+            return bad("max_sweeps", "must be at least 1");
+        }
+        if !(self.step_cells > 0.0 && self.step_cells <= 1.0) {
+            return bad("step_cells", "must be in (0, 1]");
+        }
+        if !(self.waypoint_spacing_m > 0.0 && self.waypoint_spacing_m.is_finite()) {
+            return bad("waypoint_spacing_m", "must be > 0");
+        }
+        if !(0.0..=1.0).contains(&self.smoothing_weight) {
+            return bad("smoothing_weight", "must be in [0, 1]");
+        }
+        if !(self.goal_snap_m >= 0.0 && self.goal_snap_m.is_finite()) {
+            return bad("goal_snap_m", "must be >= 0");
+        }
+        if !(self.start_snap_m >= 0.0 && self.start_snap_m.is_finite()) {
+            return bad("start_snap_m", "must be >= 0");
+        }
+        Ok(())
+    }
+
+    /// The solver settings this configuration implies.
+    pub fn solver(&self) -> SolverConfig {
+        SolverConfig {
+            omega: self.sor_omega,
+            tolerance: self.tolerance,
+            max_sweeps: self.max_sweeps,
+            ..SolverConfig::default()
+        }
+    }
+
+    /// The path-extraction settings this configuration implies.
+    pub fn path(&self) -> PathConfig {
+        PathConfig {
+            step_cells: self.step_cells,
+            spacing_m: self.waypoint_spacing_m,
+            smoothing_passes: self.smoothing_passes,
+            smoothing_weight: self.smoothing_weight,
+        }
+    }
+}
+
+/// The result of one planning request.
+#[derive(Clone, Debug)]
+pub struct PlanOutcome {
+    /// What happened; waypoints are meaningful only when `Ok`.
+    pub status: PathStatus,
+    /// Waypoints (x, y), metres, start first, goal last.
+    pub points: Vec<[f64; 2]>,
+    /// The goal actually planned to (after snapping), metres.
+    pub goal: [f64; 2],
+    /// Path length, metres (0 unless `Ok`).
+    pub length_m: f64,
+    /// SOR sweeps of the solve (0 when a cached field was reused).
+    pub sweeps: u32,
+    /// Wall time of the harmonic solve, milliseconds (0 when reused).
+    pub solve_ms: f64,
+    /// Whether the field came from the cache unchanged.
+    pub reused_field: bool,
+    /// Whether the solve was warm-started.
+    pub warm_started: bool,
+    /// Whether the solver converged (true when reused).
+    pub converged: bool,
+}
+
+impl PlanOutcome {
+    /// An outcome with a status and no waypoints.
+    pub fn status_only(status: PathStatus, goal: [f64; 2]) -> Self {
+        Self {
+            status,
+            points: Vec::new(),
+            goal,
+            length_m: 0.0,
+            sweeps: 0,
+            solve_ms: 0.0,
+            reused_field: false,
+            warm_started: false,
+            converged: false,
+        }
+    }
+}
+
+/// A cached field: the potential and the configuration space generation it was solved on.
+#[derive(Clone, Debug)]
+pub struct FieldCache {
+    /// The solved potential.
+    pub potential: Potential,
+    /// [`Planner`]'s configuration-space generation when it was solved.
+    pub generation: u64,
+}
+
+/// The nearest free cell to `(x, y)` within `radius_m` (the point's own cell first).
+fn nearest_free(cs: &ConfigSpace, x: f64, y: f64, radius_m: f64) -> Option<(u32, u32)> {
+    let (ci, cj) = cs.grid.cell_of(x, y)?;
+    if cs.is_free(ci as i64, cj as i64) {
+        return Some((ci, cj));
+    }
+    let r = (radius_m / cs.grid.resolution).floor() as i64;
+    let mut best: Option<((u32, u32), f64)> = None;
+    for dj in -r..=r {
+        for di in -r..=r {
+            let (i, j) = (ci as i64 + di, cj as i64 + dj);
+            if !cs.is_free(i, j) {
+                continue;
+            }
+            let (cx, cy) = cs.grid.center_of(i as u32, j as u32);
+            let d = ((cx - x).powi(2) + (cy - y).powi(2)).sqrt();
+            if d <= radius_m && best.is_none_or(|(_, bd)| d < bd) {
+                best = Some(((i as u32, j as u32), d));
+            }
+        }
+    }
+    best.map(|(c, _)| c)
+}
+
+/// Where an end of the path goes: its cell and the world point the path ends at.
+fn place_end(
+    cs: &ConfigSpace,
+    p: [f64; 2],
+    snap_m: f64,
+) -> Result<((u32, u32), [f64; 2]), bool /* in an obstacle (vs. outside) */> {
+    let Some((i, j)) = cs.grid.cell_of(p[0], p[1]) else {
+        return Err(false);
+    };
+    if cs.obstacle[cs.grid.index(i, j)] != 0 {
+        return Err(true);
+    }
+    if cs.is_free(i as i64, j as i64) {
+        return Ok(((i, j), p));
+    }
+    match nearest_free(cs, p[0], p[1], snap_m) {
+        Some((a, b)) => {
+            let (x, y) = cs.grid.center_of(a, b);
+            Ok(((a, b), [x, y]))
+        }
+        None => Err(true),
+    }
+}
+
+/// Plans from `start` to `goal` on `cs`. `cache` holds the field of an earlier request:
+/// reused as is when `generation` matches and the goal cell is the same, used as a warm start
+/// when only the generation differs, replaced by the new field either way.
+pub fn plan_path(
+    cs: &ConfigSpace,
+    generation: u64,
+    start: [f64; 2],
+    goal: [f64; 2],
+    cfg: &PlannerConfig,
+    cache: &mut Option<FieldCache>,
+) -> PlanOutcome {
+    if !(goal[0].is_finite() && goal[1].is_finite()) {
+        return PlanOutcome::status_only(PathStatus::GoalOutsideMap, goal);
+    }
+    let (goal_cell, goal_pt) = match place_end(cs, goal, cfg.goal_snap_m) {
+        Ok(v) => v,
+        Err(false) => return PlanOutcome::status_only(PathStatus::GoalOutsideMap, goal),
+        Err(true) => return PlanOutcome::status_only(PathStatus::GoalInObstacle, goal),
+    };
+    if !(start[0].is_finite() && start[1].is_finite()) {
+        return PlanOutcome::status_only(PathStatus::StartInObstacle, goal_pt);
+    }
+    let (start_cell, start_pt) = match place_end(cs, start, cfg.start_snap_m) {
+        Ok(v) => v,
+        Err(_) => return PlanOutcome::status_only(PathStatus::StartInObstacle, goal_pt),
+    };
+    let same_goal = cache
+        .as_ref()
+        .is_some_and(|c| c.potential.goal == goal_cell && c.potential.width == cs.width() && c.potential.height == cs.height());
+    let mut out = PlanOutcome::status_only(PathStatus::Ok, goal_pt);
+    if same_goal && cache.as_ref().is_some_and(|c| c.generation == generation) {
+        out.reused_field = true;
+        out.converged = true;
+    } else {
+        let warm = if same_goal {
+            cache.as_ref().map(|c| &c.potential)
+        } else {
+            None
+        };
+        let t0 = Instant::now();
+        let potential = harmonic::solve(cs, goal_cell, &cfg.solver(), warm);
+        out.solve_ms = t0.elapsed().as_secs_f64() * 1e3;
+        out.sweeps = potential.sweeps;
+        out.warm_started = potential.warm_started;
+        out.converged = potential.converged;
+        *cache = Some(FieldCache {
+            potential,
+            generation,
+        });
+    }
+    let pot = &cache.as_ref().expect("field just stored").potential;
+    if !pot.reaches(start_cell.0 as i64, start_cell.1 as i64) {
+        out.status = PathStatus::Unreachable;
+        return out;
+    }
+    let pc = cfg.path();
+    let (gcx, gcy) = cs.grid.center_of(goal_cell.0, goal_cell.1);
+    let mut raw = path::follow_gradient(cs, pot, start_pt, [gcx, gcy], pc.step_cells).points;
+    if raw.last() != Some(&goal_pt) {
+        raw.push(goal_pt); // inside the goal's free cell: safe
+    }
+    let raw_len = path::length_m(&raw);
+    // Fit the message: at most PATH_CAPACITY waypoints (with room for kept corner vertices).
+    let spacing = pc.spacing_m.max(raw_len / (PATH_CAPACITY as f64 * 0.8));
+    let mut points = path::resample(cs, &raw, spacing);
+    let before_smoothing = points.clone();
+    path::smooth(cs, &mut points, pc.smoothing_passes, pc.smoothing_weight);
+    if !path::is_safe(cs, &points) {
+        points = before_smoothing;
+    }
+    if !path::is_safe(cs, &points) || points.len() > PATH_CAPACITY {
+        // Never publish a path into a wall; this is a bug if it ever happens.
+        out.status = PathStatus::Unreachable;
+        return out;
+    }
+    out.length_m = path::length_m(&points);
+    out.points = points;
+    out
+}
+
+/// Counters the service publishes in `Health::counters` (documented in the README).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PlannerStats {
+    /// Paths published (any status).
+    pub published: u64,
+    /// Harmonic solves from scratch.
+    pub cold_solves: u64,
+    /// Warm-started solves (same goal, changed map).
+    pub warm_solves: u64,
+    /// Sweeps of the latest solve.
+    pub last_sweeps: u64,
+    /// Wall time of the latest solve, microseconds.
+    pub last_solve_us: u64,
+    /// Replans because a new grid blocked the current path.
+    pub blocked_replans: u64,
+    /// Goals refused as non-finite.
+    pub refused_goals: u64,
+    /// Plans that ended in a status other than ok or no_goal.
+    pub failed_plans: u64,
+}
+
+impl PlannerStats {
+    /// As the eight `Health::counters`.
+    pub fn counters(&self) -> [u64; 8] {
+        [
+            self.published,
+            self.cold_solves,
+            self.warm_solves,
+            self.last_sweeps,
+            self.last_solve_us,
+            self.blocked_replans,
+            self.refused_goals,
+            self.failed_plans,
+        ]
+    }
+}
+
+/// What [`Planner::on_goal`] did with a goal message.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GoalAction {
+    /// A new goal; plan now.
+    Accepted,
+    /// The goal was cancelled; publish `no_goal`.
+    Cancelled,
+    /// Non-finite coordinates; publish `goal_outside_map` and log.
+    Refused,
+    /// The same goal again; nothing to do.
+    Unchanged,
+}
+
+/// An accepted goal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActiveGoal {
+    /// The sender's id, echoed in every path.
+    pub goal_id: u64,
+    /// Goal position, metres.
+    pub x: f64,
+    /// Goal position, metres.
+    pub y: f64,
+}
+
+/// The replanning state machine: keeps the latest map, pose and goal, and decides when to plan.
+pub struct Planner {
+    cfg: PlannerConfig,
+    cspace: Option<ConfigSpace>,
+    generation: u64,
+    map_version: Option<u64>,
+    pose: Option<[f64; 2]>,
+    goal: Option<ActiveGoal>,
+    cache: Option<FieldCache>,
+    last_plan_ns: Option<u64>,
+    last_path: Option<PlanOutcome>,
+    /// Counters for `Health`.
+    pub stats: PlannerStats,
+}
+
+impl Planner {
+    /// A planner with no map, pose or goal yet.
+    pub fn new(cfg: PlannerConfig) -> Self {
+        Self {
+            cfg,
+            cspace: None,
+            generation: 0,
+            map_version: None,
+            pose: None,
+            goal: None,
+            cache: None,
+            last_plan_ns: None,
+            last_path: None,
+            stats: PlannerStats::default(),
+        }
+    }
+
+    /// The configuration space in use, if a map has arrived.
+    pub fn cspace(&self) -> Option<&ConfigSpace> {
+        self.cspace.as_ref()
+    }
+
+    /// The active goal.
+    pub fn goal(&self) -> Option<ActiveGoal> {
+        self.goal
+    }
+
+    /// The latest pose.
+    pub fn pose(&self) -> Option<[f64; 2]> {
+        self.pose
+    }
+
+    /// Takes a new map (a static map file or a grid message copied to the heap). Returns true
+    /// when the current path crosses a cell the new map blocks, so the caller replans now.
+    pub fn on_map(&mut self, map: &GridMap, version: u64) -> bool {
+        if self.map_version == Some(version) && self.cspace.is_some() {
+            return false;
+        }
+        self.map_version = Some(version);
+        let cs = ConfigSpace::build(map, self.cfg.robot_radius_m, self.cfg.unknown_is_obstacle);
+        self.generation += 1;
+        let blocked = match (&self.last_path, self.goal) {
+            (Some(p), Some(_)) if p.status == PathStatus::Ok => !path::is_safe(&cs, &p.points),
+            _ => false,
+        };
+        self.cspace = Some(cs);
+        if blocked {
+            self.stats.blocked_replans += 1;
+        }
+        blocked
+    }
+
+    /// Takes a grid message; skips the copy when its version is the one already in use.
+    pub fn on_grid(&mut self, grid: &OccupancyGrid) -> bool {
+        if self.map_version == Some(grid.version) && self.cspace.is_some() {
+            return false;
+        }
+        self.on_map(&GridMap::from_msg(grid), grid.version)
+    }
+
+    /// Takes the latest pose (map frame, metres).
+    pub fn on_pose(&mut self, x: f64, y: f64) {
+        if x.is_finite() && y.is_finite() {
+            self.pose = Some([x, y]);
+        }
+    }
+
+    /// Takes a goal message.
+    pub fn on_goal(&mut self, goal: &Goal) -> GoalAction {
+        if goal.cancel != 0 {
+            self.goal = None;
+            self.last_path = None;
+            return GoalAction::Cancelled;
+        }
+        if !(goal.x.is_finite() && goal.y.is_finite()) {
+            self.goal = None;
+            self.last_path = None;
+            self.stats.refused_goals += 1;
+            return GoalAction::Refused;
+        }
+        let g = ActiveGoal {
+            goal_id: goal.goal_id,
+            x: goal.x,
+            y: goal.y,
+        };
+        if self.goal == Some(g) {
+            return GoalAction::Unchanged;
+        }
+        self.goal = Some(g);
+        GoalAction::Accepted
+    }
+
+    /// Whether a periodic replan is due at `now_ns` (a goal is active and the period elapsed).
+    pub fn replan_due(&self, now_ns: u64) -> bool {
+        if self.goal.is_none() || self.cfg.replan_period_s <= 0.0 {
+            return false;
+        }
+        match self.last_plan_ns {
+            None => true,
+            Some(t) => now_ns.saturating_sub(t) as f64 * 1e-9 >= self.cfg.replan_period_s,
+        }
+    }
+
+    /// Plans for the active goal from the latest pose. `None` when there is no goal, or no pose
+    /// yet (the plan follows when the first pose arrives).
+    pub fn plan(&mut self, now_ns: u64) -> Option<PlanOutcome> {
+        let goal = self.goal?;
+        let Some(cs) = self.cspace.as_ref() else {
+            self.last_plan_ns = Some(now_ns);
+            self.stats.failed_plans += 1;
+            return Some(PlanOutcome::status_only(PathStatus::NoMap, [goal.x, goal.y]));
+        };
+        let start = self.pose?;
+        self.last_plan_ns = Some(now_ns);
+        let out = plan_path(cs, self.generation, start, [goal.x, goal.y], &self.cfg, &mut self.cache);
+        if !out.reused_field && out.sweeps > 0 || out.solve_ms > 0.0 {
+            if out.warm_started {
+                self.stats.warm_solves += 1;
+            } else {
+                self.stats.cold_solves += 1;
+            }
+            self.stats.last_sweeps = out.sweeps as u64;
+            self.stats.last_solve_us = (out.solve_ms * 1e3) as u64;
+        }
+        if out.status != PathStatus::Ok {
+            self.stats.failed_plans += 1;
+        }
+        self.last_path = Some(out.clone());
+        Some(out)
+    }
+
+    /// Counts one published path.
+    pub fn note_published(&mut self) {
+        self.stats.published += 1;
+    }
+}
