@@ -144,6 +144,12 @@ pub struct TrackSettings {
     pub pose_latency_s: f64,
     /// Longest simulated time, s (default: path length / 0.1 m/s + 30 s).
     pub timeout_s: Option<f64>,
+    /// Start pose of the axle centre (x, y, θ); default: P_l on the start of the path,
+    /// heading along it.
+    pub start: Option<[f64; 3]>,
+    /// Wheel slip of the simulated chair (default none): odometry then drifts and only the
+    /// localizer's poses pull the estimate back.
+    pub slip: SlipParams,
 }
 
 impl Default for TrackSettings {
@@ -153,6 +159,8 @@ impl Default for TrackSettings {
             pi_bandwidth_rad_s: 10.0,
             pose_latency_s: 0.1,
             timeout_s: None,
+            start: None,
+            slip: SlipParams::default(),
         }
     }
 }
@@ -203,12 +211,13 @@ pub fn track(
     let start = curve.at(0.0);
     let th0 = start.t[1].atan2(start.t[0]);
 
-    let mut plant = Plant::new(*chair, SlipParams::default(), 1)?;
-    plant.set_pose(
+    let mut plant = Plant::new(*chair, settings.slip, 1)?;
+    let [x0, y0, th0] = settings.start.unwrap_or([
         start.p[0] - offset * th0.cos(),
         start.p[1] - offset * th0.sin(),
         th0,
-    );
+    ]);
+    plant.set_pose(x0, y0, th0);
     let (kp, ti) = loaded_pi_gains(chair, settings.pi_bandwidth_rad_s)?;
     let limit = pi::DesignSpec::SEED.voltage_limit;
     let mut pis = [0, 1].map(|_| WheelSpeedPi::with_gains(kp, ti, settings.pi_period_s, limit));
@@ -433,6 +442,56 @@ mod tests {
                 r.final_heading_error_rad
             );
         }
+    }
+
+    #[test]
+    fn a_goal_behind_the_chair_is_reached() {
+        // The planner's path starts at the axle and leads backwards: the chair must turn
+        // round (P_l swings about the axle) before it can follow.
+        let pts: Vec<[f64; 2]> = (0..=100)
+            .map(|k| [-3.0 * k as f64 / 100.0, 0.5 * k as f64 / 100.0])
+            .collect();
+        let settings = TrackSettings {
+            start: Some([0.0, 0.0, 0.0]),
+            ..Default::default()
+        };
+        let r = track(
+            &pts,
+            &ControllerConfig::default(),
+            &ChairParams::default(),
+            &settings,
+        )
+        .unwrap();
+        eprintln!("behind: {}", serde_json::to_string(&r).unwrap());
+        assert!(r.goal_reached, "{r:?}");
+        assert!(r.final_heading_error_rad < 0.1, "{r:?}");
+        assert!(r.max_wheel_speed_rad_s <= 4.5 * 1.05, "{r:?}");
+    }
+
+    #[test]
+    fn slipping_wheels_are_corrected_by_the_localizer_poses() {
+        // Slip of 0.5 % mean and 1 % std per wheel (2 s correlation; an indoor floor) makes
+        // the chair move differently from its wheels, so odometry drifts and only the poses
+        // (10 Hz, 100 ms late) show it. The outer law has no integral action: a velocity
+        // disturbance w leaves a steady error (1/|p1| + 1/|p2|) w = 0.73 w, so slip costs
+        // accuracy (0.69 -> 1.2 cm^2 here; 2 % std costs about 2.4 cm^2).
+        let settings = TrackSettings {
+            slip: SlipParams {
+                mean: 0.005,
+                std: 0.01,
+                correlation_time_s: 2.0,
+            },
+            ..Default::default()
+        };
+        let r = track(
+            &SeedPath::Cosine.points(),
+            &ControllerConfig::default(),
+            &ChairParams::default(),
+            &settings,
+        )
+        .unwrap();
+        eprintln!("slip: {}", serde_json::to_string(&r).unwrap());
+        assert!(r.goal_reached && r.mse_cm2 <= 2.0, "{r:?}");
     }
 
     #[test]
