@@ -240,6 +240,7 @@ impl Controller {
     /// Wheel odometry (odom frame), used to carry the pose forward.
     pub fn on_odometry(&mut self, odom: &Odometry) {
         self.counters[counter::ODOMETRY] += 1;
+        let resets = self.dr.odometry_resets;
         self.dr.on_odometry(
             odom.header.stamp_ns,
             Pose2 {
@@ -248,6 +249,9 @@ impl Controller {
                 theta: odom.theta,
             },
         );
+        if self.dr.odometry_resets != resets {
+            tracing::warn!("odometry jumped (new odom frame?): dead reckoning restarted");
+        }
     }
 
     /// The newest scan (replaces the previous one for the obstacle check).

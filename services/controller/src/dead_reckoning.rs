@@ -64,7 +64,15 @@ pub struct DeadReckoning {
     pose: Option<(u64, Pose2)>,
     /// Poses whose stamp predates the whole odometry buffer (carried with what there is).
     pub pose_before_buffer: u64,
+    /// Odometry discontinuities (a restarted actuator starts a new odom frame): the buffer was
+    /// cleared so no motion is read across the jump.
+    pub odometry_resets: u64,
 }
+
+/// A step between consecutive odometry samples larger than this is a new odom frame, not
+/// motion (0.5 m or 0.5 rad: 25 m/s at 50 Hz).
+const ODOM_JUMP_M: f64 = 0.5;
+const ODOM_JUMP_RAD: f64 = 0.5;
 
 impl DeadReckoning {
     /// Keeps `keep_s` seconds of odometry.
@@ -74,14 +82,23 @@ impl DeadReckoning {
             keep_ns: (keep_s * 1e9) as u64,
             pose: None,
             pose_before_buffer: 0,
+            odometry_resets: 0,
         }
     }
 
     /// Records an odometry pose (odom frame) measured at `stamp_ns`. Out-of-order samples
     /// are dropped (the buffer must stay sorted).
     pub fn on_odometry(&mut self, stamp_ns: u64, odom: Pose2) {
-        if self.odom.back().is_some_and(|&(t, _)| t >= stamp_ns) {
-            return;
+        if let Some(&(t, last)) = self.odom.back() {
+            if t >= stamp_ns {
+                return;
+            }
+            let jump = (odom.x - last.x).hypot(odom.y - last.y) > ODOM_JUMP_M
+                || wrap_angle(odom.theta - last.theta).abs() > ODOM_JUMP_RAD;
+            if jump {
+                self.odom.clear();
+                self.odometry_resets += 1;
+            }
         }
         self.odom.push_back((stamp_ns, odom));
         while self
@@ -211,6 +228,48 @@ mod tests {
             "{p:?}"
         );
         assert_eq!(dr.pose_before_buffer, 0);
+    }
+
+    #[test]
+    fn a_new_odometry_frame_is_not_read_as_motion() {
+        let mut dr = DeadReckoning::new(2.0);
+        dr.on_odometry(
+            0,
+            Pose2 {
+                x: 5.0,
+                y: 5.0,
+                theta: 1.0,
+            },
+        );
+        dr.on_pose(
+            10,
+            Pose2 {
+                x: 1.0,
+                y: 0.0,
+                theta: 0.0,
+            },
+        );
+        dr.on_odometry(
+            20,
+            Pose2 {
+                x: 5.0,
+                y: 5.0,
+                theta: 1.0,
+            },
+        );
+        // The actuator restarts: odometry starts again at the origin; then 5 cm forward.
+        dr.on_odometry(40, Pose2::default());
+        dr.on_odometry(
+            60,
+            Pose2 {
+                x: 0.05,
+                y: 0.0,
+                theta: 0.0,
+            },
+        );
+        assert_eq!(dr.odometry_resets, 1);
+        let (_, p) = dr.current().unwrap();
+        assert!((p.x - 1.05).abs() < 1e-9 && p.y.abs() < 1e-9, "{p:?}");
     }
 
     #[test]
