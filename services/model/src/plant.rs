@@ -509,4 +509,32 @@ mod tests {
         let ratio = a.params.wheel_radius_m * a.wheel_angles()[0] / a.x();
         assert!((ratio - 1.02).abs() < 0.03, "over-turn ratio {ratio}");
     }
+
+    #[test]
+    fn seed_pi_drives_the_loaded_chair_to_its_setpoint() {
+        // The seed designs the PI on the bare motor; on the ground each wheel also carries half
+        // the chair (≈150x Jm). The start saturates at 12 V; the velocity-form anti-windup keeps
+        // the overshoot small and integral action removes the steady-state error. Bounds: peak
+        // below +15 %, within 1 % of the set-point after 10 s, saturated at the start.
+        let d = crate::pi::design(&crate::MotorParams::SEED).unwrap();
+        let mut p = plant(ChairParams::default());
+        let mut c = [crate::WheelSpeedPi::new(&d), crate::WheelSpeedPi::new(&d)];
+        let (sp, n) = (5.0, (10.0 / d.sample_period_s) as usize);
+        let (mut peak, mut saturated_at_start) = (0.0f64, false);
+        for k in 0..n {
+            let w = p.wheel_speeds();
+            let u = [c[0].step(sp, w[0]), c[1].step(sp, w[1])];
+            saturated_at_start |= k < 10 && c[0].saturated();
+            p.step(d.sample_period_s, u);
+            peak = peak.max(p.wheel_speeds()[0]);
+        }
+        let w = p.wheel_speeds();
+        assert!(saturated_at_start, "the start should hit the 12 V limit");
+        assert!(peak < 1.15 * sp, "overshoot: peak {peak}");
+        assert!(
+            (w[0] - sp).abs() < 0.01 * sp && (w[1] - sp).abs() < 0.01 * sp,
+            "final {w:?}"
+        );
+        assert!(p.omega().abs() < 1e-9, "symmetric drive stays straight");
+    }
 }
