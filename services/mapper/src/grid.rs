@@ -102,6 +102,11 @@ impl OccupancyMap {
         &self.view
     }
 
+    /// The grid's geometry (the view, whose cells the caller may ignore).
+    pub(crate) fn geometry(&self) -> &GridMap {
+        &self.view
+    }
+
     /// The stored log-odds, same layout as the view.
     pub fn logodds(&self) -> &[LogOdds] {
         &self.logodds

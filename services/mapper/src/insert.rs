@@ -20,6 +20,7 @@
 use crate::grid::OccupancyMap;
 use crate::logodds::{logit, quantize};
 use shared_types::geometry::traverse;
+use shared_types::map::GridMap;
 use shared_types::{LaserScan, RANGE_INVALID};
 
 /// A pose in the plane: position in metres, heading in radians.
@@ -128,7 +129,6 @@ pub struct ScanInserter {
     l_hit: f32,
     l_miss: i32,
     beams: Vec<Beam>,
-    ray: Vec<usize>,
     /// Cached beam directions in the laser frame: (angle_min, increment, count) -> (cos, sin).
     dirs_key: (f32, f32, u32),
     dirs: Vec<(f64, f64)>,
@@ -142,7 +142,6 @@ impl ScanInserter {
             l_hit: logit(model.p_hit),
             l_miss: quantize(logit(model.p_miss)) as i32,
             beams: Vec::new(),
-            ray: Vec::new(),
             dirs_key: (f32::NAN, f32::NAN, 0),
             dirs: Vec::new(),
         }
@@ -238,6 +237,15 @@ impl ScanInserter {
             }
         }
 
+        // The traversal needs only the grid's geometry; a cell-less copy of it lets the visit
+        // closure update the grid directly (no per-ray buffer).
+        let geometry = GridMap {
+            cells: Vec::new(),
+            ..*map.geometry()
+        };
+        let w = geometry.width as usize;
+        let (gx, gy) = (geometry.origin_x, geometry.origin_y);
+
         // Pass 2: the lobes before the hits, Gaussian-weighted evidence.
         let (acc, k_sig) = (
             self.model.range_accuracy as f64,
@@ -247,38 +255,32 @@ impl ScanInserter {
             if let BeamKind::Hit = b.kind {
                 let sigma = (acc * b.r).max(half);
                 let t0 = (b.r - k_sig * sigma).max(0.0);
-                self.ray.clear();
-                let ray = &mut self.ray;
-                let view = &map.view;
+                let inv2s2 = 1.0 / (2.0 * sigma * sigma);
                 traverse(
-                    view,
+                    &geometry,
                     ox + b.c * t0,
                     oy + b.s * t0,
                     ox + b.c * b.r,
                     oy + b.s * b.r,
                     |i, j| {
-                        ray.push(view.index(i, j));
+                        offered += 1;
+                        let k = j as usize * w + i as usize;
+                        if map.stamp[k] != map.scan_id {
+                            let cx = gx + (i as f64 + 0.5) * res;
+                            let cy = gy + (j as f64 + 0.5) * res;
+                            let d = b.r - ((cx - ox) * b.c + (cy - oy) * b.s);
+                            let weight = (-(d * d) * inv2s2).exp();
+                            let delta = (weight as f32 * l_hit_q as f32).round() as i32;
+                            updated += map.update(k, delta.max(1)) as u32;
+                        }
                         true
                     },
                 );
-                let inv2s2 = 1.0 / (2.0 * sigma * sigma);
-                for &k in &self.ray {
-                    offered += 1;
-                    if map.stamp[k] == map.scan_id {
-                        continue;
-                    }
-                    let w = map.view.width as usize;
-                    let (cx, cy) = map.view.center_of((k % w) as u32, (k / w) as u32);
-                    let t = (cx - ox) * b.c + (cy - oy) * b.s;
-                    let d = b.r - t;
-                    let weight = (-(d * d) * inv2s2).exp();
-                    let delta = (weight as f32 * l_hit_q as f32).round() as i32;
-                    updated += map.update(k, delta.max(1)) as u32;
-                }
             }
         }
 
         // Pass 3: the free space before each lobe (or up to the clearing distance).
+        let l_miss = self.l_miss;
         for b in &self.beams {
             let end = match b.kind {
                 BeamKind::Hit => {
@@ -290,17 +292,11 @@ impl ScanInserter {
             if end <= 0.0 {
                 continue;
             }
-            self.ray.clear();
-            let ray = &mut self.ray;
-            let view = &map.view;
-            traverse(view, ox, oy, ox + b.c * end, oy + b.s * end, |i, j| {
-                ray.push(view.index(i, j));
+            traverse(&geometry, ox, oy, ox + b.c * end, oy + b.s * end, |i, j| {
+                offered += 1;
+                updated += map.update(j as usize * w + i as usize, l_miss) as u32;
                 true
             });
-            for &k in &self.ray {
-                offered += 1;
-                updated += map.update(k, self.l_miss) as u32;
-            }
         }
 
         stats.cells_updated = updated;
