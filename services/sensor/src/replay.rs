@@ -52,6 +52,9 @@ pub struct ReplayConfig {
     pub dat_forward_m_per_rad: f64,
     /// `.dat`: heading change per unit of (right - left) wheel angle (77 / 165). Default 0.4667.
     pub dat_heading_gain: f64,
+    /// `.dat`: added to each odometry reading's time, s. The encoders on a line appear to
+    /// lead its scan by about 0.1-0.15 s (see the test on the scans' rotation). Default 0.
+    pub dat_odometry_shift_s: f64,
 }
 
 impl Default for ReplayConfig {
@@ -67,6 +70,7 @@ impl Default for ReplayConfig {
             dat_ticks_per_rev: 4000.0,
             dat_forward_m_per_rad: 0.077,
             dat_heading_gain: 77.0 / 165.0,
+            dat_odometry_shift_s: 0.0,
         }
     }
 }
@@ -355,7 +359,7 @@ impl RecordedLog {
             };
             prev = Some((time_s, wheels));
             records.push(LogRecord::Odom(LogOdom {
-                time_s,
+                time_s: time_s + cfg.dat_odometry_shift_s,
                 x: pose.0,
                 y: pose.1,
                 theta: pose.2,
@@ -372,6 +376,9 @@ impl RecordedLog {
                 range_max_m: cfg.dat_range_max_m as f32,
                 scan_time_s: 0.1,
             }));
+        }
+        if cfg.dat_odometry_shift_s != 0.0 {
+            records.sort_by(|a, b| a.time_s().total_cmp(&b.time_s()));
         }
         Ok(Self { records })
     }
@@ -682,6 +689,91 @@ mod tests {
         let last = odo.last().unwrap();
         assert!(last.x.hypot(last.y) > 1.0, "rover barely moved: {last:?}");
         assert!(odo.iter().all(|o| o.v.abs() < 3.0), "implausible speed");
+    }
+
+    /// Beam shift (in steps) that best aligns scan `b` to scan `a`: `a[i + s] ~ b[i]`, i.e.
+    /// the rover turned by `+s` steps between them. Median absolute difference over beams
+    /// valid in both (20 mm .. 4 m).
+    fn best_shift(a: &[u16], b: &[u16], max: i64) -> Option<i64> {
+        let mut best: Option<(u32, i64)> = None;
+        for s in -max..=max {
+            let mut d: Vec<u32> = (0..b.len() as i64)
+                .filter_map(|i| {
+                    let j = i + s;
+                    if j < 0 || j >= a.len() as i64 {
+                        return None;
+                    }
+                    let (x, y) = (a[j as usize], b[i as usize]);
+                    ((20..4000).contains(&x) && (20..4000).contains(&y))
+                        .then(|| (x as i32 - y as i32).unsigned_abs())
+                })
+                .collect();
+            if d.len() < 200 {
+                continue;
+            }
+            let mid = d.len() / 2;
+            let med = *d.select_nth_unstable(mid).1;
+            if best.is_none_or(|(m, _)| med < m) {
+                best = Some((med, s));
+            }
+        }
+        best.map(|(_, s)| s)
+    }
+
+    #[test]
+    fn breezy_odometry_heading_agrees_with_the_scans() {
+        // The publishers' constants (77 / 165) checked against the laser itself: when the
+        // rover turns, the range profile shifts by the turn angle. Over 1 s blocks (10 scan
+        // pairs; long enough that a time offset between encoders and laser does not matter)
+        // that turned more than 5 degrees, the least-squares ratio of scan rotation to
+        // odometry rotation is the heading gain's error. Measured: 1.02 over 39 blocks.
+        let log = RecordedLog::load(&data("exp1.dat"), &ReplayConfig::default()).unwrap();
+        let scans: Vec<&LogScan> = log.scans().collect();
+        let odo: Vec<&LogOdom> = log
+            .records
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Odom(o) => Some(o),
+                _ => None,
+            })
+            .collect();
+        let step = std::f64::consts::TAU / 1024.0;
+        let d_scan: Vec<f64> = (0..scans.len() - 1)
+            .map(|k| {
+                best_shift(&scans[k].ranges_mm, &scans[k + 1].ranges_mm, 40).unwrap_or(0) as f64
+                    * step
+            })
+            .collect();
+        let d_odo: Vec<f64> = (0..scans.len() - 1)
+            .map(|k| odo[k + 1].theta - odo[k].theta)
+            .collect();
+        let (mut sxy, mut sxx, mut n) = (0.0, 0.0, 0);
+        for block in 0..d_odo.len() / 10 {
+            let r = block * 10..block * 10 + 10;
+            let x: f64 = d_odo[r.clone()].iter().sum();
+            let y: f64 = d_scan[r].iter().sum();
+            if x.abs() >= 5f64.to_radians() {
+                sxy += x * y;
+                sxx += x * x;
+                n += 1;
+            }
+        }
+        let gain = sxy / sxx;
+        // Per pair, the scans' rotation trails the odometry's: the cross-correlation of the two
+        // rotation series peaks one or two scans later (the encoders on a line lead its scan
+        // by about 0.1-0.15 s; `dat_odometry_shift_s` can compensate).
+        let corr = |lag: usize| -> f64 {
+            (0..d_odo.len() - lag)
+                .map(|k| d_odo[k] * d_scan[k + lag])
+                .sum()
+        };
+        let c: Vec<f64> = (0..4).map(corr).collect();
+        eprintln!(
+            "{n} turning blocks, scan/odometry rotation {gain:.3}; correlation by lag {c:.4?}"
+        );
+        assert!(n >= 30, "only {n} turning blocks");
+        assert!((gain - 1.0).abs() < 0.1, "heading gain off: ratio {gain}");
+        assert!(c[1] > c[0] && c[2] > c[0], "no encoder lead: {c:?}");
     }
 
     #[test]
