@@ -118,4 +118,17 @@ fn live_world_drives_reports_and_its_boards_time_out() {
     assert_eq!(h.counters[1], 0, "none rejected");
     assert!(h.counters[5] > 1000, "physics substeps: {}", h.counters[5]);
     assert_eq!(read_str(&h.service), "world");
+    // The tripped boards hold the parking brakes: from ~0.2 m/s the chair stops in well under 1 s.
+    let stopped = wait_for(
+        Duration::from_secs(2),
+        "the chair to stop after the watchdog",
+        || {
+            truth
+                .latest()
+                .unwrap()
+                .filter(|t| t.v.abs() < 1e-3 && t.wheel_speed[0].abs() < 0.01)
+                .map(|t| *t)
+        },
+    );
+    assert!(stopped.omega.abs() < 1e-3, "{stopped:?}");
 }

@@ -42,6 +42,11 @@ pub struct ChairParams {
     /// Largest wheel speed the actuator may command, rad/s. Default 10: 1.6 m/s (5.8 km/h, the
     /// usual indoor powered-chair limit), leaving voltage headroom below the 15.2 rad/s no-load speed.
     pub max_wheel_speed_rad_s: f64,
+    /// Holding torque of each wheel's electromagnetic parking brake, N·m. Powered chairs engage
+    /// it whenever the motor board is not driving (power off, board watchdog), so a dead
+    /// controller stops the chair instead of letting it coast. Default 15: with both wheels,
+    /// 2·15/0.16 = 188 N, about 1.6 m/s² on 118 kg, a firm but not violent stop.
+    pub brake_torque_nm: f64,
     /// The drive motors (both identical). Default: the seed's values (ch. 13.2).
     pub motor: MotorParams,
 }
@@ -59,6 +64,7 @@ impl Default for ChairParams {
             gear_efficiency: 1.0,
             encoder_ticks_per_rev: 8192,
             max_wheel_speed_rad_s: 10.0,
+            brake_torque_nm: 15.0,
             motor: MotorParams::SEED,
         }
     }
@@ -89,6 +95,13 @@ impl ChairParams {
             return Err(ModelError::InvalidParameter {
                 name: "wheel_inertia_kgm2",
                 value: self.wheel_inertia_kgm2,
+                why: "must be finite and >= 0",
+            });
+        }
+        if !(self.brake_torque_nm.is_finite() && self.brake_torque_nm >= 0.0) {
+            return Err(ModelError::InvalidParameter {
+                name: "brake_torque_nm",
+                value: self.brake_torque_nm,
                 why: "must be finite and >= 0",
             });
         }

@@ -15,6 +15,10 @@
 //! Each motor (eq. 8.1-8.4): `Lm·di/dt = V − Rm·i − Ke·N·φ̇`, and the wheel gets
 //! `τ = η_g·N·Kt·i − N²·bm·φ̇` (φ̇ the wheel's rotation rate, N the gear ratio).
 //!
+//! Parking brake ([`Plant::set_brake`]): while engaged each wheel feels a Coulomb friction
+//! torque `−T_b·tanh(φ̇/ω_ε)` (T_b = `brake_torque_nm`, ω_ε = 0.02 rad/s smooths the sign so the
+//! explicit integrator stays stable; at rest it holds). Released by default.
+//!
 //! State: x, y, θ, v, ω, wheel angles φ_L, φ_R, currents i_L, i_R. The RK2 step is split into
 //! substeps of at most [`Plant::max_substep_s`] (default 1 ms; the electrical pole at −Rm/Lm ≈
 //! −900 rad/s needs h < 2.2 ms for RK2 stability).
@@ -38,6 +42,9 @@ const PHI_L: usize = 5;
 const PHI_R: usize = 6;
 const I_L: usize = 7;
 const I_R: usize = 8;
+/// Wheel speed over which the brake's Coulomb friction reaches 76 % (tanh 1) of its holding
+/// torque, rad/s.
+const BRAKE_SMOOTHING_RAD_S: f64 = 0.02;
 
 /// What drives the wheels during a step.
 #[derive(Debug, Clone, Copy)]
@@ -60,6 +67,7 @@ pub struct Plant {
     rng: ChaCha8Rng,
     /// Largest RK2 substep, s. Default 1e-3.
     pub max_substep_s: f64,
+    brake: bool,
     f1_inv: Matrix2<f64>,
 }
 
@@ -77,6 +85,7 @@ impl Plant {
             time_s: 0.0,
             rng: ChaCha8Rng::seed_from_u64(seed),
             max_substep_s: 1e-3,
+            brake: false,
             f1_inv: Matrix2::identity(),
         };
         p.f1_inv = p.f1().try_inverse().ok_or(ModelError::InvalidParameter {
@@ -104,6 +113,16 @@ impl Plant {
     pub fn set_velocity(&mut self, v: f64, omega: f64) {
         self.state[V] = v;
         self.state[W] = omega;
+    }
+
+    /// Engages (`true`) or releases the parking brakes of both wheels.
+    pub fn set_brake(&mut self, engaged: bool) {
+        self.brake = engaged;
+    }
+
+    /// Whether the parking brakes are engaged.
+    pub fn brake(&self) -> bool {
+        self.brake
     }
 
     /// Advances by `dt` seconds with armature voltages `[left, right]` held constant (zero-order
@@ -236,6 +255,12 @@ impl Plant {
                 t[1] - n * n * mp.bm * phi_dot[1],
             ],
         };
+        let mut tau = tau;
+        if self.brake {
+            for (t, w) in tau.iter_mut().zip(phi_dot) {
+                *t -= p.brake_torque_nm * (w / BRAKE_SMOOTHING_RAD_S).tanh();
+            }
+        }
         let ed = self.eta_dot(s[TH], eta, tau);
         let mut out = [0.0; 9];
         out[X] = cs * s[V]; // eq. 6.10
@@ -536,5 +561,34 @@ mod tests {
             "final {w:?}"
         );
         assert!(p.omega().abs() < 1e-9, "symmetric drive stays straight");
+    }
+
+    #[test]
+    fn parking_brake_stops_a_coasting_chair() {
+        // From 1 m/s at 0 V with the brakes engaged: the brake alone decelerates at
+        // a = 2·T_b/(r·m_eff) (≈ 1.6 m/s²; the short-circuited motors add a little), so the chair
+        // stops within v0/a ≈ 0.63 s and v0²/(2a) ≈ 0.32 m, and then stays put.
+        let c = ChairParams::default();
+        let mut p = plant(c);
+        p.set_velocity(1.0, 0.0);
+        p.set_brake(true);
+        let jw = c.wheel_inertia_kgm2 + c.motor.jm;
+        let m_eff = c.mass_kg + 2.0 * jw / c.wheel_radius_m.powi(2);
+        let a = 2.0 * c.brake_torque_nm / (c.wheel_radius_m * m_eff);
+        for _ in 0..700 {
+            p.step(1e-3, [0.0, 0.0]);
+        }
+        assert!(p.v().abs() < 0.01, "v after 0.7 s: {}", p.v());
+        assert!(
+            p.x() < 1.0 / (2.0 * a) + 0.01,
+            "stopping distance {} vs {}",
+            p.x(),
+            1.0 / (2.0 * a)
+        );
+        let x_stop = p.x();
+        for _ in 0..2000 {
+            p.step(1e-3, [0.0, 0.0]);
+        }
+        assert!((p.x() - x_stop).abs() < 0.005, "creep {}", p.x() - x_stop);
     }
 }

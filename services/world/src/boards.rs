@@ -78,6 +78,12 @@ impl MotorBoards {
         }
     }
 
+    /// Whether the boards hold the parking brakes: before the first command and after a
+    /// watchdog trip (a board that is not driving brakes, like a powered chair's controller).
+    pub fn brake_engaged(&self) -> bool {
+        self.last_command_ns.is_none() || self.tripped
+    }
+
     /// When the watchdog will cut the current command, ns (None: not driving).
     pub fn watchdog_deadline_ns(&self) -> Option<u64> {
         match self.last_command_ns {
@@ -105,13 +111,16 @@ mod tests {
     fn watchdog_zeroes_after_100ms_of_silence() {
         let mut b = MotorBoards::new(100 * MS, 12.0, 8192, 0.0, 0);
         assert_eq!(b.applied(0), [0.0; 2], "zero before the first command");
+        assert!(b.brake_engaged(), "parked before the first command");
         assert!(b.on_drive([3.0, 20.0], 10 * MS));
         assert_eq!(
             b.applied(109 * MS),
             [3.0, 12.0],
             "clamped, still fresh at 99 ms"
         );
+        assert!(!b.brake_engaged());
         assert_eq!(b.applied(110 * MS), [0.0; 2], "cut at 100 ms");
+        assert!(b.brake_engaged(), "a tripped board brakes");
         assert_eq!(b.watchdog_trips, 1);
         b.applied(200 * MS);
         assert_eq!(b.watchdog_trips, 1, "one trip per silence");

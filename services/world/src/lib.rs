@@ -1,7 +1,8 @@
 //! `wheelchair-world`: the simulated world (simulation only). It stands in for the chair's body
 //! (dynamics eq. 6.26-6.29 and DC motors eq. 8.5 from `wheelchair-model`, integrated by RK2), its
 //! two motor boards (drive voltage in, 8-bit encoder counters out, a 100 ms command watchdog of
-//! their own) and the building (the world map), and it judges the run from the true pose.
+//! their own, after which they cut the voltage and engage the parking brakes, as they do before
+//! the first command) and the building (the world map), and it judges the run from the true pose.
 //!
 //! Inputs: `MotorDrive` (`sim/motor_drive`). Outputs: `EncoderTicks` (`sim/encoder_ticks`, every
 //! 2 ms), `TruthPose` (`sim/truth_pose`, 100 Hz), `RunVerdict` (`sim/verdict`, 10 Hz), and on

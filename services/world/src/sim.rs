@@ -162,6 +162,7 @@ impl World {
                 }
             }
             let volts = self.boards.applied(self.sim_ns);
+            self.plant.set_brake(self.boards.brake_engaged());
             self.plant.step(h as f64 * 1e-9, volts);
             self.sim_ns += h;
             self.counters.substeps += 1;
