@@ -34,6 +34,11 @@ pub struct MapperConfig {
     /// Period of the atomic background save, seconds (a killed mapper loses at most this).
     /// Default 10.
     pub save_interval_s: f64,
+    /// Save early when the observed area grew by this fraction since the last save, so a kill
+    /// while exploring loses at most this share of the map (0 disables). Default 0.02.
+    pub save_growth_fraction: f64,
+    /// Shortest time between two saves triggered by growth, seconds. Default 0.5.
+    pub save_min_gap_s: f64,
     /// Grid publication rate, Hz. Default 2.
     pub publish_hz: f64,
     /// Inverse sensor model at a hit, probability. Default 0.7.
@@ -83,6 +88,8 @@ impl Default for MapperConfig {
             prior_map: None,
             save_path: "live_map.yaml".into(),
             save_interval_s: 10.0,
+            save_growth_fraction: 0.02,
+            save_min_gap_s: 0.5,
             publish_hz: 2.0,
             p_hit: 0.7,
             p_miss: 0.35,
@@ -154,6 +161,8 @@ impl MapperConfig {
         nonneg("lobe_sigmas", self.lobe_sigmas as f64)?;
         nonneg("max_range_clear_m", self.max_range_clear_m as f64)?;
         nonneg("pose_wait_s", self.pose_wait_s)?;
+        nonneg("save_growth_fraction", self.save_growth_fraction)?;
+        nonneg("save_min_gap_s", self.save_min_gap_s)?;
         nonneg("growth_margin_m", self.growth_margin_m)?;
         for (k, v) in [("laser_x_m", self.laser_x_m), ("laser_y_m", self.laser_y_m)] {
             if !v.is_finite() {

@@ -137,6 +137,9 @@ extern "C" fn on_sigusr1(_: libc::c_int) {
     SAVE_REQUESTED.store(true, Ordering::SeqCst);
 }
 
+/// Installs the SIGUSR1 handler. Called from inside the loop: iceoryx2 claims every non-fatal
+/// signal (SIGUSR1 included) the first time its WaitSet waits, so ours must come after that.
+/// The signal interrupts the WaitSet, `run` returns, the map is saved and the loop re-entered.
 fn install_save_signal() {
     // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
     unsafe {
@@ -197,7 +200,7 @@ fn initial_map(
 
 fn run(cfg: MapperConfig, config: Option<&Path>) -> anyhow::Result<()> {
     let rt = Runtime::new(SERVICE)?;
-    install_save_signal();
+    let mut signal_installed = false;
     let save_path = resolve(config, &cfg.save_path);
     let map = initial_map(&cfg, config, &save_path)?;
     let mut mapper = Mapper::new(&cfg, map);
@@ -238,6 +241,10 @@ fn run(cfg: MapperConfig, config: Option<&Path>) -> anyhow::Result<()> {
                 .input(&scans, Some(silent))
                 .input(&poses, Some(silent)),
             |wake| {
+                if !signal_installed {
+                    install_save_signal();
+                    signal_installed = true;
+                }
                 let now = monotonic_ns();
                 match wake {
                     Wake::Input(0) => {

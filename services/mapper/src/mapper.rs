@@ -52,8 +52,11 @@ pub struct Mapper {
     pending: VecDeque<LaserScan>,
     counters: MapperCounters,
     save_interval_ns: u64,
+    save_growth_fraction: f64,
+    save_min_gap_ns: u64,
     last_save_ns: Option<u64>,
     saved_version: u64,
+    known_at_save: usize,
 }
 
 impl Mapper {
@@ -62,6 +65,7 @@ impl Mapper {
         let margin = (cfg.growth_margin_m / map.view().resolution).round() as u32;
         let map = map.with_limits(cfg.max_width_cells, cfg.max_height_cells, margin);
         let saved_version = map.version();
+        let known_at_save = map.known_cells();
         Self {
             mode: cfg.mode,
             map,
@@ -74,8 +78,11 @@ impl Mapper {
             pending: VecDeque::with_capacity(PENDING_SCANS),
             counters: MapperCounters::default(),
             save_interval_ns: shared_types::time::s_to_ns(cfg.save_interval_s),
+            save_growth_fraction: cfg.save_growth_fraction,
+            save_min_gap_ns: shared_types::time::s_to_ns(cfg.save_min_gap_s),
             last_save_ns: None,
             saved_version,
+            known_at_save,
         }
     }
 
@@ -219,16 +226,19 @@ impl Mapper {
         msg.cells[..v.cells.len()].copy_from_slice(&v.cells);
     }
 
-    /// Whether a periodic save is due at `now_ns`: mapping mode, the grid changed since the
-    /// last save, and `save_interval_s` passed since it (the first interval counts from the
-    /// first call).
+    /// Whether a save is due at `now_ns` (mapping mode, the grid changed since the last save):
+    /// `save_interval_s` passed since it (the first interval counts from the first call), or the
+    /// observed area grew by `save_growth_fraction` and `save_min_gap_s` passed.
     pub fn save_due(&mut self, now_ns: u64) -> bool {
-        if self.mode != Mode::Mapping {
+        if self.mode != Mode::Mapping || self.map.version() == self.saved_version {
             return false;
         }
-        let last = *self.last_save_ns.get_or_insert(now_ns);
-        self.map.version() != self.saved_version
-            && now_ns.saturating_sub(last) >= self.save_interval_ns
+        let since = now_ns.saturating_sub(*self.last_save_ns.get_or_insert(now_ns));
+        let grown = self.map.known_cells().saturating_sub(self.known_at_save) as f64;
+        let growth_due = self.save_growth_fraction > 0.0
+            && grown > self.save_growth_fraction * self.known_at_save as f64
+            && since >= self.save_min_gap_ns;
+        since >= self.save_interval_ns || growth_due
     }
 
     /// Whether the grid changed since the last save.
@@ -240,5 +250,48 @@ impl Mapper {
     pub fn mark_saved(&mut self, now_ns: u64) {
         self.last_save_ns = Some(now_ns);
         self.saved_version = self.map.version();
+        self.known_at_save = self.map.known_cells();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::logodds::quantize;
+
+    #[test]
+    fn saves_fall_due_by_period_or_by_growth() {
+        let cfg = MapperConfig::default(); // 10 s period, 2% growth, 0.5 s gap
+        let mut m = Mapper::new(&cfg, OccupancyMap::blank(0.05, cfg.clamp()));
+        m.map.ensure_contains(0.0, 0.0, 10.0, 10.0);
+        let s = 1_000_000_000u64;
+        assert!(!m.save_due(0), "nothing changed yet");
+        for k in 0..1000 {
+            m.map.set_logodds(k, quantize(-1.0));
+        }
+        m.mark_saved(0);
+        // 1% more known cells: only the period makes it due.
+        for k in 1000..1010 {
+            m.map.set_logodds(k, quantize(-1.0));
+        }
+        assert!(!m.save_due(5 * s));
+        assert!(m.save_due(10 * s), "period elapsed");
+        m.mark_saved(10 * s);
+        // 3% more known cells: due once the 0.5 s gap has passed.
+        for k in 1010..1050 {
+            m.map.set_logodds(k, quantize(-1.0));
+        }
+        assert!(!m.save_due(10 * s + s / 4));
+        assert!(m.save_due(10 * s + s / 2 + 1));
+        // Navigation mode never saves.
+        let nav = MapperConfig {
+            mode: Mode::Navigation,
+            prior_map: Some("x.yaml".into()),
+            ..Default::default()
+        };
+        let mut n = Mapper::new(&nav, OccupancyMap::blank(0.05, nav.clamp()));
+        n.map.ensure_contains(0.0, 0.0, 1.0, 1.0);
+        n.map.set_logodds(0, quantize(1.0));
+        assert!(!n.save_due(100 * s));
     }
 }
