@@ -58,7 +58,8 @@ pub struct LocalizerConfig {
     pub lambda_short: f64,
     /// Likelihood field: distances are clipped here, m. Default 2.0.
     pub max_dist_m: f64,
-    /// Exponent on the summed log likelihood while tracking (1 = independent beams). Default 1.0.
+    /// Exponent on the summed log likelihood while tracking (1 = independent beams; the beams of
+    /// one scan are not independent, and 0.5 tracks better on the real Intel data). Default 1.0.
     pub weight_exponent: f64,
     /// The same during global localization and while lost: below 1 it flattens the weights so
     /// that look-alike places survive until the robot has seen what tells them apart, instead of
@@ -87,8 +88,10 @@ pub struct LocalizerConfig {
     /// Lost when the short-term fit falls below this share of the long-term fit. Default 0.6.
     pub lost_fit_ratio: f64,
     /// Lost when the short-term fit (per-beam geometric-mean likelihood relative to a perfect
-    /// hit, 0..1, with `sigma_hit_m`) falls below this. Default 0.5 (the simulated building fits
-    /// at 0.75 to 0.9 at the true pose and 0.25 to 0.5 at a look-alike place).
+    /// hit, 0..1, with `sigma_hit_m`) falls below this. Default 0.5: the simulated building fits
+    /// at 0.8 to 0.95 at the true pose and 0.25 to 0.5 at a look-alike place. A real map fits
+    /// worse (the Intel lab at about 0.3 in a map built from other scans, people walking by):
+    /// set it to about half of `wheelchair-localizer eval`'s `mean_fit` for the building.
     pub lost_fit_min: f64,
     /// File that keeps the last tracked pose across restarts (JSON, written atomically about
     /// once a second), relative to the config file. Default: none (the history-1 `pose` topic

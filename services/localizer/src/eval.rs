@@ -68,6 +68,8 @@ pub struct EvalReport {
     pub diverged_scans: usize,
     /// Share of scans with status tracking.
     pub tracking_fraction: f64,
+    /// Mean per-beam fit of the updates (0..1; see `UpdateStats::fit`).
+    pub mean_fit: f64,
 }
 
 /// Runs the localizer over `log` in `map`.
@@ -88,6 +90,7 @@ pub fn evaluate(map: GridMap, log: &[CarmenScan], cfg: &LocalizerConfig, opts: &
     let (mut se_pos, mut se_ang, mut max_err) = (0.0, 0.0, 0.0f64);
     let mut durations = Vec::new();
     let mut particles = 0usize;
+    let mut fit_sum = 0.0;
     let (mut diverged, mut tracking) = (0usize, 0usize);
     for s in &scans {
         if let Some(p) = prev {
@@ -98,9 +101,10 @@ pub fn evaluate(map: GridMap, log: &[CarmenScan], cfg: &LocalizerConfig, opts: &
         let beams = s.beams();
         let t0 = Instant::now();
         let Some(out) = loc.on_beams(&beams, odom) else { continue };
-        if out.update.is_some() {
+        if let Some(u) = out.update {
             durations.push(t0.elapsed().as_secs_f64() * 1e6);
             particles += out.particles;
+            fit_sum += u.fit;
         }
         let e = out.pose.distance(&s.pose);
         let a = wrap_angle(out.pose.theta - s.pose.theta);
@@ -130,5 +134,6 @@ pub fn evaluate(map: GridMap, log: &[CarmenScan], cfg: &LocalizerConfig, opts: &
         updates: durations.len(),
         diverged_scans: diverged,
         tracking_fraction: tracking as f64 / n,
+        mean_fit: fit_sum / durations.len().max(1) as f64,
     })
 }
