@@ -777,6 +777,59 @@ mod tests {
     }
 
     #[test]
+    fn breezy_odometry_distance_agrees_with_the_scans() {
+        // Driving straight by s shortens the range of the beam straight ahead by exactly s on
+        // any flat surface it keeps hitting. Over 0.5 s blocks that went straight (< 3 degrees)
+        // and more than 0.1 m by odometry, the median shortening of the beams within 3 degrees
+        // of straight ahead, against the odometry travel, checks the distance constant (77 mm
+        // per radian of left + right wheel angle). Measured: 0.96 over 11 blocks (the rover
+        // mostly turns or creeps, so few blocks qualify; 10 % tolerance).
+        let log = RecordedLog::load(&data("exp1.dat"), &ReplayConfig::default()).unwrap();
+        let scans: Vec<&LogScan> = log.scans().collect();
+        let odo: Vec<&LogOdom> = log
+            .records
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Odom(o) => Some(o),
+                _ => None,
+            })
+            .collect();
+        let (mut sxy, mut sxx, mut n) = (0.0, 0.0, 0);
+        const BLOCK: usize = 5;
+        let mut k = 0;
+        while k + BLOCK < scans.len() {
+            let (a, b) = (odo[k], odo[k + BLOCK]);
+            let dth = b.theta - a.theta;
+            let ds = (b.x - a.x).hypot(b.y - a.y);
+            let forward = (b.x - a.x) * a.theta.cos() + (b.y - a.y) * a.theta.sin();
+            if dth.abs() < 3f64.to_radians() && ds > 0.1 && forward > 0.0 {
+                let mut d: Vec<f64> = (340 - 8..=340 + 8)
+                    .filter_map(|i| {
+                        let (r0, r1) = (scans[k].ranges_mm[i], scans[k + BLOCK].ranges_mm[i]);
+                        ((20..4000).contains(&r0) && (20..4000).contains(&r1))
+                            .then(|| (r0 as f64 - r1 as f64) * 1e-3)
+                    })
+                    .collect();
+                if d.len() >= 9 {
+                    d.sort_by(f64::total_cmp);
+                    let y = d[d.len() / 2];
+                    sxy += ds * y;
+                    sxx += ds * ds;
+                    n += 1;
+                }
+            }
+            k += BLOCK;
+        }
+        let gain = sxy / sxx;
+        eprintln!("{n} straight blocks, scan/odometry travel {gain:.3}");
+        assert!(n >= 10, "only {n} straight blocks");
+        assert!(
+            (gain - 1.0).abs() < 0.1,
+            "distance constant off: ratio {gain}"
+        );
+    }
+
+    #[test]
     fn bad_lines_are_reported_with_their_number() {
         let text = "# comment\nFLASER 3 1.0 2.0\n";
         let e = RecordedLog::parse_carmen(text.as_bytes(), &ReplayConfig::default(), "x.log")
