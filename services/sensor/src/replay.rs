@@ -807,7 +807,7 @@ mod tests {
                     .filter_map(|i| {
                         let (r0, r1) = (scans[k].ranges_mm[i], scans[k + BLOCK].ranges_mm[i]);
                         ((20..4000).contains(&r0) && (20..4000).contains(&r1))
-                            .then(|| (r0 as f64 - r1 as f64) * 1e-3)
+                            .then_some((r0 as f64 - r1 as f64) * 1e-3)
                     })
                     .collect();
                 if d.len() >= 9 {
