@@ -94,15 +94,67 @@ impl Potential {
     }
 }
 
+/// One grid level of the solve: which cells are free, and each cell's distance to the nearest
+/// obstacle and the dilation, in this level's cells (for the decay-rate guess).
+struct Level {
+    w: usize,
+    h: usize,
+    free: Vec<bool>,
+    clearance: Vec<f32>,
+    dilation: f64,
+}
+
+impl Level {
+    fn of(cs: &ConfigSpace) -> Self {
+        Self {
+            w: cs.width() as usize,
+            h: cs.height() as usize,
+            free: cs.grid.cells.iter().map(|&v| v == 0).collect(),
+            clearance: cs.clearance_cells.clone(),
+            dilation: cs.dilation_cells,
+        }
+    }
+}
+
 /// Solves the harmonic field of `goal` on `cs`. `goal` must be a free cell (the caller checks).
-/// With `warm` (a previous solution for the same goal and map size) the solve starts from it.
+/// With `warm` (a previous solution for the same goal and map size) the solve starts from it,
+/// otherwise from the geodesic guess.
 pub fn solve(
     cs: &ConfigSpace,
     goal: (u32, u32),
     cfg: &SolverConfig,
     warm: Option<&Potential>,
 ) -> Potential {
-    let (w, h) = (cs.width() as usize, cs.height() as usize);
+    let fine = Level::of(cs);
+    let warm = warm.filter(|p| p.width == cs.width() && p.height == cs.height() && p.goal == goal);
+    let (u, sweeps, converged, residual, omega) = match warm {
+        Some(prev) => solve_level(&fine, goal, cfg, Some(&prev.log_psi)),
+        None => solve_level(&fine, goal, cfg, None),
+    };
+    Potential {
+        width: cs.width(),
+        height: cs.height(),
+        goal,
+        log_psi: u,
+        sweeps,
+        converged,
+        residual,
+        omega,
+        warm_started: warm.is_some(),
+    }
+}
+
+type LevelSolution = (Vec<f64>, u32, bool, f64, f64);
+
+/// Red-black SOR on one level from a guess of ln ψ (cells without one get the geodesic guess
+/// continued from their neighbours). Returns (ln ψ, sweeps, converged, residual, ω).
+fn solve_level(
+    level: &Level,
+    goal: (u32, u32),
+    cfg: &SolverConfig,
+    guess_log_psi: Option<&[f64]>,
+) -> LevelSolution {
+    let (w, h) = (level.w, level.h);
     let pw = w + 2;
     let ph = h + 2;
     let n = pw * ph;
@@ -110,31 +162,27 @@ pub fn solve(
     let free: Vec<bool> = (0..n)
         .map(|k| {
             let (i, j) = (k % pw, k / pw);
-            i > 0 && j > 0 && i <= w && j <= h && cs.grid.cells[(j - 1) * w + (i - 1)] == 0
+            i > 0 && j > 0 && i <= w && j <= h && level.free[(j - 1) * w + (i - 1)]
         })
         .collect();
     // Local decay rate of the channel mode: π / (2 c), c = distance to the nearest blocked
     // cell, estimated from the obstacle distance minus the dilation.
     let rate = |k: usize| {
         let (i, j) = (k % pw - 1, k / pw - 1);
-        let c = (cs.clearance_cells[j * w + i] as f64 - cs.dilation_cells + 1.0).max(1.0);
+        let c = (level.clearance[j * w + i] as f64 - level.dilation + 1.0).max(1.0);
         std::f64::consts::FRAC_PI_2 / c
     };
     let goal_k = pad(goal.0 as usize, goal.1 as usize);
-    let (mut g, domain, max_c) = geodesic_guess(&free, pw, goal_k, rate);
-    let warm = warm.filter(|p| p.width == cs.width() && p.height == cs.height() && p.goal == goal);
-    if let Some(prev) = warm {
-        for j in 0..h {
-            for i in 0..w {
-                let k = pad(i, j);
-                let u = prev.log_psi[j * w + i];
-                if domain[k] && u.is_finite() {
-                    g[k] = -u;
-                }
-            }
-        }
-    }
-    let omega = if cfg.omega > 0.0 {
+    let seeds: Vec<(usize, f64)> = match guess_log_psi {
+        Some(u) => (0..h)
+            .flat_map(|j| (0..w).map(move |i| (i, j)))
+            .filter(|&(i, j)| u[j * w + i].is_finite())
+            .map(|(i, j)| (pad(i, j), -u[j * w + i]))
+            .collect(),
+        None => Vec::new(),
+    };
+    let (mut g, domain, max_c) = geodesic_guess(&free, pw, goal_k, &seeds, rate);
+    let omega: f64 = if cfg.omega > 0.0 {
         cfg.omega
     } else {
         let d = 2.0 * max_c;
@@ -155,6 +203,8 @@ pub fn solve(
 
     let mut sweeps = 0u32;
     let mut residual = relative_residual(&psi, &weights, &spans, pw, goal_k);
+    let mut best = residual;
+    let mut omega = omega;
     let check = cfg.check_every.max(1);
     while residual > cfg.tolerance && sweeps < cfg.max_sweeps {
         for _ in 0..check {
@@ -175,7 +225,7 @@ pub fn solve(
             }
         }
         let drift = hi.ln().max(-lo.ln());
-        if drift > 200.0 || !drift.is_finite() {
+        if drift > 50.0 || !drift.is_finite() {
             for k in 0..n {
                 if domain[k] && psi[k] > 0.0 {
                     g[k] -= psi[k].ln();
@@ -185,6 +235,30 @@ pub fn solve(
             compute_weights(&mut weights, &g, &domain, pw);
         }
         residual = relative_residual(&psi, &weights, &spans, pw, goal_k);
+        // Over-relaxation contracts in the energy norm, which weighs far cells by ψ², but not
+        // in the relative (ψ-weighted max) norm that matters here: along paths of thousands
+        // of cells its transient can grow without bound. Gauss-Seidel (ω = 1) is a
+        // non-negative iteration and never expands relative errors, so when the relative
+        // residual blows up (x1000 over the best seen, or overflow), ω backs off towards 1 (and the state is folded into the guess).
+        if !residual.is_finite() || residual > 1e3 * best.max(cfg.tolerance) {
+            omega = 1.0 + (omega - 1.0) * 0.5;
+            if omega < 1.01 {
+                omega = 1.0;
+            }
+            for k in 0..n {
+                if domain[k] {
+                    if psi[k].is_finite() && psi[k] > 0.0 {
+                        g[k] -= psi[k].ln();
+                    }
+                    psi[k] = 1.0;
+                }
+            }
+            psi[goal_k] = 1.0;
+            compute_weights(&mut weights, &g, &domain, pw);
+            residual = relative_residual(&psi, &weights, &spans, pw, goal_k);
+            best = residual;
+        }
+        best = best.min(residual);
     }
     let mut log_psi = vec![f64::NEG_INFINITY; w * h];
     for j in 0..h {
@@ -196,34 +270,47 @@ pub fn solve(
         }
     }
     log_psi[goal.1 as usize * w + goal.0 as usize] = 0.0;
-    Potential {
-        width: cs.width(),
-        height: cs.height(),
-        goal,
-        log_psi,
-        sweeps,
-        converged: residual <= cfg.tolerance,
-        residual,
-        omega,
-        warm_started: warm.is_some(),
-    }
+    (log_psi, sweeps, residual <= cfg.tolerance, residual, omega)
 }
 
 /// Dijkstra from the goal over 4-connected free cells with edge cost = mean decay rate of its
-/// ends. Returns the guess g (0 at the goal), the goal's component, and the largest clearance
-/// proxy (π / (2 rate)) seen in it.
+/// ends. The goal's component is found first (breadth-first); `seeds` (cell, g) inside it
+/// keep their value and the search continues from them, so a coarse-level guess is only
+/// filled in where it has holes. Returns g (0 at the goal), the goal's component, and the
+/// largest clearance proxy (π / (2 rate)) seen in it.
 fn geodesic_guess(
     free: &[bool],
     pw: usize,
     goal_k: usize,
+    seeds: &[(usize, f64)],
     rate: impl Fn(usize) -> f64,
 ) -> (Vec<f64>, Vec<bool>, f64) {
     let n = free.len();
+    let mut component = vec![false; n];
+    let mut queue = std::collections::VecDeque::from([goal_k]);
+    component[goal_k] = true;
+    while let Some(k) = queue.pop_front() {
+        for nb in [k + 1, k - 1, k + pw, k - pw] {
+            if free[nb] && !component[nb] {
+                component[nb] = true;
+                queue.push_back(nb);
+            }
+        }
+    }
     let mut g = vec![f64::INFINITY; n];
     let mut done = vec![false; n];
     let mut heap = BinaryHeap::new();
     g[goal_k] = 0.0;
     heap.push(Reverse((0u64, goal_k as u32)));
+    let mut fixed = vec![false; n];
+    for &(k, v) in seeds {
+        if component[k] && k != goal_k && v.is_finite() {
+            fixed[k] = true;
+            // Shift so every key is positive (f64 bit order is monotone only for positives).
+            g[k] = v.max(0.0);
+            heap.push(Reverse((g[k].to_bits(), k as u32)));
+        }
+    }
     let mut max_c = 1.0f64;
     while let Some(Reverse((key, k))) = heap.pop() {
         let k = k as usize;
@@ -234,7 +321,7 @@ fn geodesic_guess(
         let rk = rate(k);
         max_c = max_c.max(std::f64::consts::FRAC_PI_2 / rk);
         for nb in [k + 1, k - 1, k + pw, k - pw] {
-            if !free[nb] || done[nb] {
+            if !free[nb] || done[nb] || fixed[nb] {
                 continue;
             }
             let cand = g[k] + 0.5 * (rk + rate(nb));
@@ -244,7 +331,7 @@ fn geodesic_guess(
             }
         }
     }
-    (g, done, max_c)
+    (g, component, max_c)
 }
 
 /// w_ij = ¼ e^(g_i - g_j) towards domain neighbours (east, west, north, south), 0 otherwise.
@@ -257,7 +344,7 @@ fn compute_weights(weights: &mut [[f32; 4]], g: &[f64], domain: &[bool], pw: usi
         let mut wk = [0f32; 4];
         for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
             if domain[nb] {
-                wk[d] = (0.25 * (g[k] - g[nb]).exp()) as f32;
+                wk[d] = (0.25 * (g[k] - g[nb]).clamp(-80.0, 80.0).exp()) as f32;
             }
         }
         weights[k] = wk;

@@ -70,7 +70,11 @@ fn compare(cs: &ConfigSpace, start: [f64; 2], goal: [f64; 2], what: &str) -> (f6
     // A* is optimal on the 8-connected cell graph; a continuous path can be shorter than that
     // graph path by at most the octile-vs-Euclidean factor (1.082), so a ratio below 0.92
     // would mean the harmonic path cut through blocked space.
-    assert!(ratio > 0.92, "{what}: harmonic path shorter than possible: {ratio}");
+    // (Only meaningful once the path is long against a cell: on short paths the cell-centre
+    // detours at both ends dominate.)
+    if path::length_m(&a) > 1.0 {
+        assert!(ratio > 0.92, "{what}: harmonic path shorter than possible: {ratio}");
+    }
     // Harmonic paths follow the middle of free space; in these maps that never costs more than
     // 60 % extra length (measured ratios are printed above).
     assert!(ratio < 1.6, "{what}: harmonic path {ratio:.2} x the shortest");
