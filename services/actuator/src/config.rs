@@ -43,6 +43,11 @@ pub struct ActuatorConfig {
     /// At start-up, the previous actuator's last MotorState voltages are taken over if it is younger
     /// than this (the boards' watchdog has not zeroed them yet), s. Default 0.1.
     pub takeover_max_age_s: f64,
+    /// SCHED_FIFO priority of the loop thread (1-99), 0 = normal scheduling. Default 0; the
+    /// robot should use one (e.g. 50): the 200 ms deadman and the 2 ms period assume the loop is
+    /// scheduled on time. Needs CAP_SYS_NICE; without it a warning is logged and the loop runs
+    /// normally.
+    pub realtime_priority: u8,
     /// The chair (geometry, encoders, motors). Default: `ChairParams::default()`, as `[world.chair]`.
     pub chair: ChairParams,
     /// The serial boards.
@@ -66,6 +71,7 @@ impl Default for ActuatorConfig {
             motor_state_rate_hz: 50.0,
             shutdown_brake_s: 0.5,
             takeover_max_age_s: 0.1,
+            realtime_priority: 0,
             chair: ChairParams::default(),
             serial: SerialConfig::default(),
         }
@@ -135,6 +141,13 @@ impl ActuatorConfig {
                 });
             }
         }
+        if self.realtime_priority > 99 {
+            return Err(ConfigValueError::Range {
+                key: "realtime_priority",
+                value: self.realtime_priority as f64,
+                why: "must be 0 (off) or 1..=99",
+            });
+        }
         if self.period_s > 0.02 {
             return Err(ConfigValueError::Range {
                 key: "period_s",
@@ -151,6 +164,7 @@ impl ActuatorConfig {
         };
         let gains = match self.gains {
             GainSet::Seed => LoopGains {
+                set: GainSet::Seed,
                 kp: seed.kp,
                 ti_s: seed.ti_s,
                 period_s,

@@ -206,20 +206,25 @@ impl Deadman {
     /// none comes within `timeout_s` the deadman ramps to zero as usual. Wheels at rest (or a
     /// non-finite speed) keep the start-up hold: zero until the first command.
     pub fn take_over(&mut self, speeds: [f64; 2], now_ns: u64) {
-        if self.hold != Some(HoldReason::StartUp)
-            || !speeds.iter().all(|w| w.is_finite())
-            || speeds == [0.0; 2]
-        {
+        if !speeds.iter().all(|w| w.is_finite()) || speeds == [0.0; 2] {
             return;
         }
         let lim = self.cfg.max_wheel_speed_rad_s;
         let s = speeds.map(|w| w.clamp(-lim, lim));
-        self.target = s;
+        match self.hold {
+            // A command already arrived: it stays the target, slewed to from the measured speed.
+            None => {}
+            Some(HoldReason::StartUp) => {
+                self.target = s;
+                self.last_valid_ns = Some(now_ns);
+                self.hold = None;
+                self.ramp_from = None;
+            }
+            // Stop, silence or shutdown: ramp to zero from the measured speed.
+            Some(_) => self.ramp_from = Some((now_ns, s)),
+        }
         self.last = s;
         self.last_ns = Some(now_ns);
-        self.last_valid_ns = Some(now_ns);
-        self.hold = None;
-        self.ramp_from = None;
     }
 
     /// Starts the final ramp to zero; commands are ignored from now on.
@@ -424,5 +429,12 @@ mod tests {
         let mut d = Deadman::new(DeadmanConfig::default());
         d.take_over([0.0, 0.0], 0);
         assert_eq!(d.hold_reason(), Some(HoldReason::StartUp));
+        // A command that came before the take-over is slewed to from the measured speed, not
+        // from zero (5 rad/s² × 2 ms = 0.01 rad/s per period).
+        let mut d = Deadman::new(DeadmanConfig::default());
+        d.on_command(&cmd(1.0, 1.0), 0);
+        d.take_over([0.8, 0.8], MS);
+        let sp = d.setpoint(3 * MS);
+        assert!((sp[0] - 0.81).abs() < 1e-9, "{sp:?}");
     }
 }

@@ -40,6 +40,7 @@
 //! serial backend against an emulated board on a pseudo-terminal); process tests in
 //! `tests/tests/actuator_*.rs`; jitter benchmark: `cargo bench -p wheelchair-actuator`.
 
+pub mod clamped_pi;
 pub mod config;
 pub mod deadman;
 pub mod protocol;

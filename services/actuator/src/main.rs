@@ -50,6 +50,21 @@ enum Cmd {
         #[arg(long)]
         config: PathBuf,
     },
+    /// Commissioning and tests: publish a constant WheelCommand at 50 Hz until SIGTERM/SIGINT
+    /// (a stand-in for the controller, e.g. to jog the wheels on a stand).
+    Jog {
+        /// Left and right wheel speed, rad/s, e.g. `--omega 1.0,1.0`.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            allow_hyphen_values = true,
+            required = true
+        )]
+        omega: Vec<f64>,
+        /// Publication rate, Hz.
+        #[arg(long, default_value_t = 50.0)]
+        rate_hz: f64,
+    },
     /// Print the PI design: the seed's (open-loop poles, Kp, Ti, period, and rise and settling
     /// times measured on a simulated step of the discretized loop) and the gains the loop runs.
     Design {
@@ -78,6 +93,31 @@ fn main() -> ExitCode {
                 );
             }),
             Cmd::Design { config, json } => design(config.as_deref(), json),
+            Cmd::Jog { omega, rate_hz } => jog(&omega, rate_hz),
+        },
+    )
+}
+
+fn jog(omega: &[f64], rate_hz: f64) -> anyhow::Result<()> {
+    let [l, r] = omega else {
+        return Err(UsageError("--omega takes two speeds: LEFT,RIGHT".into()).into());
+    };
+    if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1000.0) {
+        return Err(UsageError(format!("--rate-hz {rate_hz}: must be in (0, 1000]")).into());
+    }
+    let rt = Runtime::new("actuator_jog")?;
+    let out = rt.publisher(&topics::WHEEL_COMMAND)?;
+    let cmd = WheelCommand {
+        omega: [*l, *r],
+        ..Default::default()
+    };
+    rt.run(
+        Cycle::every(Duration::from_secs_f64(1.0 / rate_hz)),
+        |wake| {
+            if wake == Wake::Tick {
+                out.send_copy(None, monotonic_ns(), &cmd)?;
+            }
+            Ok(Flow::Continue)
         },
     )
 }
@@ -274,7 +314,8 @@ impl Service {
                     ));
                 }
             }
-            if now_ns < self.takeover_at_ns || ex.down {
+            // Never drive without a measured speed: wait for a full window of encoder reads.
+            if now_ns < self.takeover_at_ns || ex.down || !self.lp.speed_ready() {
                 return Ok(());
             }
             let volts = match self.previous_state {
@@ -373,6 +414,9 @@ fn run(path: Option<&Path>, backend: Option<Backend>) -> anyhow::Result<()> {
     let loop_cfg = cfg.loop_config().map_err(|e| UsageError(e.to_string()))?;
     let period = Duration::from_secs_f64(loop_cfg.gains.period_s);
     let rt = Runtime::new(SERVICE)?;
+    if cfg.realtime_priority > 0 {
+        set_realtime(cfg.realtime_priority);
+    }
     // The previous actuator's last MotorState (history 1) before our own publisher exists.
     let previous = rt.subscriber(&topics::MOTOR_STATE)?;
     let cmds = rt.subscriber(&topics::WHEEL_COMMAND)?;
@@ -428,6 +472,13 @@ fn run(path: Option<&Path>, backend: Option<Backend>) -> anyhow::Result<()> {
             if n.is_multiple_of(25) {
                 svc.report(&rt);
             }
+            if n.is_multiple_of(500) {
+                tracing::debug!(
+                    setpoint = ?svc.lp.setpoint(), speed = ?svc.lp.odometry().wheel_speed,
+                    volts = ?svc.lp.volts(), deadman = ?svc.lp.deadman.counters, link = ?svc.boards.counters(),
+                    "status"
+                );
+            }
         }
         Ok(Flow::Continue)
     });
@@ -461,4 +512,19 @@ fn run(path: Option<&Path>, backend: Option<Backend>) -> anyhow::Result<()> {
     let _ = rt.publish_health();
     tracing::info!(speeds = ?svc.lp.odometry().wheel_speed, "stopped");
     result.context("actuator loop")
+}
+
+/// Puts this (single-threaded) process under SCHED_FIFO at `priority`; logs and carries on if the
+/// system refuses (no CAP_SYS_NICE).
+fn set_realtime(priority: u8) {
+    let param = libc::sched_param {
+        sched_priority: priority as i32,
+    };
+    // SAFETY: sched_setscheduler on pid 0 (this process) with a valid, initialized sched_param.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        tracing::info!(priority, "SCHED_FIFO");
+    } else {
+        tracing::warn!(priority, error = %std::io::Error::last_os_error(), "cannot use SCHED_FIFO; normal scheduling");
+    }
 }

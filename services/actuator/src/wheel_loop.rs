@@ -5,12 +5,48 @@
 //! counters (if the boards answered), [`WheelLoop::control`] for the voltages to send. Commands go
 //! to [`WheelLoop::on_command`] whenever they arrive. Everything takes the caller's clock.
 
+use crate::clamped_pi::ClampedPi;
 use crate::deadman::{CommandVerdict, Deadman, DeadmanConfig};
 use serde::{Deserialize, Serialize};
 use shared_types::msg::{MotorState, Odometry, WheelCommand};
 use std::collections::VecDeque;
 use wheelchair_model::encoder::TickDecoder;
 use wheelchair_model::{kinematics, pi, ChairParams, ModelError, WheelSpeedPi};
+
+/// One wheel's PI: the seed's velocity form for the seed gains, the positional form with
+/// conditional integration for the high-gain loaded loop (see [`crate::clamped_pi`] for why).
+#[derive(Clone, Debug)]
+enum WheelPi {
+    Seed(WheelSpeedPi),
+    Loaded(ClampedPi),
+}
+
+impl WheelPi {
+    fn step(&mut self, setpoint: f64, measured: f64) -> f64 {
+        match self {
+            WheelPi::Seed(p) => p.step(setpoint, measured),
+            WheelPi::Loaded(p) => p.step(setpoint, measured),
+        }
+    }
+    fn reset(&mut self) {
+        match self {
+            WheelPi::Seed(p) => p.reset(),
+            WheelPi::Loaded(p) => p.reset(),
+        }
+    }
+    fn preload(&mut self, volts: f64, setpoint: f64, measured: f64) {
+        match self {
+            WheelPi::Seed(p) => p.preload(volts, setpoint, measured),
+            WheelPi::Loaded(p) => p.preload(volts, setpoint, measured),
+        }
+    }
+    fn saturated(&self) -> bool {
+        match self {
+            WheelPi::Seed(p) => p.saturated(),
+            WheelPi::Loaded(p) => p.saturated(),
+        }
+    }
+}
 
 /// Which plant the PI gains are placed for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -28,6 +64,8 @@ pub enum GainSet {
 /// PI gains and period the loop runs with.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LoopGains {
+    /// Which design they come from (selects the PI form).
+    pub set: GainSet,
     /// Proportional gain, V per rad/s.
     pub kp: f64,
     /// Integral time, s.
@@ -68,6 +106,7 @@ pub fn loaded_gains(
     }
     let kp = (2.0 * wn - a0) / b0;
     Ok(LoopGains {
+        set: GainSet::Loaded,
         kp,
         ti_s: b0 * kp / (wn * wn),
         period_s,
@@ -113,7 +152,8 @@ impl SpeedWindow {
         }
     }
 
-    fn push(&mut self, t_ns: u64, angle: f64) -> f64 {
+    /// Adds a sample; the speed over the window, or `None` until there are two samples.
+    fn push(&mut self, t_ns: u64, angle: f64) -> Option<f64> {
         self.samples.push_back((t_ns, angle));
         // Keep the oldest sample that is still at least a window old, so the difference spans the
         // full window once there is enough history.
@@ -122,15 +162,19 @@ impl SpeedWindow {
         }
         let (t0, a0) = self.samples[0];
         let dt = t_ns.saturating_sub(t0) as f64 * 1e-9;
-        if dt > 0.0 {
-            (angle - a0) / dt
-        } else {
-            0.0
-        }
+        (dt > 0.0).then(|| (angle - a0) / dt)
     }
 
     fn clear(&mut self) {
         self.samples.clear();
+    }
+
+    /// True once the samples span a whole window.
+    fn full(&self) -> bool {
+        match (self.samples.front(), self.samples.back()) {
+            (Some(a), Some(b)) => b.0.saturating_sub(a.0) >= self.window_ns,
+            _ => false,
+        }
     }
 }
 
@@ -159,11 +203,11 @@ pub struct WheelLoop {
     cfg: LoopConfig,
     /// Set-point guard (deadman, limits, ramps).
     pub deadman: Deadman,
-    pis: [WheelSpeedPi; 2],
+    pis: [WheelPi; 2],
     decoders: [TickDecoder; 2],
     speed: [SpeedWindow; 2],
     last_read_ns: Option<u64>,
-    max_gap_ns: u64,
+    rad_per_tick: f64,
     odom: OdometryState,
     volts: [f64; 2],
     setpoint: [f64; 2],
@@ -175,17 +219,19 @@ impl WheelLoop {
     /// A loop at rest: 0 V, set-point held at zero until the first command.
     pub fn new(cfg: LoopConfig) -> Self {
         let g = cfg.gains;
-        let pi = WheelSpeedPi::with_gains(g.kp, g.ti_s, g.period_s, g.voltage_limit);
+        let pi = match g.set {
+            GainSet::Seed => WheelPi::Seed(WheelSpeedPi::with_gains(
+                g.kp,
+                g.ti_s,
+                g.period_s,
+                g.voltage_limit,
+            )),
+            GainSet::Loaded => {
+                WheelPi::Loaded(ClampedPi::new(g.kp, g.ti_s, g.period_s, g.voltage_limit))
+            }
+        };
         let n = cfg.chair.encoder_ticks_per_rev;
         let rad_per_tick = std::f64::consts::TAU / n as f64;
-        // The signed 8-bit difference is unambiguous below 128 ticks between reads; allow 100 at
-        // 1.5x the speed limit (a wheel can overrun its set-point).
-        let max_speed = 1.5
-            * cfg
-                .chair
-                .max_wheel_speed_rad_s
-                .max(cfg.deadman.max_wheel_speed_rad_s);
-        let max_gap_ns = (100.0 * rad_per_tick / max_speed * 1e9) as u64;
         Self {
             deadman: Deadman::new(cfg.deadman),
             pis: [pi.clone(), pi],
@@ -195,7 +241,7 @@ impl WheelLoop {
                 SpeedWindow::new(cfg.speed_window_s),
             ],
             last_read_ns: None,
-            max_gap_ns,
+            rad_per_tick,
             odom: OdometryState::default(),
             volts: [0.0; 2],
             setpoint: [0.0; 2],
@@ -219,7 +265,13 @@ impl WheelLoop {
     pub fn on_encoders(&mut self, counters: [u8; 2], now_ns: u64) {
         self.counters.encoder_reads += 1;
         if let Some(t) = self.last_read_ns {
-            if now_ns.saturating_sub(t) > self.max_gap_ns {
+            // The signed 8-bit difference is unambiguous below 128 ticks between reads; allow 100
+            // at 1.5x the current speed plus 1 rad/s of margin for a wheel that accelerates.
+            let w = self.odom.wheel_speed[0]
+                .abs()
+                .max(self.odom.wheel_speed[1].abs());
+            let max_gap_ns = ((100.0 * self.rad_per_tick / (1.5 * w + 1.0)) * 1e9) as u64;
+            if now_ns.saturating_sub(t) > max_gap_ns {
                 self.counters.encoder_gaps += 1;
                 for d in &mut self.decoders {
                     d.resync();
@@ -238,7 +290,10 @@ impl WheelLoop {
             let r = self.decoders[k].update(counters[k], dt);
             dphi[k] = r.angle_rad - self.odom.wheel_angle[k];
             self.odom.wheel_angle[k] = r.angle_rad;
-            self.odom.wheel_speed[k] = self.speed[k].push(now_ns, r.angle_rad);
+            // Until the window has two samples again (after a resync) the last speed stands.
+            if let Some(w) = self.speed[k].push(now_ns, r.angle_rad) {
+                self.odom.wheel_speed[k] = w;
+            }
         }
         let (r, b) = (
             self.cfg.chair.wheel_radius_m,
@@ -309,6 +364,11 @@ impl WheelLoop {
         }
         self.last_read_ns = None;
         self.odom.wheel_speed = [0.0; 2];
+    }
+
+    /// True once both wheels' speeds are measured over a full speed window (a take-over needs it).
+    pub fn speed_ready(&self) -> bool {
+        self.speed.iter().all(SpeedWindow::full)
     }
 
     /// Starts the final ramp to zero (SIGTERM).
