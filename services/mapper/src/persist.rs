@@ -152,12 +152,7 @@ mod tests {
         std::fs::remove_file(logodds_path(&yaml)).unwrap();
         let prior = load(&yaml, &clamp).unwrap().unwrap();
         assert_eq!(prior.logodds()[300], clamp.max);
-        assert_eq!(
-            load(&dir.path().join("none.yaml"), &clamp)
-                .unwrap()
-                .is_none(),
-            true
-        );
+        assert!(load(&dir.path().join("none.yaml"), &clamp).unwrap().is_none());
     }
 
     #[test]

@@ -263,3 +263,30 @@ fn scans_are_fused_at_the_pose_matching_their_time_stamp() {
     assert_eq!(mapper.counters().scans_dropped, 1);
     assert_eq!(mapper.counters().scans_inserted, 1);
 }
+
+#[test]
+fn the_laser_mounting_offset_is_applied() {
+    // The laser sits 0.30 m ahead of the axle, turned 90 degrees left.
+    let world = room(80, 60);
+    let cfg = MapperConfig {
+        laser_x_m: 0.30,
+        laser_yaw_rad: std::f64::consts::FRAC_PI_2,
+        ..Default::default()
+    };
+    let mut mapper = Mapper::new(&cfg, OccupancyMap::blank(0.05, cfg.clamp()));
+    let robot = Pose2::new(1.5, 1.5, 0.0);
+    let laser = Pose2::new(1.8, 1.5, std::f64::consts::FRAC_PI_2);
+    let scan = urg_scan(&world, &laser);
+    mapper.insert_at(&scan, &robot);
+    let v = mapper.map().view();
+    // Beam 341 points along the laser's x axis: +y in the map, hitting the y = 2.95 face at
+    // x = 1.8 (the laser's x, not the axle's 1.5).
+    let (i, j) = v.cell_of(1.8, 2.951).unwrap();
+    assert!(GridMap::is_occupied_value(v.get(i, j)));
+    let (i, j) = v.cell_of(1.8, 1.6).unwrap();
+    // One pass of free evidence: p = p_miss = 0.35 (cell value 89), below the 0.5 prior.
+    assert_eq!(v.get(i, j), shared_types::cell_from_probability(0.35));
+    // Directly behind the laser (-y of it) is its blind wedge: still unknown.
+    let (i, j) = v.cell_of(1.8, 0.3).unwrap();
+    assert_eq!(v.get(i, j), shared_types::CELL_UNKNOWN, "behind the laser");
+}
