@@ -152,7 +152,9 @@ mod tests {
         std::fs::remove_file(logodds_path(&yaml)).unwrap();
         let prior = load(&yaml, &clamp).unwrap().unwrap();
         assert_eq!(prior.logodds()[300], clamp.max);
-        assert!(load(&dir.path().join("none.yaml"), &clamp).unwrap().is_none());
+        assert!(load(&dir.path().join("none.yaml"), &clamp)
+            .unwrap()
+            .is_none());
     }
 
     #[test]

@@ -149,6 +149,17 @@ fn one_scan_in_a_room_marks_free_and_occupied_cells_where_the_geometry_says() {
             }
         }
     }
+    // No cell was updated twice: from blank, one scan leaves free cells at exactly one p_miss
+    // update (0.35 -> 89; two would give 0.22 -> 57), hits at one p_hit (0.7 -> 178) and lobe
+    // cells between the prior and one hit.
+    let miss = shared_types::cell_from_probability(0.35);
+    let hit = shared_types::cell_from_probability(0.7);
+    for (k, &v) in map.cells.iter().enumerate() {
+        assert!(
+            v == shared_types::CELL_UNKNOWN || v == miss || (127..=hit).contains(&v),
+            "cell {k} = {v}: not a single update"
+        );
+    }
     // The checks covered most of the room (4524 interior cells, 240-degree view).
     assert!(counts.0 > 2500, "free cells checked: {}", counts.0);
     assert!(counts.2 > 100, "unknown cells checked: {}", counts.2);
