@@ -31,7 +31,11 @@ fn bad_config_exits_2_naming_the_key() {
 fn live_world_drives_reports_and_its_boards_time_out() {
     let mut env = TestEnv::new("wld_live");
     let cfg = env.dir.path().join("world.toml");
-    std::fs::write(&cfg, "[world]\nstart = [1.0, 2.0, 0.5]\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "[world]\nstart = [1.0, 2.0, 0.5]\ntrajectory_csv = \"traj.csv\"\n",
+    )
+    .unwrap();
     let rt = env.runtime("world_test");
     let truth = rt.subscriber(&topics::TRUTH_POSE).unwrap();
     let ticks = rt.subscriber(&topics::ENCODER_TICKS).unwrap();
@@ -56,19 +60,20 @@ fn live_world_drives_reports_and_its_boards_time_out() {
         verdict.latest().unwrap().map(|_| ())
     });
 
-    // Encoder counters at ~500 Hz: count them over 0.5 s (generous bounds: a loaded 2-core host).
-    while ticks.take().unwrap().is_some() {}
-    let start = Instant::now();
-    let mut n = 0;
-    while start.elapsed() < Duration::from_millis(500) {
-        while ticks.take().unwrap().is_some() {
-            n += 1;
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    // Encoder counters at 500 Hz: the header sequence numbers and data stamps over ~0.5 s give
+    // the published rate even if this test thread is descheduled and its buffer overflows.
+    // Bounds: not above 500 Hz (+1 %), not below half of it on a loaded 2-core host.
+    let first = wait_for(Duration::from_secs(1), "EncoderTicks", || {
+        ticks.latest().unwrap().map(|t| *t.header())
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    let last = wait_for(Duration::from_secs(1), "EncoderTicks", || {
+        ticks.latest().unwrap().map(|t| *t.header())
+    });
+    let rate = (last.seq - first.seq) as f64 / ((last.stamp_ns - first.stamp_ns) as f64 * 1e-9);
     assert!(
-        (150..=260).contains(&n),
-        "{n} EncoderTicks in 0.5 s (expected ~250)"
+        (250.0..=505.0).contains(&rate),
+        "EncoderTicks at {rate:.0} Hz (expected 500)"
     );
 
     // Drive 8 V on both wheels for 1 s, a command every 20 ms: the chair moves along θ = 0.5 and
@@ -131,4 +136,30 @@ fn live_world_drives_reports_and_its_boards_time_out() {
         },
     );
     assert!(stopped.omega.abs() < 1e-3, "{stopped:?}");
+
+    // SIGTERM: a clean exit that writes the true trajectory (100 Hz) next to the config.
+    env.signal("world", libc::SIGTERM);
+    let status = env.wait_exit("world", Duration::from_secs(5));
+    assert!(status.success(), "{status:?}: {}", env.stderr("world"));
+    let csv = std::fs::read_to_string(env.dir.path().join("traj.csv")).expect("trajectory CSV");
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("t_s,x,y,theta,v,omega"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|f| f.parse().unwrap()).collect())
+        .collect();
+    let last_t = rows.last().unwrap()[0];
+    // More than 1.5 s of driving and stopping were recorded, one sample per published TruthPose:
+    // at most one per 10 ms of sim time, and at least half of those even on a loaded host (a
+    // wake later than a whole period publishes once, it does not burst).
+    let n = rows.len() as f64;
+    assert!(
+        last_t > 1.5 && n <= 100.0 * last_t + 2.0 && n >= 50.0 * last_t,
+        "{} samples up to t = {last_t} s",
+        rows.len()
+    );
+    let last = rows.last().unwrap();
+    assert!(
+        (last[1] - stopped.x).abs() < 0.01 && (last[2] - stopped.y).abs() < 0.01,
+        "{last:?} vs {stopped:?}"
+    );
 }
