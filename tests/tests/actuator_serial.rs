@@ -1,0 +1,213 @@
+//! `wheelchair-actuator run --backend serial:DEVICE` as a process against a board emulated on
+//! the master side of a pseudo-terminal: it connects with a Stop, polls the encoders, drives the
+//! board once it has a speed, and on SIGTERM exits 0 with a Stop frame as the last thing sent.
+//!
+//! The frames are the crate's documented protocol (start 0xA5, type, seq, len, payload,
+//! CRC-16/CCITT-FALSE big-endian); this test speaks it from the outside, as a board would.
+
+use std::os::fd::RawFd;
+use std::time::{Duration, Instant};
+use wheelchair_tests::TestEnv;
+
+const DRIVE: u8 = 0x10;
+const STOP: u8 = 0x11;
+const READ_ENCODERS: u8 = 0x20;
+const ENCODER_REPORT: u8 = 0xA0;
+
+fn crc16(data: &[u8]) -> u16 {
+    let mut crc: u16 = 0xFFFF;
+    for &b in data {
+        crc ^= (b as u16) << 8;
+        for _ in 0..8 {
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x1021
+            } else {
+                crc << 1
+            };
+        }
+    }
+    crc
+}
+
+/// Opens a pty master (non-blocking) and returns it with the slave's path.
+fn open_pty() -> (RawFd, String) {
+    // SAFETY: plain libc pty calls on a descriptor we own; ptsname_r writes into our buffer.
+    unsafe {
+        let fd = libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY | libc::O_NONBLOCK);
+        assert!(fd >= 0, "posix_openpt: {}", std::io::Error::last_os_error());
+        assert_eq!(libc::grantpt(fd), 0);
+        assert_eq!(libc::unlockpt(fd), 0);
+        let mut buf = [0 as libc::c_char; 128];
+        assert_eq!(libc::ptsname_r(fd, buf.as_mut_ptr(), buf.len()), 0);
+        let name = std::ffi::CStr::from_ptr(buf.as_ptr())
+            .to_string_lossy()
+            .into_owned();
+        (fd, name)
+    }
+}
+
+/// The emulated board: parses frames, answers ReadEncoders with counters that advance 5 ticks
+/// per request (a wheel turning at ~1.9 rad/s at 2 ms requests), records frame types.
+struct Board {
+    fd: RawFd,
+    buf: Vec<u8>,
+    counter: u8,
+    types: Vec<u8>,
+    drive_mv: Vec<[i16; 2]>,
+}
+
+impl Board {
+    fn poll(&mut self) {
+        let mut tmp = [0u8; 512];
+        loop {
+            // SAFETY: read into our buffer from the non-blocking master descriptor.
+            let n = unsafe { libc::read(self.fd, tmp.as_mut_ptr().cast(), tmp.len()) };
+            if n <= 0 {
+                break;
+            }
+            self.buf.extend_from_slice(&tmp[..n as usize]);
+        }
+        let mut i = 0;
+        while self.buf.len() >= i + 6 {
+            if self.buf[i] != 0xA5 {
+                i += 1;
+                continue;
+            }
+            let len = self.buf[i + 3] as usize;
+            if len > 8 {
+                i += 1;
+                continue;
+            }
+            if self.buf.len() < i + 6 + len {
+                break;
+            }
+            let body = &self.buf[i + 1..i + 4 + len];
+            let crc = u16::from_be_bytes([self.buf[i + 4 + len], self.buf[i + 5 + len]]);
+            if crc16(body) != crc {
+                i += 1;
+                continue;
+            }
+            let (ty, seq) = (body[0], body[1]);
+            self.types.push(ty);
+            if ty == DRIVE && len == 4 {
+                let p = &body[3..7];
+                self.drive_mv.push([
+                    i16::from_le_bytes([p[0], p[1]]),
+                    i16::from_le_bytes([p[2], p[3]]),
+                ]);
+            }
+            if ty == READ_ENCODERS {
+                self.counter = self.counter.wrapping_add(5);
+                let mut f = vec![0xA5, ENCODER_REPORT, seq, 3, self.counter, self.counter, 0];
+                let c = crc16(&f[1..]);
+                f.extend_from_slice(&c.to_be_bytes());
+                // SAFETY: write our buffer to the master descriptor.
+                unsafe { libc::write(self.fd, f.as_ptr().cast(), f.len()) };
+            }
+            i += 6 + len;
+        }
+        self.buf.drain(..i);
+    }
+}
+
+#[test]
+fn serial_backend_connects_drives_and_stops_on_sigterm() {
+    let mut env = TestEnv::new("act_ser");
+    let (fd, slave) = open_pty();
+    let cfg = env.dir.path().join("robot.toml");
+    // Timeouts relaxed for a loaded test host (the board below is polled every 0.5 ms from a
+    // normal-priority thread); the protocol's own defaults are 5 ms / 100 ms.
+    std::fs::write(
+        &cfg,
+        "[actuator.serial]\nreply_timeout_s = 0.05\nlink_timeout_s = 1.0\n",
+    )
+    .unwrap();
+    let backend = format!("serial:{slave}");
+    env.spawn(
+        "actuator",
+        "wheelchair-actuator",
+        &[
+            "run",
+            "--backend",
+            &backend,
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+    );
+    let mut board = Board {
+        fd,
+        buf: Vec::new(),
+        counter: 0,
+        types: Vec::new(),
+        drive_mv: Vec::new(),
+    };
+
+    // Connect (Stop first), encoder polling, then Drive frames once a speed window is full.
+    let t0 = Instant::now();
+    while board.drive_mv.len() < 300 {
+        board.poll();
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "only {} Drive frames after 20 s (frames {:?}...); stderr: {}",
+            board.drive_mv.len(),
+            &board.types[..board.types.len().min(20)],
+            env.stderr("actuator")
+        );
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    assert_eq!(
+        board.types.first(),
+        Some(&STOP),
+        "first frame {:?}",
+        board.types.first()
+    );
+    let first_drive = board.types.iter().position(|&t| t == DRIVE).unwrap();
+    assert!(
+        board.types[..first_drive]
+            .iter()
+            .filter(|&&t| t == READ_ENCODERS)
+            .count()
+            >= 5,
+        "drove before reading the encoders: {:?}",
+        &board.types[..first_drive]
+    );
+    // No command was ever sent: the take-over starts at the measured speed (5 ticks per request),
+    // and 200 ms later the deadman ramps the set-point to zero, so the loop brakes the (emulated,
+    // ever-turning) wheel: after 300 periods every drive is negative.
+    let tail = &board.drive_mv[board.drive_mv.len() - 50..];
+    assert!(
+        tail.iter().all(|v| v[0] < 0 && v[1] < 0),
+        "not braking: {tail:?}"
+    );
+
+    env.signal("actuator", libc::SIGTERM);
+    let t1 = Instant::now();
+    let status = loop {
+        board.poll();
+        if let Some(s) = env.child("actuator").try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t1.elapsed() < Duration::from_secs(5),
+            "still running 5 s after SIGTERM"
+        );
+        std::thread::sleep(Duration::from_micros(500));
+    };
+    std::thread::sleep(Duration::from_millis(50));
+    board.poll();
+    assert!(
+        status.success(),
+        "exit {status:?}: {}",
+        env.stderr("actuator")
+    );
+    assert_eq!(
+        board.types.last(),
+        Some(&STOP),
+        "last frames {:?}",
+        &board.types[board.types.len().saturating_sub(5)..]
+    );
+    // Before the Stop: a 0 V Drive.
+    assert_eq!(board.drive_mv.last(), Some(&[0, 0]));
+    // SAFETY: closing the master descriptor we opened.
+    unsafe { libc::close(fd) };
+}
