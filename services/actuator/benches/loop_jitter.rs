@@ -4,7 +4,7 @@
 //! |actual − nominal| goes into a histogram. Prints p50, p99 and max.
 //!
 //! `cargo bench -p wheelchair-actuator --bench loop_jitter` (set `JITTER_SECONDS` for another
-//! duration). It is a plain binary (harness = false): a wall-clock figure, not a statistical
+//! duration, `JITTER_FIFO=50` to run under SCHED_FIFO at that priority like the robot config). It is a plain binary (harness = false): a wall-clock figure, not a statistical
 //! micro-benchmark.
 
 use hdrhistogram::Histogram;
@@ -21,6 +21,22 @@ fn main() -> anyhow::Result<()> {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(10.0);
+    let fifo: i32 = std::env::var("JITTER_FIFO")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    if fifo > 0 {
+        let param = libc::sched_param {
+            sched_priority: fifo,
+        };
+        // SAFETY: sched_setscheduler on this process with an initialized sched_param.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+            eprintln!(
+                "SCHED_FIFO {fifo} refused: {}",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
     let cfg = ActuatorConfig::default().loop_config()?;
     let nominal_ns = (cfg.gains.period_s * 1e9).round() as u64;
     let ns = format!("bench_jitter_{}", std::process::id());
@@ -73,7 +89,7 @@ fn main() -> anyhow::Result<()> {
     drop(rt);
     wheelchair_runtime::namespace::remove_namespace_files(&ns);
     println!(
-        "actuator loop jitter over {seconds} s at T = {:.3} ms ({} periods): |period - T| p50 {:.1} us, p99 {:.1} us, max {:.1} us; {} periods off by > 1 ms",
+        "actuator loop jitter over {seconds} s at T = {:.3} ms (SCHED_FIFO {fifo}, {} periods): |period - T| p50 {:.1} us, p99 {:.1} us, max {:.1} us; {} periods off by > 1 ms",
         nominal_ns as f64 * 1e-6,
         hist.len(),
         hist.value_at_quantile(0.5) as f64 * 1e-3,

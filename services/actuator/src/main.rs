@@ -316,6 +316,11 @@ impl Service {
             }
             // Never drive without a measured speed: wait for a full window of encoder reads.
             if now_ns < self.takeover_at_ns || ex.down || !self.lp.speed_ready() {
+                if let Boards::Serial(b) = &mut self.boards {
+                    if !ex.down {
+                        b.request_encoders(now_ns);
+                    }
+                }
                 return Ok(());
             }
             let volts = match self.previous_state {

@@ -405,6 +405,35 @@ impl<O: PortOpener> SerialBoards<O> {
         true
     }
 
+    /// Sends only a `ReadEncoders` request (the take-over window at start-up, when the loop reads
+    /// the encoders but does not drive yet). Returns false (and takes the link down) on a write
+    /// error; does nothing while the link is down.
+    pub fn request_encoders(&mut self, now_ns: u64) -> bool {
+        if !self.is_up() {
+            return false;
+        }
+        let req_seq = self.next_seq();
+        let request = protocol::encode_read_encoders(req_seq);
+        let written = {
+            let Link::Up { ports, .. } = &mut self.link else {
+                unreachable!()
+            };
+            let port = ports.input.as_mut().unwrap_or(&mut ports.output);
+            port.write_all(request.as_bytes())
+                .map_err(|e| format!("write: {e}"))
+        };
+        if let Err(e) = written {
+            self.go_down(now_ns, e);
+            return false;
+        }
+        if self.outstanding.len() >= 32 {
+            self.outstanding.pop_front();
+            self.counters.timeouts += 1;
+        }
+        self.outstanding.push_back((req_seq, now_ns));
+        true
+    }
+
     /// Sends a `Stop` frame now (shutdown); errors are returned, not retried.
     pub fn stop(&mut self) -> Result<(), String> {
         let seq = self.next_seq();
