@@ -129,3 +129,31 @@ fn a_subscriber_with_another_layout_gets_an_error_naming_the_topic() {
         "{err}"
     );
 }
+
+#[test]
+fn only_sigint_and_sigterm_end_a_service_loop() {
+    let mut env = TestEnv::new("signals");
+    env.spawn("svc", "wheelchair-probe", &["idle", "--name", "sigtest"]);
+    wait_for(Duration::from_secs(10), "probe running", || {
+        wheelchair_runtime::namespace::node_count(&env.namespace)
+            .ok()
+            .filter(|&n| n >= 1)
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    // SIGCHLD, SIGCONT, SIGWINCH and SIGUSR2-like interruptions must not stop the loop.
+    for sig in [libc::SIGCONT, libc::SIGWINCH, libc::SIGCHLD] {
+        env.signal("svc", sig);
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        env.child("svc").try_wait().unwrap().is_none(),
+        "loop ended on a harmless signal: {}",
+        env.stderr("svc")
+    );
+    env.signal("svc", libc::SIGTERM);
+    let status = env.wait_exit("svc", Duration::from_secs(5));
+    assert!(
+        status.success(),
+        "SIGTERM must end the loop cleanly: {status:?}"
+    );
+}

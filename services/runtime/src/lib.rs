@@ -37,6 +37,7 @@ pub use logging::init_tracing;
 pub use port::{Input, Publisher, Received, Subscriber};
 
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
 use port::Shared;
 use shared_types::msg::{write_str, Health, LatencyReport, Message, ServiceState};
 use shared_types::time::monotonic_ns;
@@ -302,7 +303,7 @@ impl Runtime {
                 }
             }
         };
-        let result = ws.wait_and_process(|id| {
+        let mut on_event = |id: WaitSetAttachmentId<ipc::Service>| {
             if tick.as_ref().is_some_and(|t| id.has_event_from(t)) {
                 return dispatch(Wake::Tick, &mut failure);
             }
@@ -327,7 +328,20 @@ impl Runtime {
                 }
             }
             CallbackProgression::Continue
-        });
+        };
+        // Any signal interrupts the wait (SIGCHLD, SIGCONT, SIGUSR1, ...); only SIGINT and
+        // SIGTERM end the loop, every other interruption just resumes waiting.
+        let result = loop {
+            match ws.wait_and_process_once(&mut on_event) {
+                Ok(WaitSetRunResult::AllEventsHandled) => {}
+                Ok(WaitSetRunResult::Interrupt) => {
+                    if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+                        break Ok(WaitSetRunResult::TerminationRequest);
+                    }
+                }
+                other => break other,
+            }
+        };
         self.set_state(ServiceState::Stopping);
         let _ = self.publish_health();
         if let Some(e) = failure {

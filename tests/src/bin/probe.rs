@@ -42,6 +42,14 @@ enum Cmd {
     },
     /// Try to subscribe to `scan` with a different layout under the same type name.
     WrongLayout,
+    /// Print the pipeline's state (true pose, estimate, path, controller) for SECONDS, sending a
+    /// goal first when one is given.
+    Watch {
+        #[arg(long, default_value_t = 10)]
+        seconds: u64,
+        #[arg(long, num_args = 2, value_names = ["X", "Y"], allow_negative_numbers = true)]
+        goal: Option<Vec<f64>>,
+    },
     /// Publish a health-reporting idle loop until terminated (a stand-in service).
     Idle {
         /// Service name to report health as.
@@ -188,6 +196,80 @@ fn run(cmd: Cmd) -> anyhow::Result<()> {
                 shared_types::Topic::new("scan", topics::SCAN.qos);
             rt.subscriber(&topic)?;
             Ok(())
+        }
+        Cmd::Watch { seconds, goal } => {
+            let rt = Runtime::new("probe-watch")?;
+            let truth = rt.subscriber(&topics::TRUTH_POSE)?;
+            let pose = rt.subscriber(&topics::POSE)?;
+            let path = rt.subscriber(&topics::PATH)?;
+            let ctl = rt.subscriber(&topics::health("controller"))?;
+            let verdict = rt.subscriber(&topics::RUN_VERDICT)?;
+            let goals = rt.publisher(&topics::GOAL)?;
+            let start = monotonic_ns();
+            let mut last = 0u64;
+            let (mut t, mut p, mut pa, mut c, mut v) = (None, None, None, None, None);
+            rt.run(Cycle::every(Duration::from_millis(50)), |_| {
+                let now = monotonic_ns();
+                if let Some(g) = &goal {
+                    if now - start > 500_000_000
+                        && now - start < 3_000_000_000
+                        && (now - last) > 400_000_000
+                    {
+                        goals.send_copy(
+                            None,
+                            now,
+                            &Goal {
+                                goal_id: start,
+                                x: g[0],
+                                y: g[1],
+                                ..bytemuck::Zeroable::zeroed()
+                            },
+                        )?;
+                    }
+                }
+                if let Some(x) = truth.latest()? {
+                    t = Some(*x);
+                }
+                if let Some(x) = pose.latest()? {
+                    p = Some(*x);
+                }
+                if let Some(x) = path.latest()? {
+                    pa = Some((x.status().name(), x.count, x.goal_id));
+                }
+                if let Some(x) = ctl.latest()? {
+                    c = Some((x.counters, read_str(&x.text).to_string(), x.flags));
+                }
+                if let Some(x) = verdict.latest()? {
+                    v = Some((x.collisions, x.min_clearance_m));
+                }
+                if now - last > 500_000_000 {
+                    last = now;
+                    println!(
+                        "t={:.1} truth={:?} est={:?} path={:?} ctl={:?} verdict={:?}",
+                        (now - start) as f64 * 1e-9,
+                        t.map(|t| (
+                            format!("{:.2}", t.x),
+                            format!("{:.2}", t.y),
+                            format!("{:.2}", t.theta),
+                            format!("{:.2}", t.v)
+                        )),
+                        p.map(|p| (
+                            format!("{:.2}", p.x),
+                            format!("{:.2}", p.y),
+                            p.status().name(),
+                            p.particles
+                        )),
+                        pa,
+                        c,
+                        v
+                    );
+                }
+                Ok(if now - start > seconds * 1_000_000_000 {
+                    Flow::Stop
+                } else {
+                    Flow::Continue
+                })
+            })
         }
         Cmd::Idle { name } => {
             let rt = Runtime::new(&name)?;
