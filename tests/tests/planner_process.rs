@@ -91,8 +91,10 @@ fn planner_answers_goals_with_paths_and_statuses() {
         (first[0] + 2.0).hypot(first[1] + 0.5) < 1e-6,
         "starts at the pose: {first:?}"
     );
+    // (1.5, 1.0) lies in the dilation zone of a pillar: the goal snaps to free space within
+    // the configured 0.30 m.
     assert!(
-        (last[0] - 1.5).hypot(last[1] - 1.0) < 1e-6,
+        (last[0] - 1.5).hypot(last[1] - 1.0) <= 0.30,
         "ends at the goal: {last:?}"
     );
 
