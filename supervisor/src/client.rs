@@ -110,9 +110,8 @@ pub fn restart(service: &str, backend: Option<&str>, timeout_s: f64) -> anyhow::
             write_str(&mut r.backend, &b.to_string());
         }
     })?;
-    let Some((answer, _)) = fresh_status(&status, Duration::from_secs(3), |s| {
-        s.last_request_id == id
-    })?
+    let Some((answer, _)) =
+        fresh_status(&status, Duration::from_secs(3), |s| s.last_request_id == id)?
     else {
         anyhow::bail!("the supervisor in namespace {ns} did not answer the request within 3 s");
     };
@@ -172,7 +171,9 @@ pub fn goal(x: &str, y: &str, theta: Option<&str>, wait: f64) -> anyhow::Result<
     goals.send_copy(None, goal_id, &goal)?;
     println!(
         "goal {goal_id} sent: ({gx:.3}, {gy:.3}){}",
-        gtheta.map(|t| format!(" heading {t:.3} rad")).unwrap_or_default()
+        gtheta
+            .map(|t| format!(" heading {t:.3} rad"))
+            .unwrap_or_default()
     );
     let deadline = Instant::now() + wait;
     loop {

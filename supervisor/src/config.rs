@@ -69,9 +69,7 @@ impl ServiceLaunch {
     /// override's path resolved against the config file's directory.
     pub fn program(&self, bin_dir: &Path, config_path: &Path) -> PathBuf {
         match &self.binary {
-            Some(b) if b.contains('/') => {
-                wheelchair_runtime::config::resolve(Some(config_path), b)
-            }
+            Some(b) if b.contains('/') => wheelchair_runtime::config::resolve(Some(config_path), b),
             Some(b) => bin_dir.join(b),
             None => bin_dir.join(self.service.binary_name()),
         }
@@ -307,8 +305,8 @@ pub fn parse(text: &str, path: &Path) -> Result<LaunchConfig, String> {
             policy.max_restarts = m;
         }
         if let Some(w) = t.restart_window_s {
-            policy.window =
-                seconds("restart_window_s", w, 0.1).map_err(|e| format!("[launch.{service}]: {e}"))?;
+            policy.window = seconds("restart_window_s", w, 0.1)
+                .map_err(|e| format!("[launch.{service}]: {e}"))?;
         }
         services.push(ServiceLaunch {
             service,
@@ -392,7 +390,14 @@ mod tests {
         let enabled: Vec<_> = c.enabled().map(|s| s.service.name()).collect();
         assert_eq!(
             enabled,
-            ["actuator", "sensor", "mapper", "localizer", "planner", "controller"]
+            [
+                "actuator",
+                "sensor",
+                "mapper",
+                "localizer",
+                "planner",
+                "controller"
+            ]
         );
         assert_eq!(c.timing.hung_timeout, Duration::from_secs(1));
         assert_eq!(c.timing.tick, Duration::from_millis(50));
@@ -400,7 +405,13 @@ mod tests {
         assert_eq!(sensor.backend.as_ref().unwrap().to_string(), "urg");
         assert_eq!(
             sensor.arguments(&c.path),
-            ["run", "--config", "/etc/wheelchair/robot.toml", "--backend", "urg"]
+            [
+                "run",
+                "--config",
+                "/etc/wheelchair/robot.toml",
+                "--backend",
+                "urg"
+            ]
         );
         assert_eq!(
             c.service(Service::Mapper).arguments(&c.path),
@@ -411,7 +422,10 @@ mod tests {
                 .program(Path::new("/usr/local/bin"), &c.path),
             PathBuf::from("/usr/local/bin/wheelchair-mapper")
         );
-        assert_eq!(c.service(Service::Actuator).policy, RestartPolicy::default());
+        assert_eq!(
+            c.service(Service::Actuator).policy,
+            RestartPolicy::default()
+        );
         // No backend anywhere: no --backend, the service's built-in default.
         assert_eq!(c.service(Service::Actuator).backend, None);
         let e = cfg("[launch]\n[actuator]\nbackend = \"can\"\n").unwrap_err();
@@ -444,7 +458,12 @@ mod tests {
         let s = c.service(Service::Sensor);
         assert_eq!(
             s.arguments(&c.path)[3..],
-            ["--backend", "replay:/etc/wheelchair/logs/run.log", "--rate", "2"]
+            [
+                "--backend",
+                "replay:/etc/wheelchair/logs/run.log",
+                "--rate",
+                "2"
+            ]
         );
         let p = c.service(Service::Planner);
         assert!(!p.follows_contract());
@@ -467,15 +486,24 @@ mod tests {
         let e = cfg("[launch.mappr]\nenabled = true\n").unwrap_err();
         assert!(e.contains("unknown service mappr"), "{e}");
         let e = cfg("[launch]\n[launch.sensor]\nbackend = \"lidar\"\n").unwrap_err();
-        assert!(e.contains("[launch.sensor] backend") && e.contains("lidar"), "{e}");
+        assert!(
+            e.contains("[launch.sensor] backend") && e.contains("lidar"),
+            "{e}"
+        );
         let e = cfg("[launch]\n[launch.sensor]\nenabeld = true\n").unwrap_err();
-        assert!(e.contains("[launch.sensor]") && e.contains("enabeld"), "{e}");
+        assert!(
+            e.contains("[launch.sensor]") && e.contains("enabeld"),
+            "{e}"
+        );
         let e = cfg("[launch]\n[mappr]\nx = 1\n").unwrap_err();
         assert!(e.contains("unknown section [mappr]"), "{e}");
         let e = cfg("[launch]\nhung_timeout_s = -1.0\n").unwrap_err();
         assert!(e.contains("hung_timeout_s"), "{e}");
         let e = cfg("[launch]\n[launch.sensor]\nrestart = \"sometimes\"\n").unwrap_err();
-        assert!(e.contains("[launch.sensor]") && e.contains("sometimes"), "{e}");
+        assert!(
+            e.contains("[launch.sensor]") && e.contains("sometimes"),
+            "{e}"
+        );
         let e = cfg("[sensor]\nx = 1\n").unwrap_err();
         assert!(e.contains("no [launch] section"), "{e}");
         let e = cfg("[launch\n").unwrap_err();
@@ -486,12 +514,50 @@ mod tests {
     }
 
     #[test]
+    fn the_deploy_configs_launch_the_right_backends() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/config");
+        let sim = load(&dir.join("sim.toml")).unwrap();
+        let robot = load(&dir.join("robot.toml")).unwrap();
+        let backend = |c: &LaunchConfig, s| c.service(s).backend.as_ref().map(|b| b.to_string());
+        assert!(sim.service(Service::World).enabled);
+        assert!(!robot.service(Service::World).enabled);
+        assert_eq!(backend(&sim, Service::Sensor).as_deref(), Some("sim"));
+        assert_eq!(backend(&sim, Service::Actuator).as_deref(), Some("sim"));
+        assert_eq!(backend(&robot, Service::Sensor).as_deref(), Some("urg"));
+        assert_eq!(
+            backend(&robot, Service::Actuator).as_deref(),
+            Some("serial")
+        );
+        for c in [&sim, &robot] {
+            assert!(
+                c.services.iter().all(|s| s.follows_contract()),
+                "no stand-ins"
+            );
+            assert_eq!(c.timing.hung_timeout, Duration::from_secs(1));
+            for s in [
+                Service::Actuator,
+                Service::Sensor,
+                Service::Mapper,
+                Service::Localizer,
+                Service::Planner,
+                Service::Controller,
+            ] {
+                assert!(c.service(s).enabled, "{s}");
+            }
+        }
+    }
+
+    #[test]
     fn replace_swaps_one_backend_and_refuses_unknowns() {
         let mut c = cfg("[launch]\n").unwrap();
         c.replace("sensor=replay:run.log", |p| format!("/home/me/{p}"))
             .unwrap();
         assert_eq!(
-            c.service(Service::Sensor).backend.as_ref().unwrap().to_string(),
+            c.service(Service::Sensor)
+                .backend
+                .as_ref()
+                .unwrap()
+                .to_string(),
             "replay:/home/me/run.log"
         );
         assert_eq!(c.service(Service::Actuator).backend, None);

@@ -15,7 +15,7 @@
 use crate::config::{LaunchConfig, Timing};
 use crate::restart::{Decision, RestartHistory, RestartPolicy};
 use crate::service::{Backend, Service};
-use shared_types::msg::write_str;
+use shared_types::msg::{write_str, ServiceState};
 use shared_types::supervisor::{
     ServiceStatus, SupervisedState, SupervisorPhase, SupervisorStatus, MAX_SUPERVISED,
 };
@@ -85,6 +85,29 @@ pub enum StopReason {
     StartTimeout,
     Request,
     Shutdown,
+}
+
+/// What the supervisor reads from one `Health` message.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct HealthSample {
+    pub pid: u32,
+    pub state: ServiceState,
+    /// Cycles run since the service started.
+    pub cycles: u64,
+    /// Send time of its latest output (0: none yet).
+    pub last_output_ns: u64,
+}
+
+impl HealthSample {
+    /// The fields of a `Health` message.
+    pub fn of(h: &shared_types::msg::Health) -> Self {
+        Self {
+            pid: h.pid,
+            state: h.state(),
+            cycles: h.cycles,
+            last_output_ns: h.last_output_ns,
+        }
+    }
 }
 
 /// Cycles per second from successive `Health::cycles`, measured over about one second.
@@ -281,18 +304,19 @@ impl Supervisor {
         let timing = self.timing;
         for u in self.units.iter_mut() {
             match u.state {
-                SupervisedState::Starting if u.pid.is_some() => {
-                    if now_ns.saturating_sub(u.started_ns) >= ns(timing.start_timeout) {
-                        actions.push(Action::Log(
-                            Level::Warn,
-                            format!(
-                                "{}: no Health within the start timeout of {} ms; killing it",
-                                u.service,
-                                timing.start_timeout.as_millis()
-                            ),
-                        ));
-                        kill(u, StopReason::StartTimeout, &mut actions);
-                    }
+                SupervisedState::Starting
+                    if u.pid.is_some()
+                        && now_ns.saturating_sub(u.started_ns) >= ns(timing.start_timeout) =>
+                {
+                    actions.push(Action::Log(
+                        Level::Warn,
+                        format!(
+                            "{}: no Health within the start timeout of {} ms; killing it",
+                            u.service,
+                            timing.start_timeout.as_millis()
+                        ),
+                    ));
+                    kill(u, StopReason::StartTimeout, &mut actions);
                 }
                 SupervisedState::Running => {
                     let last = u.last_health_ns.unwrap_or(u.started_ns);
@@ -511,7 +535,13 @@ impl Supervisor {
         actions
     }
 
-    fn after_exit(&mut self, service: Service, clean: bool, now_ns: u64, actions: &mut Vec<Action>) {
+    fn after_exit(
+        &mut self,
+        service: Service,
+        clean: bool,
+        now_ns: u64,
+        actions: &mut Vec<Action>,
+    ) {
         let is_controller = service == Service::Controller;
         let u = self.unit_mut(service);
         u.stop = None;
@@ -522,11 +552,7 @@ impl Supervisor {
                 u.restart_at_ns = now_ns + ns(d);
                 actions.push(Action::Log(
                     Level::Warn,
-                    format!(
-                        "{service}: restart {} in {} ms",
-                        u.restarts,
-                        d.as_millis()
-                    ),
+                    format!("{service}: restart {} in {} ms", u.restarts, d.as_millis()),
                 ));
             }
             Decision::GiveUp => {
@@ -555,19 +581,32 @@ impl Supervisor {
         }
     }
 
-    /// A `Health` from `pid` claiming to be `service`: only the current child's counts.
+    /// A `Health` from `pid` claiming to be `service`, reporting `state`: only the current
+    /// child's counts. A service is healthy once it reports `Running` or `Degraded` (it is in
+    /// its loop); `Starting` (still loading, before its loop) keeps it under the start timeout
+    /// rather than the hung timeout; `Stopping`/`Failed` do not count as a sign of life.
     pub fn on_health(
         &mut self,
         service: Service,
-        pid: u32,
-        cycles: u64,
-        last_output_ns: u64,
+        health: HealthSample,
         now_ns: u64,
     ) -> Vec<Action> {
         let mut actions = Vec::new();
+        let HealthSample {
+            pid,
+            state,
+            cycles,
+            last_output_ns,
+        } = health;
         let u = self.unit_mut(service);
         if u.pid != Some(pid) {
             return actions;
+        }
+        match state {
+            ServiceState::Running | ServiceState::Degraded => {}
+            ServiceState::Starting | ServiceState::Stopping | ServiceState::Failed => {
+                return actions
+            }
         }
         u.last_health_ns = Some(now_ns);
         u.last_output_ns = last_output_ns;
@@ -598,7 +637,9 @@ impl Supervisor {
         }
         let u = self.unit_mut(service);
         if !u.enabled {
-            return Err(format!("service {service} is not enabled in the launch config"));
+            return Err(format!(
+                "service {service} is not enabled in the launch config"
+            ));
         }
         let with = backend
             .as_ref()
@@ -610,7 +651,10 @@ impl Supervisor {
                 if backend.is_some() {
                     u.backend = backend;
                 }
-                Ok((format!("{service} has not started yet; it will start{with}"), actions))
+                Ok((
+                    format!("{service} has not started yet; it will start{with}"),
+                    actions,
+                ))
             }
             (_, Some(pid)) => {
                 u.pending_backend = backend;
@@ -692,7 +736,11 @@ impl Supervisor {
                 Some(_) => now_ns.saturating_sub(u.started_ns),
                 None => 0,
             };
-            row.cycle_rate_hz = if u.pid.is_some() { u.rate.rate_hz() } else { 0.0 };
+            row.cycle_rate_hz = if u.pid.is_some() {
+                u.rate.rate_hz()
+            } else {
+                0.0
+            };
             row.last_output_age_ns = match (u.pid, u.last_output_ns) {
                 (Some(_), t) if t != 0 => now_ns.saturating_sub(t),
                 _ => u64::MAX,

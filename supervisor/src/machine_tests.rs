@@ -65,7 +65,7 @@ impl Sim {
             self.now += 50 * MS;
             for &s in healthy {
                 if let Some(pid) = self.sup.unit(s).pid {
-                    let a = self.sup.on_health(s, pid, self.now / MS, 0, self.now);
+                    let a = self.sup.on_health(s, running(pid, self.now / MS), self.now);
                     self.apply(a);
                 }
             }
@@ -85,6 +85,15 @@ impl Sim {
 
     fn spawned(&self) -> Vec<Service> {
         self.spawns.iter().map(|(s, _, _)| *s).collect()
+    }
+}
+
+fn running(pid: u32, cycles: u64) -> HealthSample {
+    HealthSample {
+        pid,
+        state: ServiceState::Running,
+        cycles,
+        last_output_ns: 0,
     }
 }
 
@@ -157,7 +166,10 @@ fn a_crash_loop_is_capped_then_failed_and_the_wheels_are_stopped() {
         if sim.sup.unit(Service::Controller).pid.is_some() {
             sim.exit(Service::Controller, Exit::Code(1));
             last = sim.now;
-            assert!(sim.sup.wheels_need_stop(), "wheels must stop while it is down");
+            assert!(
+                sim.sup.wheels_need_stop(),
+                "wheels must stop while it is down"
+            );
         }
         let n = sim.spawns.len();
         sim.run(50, &[]);
@@ -184,7 +196,11 @@ fn a_service_silent_for_the_hung_timeout_is_killed_and_restarted() {
     let mut sim = Sim::new("");
     sim.run(1000, &SIX);
     let pid = sim.sup.unit(Service::Sensor).pid.unwrap();
-    let others: Vec<_> = SIX.iter().copied().filter(|&s| s != Service::Sensor).collect();
+    let others: Vec<_> = SIX
+        .iter()
+        .copied()
+        .filter(|&s| s != Service::Sensor)
+        .collect();
     sim.run(900, &others);
     assert!(sim.signals.is_empty(), "killed too early");
     sim.run(150, &others);
@@ -221,11 +237,47 @@ fn health_from_a_previous_process_does_not_count() {
     let mut sim = Sim::new("");
     sim.tick();
     let pid = sim.sup.unit(Service::Actuator).pid.unwrap();
-    let a = sim.sup.on_health(Service::Actuator, pid + 1000, 1, 0, sim.now);
+    let a = sim
+        .sup
+        .on_health(Service::Actuator, running(pid + 1000, 1), sim.now);
     assert!(a.is_empty());
     assert_eq!(sim.state(Service::Actuator), SupervisedState::Starting);
-    sim.sup.on_health(Service::Actuator, pid, 1, 0, sim.now);
+    sim.sup
+        .on_health(Service::Actuator, running(pid, 1), sim.now);
     assert_eq!(sim.state(Service::Actuator), SupervisedState::Running);
+}
+
+#[test]
+fn a_service_still_loading_is_under_the_start_timeout_not_the_hung_timeout() {
+    let mut sim = Sim::new("");
+    sim.tick();
+    let pid = sim.sup.unit(Service::Actuator).pid.unwrap();
+    // Health says Starting (Runtime::new done, loop not entered) for 1.5 s: not hung.
+    let starting = HealthSample {
+        state: ServiceState::Starting,
+        ..running(pid, 0)
+    };
+    for _ in 0..30 {
+        sim.now += 50 * MS;
+        sim.sup.on_health(Service::Actuator, starting, sim.now);
+        sim.tick();
+    }
+    assert!(sim.signals.is_empty());
+    assert_eq!(sim.state(Service::Actuator), SupervisedState::Starting);
+    assert_eq!(sim.spawns.len(), 1, "the next service waits");
+    sim.run(50, &SIX);
+    assert_eq!(sim.state(Service::Actuator), SupervisedState::Running);
+    // A Stopping Health is no sign of life: silent for the hung timeout, it is killed.
+    let stopping = HealthSample {
+        state: ServiceState::Stopping,
+        ..running(pid, 0)
+    };
+    for _ in 0..21 {
+        sim.now += 50 * MS;
+        sim.sup.on_health(Service::Actuator, stopping, sim.now);
+        sim.tick();
+    }
+    assert_eq!(sim.signals, [(Service::Actuator, pid, Signal::Kill)]);
 }
 
 #[test]
@@ -250,14 +302,26 @@ fn a_restart_request_swaps_the_backend_of_one_service() {
     assert_eq!(sim.spawns.len(), 7, "only the sensor was started again");
     // A service that ignores SIGTERM gets SIGKILL after the grace period (2 s default).
     let pid = sim.sup.unit(Service::Planner).pid.unwrap();
-    let (_, a) = sim.sup.request_restart(Service::Planner, None, sim.now).unwrap();
+    let (_, a) = sim
+        .sup
+        .request_restart(Service::Planner, None, sim.now)
+        .unwrap();
     sim.apply(a);
     sim.run(1950, &SIX);
-    assert_eq!(sim.signals.last(), Some(&(Service::Planner, pid, Signal::Term)));
+    assert_eq!(
+        sim.signals.last(),
+        Some(&(Service::Planner, pid, Signal::Term))
+    );
     sim.run(100, &SIX);
-    assert_eq!(sim.signals.last(), Some(&(Service::Planner, pid, Signal::Kill)));
+    assert_eq!(
+        sim.signals.last(),
+        Some(&(Service::Planner, pid, Signal::Kill))
+    );
     // Requests naming a disabled service are refused.
-    assert!(sim.sup.request_restart(Service::World, None, sim.now).is_err());
+    assert!(sim
+        .sup
+        .request_restart(Service::World, None, sim.now)
+        .is_err());
 }
 
 #[test]
@@ -266,7 +330,9 @@ fn a_failed_service_can_be_restarted_by_request() {
     sim.run(1000, &SIX);
     sim.exit(Service::Mapper, Exit::Code(3));
     assert_eq!(sim.state(Service::Mapper), SupervisedState::Failed);
-    sim.sup.request_restart(Service::Mapper, None, sim.now).unwrap();
+    sim.sup
+        .request_restart(Service::Mapper, None, sim.now)
+        .unwrap();
     sim.run(100, &SIX);
     assert_eq!(sim.state(Service::Mapper), SupervisedState::Running);
 }
@@ -312,7 +378,10 @@ fn shutdown_kills_a_service_that_ignores_sigterm_after_the_grace_period() {
     sim.run(1950, &[]);
     assert_eq!(sim.signals, [(Service::Controller, ctl, Signal::Term)]);
     sim.run(100, &[]);
-    assert_eq!(sim.signals.last(), Some(&(Service::Controller, ctl, Signal::Kill)));
+    assert_eq!(
+        sim.signals.last(),
+        Some(&(Service::Controller, ctl, Signal::Kill))
+    );
     assert!(sim.sup.wheels_need_stop());
     // A service in back-off is simply not restarted.
     sim.sup.on_exit(ctl, Exit::Signal(9), sim.now);
@@ -331,9 +400,16 @@ fn the_status_table_reports_each_service() {
     assert_eq!(st.pid, 42);
     let sensor = status_row(&st, "sensor").unwrap();
     assert_eq!(shared_types::msg::read_str(&sensor.backend), "sim");
-    assert_eq!(SupervisedState::from_u8(sensor.state), SupervisedState::Running);
+    assert_eq!(
+        SupervisedState::from_u8(sensor.state),
+        SupervisedState::Running
+    );
     // Health at every 50 ms tick, counting cycles in ms: 1000 cycles per second.
-    assert!((sensor.cycle_rate_hz - 1000.0).abs() < 1.0, "{}", sensor.cycle_rate_hz);
+    assert!(
+        (sensor.cycle_rate_hz - 1000.0).abs() < 1.0,
+        "{}",
+        sensor.cycle_rate_hz
+    );
     assert!(sensor.uptime_ns > 2000 * MS);
     assert_eq!(sensor.last_output_age_ns, u64::MAX);
     let mapper = status_row(&st, "mapper").unwrap();
@@ -341,5 +417,8 @@ fn the_status_table_reports_each_service() {
     assert_eq!(mapper.restarts, 1);
     assert_eq!(mapper.last_exit, 137);
     let world = status_row(&st, "world").unwrap();
-    assert_eq!(SupervisedState::from_u8(world.state), SupervisedState::Disabled);
+    assert_eq!(
+        SupervisedState::from_u8(world.state),
+        SupervisedState::Disabled
+    );
 }

@@ -95,7 +95,12 @@ fn main() -> ExitCode {
             backend,
             timeout_s,
         } => client::restart(&service, backend.as_deref(), timeout_s),
-        Cmd::Goal { x, y, theta, wait_s } => client::goal(&x, &y, theta.as_deref(), wait_s),
+        Cmd::Goal {
+            x,
+            y,
+            theta,
+            wait_s,
+        } => client::goal(&x, &y, theta.as_deref(), wait_s),
     };
     wheelchair_runtime::exit_code("wheelchair", result)
 }

@@ -5,7 +5,7 @@ use shared_types::msg::{read_str, Path, PathStatus};
 use shared_types::supervisor::{ServiceStatus, SupervisedState, SupervisorPhase, SupervisorStatus};
 
 fn seconds(age_ns: u64) -> Option<f64> {
-    (age_ns != u64::MAX).then(|| age_ns as f64 * 1e-9)
+    (age_ns != u64::MAX).then_some(age_ns as f64 * 1e-9)
 }
 
 fn round(v: f64, digits: i32) -> f64 {
@@ -73,7 +73,11 @@ pub fn status_table(st: &SupervisorStatus, namespace: &str) -> String {
         "supervisor pid {} in namespace {namespace}: {}{}{}, up {}\n",
         st.pid,
         SupervisorPhase::from_u8(st.phase).name(),
-        if st.healthy == 1 { ", healthy" } else { ", NOT healthy" },
+        if st.healthy == 1 {
+            ", healthy"
+        } else {
+            ", NOT healthy"
+        },
         if st.wheels_stopped == 1 {
             ", wheels stopped by the supervisor"
         } else {
@@ -94,7 +98,11 @@ pub fn status_table(st: &SupervisorStatus, namespace: &str) -> String {
         out.push_str(&format!(
             "{:<11} {:>7} {:<14} {:<9} {:>8} {:>9} {:>9} {:>11}\n",
             read_str(&r.service),
-            if r.pid == 0 { "-".to_string() } else { r.pid.to_string() },
+            if r.pid == 0 {
+                "-".to_string()
+            } else {
+                r.pid.to_string()
+            },
             if backend.is_empty() { "-" } else { backend },
             state.name(),
             r.restarts,
@@ -119,7 +127,9 @@ pub struct GoalError(pub String);
 /// infinities and anything that is not a number are refused with a message naming the value.
 pub fn parse_coordinate(name: &str, unit: &str, text: &str) -> Result<f64, GoalError> {
     let v: f64 = text.trim().parse().map_err(|_| {
-        GoalError(format!("goal {name} {text:?} is not a number (expected {unit}, e.g. 1.5)"))
+        GoalError(format!(
+            "goal {name} {text:?} is not a number (expected {unit}, e.g. 1.5)"
+        ))
     })?;
     if !v.is_finite() {
         return Err(GoalError(format!(

@@ -270,7 +270,10 @@ mod tests {
             Err(BackendError::UnexpectedArg { .. })
         ));
         let e = Backend::parse(Service::Mapper, "sim", keep).unwrap_err();
-        assert_eq!(e.to_string(), "service mapper has no backends (got \"sim\")");
+        assert_eq!(
+            e.to_string(),
+            "service mapper has no backends (got \"sim\")"
+        );
         let e = Backend::parse(Service::Sensor, "lidar", keep).unwrap_err();
         assert!(e.to_string().contains("lidar") && e.to_string().contains("replay"));
     }

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use wheelchair::config::{self, LaunchConfig};
-use wheelchair::machine::{Action, Exit, Level, Signal, Supervisor};
+use wheelchair::machine::{Action, Exit, HealthSample, Level, Signal, Supervisor};
 use wheelchair::notify::{Note, SystemdNotes};
 use wheelchair::{Backend, Service};
 use wheelchair_runtime::{namespace, Cycle, Flow, Publisher, Runtime, Subscriber, UsageError};
@@ -303,9 +303,7 @@ impl Loop {
                 match sub.take() {
                     Ok(Some(h)) => {
                         let now = monotonic_ns();
-                        let a =
-                            self.sup
-                                .on_health(*service, h.pid, h.cycles, h.last_output_ns, now);
+                        let a = self.sup.on_health(*service, HealthSample::of(&h), now);
                         for l in a {
                             if let Action::Log(_, l) = l {
                                 tracing::info!("{l}");
@@ -350,12 +348,8 @@ impl Loop {
             return Err(format!("unknown request kind {}", r.kind));
         }
         let name = read_str(&r.service);
-        let service = Service::from_name(name).ok_or_else(|| {
-            format!(
-                "unknown service {name:?} (known: {})",
-                Service::all_names()
-            )
-        })?;
+        let service = Service::from_name(name)
+            .ok_or_else(|| format!("unknown service {name:?} (known: {})", Service::all_names()))?;
         let backend = if r.has_backend == 1 {
             let spec = read_str(&r.backend);
             Some(Backend::parse(service, spec, str::to_string).map_err(|e| e.to_string())?)
@@ -434,7 +428,10 @@ pub fn up(config_path: &Path, replace: &[String]) -> anyhow::Result<()> {
         std::process::id(),
     );
     if let Some(w) = notes.watchdog_interval {
-        tracing::info!("systemd watchdog: WATCHDOG=1 every {} ms while healthy", w.as_millis());
+        tracing::info!(
+            "systemd watchdog: WATCHDOG=1 every {} ms while healthy",
+            w.as_millis()
+        );
     }
     let tick = cfg.timing.tick;
     let grace = cfg.timing.grace;

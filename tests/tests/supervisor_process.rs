@@ -204,7 +204,10 @@ fn kill_9_of_each_service_is_healthy_again_within_1_s_and_nothing_else_restarts(
         for (j, other) in ALL.iter().enumerate() {
             if j != k {
                 let o = row(&after, other);
-                assert_eq!(o.pid, pids[j], "{other} was restarted when {victim} was killed");
+                assert_eq!(
+                    o.pid, pids[j],
+                    "{other} was restarted when {victim} was killed"
+                );
                 assert_eq!(o.restarts, if j < k { 1 } else { 0 }, "{other}");
             }
         }
@@ -230,7 +233,11 @@ fn a_crash_looping_controller_is_capped_failed_and_the_wheels_are_commanded_to_s
         state(&row(s, "controller")) == SupervisedState::Failed
     });
     // restart_max = 3: delays 100 + 200 + 400 ms, so failed after at least 0.7 s.
-    assert!(t0.elapsed() > Duration::from_millis(700), "{:?}", t0.elapsed());
+    assert!(
+        t0.elapsed() > Duration::from_millis(700),
+        "{:?}",
+        t0.elapsed()
+    );
     let c = row(&st, "controller");
     assert_eq!(c.restarts, 3);
     assert_eq!(c.last_exit, 2);
@@ -264,7 +271,11 @@ fn a_crash_looping_controller_is_capped_failed_and_the_wheels_are_commanded_to_s
         .args(["status", "--json"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows = v["services"].as_array().unwrap();
     let ctl = rows.iter().find(|r| r["service"] == "controller").unwrap();
@@ -291,12 +302,18 @@ fn a_sigstopped_service_is_detected_hung_killed_and_restarted() {
     });
     let took = t0.elapsed();
     // Hung timeout 1 s after the last Health (at most 100 ms before the stop), then restart.
-    assert!(took > Duration::from_millis(850), "killed too early: {took:?}");
+    assert!(
+        took > Duration::from_millis(850),
+        "killed too early: {took:?}"
+    );
     assert!(took < Duration::from_millis(2500), "took {took:?}");
     let r = row(&st, "sensor");
     assert_eq!(r.restarts, 1);
     assert_eq!(r.last_exit, 128 + libc::SIGKILL, "killed with SIGKILL");
-    assert!(!alive(old), "the stopped process must be gone (killed and reaped)");
+    assert!(
+        !alive(old),
+        "the stopped process must be gone (killed and reaped)"
+    );
     assert_eq!(
         [row(&st, "actuator").pid, row(&st, "controller").pid],
         others
@@ -326,10 +343,14 @@ fn sigterm_stops_controller_then_actuator_then_the_rest_and_leaves_nothing_behin
         let rt = env.runtime("test");
         let status = rt.subscriber(&sv::STATUS).unwrap();
         let st = wait_for(Duration::from_secs(15), "all running", || {
-            status.latest().unwrap().filter(|s| {
-                ALL.iter()
-                    .all(|svc| state(&row(s, svc)) == SupervisedState::Running)
-            }).map(|s| *s)
+            status
+                .latest()
+                .unwrap()
+                .filter(|s| {
+                    ALL.iter()
+                        .all(|svc| state(&row(s, svc)) == SupervisedState::Running)
+                })
+                .map(|s| *s)
         });
         ALL.iter().map(|s| row(&st, s).pid).collect()
     };
@@ -353,7 +374,10 @@ fn sigterm_stops_controller_then_actuator_then_the_rest_and_leaves_nothing_behin
     }
     let left = wheelchair_runtime::namespace::shm_files(&ns);
     assert!(left.is_empty(), "shared memory left: {left:?}");
-    assert_eq!(wheelchair_runtime::namespace::node_count(&ns).unwrap_or(0), 0);
+    assert_eq!(
+        wheelchair_runtime::namespace::node_count(&ns).unwrap_or(0),
+        0
+    );
     // Stop order from the log: controller, actuator, then reverse start order.
     let order: Vec<&str> = log
         .lines()
@@ -365,7 +389,15 @@ fn sigterm_stops_controller_then_actuator_then_the_rest_and_leaves_nothing_behin
         .collect();
     assert_eq!(
         order,
-        ["controller", "actuator", "planner", "localizer", "mapper", "sensor", "world"],
+        [
+            "controller",
+            "actuator",
+            "planner",
+            "localizer",
+            "mapper",
+            "sensor",
+            "world"
+        ],
         "{}",
         tail(&log)
     );
@@ -462,7 +494,11 @@ fn playing_systemd_ready_after_all_healthy_watchdog_while_healthy_and_not_after_
         status.latest().unwrap().map(|s| *s)
     });
     for svc in ["actuator", "sensor", "controller"] {
-        assert_eq!(state(&row(&st, svc)), SupervisedState::Running, "{svc} at READY");
+        assert_eq!(
+            state(&row(&st, svc)),
+            SupervisedState::Running,
+            "{svc} at READY"
+        );
     }
     assert!(systemd.log.iter().any(|(_, l)| l.starts_with("STATUS=")));
 
@@ -539,8 +575,14 @@ fn backends_are_swapped_at_launch_and_at_run_time_without_touching_the_others() 
     let s = row(&st, "sensor");
     let expect = format!("replay:{}/logs/run.log", sup.env.dir.path().display());
     assert_eq!(read_str(&s.backend), expect);
-    assert_eq!(environ(s.pid, "WHEELCHAIR_BACKEND").as_deref(), Some(&*expect));
-    assert_eq!(environ(s.pid, "WHEELCHAIR_SERVICE").as_deref(), Some("sensor"));
+    assert_eq!(
+        environ(s.pid, "WHEELCHAIR_BACKEND").as_deref(),
+        Some(&*expect)
+    );
+    assert_eq!(
+        environ(s.pid, "WHEELCHAIR_SERVICE").as_deref(),
+        Some("sensor")
+    );
     // No backend in the config: no --backend, nothing shown.
     assert_eq!(read_str(&row(&st, "actuator").backend), "");
     let others = [row(&st, "actuator").pid, row(&st, "controller").pid];
@@ -566,8 +608,14 @@ fn backends_are_swapped_at_launch_and_at_run_time_without_touching_the_others() 
     assert_ne!(r.pid, s.pid);
     assert_eq!(r.restarts, 1);
     assert_eq!(environ(r.pid, "WHEELCHAIR_BACKEND").as_deref(), Some("sim"));
-    assert_eq!([row(&st, "actuator").pid, row(&st, "controller").pid], others);
-    assert_eq!(row(&st, "actuator").restarts + row(&st, "controller").restarts, 0);
+    assert_eq!(
+        [row(&st, "actuator").pid, row(&st, "controller").pid],
+        others
+    );
+    assert_eq!(
+        row(&st, "actuator").restarts + row(&st, "controller").restarts,
+        0
+    );
 
     // Refused requests: one line, non-zero, nothing restarted.
     for (args, code, needle) in [
@@ -590,13 +638,54 @@ fn bad_input_is_one_line_exit_2_and_starts_nothing() {
     let _g = serial();
     let good = probe_config(&["actuator", "sensor"], "", "");
     let cases: Vec<(&str, String, Vec<&str>, &str)> = vec![
-        ("unknown key", good.replace("[launch]\n", "[launch]\nhung_timeot_s = 1.0\n"), vec![], "hung_timeot_s"),
-        ("unknown service", format!("{good}[launch.mappr]\nenabled = true\n"), vec![], "mappr"),
-        ("unknown section", format!("{good}[mappr]\nx = 1\n"), vec![], "[mappr]"),
-        ("unknown backend", good.replace("[launch.sensor]\n", "[launch.sensor]\nbackend = \"lidar\"\n"), vec![], "lidar"),
-        ("replace unknown service", good.clone(), vec!["--replace", "sensr=sim"], "sensr"),
-        ("replace unknown backend", good.clone(), vec!["--replace", "sensor=lidar"], "lidar"),
-        ("missing binary", good.replace("binary = \"wheelchair-probe\"", "binary = \"wheelchair-nonesuch\""), vec![], "wheelchair-nonesuch"),
+        (
+            "unknown key",
+            good.replace("[launch]\n", "[launch]\nhung_timeot_s = 1.0\n"),
+            vec![],
+            "hung_timeot_s",
+        ),
+        (
+            "unknown service",
+            format!("{good}[launch.mappr]\nenabled = true\n"),
+            vec![],
+            "mappr",
+        ),
+        (
+            "unknown section",
+            format!("{good}[mappr]\nx = 1\n"),
+            vec![],
+            "[mappr]",
+        ),
+        (
+            "unknown backend",
+            good.replace(
+                "[launch.sensor]\n",
+                "[launch.sensor]\nbackend = \"lidar\"\n",
+            ),
+            vec![],
+            "lidar",
+        ),
+        (
+            "replace unknown service",
+            good.clone(),
+            vec!["--replace", "sensr=sim"],
+            "sensr",
+        ),
+        (
+            "replace unknown backend",
+            good.clone(),
+            vec!["--replace", "sensor=lidar"],
+            "lidar",
+        ),
+        (
+            "missing binary",
+            good.replace(
+                "binary = \"wheelchair-probe\"",
+                "binary = \"wheelchair-nonesuch\"",
+            ),
+            vec![],
+            "wheelchair-nonesuch",
+        ),
     ];
     for (what, config, extra, needle) in cases {
         let env = TestEnv::new("badinput");
@@ -628,7 +717,10 @@ fn bad_input_is_one_line_exit_2_and_starts_nothing() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains("nonesuch.toml") && err.trim().lines().count() == 1, "{err}");
+    assert!(
+        err.contains("nonesuch.toml") && err.trim().lines().count() == 1,
+        "{err}"
+    );
 }
 
 #[test]
@@ -646,7 +738,10 @@ fn goal_refuses_bad_numbers_and_reports_the_planners_answer() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{bad:?}: {err}");
         if bad.len() > 2 {
-            assert!(err.contains("goal") && err.trim().lines().count() == 1, "{err}");
+            assert!(
+                err.contains("goal") && err.trim().lines().count() == 1,
+                "{err}"
+            );
         }
     }
     // No planner: says so, exit 1, within the wait.
@@ -690,7 +785,11 @@ fn goal_refuses_bad_numbers_and_reports_the_planners_answer() {
         .unwrap();
     let out = cli.wait_with_output_bounded(Duration::from_secs(5));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout} {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("2 waypoints, 2.50 m"), "{stdout}");
 }
 
@@ -754,9 +853,114 @@ fn systemd_analyze_verify_accepts_the_unit() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     // Lines about the host's own units are not ours.
-    let ours: Vec<&str> = err
-        .lines()
-        .filter(|l| l.contains("wheelchair"))
+    let ours: Vec<&str> = err.lines().filter(|l| l.contains("wheelchair")).collect();
+    assert!(
+        out.status.success() && ours.is_empty(),
+        "systemd-analyze verify: {err}"
+    );
+}
+
+/// Services whose binary is built and implements the service contract (`check-config`).
+fn real_services() -> Vec<&'static str> {
+    ALL.iter()
+        .chain(["console"].iter())
+        .copied()
+        .filter(|s| {
+            let p = wheelchair_tests::bin_dir().join(format!("wheelchair-{s}"));
+            p.exists()
+                && std::process::Command::new(&p)
+                    .arg("--help")
+                    .output()
+                    .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains("check-config"))
+        })
+        .collect()
+}
+
+#[test]
+fn every_built_service_accepts_the_deploy_configs() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/config");
+    let services = real_services();
+    println!("services with check-config: {services:?}");
+    for file in ["robot.toml", "sim.toml"] {
+        let path = dir.join(file);
+        for svc in &services {
+            let out = std::process::Command::new(
+                wheelchair_tests::bin_dir().join(format!("wheelchair-{svc}")),
+            )
+            .args(["check-config", "--config"])
+            .arg(&path)
+            .output()
+            .unwrap();
+            assert!(
+                out.status.success(),
+                "wheelchair-{svc} check-config {file}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+}
+
+#[test]
+fn install_sh_stages_binaries_configs_unit_and_rules() {
+    let missing: Vec<_> = ALL
+        .iter()
+        .chain(["console"].iter())
+        .filter(|s| {
+            !wheelchair_tests::bin_dir()
+                .join(format!("wheelchair-{s}"))
+                .exists()
+        })
         .collect();
-    assert!(out.status.success() && ours.is_empty(), "systemd-analyze verify: {err}");
+    if !missing.is_empty() {
+        println!("SKIPPED: binaries not built for {missing:?} (cargo build --workspace --bins)");
+        return;
+    }
+    let stage = tempfile::tempdir().unwrap();
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/install.sh");
+    let out = std::process::Command::new("sh")
+        .arg(&script)
+        .arg("--bin-dir")
+        .arg(wheelchair_tests::bin_dir())
+        .env("DESTDIR", stage.path())
+        .output()
+        .unwrap();
+    let log = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "install.sh failed: {log}");
+    for f in [
+        "usr/local/bin/wheelchair",
+        "usr/local/bin/wheelchair-sensor",
+        "etc/wheelchair/config/robot.toml",
+        "etc/wheelchair/config/sim.toml",
+        "etc/wheelchair/worlds/flat.yaml",
+        "etc/systemd/system/wheelchair.service",
+        "etc/udev/rules.d/99-wheelchair.rules",
+        "usr/lib/sysusers.d/wheelchair.conf",
+        "usr/local/share/doc/wheelchair/README.md",
+    ] {
+        assert!(stage.path().join(f).exists(), "{f} not installed: {log}");
+    }
+    assert!(!stage.path().join("usr/local/bin/wheelchair-probe").exists());
+    // A second install keeps an edited robot.toml and writes the new one beside it.
+    let robot = stage.path().join("etc/wheelchair/config/robot.toml");
+    std::fs::write(&robot, "# edited on the robot\n[launch]\n").unwrap();
+    let out = std::process::Command::new("sh")
+        .arg(&script)
+        .arg("--bin-dir")
+        .arg(wheelchair_tests::bin_dir())
+        .env("DESTDIR", stage.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert_eq!(
+        std::fs::read_to_string(&robot).unwrap(),
+        "# edited on the robot\n[launch]\n"
+    );
+    assert!(stage
+        .path()
+        .join("etc/wheelchair/config/robot.toml.new")
+        .exists());
 }
