@@ -524,3 +524,84 @@ impl Planner {
         self.stats.published += 1;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::msg::CELL_MAX;
+
+    #[test]
+    fn the_config_fragment_lists_every_key_with_its_default() {
+        let text = include_str!("../config.toml");
+        let cfg: PlannerConfig = wheelchair_runtime::config::parse_section(text, "planner")
+            .expect("fragment parses");
+        assert_eq!(cfg, PlannerConfig::default());
+        let keys = text
+            .lines()
+            .filter(|l| !l.trim_start().starts_with('#') && l.contains(" = "))
+            .count();
+        assert_eq!(keys, 12, "one line per field of PlannerConfig");
+    }
+
+    #[test]
+    fn out_of_range_values_name_their_key() {
+        let cfg = PlannerConfig {
+            sor_omega: 2.0,
+            ..Default::default()
+        };
+        assert_eq!(cfg.validate().unwrap_err().key, "sor_omega");
+        let cfg = PlannerConfig {
+            robot_radius_m: f64::NAN,
+            ..Default::default()
+        };
+        assert_eq!(cfg.validate().unwrap_err().key, "robot_radius_m");
+    }
+
+    fn open_room() -> GridMap {
+        let mut m = GridMap::unknown(80, 60, 0.05, 0.0, 0.0);
+        m.cells.fill(0);
+        m
+    }
+
+    fn goal(id: u64, x: f64, y: f64, cancel: u8) -> Goal {
+        Goal {
+            goal_id: id,
+            x,
+            y,
+            cancel,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn replanning_follows_goals_map_changes_and_the_period() {
+        let mut p = Planner::new(PlannerConfig::default());
+        assert_eq!(p.on_goal(&goal(1, 3.0, 1.5, 0)), GoalAction::Accepted);
+        // No map yet.
+        p.on_pose(0.8, 1.5);
+        assert_eq!(p.plan(0).unwrap().status, PathStatus::NoMap);
+        let map = open_room();
+        assert!(!p.on_map(&map, 1));
+        let out = p.plan(1).unwrap();
+        assert_eq!(out.status, PathStatus::Ok);
+        assert!(!p.replan_due(500_000_000) && p.replan_due(1_000_000_001));
+        // A wall across the room blocks the path: replan now, and the answer is unreachable.
+        let mut walled = map.clone();
+        for j in 0..60 {
+            let k = walled.index(40, j);
+            walled.cells[k] = CELL_MAX;
+        }
+        assert!(p.on_map(&walled, 2));
+        assert_eq!(p.stats.blocked_replans, 1);
+        assert_eq!(p.plan(2).unwrap().status, PathStatus::Unreachable);
+        // The same version again is skipped.
+        assert!(!p.on_map(&walled, 2));
+        assert_eq!(p.on_goal(&goal(2, f64::INFINITY, 0.0, 0)), GoalAction::Refused);
+        assert_eq!(p.stats.refused_goals, 1);
+        assert!(p.plan(3).is_none(), "no goal after a refusal");
+        assert_eq!(p.on_goal(&goal(3, 1.0, 1.0, 0)), GoalAction::Accepted);
+        assert_eq!(p.on_goal(&goal(3, 1.0, 1.0, 0)), GoalAction::Unchanged);
+        assert_eq!(p.on_goal(&goal(3, 0.0, 0.0, 1)), GoalAction::Cancelled);
+        assert!(p.goal().is_none() && !p.replan_due(u64::MAX));
+    }
+}
