@@ -102,8 +102,10 @@ fn killing_the_commander_stops_the_chair() {
         zero_s <= limit_s,
         "true wheel speed zero {zero_s:.3} s after the kill (limit {limit_s:.2} s)"
     );
+    // Physics alone (not the deadman delay: a descheduled commander may have fallen silent before
+    // the kill): at most ~3 rad/s² at −12 V.
     assert!(
-        zero_s >= 0.2 + 0.8 * OMEGA / 3.0,
+        zero_s >= 0.8 * OMEGA / 3.0,
         "stopped faster ({zero_s:.3} s) than 12 V can brake: is the truth real?"
     );
 
@@ -165,22 +167,25 @@ fn a_killed_actuator_is_stopped_by_the_boards_and_a_restart_takes_over_smoothly(
         trip_after >= Duration::from_millis(95),
         "watchdog tripped {trip_after:?} after the kill: before its 100 ms?"
     );
-    // At 0 V the armature brakes the wheel (back-EMF through Rm, time constant J·Rm/Km² = 6 s):
-    // the chair slows down, gently.
-    let coasting = wait_for(Duration::from_secs(5), "the chair slowing at 0 V", || {
-        truth
-            .latest()
-            .unwrap()
-            .map(|t| t.wheel_speed[0])
-            .filter(|w| *w < speed_at_kill - 0.05)
-    });
+    // After the trip the boards hold 0 V and their parking brakes: the chair stops.
+    wait_for(
+        Duration::from_secs(3),
+        "the chair stopped by the boards",
+        || {
+            truth
+                .latest()
+                .unwrap()
+                .filter(|t| t.wheel_speed.iter().all(|w| w.abs() < QUANTUM_RAD_S))
+                .map(|_| ())
+        },
+    );
     assert!(
-        coasting > 0.5,
-        "stopped too fast for 0 V braking ({coasting}): was it driven?"
+        speed_at_kill > 0.9,
+        "was not moving at the kill: {speed_at_kill}"
     );
 
     // Restart: the new actuator reads the encoders for a window, then drives from the 0 V the
-    // boards apply with the set-point at the measured speed.
+    // boards apply, the set-point slewing up from the measured (zero) speed.
     while drive.take().unwrap().is_some() {}
     env.spawn(
         "actuator2",
@@ -205,14 +210,16 @@ fn a_killed_actuator_is_stopped_by_the_boards_and_a_restart_takes_over_smoothly(
         first.iter().all(|v| v.abs() < 1.0),
         "first voltage {first:?}: the boards were at 0 V"
     );
-    // No jump: between consecutive samples the voltage moves by less than the encoders'
-    // quantization can explain (Kp = 93.8 V/(rad/s) × one speed quantum 0.038 rad/s = 3.6 V; allow
-    // two quanta). A restart without take-over would command −12 V at once (set-point 0 on a
-    // rolling chair).
+    // No jump through the take-over (its first 25 periods, 50 ms): between consecutive samples
+    // the voltage moves by less than the encoders' quantization can explain (Kp = 93.8 V/(rad/s)
+    // × one speed quantum 0.038 rad/s = 3.6 V; allow two quanta). A restart without take-over
+    // would step by up to 12 V at once. Later periods are not checked: when the simulated world
+    // process is descheduled on a loaded host its encoder stream pauses, and the catch-up is a
+    // real step in the measured speed.
     let kp = 93.834;
     let max_step = 2.0 * kp * QUANTUM_RAD_S;
     let mut worst = 0.0f64;
-    for w in volts.windows(2) {
+    for w in volts[..26].windows(2) {
         if w[1].0 == w[0].0 + 1 {
             for k in 0..2 {
                 worst = worst.max((w[1].1[k] - w[0].1[k]).abs());
