@@ -71,6 +71,7 @@ fn live_world_drives_reports_and_its_boards_time_out() {
         ticks.latest().unwrap().map(|t| *t.header())
     });
     let rate = (last.seq - first.seq) as f64 / ((last.stamp_ns - first.stamp_ns) as f64 * 1e-9);
+    eprintln!("EncoderTicks published at {rate:.1} Hz");
     assert!(
         (250.0..=505.0).contains(&rate),
         "EncoderTicks at {rate:.0} Hz (expected 500)"

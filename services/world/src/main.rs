@@ -165,9 +165,11 @@ fn run(cfg: WorldConfig, map: Option<GridMap>, config_path: Option<&Path>) -> an
     let wake = Duration::from_secs_f64(cfg.wake_period_ms * 1e-3);
     let mut last_text_ns = 0u64;
 
-    let publish = |due: Due, origin: Option<&shared_types::Header>| -> anyhow::Result<()> {
+    // Every output is a root reading of the (simulated) world: no origin, so a causal chain
+    // ticks -> actuator -> MotorDrive -> ticks never loops back onto an old origin.
+    let publish = |due: Due| -> anyhow::Result<()> {
         if let Some((counter, stamp)) = due.encoder {
-            ticks_out.publish(origin, stamp, |m: &mut EncoderTicks| {
+            ticks_out.publish(None, stamp, |m: &mut EncoderTicks| {
                 m.counter = counter;
                 m._pad = [0; 6];
             })?;
@@ -199,16 +201,17 @@ fn run(cfg: WorldConfig, map: Option<GridMap>, config_path: Option<&Path>) -> an
         match w {
             Wake::Input(_) => {
                 while let Some(cmd) = drive.take()? {
-                    let now = monotonic_ns();
-                    let volts = cmd.voltage;
-                    let due = world.on_drive(volts, now);
-                    publish(due, Some(cmd.header()))?;
+                    // The command took effect when it was sent (same host clock), unless the world
+                    // already integrated past that instant; never later than now.
+                    let at = cmd.header().sent_ns.min(monotonic_ns());
+                    let due = world.on_drive(cmd.voltage, at);
+                    publish(due)?;
                 }
             }
             Wake::Tick | Wake::Silent(_) => {}
         }
         let due = world.advance_to(monotonic_ns());
-        publish(due, None)?;
+        publish(due)?;
         let now = monotonic_ns();
         if now.saturating_sub(last_text_ns) >= 100_000_000 {
             last_text_ns = now;

@@ -138,11 +138,14 @@ impl World {
         })
     }
 
-    /// A MotorDrive command arriving at `now_ns`: the plant first runs up to `now_ns` with the old
-    /// voltages (so the new ones take effect exactly when they arrive). Returns what became due.
-    pub fn on_drive(&mut self, volts: [f64; 2], now_ns: u64) -> Due {
-        let due = self.advance_to(now_ns);
-        self.boards.on_drive(volts, now_ns);
+    /// A MotorDrive command taking effect at `at_ns`: the plant first runs up to `at_ns` with the
+    /// old voltages (so the new ones take effect exactly then). If the world has already
+    /// integrated past `at_ns`, the command takes effect at the world's current time.
+    /// Returns what became due.
+    pub fn on_drive(&mut self, volts: [f64; 2], at_ns: u64) -> Due {
+        let at = at_ns.max(self.sim_ns);
+        let due = self.advance_to(at);
+        self.boards.on_drive(volts, at);
         due
     }
 
@@ -171,13 +174,13 @@ impl World {
         // Let the boards notice a watchdog expiry that falls exactly on now.
         self.boards.applied(self.sim_ns);
         let mut due = Due::default();
-        if now_ns >= self.next_encoder_ns {
+        if due_now(self.next_encoder_ns, self.encoder_period_ns, now_ns) {
             let c = self.boards.read_encoders(self.plant.wheel_angles());
             due.encoder = Some((c, now_ns));
             self.counters.encoder_reads += 1;
             self.next_encoder_ns = next_after(self.next_encoder_ns, self.encoder_period_ns, now_ns);
         }
-        if now_ns >= self.next_truth_ns {
+        if due_now(self.next_truth_ns, self.truth_period_ns, now_ns) {
             let t = self.truth(now_ns);
             self.judge.record(TrajectorySample {
                 t_s: self.plant.time_s(),
@@ -191,7 +194,7 @@ impl World {
             self.counters.truth_poses += 1;
             self.next_truth_ns = next_after(self.next_truth_ns, self.truth_period_ns, now_ns);
         }
-        if now_ns >= self.next_verdict_ns {
+        if due_now(self.next_verdict_ns, self.verdict_period_ns, now_ns) {
             due.verdict = Some(self.verdict(now_ns));
             self.next_verdict_ns = next_after(self.next_verdict_ns, self.verdict_period_ns, now_ns);
         }
@@ -251,14 +254,21 @@ impl World {
     }
 }
 
-/// The next period boundary after `now`, keeping the phase of `prev` unless we fell behind by
-/// more than a period (then restart from `now`).
+/// Whether an output scheduled at `next` is due at `now`. Half a period early counts: the loop's
+/// wake-ups run at the same period as the outputs, and a wake landing just before a boundary
+/// must not postpone the output by a whole period (that would halve the rate under jitter).
+fn due_now(next: u64, period: u64, now: u64) -> bool {
+    now + period / 2 >= next
+}
+
+/// The boundary after `prev` for an output just sent at `now`, keeping the grid unless the loop
+/// fell behind by a period or more (then restart the grid from `now`).
 fn next_after(prev: u64, period: u64, now: u64) -> u64 {
     let next = prev + period;
-    if next > now {
-        next
-    } else {
+    if due_now(next, period, now) {
         now + period
+    } else {
+        next
     }
 }
 
