@@ -11,7 +11,11 @@ use std::collections::BinaryHeap;
 
 /// Shortest cell path from `start` to `goal` as cell-centre world points, or `None` when the
 /// goal is not reachable (or either end is blocked).
-pub fn shortest_path(cs: &ConfigSpace, start: (u32, u32), goal: (u32, u32)) -> Option<Vec<[f64; 2]>> {
+pub fn shortest_path(
+    cs: &ConfigSpace,
+    start: (u32, u32),
+    goal: (u32, u32),
+) -> Option<Vec<[f64; 2]>> {
     let (w, h) = (cs.width() as i64, cs.height() as i64);
     let (si, sj) = (start.0 as i64, start.1 as i64);
     let (gi, gj) = (goal.0 as i64, goal.1 as i64);
@@ -49,7 +53,9 @@ pub fn shortest_path(cs: &ConfigSpace, start: (u32, u32), goal: (u32, u32)) -> O
                 cells
                     .into_iter()
                     .map(|c| {
-                        let (x, y) = cs.grid.center_of((c as i64 % w) as u32, (c as i64 / w) as u32);
+                        let (x, y) = cs
+                            .grid
+                            .center_of((c as i64 % w) as u32, (c as i64 / w) as u32);
                         [x, y]
                     })
                     .collect(),
@@ -72,7 +78,11 @@ pub fn shortest_path(cs: &ConfigSpace, start: (u32, u32), goal: (u32, u32)) -> O
                 if closed[nk] {
                     continue;
                 }
-                let step = if diagonal { std::f64::consts::SQRT_2 } else { 1.0 };
+                let step = if diagonal {
+                    std::f64::consts::SQRT_2
+                } else {
+                    1.0
+                };
                 let c = cost[k] + step;
                 if c < cost[nk] {
                     cost[nk] = c;

@@ -206,12 +206,15 @@ mod tests {
     fn dilation_is_a_disk_not_a_square() {
         let cs = ConfigSpace::build(&room_with_post(), 0.20, true);
         let r = cs.dilation_cells; // 4 + sqrt 2 = 5.41 cells
-        // Along an axis the blocked run reaches floor(r) cells, along the diagonal only
-        // floor(r / sqrt 2): a square would block both to floor(r).
+                                   // Along an axis the blocked run reaches floor(r) cells, along the diagonal only
+                                   // floor(r / sqrt 2): a square would block both to floor(r).
         assert!(!cs.is_free(30 + 5, 30));
         assert!(cs.is_free(30 + 6, 30));
         assert!(!cs.is_free(30 + 3, 30 + 3));
-        assert!(cs.is_free(30 + 4, 30 + 4), "a square dilation would block (34, 34)");
+        assert!(
+            cs.is_free(30 + 4, 30 + 4),
+            "a square dilation would block (34, 34)"
+        );
         assert!((r - 5.414).abs() < 1e-3);
     }
 
@@ -228,7 +231,10 @@ mod tests {
                 for (fx, fy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0), (0.5, 0.5)] {
                     let (x, y) = ((i as f64 + fx) * res, (j as f64 + fy) * res);
                     let c = cs.clearance_m(x, y, 5.0);
-                    assert!(c >= 0.20 - 1e-9, "cell ({i},{j}) point ({x},{y}) clearance {c}");
+                    assert!(
+                        c >= 0.20 - 1e-9,
+                        "cell ({i},{j}) point ({x},{y}) clearance {c}"
+                    );
                 }
             }
         }
@@ -258,6 +264,9 @@ mod tests {
         let loose = ConfigSpace::build(&m, 0.20, false);
         assert!(!strict.is_free(17, 20));
         assert!(loose.is_free(17, 20));
-        assert!(loose.is_free(25, 20), "unknown cells are free when not blocking");
+        assert!(
+            loose.is_free(25, 20),
+            "unknown cells are free when not blocking"
+        );
     }
 }

@@ -1,21 +1,21 @@
 //! The wheelchair's path planner: a harmonic potential field (seed ch. 5, algorithm 5.1) on the
 //! configuration space dilated by the robot radius, and the path that climbs it.
 //!
-//! * [`cspace`]: obstacles (occupied cells, unknown ones when configured, the map border)
+//! * [`cspace`] — obstacles (occupied cells, unknown ones when configured, the map border)
 //!   dilated by an exact Euclidean disk from the shared distance transform. The margin is chosen
 //!   so that every point of a free cell clears the robot radius from every obstacle square.
-//! * [`harmonic`]: eq. 5.5 (four-neighbour average; obstacles φ = 1, goal φ = 0) solved for
+//! * [`harmonic`] — eq. 5.5 (four-neighbour average; obstacles φ = 1, goal φ = 0) solved for
 //!   ψ = 1 - φ in scaled log space so the gradient survives at any distance; red-black SOR from a
 //!   geodesic guess or from the previous solution (warm start), relative convergence test. The
 //!   seed's plain iteration is kept as the benchmark baseline.
-//! * [`path`]: gradient ascent of ln ψ with bilinear interpolation (guaranteed to terminate via
+//! * [`path`] — gradient ascent of ln ψ with bilinear interpolation (guaranteed to terminate via
 //!   a discrete fallback), resampling at a fixed spacing, smoothing that never leaves free cells.
-//! * [`astar`]: 8-connected A* on the same configuration space, for comparison.
-//! * [`planner`]: one request ([`planner::plan_path`] → [`shared_types::PathStatus`] and
+//! * [`astar`] — 8-connected A* on the same configuration space, for comparison.
+//! * [`planner`] — one request ([`planner::plan_path`] → [`shared_types::PathStatus`] and
 //!   waypoints) and the replanning state machine [`planner::Planner`] (new goal, grid change
 //!   along the path, periodic), with the `[planner]` config section.
-//! * [`render`]: PNG of map, configuration space, potential and path.
-//! * [`synthetic`]: corridors, mazes and office floors for tests and benchmarks.
+//! * [`render`] — PNG of map, configuration space, potential and path.
+//! * [`synthetic`] — corridors, mazes and office floors for tests and benchmarks.
 //!
 //! Inputs: `grid` ([`shared_types::OccupancyGrid`], `version` skips unchanged grids), `pose`
 //! (start), `goal` (`cancel = 1` → `no_goal`). Output: `path` ([`shared_types::Path`], written in

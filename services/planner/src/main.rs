@@ -71,8 +71,14 @@ fn parse_xy(s: &str) -> Result<[f64; 2], String> {
     if parts.len() != 2 {
         return Err(format!("{s:?}: expected X,Y"));
     }
-    let x: f64 = parts[0].trim().parse().map_err(|_| format!("{s:?}: X is not a number"))?;
-    let y: f64 = parts[1].trim().parse().map_err(|_| format!("{s:?}: Y is not a number"))?;
+    let x: f64 = parts[0]
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?}: X is not a number"))?;
+    let y: f64 = parts[1]
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?}: Y is not a number"))?;
     Ok([x, y])
 }
 
@@ -97,7 +103,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             json,
             png,
             scale,
-        } => plan_offline(&map, start, goal, load_config(config.as_deref())?, json, png.as_deref(), scale),
+        } => plan_offline(
+            &map,
+            start,
+            goal,
+            load_config(config.as_deref())?,
+            json,
+            png.as_deref(),
+            scale,
+        ),
     }
 }
 
@@ -155,7 +169,14 @@ fn plan_offline(
         );
     }
     if let Some(png) = png {
-        render::write_png(png, &map, &cs, cache.as_ref().map(|c| &c.potential), &out.points, scale)?;
+        render::write_png(
+            png,
+            &map,
+            &cs,
+            cache.as_ref().map(|c| &c.potential),
+            &out.points,
+            scale,
+        )?;
     }
     Ok(())
 }
@@ -196,7 +217,10 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
             let mut plan_now = false;
             if let Some(g) = grids.latest()? {
                 if planner.on_grid(&g) {
-                    tracing::info!("new grid version {} blocks the current path: replanning", g.version);
+                    tracing::info!(
+                        "new grid version {} blocks the current path: replanning",
+                        g.version
+                    );
                     plan_now = true;
                 }
             }
@@ -218,14 +242,31 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
                     GoalAction::Cancelled => {
                         tracing::info!(goal_id, "goal cancelled");
                         waiting_for_pose = false;
-                        publish(&path_out, origin.as_ref(), now, &PlanOutcome::status_only(PathStatus::NoGoal, [g.x, g.y]), goal_id)?;
+                        publish(
+                            &path_out,
+                            origin.as_ref(),
+                            now,
+                            &PlanOutcome::status_only(PathStatus::NoGoal, [g.x, g.y]),
+                            goal_id,
+                        )?;
                         planner.note_published();
                         rt.set_text("no goal");
                     }
                     GoalAction::Refused => {
-                        tracing::warn!(goal_id, x = g.x, y = g.y, "goal refused: coordinates are not finite");
+                        tracing::warn!(
+                            goal_id,
+                            x = g.x,
+                            y = g.y,
+                            "goal refused: coordinates are not finite"
+                        );
                         waiting_for_pose = false;
-                        publish(&path_out, origin.as_ref(), now, &PlanOutcome::status_only(PathStatus::GoalOutsideMap, [g.x, g.y]), goal_id)?;
+                        publish(
+                            &path_out,
+                            origin.as_ref(),
+                            now,
+                            &PlanOutcome::status_only(PathStatus::GoalOutsideMap, [g.x, g.y]),
+                            goal_id,
+                        )?;
                         planner.note_published();
                         rt.set_text("goal refused (not finite)");
                     }
@@ -264,7 +305,11 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
                 rt.set_counter(i, v);
             }
             rt.set_errors(grids.errors() + poses.errors() + goals.errors());
-            rt.set_state(if planner.cspace().is_some() { ServiceState::Running } else { ServiceState::Degraded });
+            rt.set_state(if planner.cspace().is_some() {
+                ServiceState::Running
+            } else {
+                ServiceState::Degraded
+            });
             Ok(Flow::Continue)
         },
     )

@@ -79,7 +79,10 @@ fn bilinear(pot: &Potential, gx: f64, gy: f64) -> (f64, f64, f64) {
     let u10 = value(pot, i0 + 1, j0);
     let u01 = value(pot, i0, j0 + 1);
     let u11 = value(pot, i0 + 1, j0 + 1);
-    let u = (1.0 - fx) * (1.0 - fy) * u00 + fx * (1.0 - fy) * u10 + (1.0 - fx) * fy * u01 + fx * fy * u11;
+    let u = (1.0 - fx) * (1.0 - fy) * u00
+        + fx * (1.0 - fy) * u10
+        + (1.0 - fx) * fy * u01
+        + fx * fy * u11;
     let dx = (1.0 - fy) * (u10 - u00) + fy * (u11 - u01);
     let dy = (1.0 - fx) * (u01 - u00) + fx * (u11 - u10);
     (u, dx, dy)
@@ -135,7 +138,7 @@ pub fn follow_gradient(
         p = q;
         out.points.push(p);
         out.gradient_steps += 1;
-        if out.gradient_steps % WINDOW == 0 {
+        if out.gradient_steps.is_multiple_of(WINDOW) {
             let (gx, gy) = to_grid(p);
             let u = bilinear(pot, gx, gy).0;
             if u <= window_start_u {
@@ -275,7 +278,10 @@ pub fn resample(cs: &ConfigSpace, points: &[[f64; 2]], spacing: f64) -> Vec<[f64
         }
         let mut t = next_at;
         while t <= seg {
-            let q = [a[0] + (b[0] - a[0]) * t / seg, a[1] + (b[1] - a[1]) * t / seg];
+            let q = [
+                a[0] + (b[0] - a[0]) * t / seg,
+                a[1] + (b[1] - a[1]) * t / seg,
+            ];
             emit(&mut out, &mut pending, q);
             t += spacing;
         }
@@ -309,7 +315,10 @@ pub fn smooth(cs: &ConfigSpace, points: &mut [[f64; 2]], passes: u32, weight: f6
         for i in 1..n - 1 {
             let (a, p, b) = (points[i - 1], points[i], points[i + 1]);
             let mid = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
-            let q = [p[0] + weight * (mid[0] - p[0]), p[1] + weight * (mid[1] - p[1])];
+            let q = [
+                p[0] + weight * (mid[0] - p[0]),
+                p[1] + weight * (mid[1] - p[1]),
+            ];
             if cs.segment_is_free(a, q) && cs.segment_is_free(q, b) {
                 points[i] = q;
             }

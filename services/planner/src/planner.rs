@@ -258,9 +258,11 @@ pub fn plan_path(
         Ok(v) => v,
         Err(_) => return PlanOutcome::status_only(PathStatus::StartInObstacle, goal_pt),
     };
-    let same_goal = cache
-        .as_ref()
-        .is_some_and(|c| c.potential.goal == goal_cell && c.potential.width == cs.width() && c.potential.height == cs.height());
+    let same_goal = cache.as_ref().is_some_and(|c| {
+        c.potential.goal == goal_cell
+            && c.potential.width == cs.width()
+            && c.potential.height == cs.height()
+    });
     let mut out = PlanOutcome::status_only(PathStatus::Ok, goal_pt);
     if same_goal && cache.as_ref().is_some_and(|c| c.generation == generation) {
         out.reused_field = true;
@@ -498,11 +500,21 @@ impl Planner {
         let Some(cs) = self.cspace.as_ref() else {
             self.last_plan_ns = Some(now_ns);
             self.stats.failed_plans += 1;
-            return Some(PlanOutcome::status_only(PathStatus::NoMap, [goal.x, goal.y]));
+            return Some(PlanOutcome::status_only(
+                PathStatus::NoMap,
+                [goal.x, goal.y],
+            ));
         };
         let start = self.pose?;
         self.last_plan_ns = Some(now_ns);
-        let out = plan_path(cs, self.generation, start, [goal.x, goal.y], &self.cfg, &mut self.cache);
+        let out = plan_path(
+            cs,
+            self.generation,
+            start,
+            [goal.x, goal.y],
+            &self.cfg,
+            &mut self.cache,
+        );
         if !out.reused_field && out.sweeps > 0 || out.solve_ms > 0.0 {
             if out.warm_started {
                 self.stats.warm_solves += 1;
@@ -533,8 +545,8 @@ mod tests {
     #[test]
     fn the_config_fragment_lists_every_key_with_its_default() {
         let text = include_str!("../config.toml");
-        let cfg: PlannerConfig = wheelchair_runtime::config::parse_section(text, "planner")
-            .expect("fragment parses");
+        let cfg: PlannerConfig =
+            wheelchair_runtime::config::parse_section(text, "planner").expect("fragment parses");
         assert_eq!(cfg, PlannerConfig::default());
         let keys = text
             .lines()
@@ -596,7 +608,10 @@ mod tests {
         assert_eq!(p.plan(2).unwrap().status, PathStatus::Unreachable);
         // The same version again is skipped.
         assert!(!p.on_map(&walled, 2));
-        assert_eq!(p.on_goal(&goal(2, f64::INFINITY, 0.0, 0)), GoalAction::Refused);
+        assert_eq!(
+            p.on_goal(&goal(2, f64::INFINITY, 0.0, 0)),
+            GoalAction::Refused
+        );
         assert_eq!(p.stats.refused_goals, 1);
         assert!(p.plan(3).is_none(), "no goal after a refusal");
         assert_eq!(p.on_goal(&goal(3, 1.0, 1.0, 0)), GoalAction::Accepted);

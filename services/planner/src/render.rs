@@ -39,7 +39,13 @@ pub fn write_png(
     let (iw, ih) = (w * s, h * s);
     let mut img = vec![0u8; iw * ih * 3];
     let lowest = potential
-        .map(|p| p.log_psi.iter().copied().filter(|u| u.is_finite()).fold(0.0, f64::min))
+        .map(|p| {
+            p.log_psi
+                .iter()
+                .copied()
+                .filter(|u| u.is_finite())
+                .fold(0.0, f64::min)
+        })
         .unwrap_or(0.0)
         .min(-1e-9);
     for j in 0..h {
@@ -102,7 +108,12 @@ pub fn write_png(
             let n = (len / map.resolution * s as f64 * 2.0).ceil().max(1.0) as usize;
             for t in 0..=n {
                 let f = t as f64 / n as f64;
-                dot(a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), layer, colour);
+                dot(
+                    a[0] + f * (b[0] - a[0]),
+                    a[1] + f * (b[1] - a[1]),
+                    layer,
+                    colour,
+                );
             }
         }
     }
@@ -115,6 +126,8 @@ pub fn write_png(
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
     let mut writer = enc.write_header().map_err(|e| err(e.to_string()))?;
-    writer.write_image_data(&img).map_err(|e| err(e.to_string()))?;
+    writer
+        .write_image_data(&img)
+        .map_err(|e| err(e.to_string()))?;
     writer.finish().map_err(|e| err(e.to_string()))
 }

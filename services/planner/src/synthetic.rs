@@ -122,9 +122,20 @@ pub fn office(w: u32, h: u32, seed: u64) -> GridMap {
                 let right = (i + room_w).min(w - wall);
                 fill_rect(&mut m, right, j, right + wall, top, CELL_MAX);
                 // Door to the corridor side (above for band 0 mod 3, below for band 2 mod 3).
-                let door_row = if band % 3 == 0 { top } else { j.saturating_sub(wall) };
+                let door_row = if band % 3 == 0 {
+                    top
+                } else {
+                    j.saturating_sub(wall)
+                };
                 let d0 = i + rng.random_range(10..room_w.saturating_sub(30).max(11));
-                fill_rect(&mut m, d0, door_row, (d0 + 20).min(right), door_row + wall, 0);
+                fill_rect(
+                    &mut m,
+                    d0,
+                    door_row,
+                    (d0 + 20).min(right),
+                    door_row + wall,
+                    0,
+                );
                 // Rooms of the second row of a pair also open into the room behind them, so
                 // every pair of room rows (and the whole floor) is connected.
                 if band % 3 == 2 {
@@ -136,7 +147,14 @@ pub fn office(w: u32, h: u32, seed: u64) -> GridMap {
                     let (bw, bh) = (rng.random_range(10..30), rng.random_range(10..25));
                     let bi = i + rng.random_range(15..room_w.saturating_sub(bw + 15).max(16));
                     let bj = j + rng.random_range(25..room_h.saturating_sub(bh + 25).max(26));
-                    fill_rect(&mut m, bi, bj, (bi + bw).min(right), (bj + bh).min(top), CELL_MAX);
+                    fill_rect(
+                        &mut m,
+                        bi,
+                        bj,
+                        (bi + bw).min(right),
+                        (bj + bh).min(top),
+                        CELL_MAX,
+                    );
                 }
                 i = right + wall;
             }

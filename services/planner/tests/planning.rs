@@ -29,11 +29,17 @@ fn plan(cs: &ConfigSpace, start: [f64; 2], goal: [f64; 2]) -> PlanOutcome {
 /// Checks the physical safety fact on a path: every point (sampled every quarter cell) is at
 /// least the robot radius from every obstacle cell, taken as a square. Returns the minimum.
 fn assert_clear(cs: &ConfigSpace, points: &[[f64; 2]], what: &str) -> f64 {
-    assert!(path::is_safe(cs, points), "{what}: a segment crosses a blocked cell");
+    assert!(
+        path::is_safe(cs, points),
+        "{what}: a segment crosses a blocked cell"
+    );
     let c = cs.min_clearance_along(points, 5.0);
     // The sampled minimum is within res/8 of the true one; the construction guarantees >= r,
     // so demand r exactly at the samples (no tolerance needed beyond float noise).
-    assert!(c >= RADIUS - 1e-9, "{what}: clearance {c:.3} m < radius {RADIUS} m");
+    assert!(
+        c >= RADIUS - 1e-9,
+        "{what}: clearance {c:.3} m < radius {RADIUS} m"
+    );
     c
 }
 
@@ -45,8 +51,14 @@ fn compare(cs: &ConfigSpace, start: [f64; 2], goal: [f64; 2], what: &str) -> (f6
     assert!(out.converged, "{what}: solver did not converge");
     let first = out.points[0];
     let last = *out.points.last().unwrap();
-    assert!((first[0] - start[0]).hypot(first[1] - start[1]) < 1e-9, "{what}: path starts at the start");
-    assert!((last[0] - goal[0]).hypot(last[1] - goal[1]) < 1e-9, "{what}: path ends at the goal");
+    assert!(
+        (first[0] - start[0]).hypot(first[1] - start[1]) < 1e-9,
+        "{what}: path starts at the start"
+    );
+    assert!(
+        (last[0] - goal[0]).hypot(last[1] - goal[1]) < 1e-9,
+        "{what}: path ends at the goal"
+    );
     let hc = assert_clear(cs, &out.points, what);
     let s = cs.grid.cell_of(start[0], start[1]).unwrap();
     let g = cs.grid.cell_of(goal[0], goal[1]).unwrap();
@@ -73,11 +85,17 @@ fn compare(cs: &ConfigSpace, start: [f64; 2], goal: [f64; 2], what: &str) -> (f6
     // (Only meaningful once the path is long against a cell: on short paths the cell-centre
     // detours at both ends dominate.)
     if path::length_m(&a) > 1.0 {
-        assert!(ratio > 0.92, "{what}: harmonic path shorter than possible: {ratio}");
+        assert!(
+            ratio > 0.92,
+            "{what}: harmonic path shorter than possible: {ratio}"
+        );
     }
     // Harmonic paths follow the middle of free space; in these maps that never costs more than
     // 60 % extra length (measured ratios are printed above).
-    assert!(ratio < 1.6, "{what}: harmonic path {ratio:.2} x the shortest");
+    assert!(
+        ratio < 1.6,
+        "{what}: harmonic path {ratio:.2} x the shortest"
+    );
     (ratio, hc, ac)
 }
 
@@ -88,7 +106,10 @@ fn tb3_map_paths_reach_every_sampled_goal_with_clearance() {
     // Sample free cells of the start's component on a coarse lattice as goals.
     let start = [-2.0, -0.5];
     let s = cs.grid.cell_of(start[0], start[1]).unwrap();
-    assert!(cs.is_free(s.0 as i64, s.1 as i64), "start must be in free C-space");
+    assert!(
+        cs.is_free(s.0 as i64, s.1 as i64),
+        "start must be in free C-space"
+    );
     let mut n = 0;
     let mut ratios = Vec::new();
     let mut gain = Vec::new();
@@ -107,9 +128,14 @@ fn tb3_map_paths_reach_every_sampled_goal_with_clearance() {
     assert!(n >= 8, "only {n} reachable sample goals on the tb3 map");
     let mean = ratios.iter().sum::<f64>() / n as f64;
     let mean_gain = gain.iter().sum::<f64>() / n as f64;
-    println!("tb3: {n} goals, mean length ratio {mean:.3}, mean clearance gain over A* {mean_gain:.3} m");
+    println!(
+        "tb3: {n} goals, mean length ratio {mean:.3}, mean clearance gain over A* {mean_gain:.3} m"
+    );
     // The point of the harmonic field: on average more clearance than the shortest path.
-    assert!(mean_gain > 0.0, "harmonic paths should clear obstacles by more than A*");
+    assert!(
+        mean_gain > 0.0,
+        "harmonic paths should clear obstacles by more than A*"
+    );
 }
 
 #[test]
@@ -164,7 +190,14 @@ fn plain_f64_iteration_goes_flat_in_a_long_corridor_but_log_space_does_not() {
     // The seed's φ = 1 - ψ, in f64, started from the exact solution: beyond about a hundred
     // cells from the goal φ rounds to exactly 1 and the gradient vanishes.
     let phi: Vec<f64> = pot.log_psi.iter().map(|u| 1.0 - u.exp()).collect();
-    let plain = harmonic::solve_plain(&cs, goal, 1e-12, 3, std::time::Duration::from_secs(5), Some(&phi));
+    let plain = harmonic::solve_plain(
+        &cs,
+        goal,
+        1e-12,
+        3,
+        std::time::Duration::from_secs(5),
+        Some(&phi),
+    );
     let w = cs.width() as usize;
     let flat_from = (11..612usize)
         .rev()
@@ -172,7 +205,10 @@ fn plain_f64_iteration_goes_flat_in_a_long_corridor_but_log_space_does_not() {
         .expect("plain φ goes flat somewhere");
     let dist = 612 - flat_from;
     println!("plain f64 φ flat from {dist} cells before the goal");
-    assert!((60..250).contains(&dist), "flat after {dist} cells (expected about a hundred)");
+    assert!(
+        (60..250).contains(&dist),
+        "flat after {dist} cells (expected about a hundred)"
+    );
 }
 
 #[test]
@@ -190,10 +226,22 @@ fn walled_off_goal_is_unreachable_and_bad_goals_get_a_status() {
     let start = [1.0, 2.0];
     assert_eq!(plan(&cs, start, [5.0, 2.0]).status, PathStatus::Unreachable);
     assert_eq!(plan(&cs, start, [2.0, 3.0]).status, PathStatus::Ok);
-    assert_eq!(plan(&cs, start, [30.0, 2.0]).status, PathStatus::GoalOutsideMap);
-    assert_eq!(plan(&cs, start, [f64::NAN, 2.0]).status, PathStatus::GoalOutsideMap);
-    assert_eq!(plan(&cs, start, [2.99, 2.0]).status, PathStatus::GoalInObstacle);
-    assert_eq!(plan(&cs, [3.0, 2.0], [1.0, 1.0]).status, PathStatus::StartInObstacle);
+    assert_eq!(
+        plan(&cs, start, [30.0, 2.0]).status,
+        PathStatus::GoalOutsideMap
+    );
+    assert_eq!(
+        plan(&cs, start, [f64::NAN, 2.0]).status,
+        PathStatus::GoalOutsideMap
+    );
+    assert_eq!(
+        plan(&cs, start, [2.99, 2.0]).status,
+        PathStatus::GoalInObstacle
+    );
+    assert_eq!(
+        plan(&cs, [3.0, 2.0], [1.0, 1.0]).status,
+        PathStatus::StartInObstacle
+    );
     // Goal 0.15 m from the wall face: inside the dilation, snapped to free space.
     let near = plan(&cs, start, [2.75, 2.0]);
     assert_eq!(near.status, PathStatus::Ok);
@@ -207,7 +255,10 @@ fn walled_off_goal_is_unreachable_and_bad_goals_get_a_status() {
         }
     }
     let cs2 = ConfigSpace::build(&m2, RADIUS, true);
-    assert_eq!(plan(&cs2, start.map(|v| v + 1.0), [0.3, 2.0]).status, PathStatus::GoalInObstacle);
+    assert_eq!(
+        plan(&cs2, start.map(|v| v + 1.0), [0.3, 2.0]).status,
+        PathStatus::GoalInObstacle
+    );
 }
 
 #[test]
@@ -240,6 +291,14 @@ fn warm_start_after_a_small_map_change_needs_fewer_sweeps() {
     assert_eq!(warm.status, PathStatus::Ok);
     assert!(warm.warm_started && warm.converged);
     let fresh = plan_path(&cs2, 2, start, goal, &cfg, &mut None);
-    println!("cold {} sweeps, warm {} sweeps, fresh on new map {} sweeps", cold.sweeps, warm.sweeps, fresh.sweeps);
-    assert!(warm.sweeps * 2 <= fresh.sweeps, "warm {} vs fresh {}", warm.sweeps, fresh.sweeps);
+    println!(
+        "cold {} sweeps, warm {} sweeps, fresh on new map {} sweeps",
+        cold.sweeps, warm.sweeps, fresh.sweeps
+    );
+    assert!(
+        warm.sweeps * 2 <= fresh.sweeps,
+        "warm {} vs fresh {}",
+        warm.sweeps,
+        fresh.sweeps
+    );
 }
