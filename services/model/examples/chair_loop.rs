@@ -27,6 +27,18 @@ fn run(name: &str, d: &pi::PiDesign, period: f64) {
         }
     }
     println!();
+    // Then a stop command: how long until the wheels are below 0.05 rad/s (the 12 V limit and
+    // the chair's inertia bound the deceleration to about 0.5 m/s²).
+    let mut t_stop = None;
+    for k in 0..(5.0 / period) as usize {
+        let w = p.wheel_speeds();
+        let u = [c[0].step(0.0, w[0]), c[1].step(0.0, w[1])];
+        p.step(period, u);
+        if t_stop.is_none() && p.wheel_speeds()[0].abs() < 0.05 {
+            t_stop = Some((k + 1) as f64 * period);
+        }
+    }
+    println!("{name}: stop from {sp} rad/s to < 0.05 rad/s in {t_stop:?} s");
     println!("{name}: kp {:.3} ti {:.3}s T {:.4}s: t10 {t10:?} t90 {t90:?} peak {peak:.2} final {:.3} saturated {:.0}% of samples", d.kp, d.ti_s, period, p.wheel_speeds()[0], 100.0 * sat as f64 / n as f64);
 }
 
