@@ -313,22 +313,30 @@ impl WheelLoop {
     /// One control period at `now_ns`: the guarded set-point, then the PI of each wheel on the
     /// latest measured speed (eq. 8.12, Tustin). Returns the armature voltages `[left, right]`.
     ///
-    /// Standstill: while the set-point is held at zero (deadman, stop, shutdown) and neither wheel
-    /// moved a tick over the speed window (below one quantum, 0.04 rad/s by default), the output is 0 V
-    /// (the boards short the armature: a dynamic brake) and the PIs restart from 0 V, instead of
-    /// chattering by ±Kp·quantum (±3.7 V with the default gains) on a chair that stands still.
+    /// Holding zero (deadman, stop, shutdown, once the ramp is done): a wheel within one speed
+    /// quantum of rest (one tick over the speed window, 0.038 rad/s by default) gets 0 V (the
+    /// boards short the armature: a dynamic brake) instead of chattering by ±Kp·quantum (±3.6 V with
+    /// the default gains), and a wheel still rolling gets only braking voltage: an output that would
+    /// push it the other way (the integral left over from the stop) is replaced by 0 V and the PI
+    /// restarts, so a stopped chair does not back up.
     pub fn control(&mut self, now_ns: u64) -> [f64; 2] {
         self.setpoint = self.deadman.setpoint(now_ns);
-        let still = self.odom.wheel_speed.iter().all(|w| *w == 0.0);
-        if self.deadman.hold_reason().is_some() && self.deadman.at_rest() && still {
-            for p in &mut self.pis {
-                p.reset();
-            }
-            self.volts = [0.0; 2];
-            return self.volts;
-        }
+        let holding = self.deadman.hold_reason().is_some() && self.deadman.at_rest();
+        let quantum = std::f64::consts::TAU
+            / self.cfg.chair.encoder_ticks_per_rev as f64
+            / self.cfg.speed_window_s.max(self.cfg.gains.period_s);
         for k in 0..2 {
-            self.volts[k] = self.pis[k].step(self.setpoint[k], self.odom.wheel_speed[k]);
+            let w = self.odom.wheel_speed[k];
+            let u = self.pis[k].step(self.setpoint[k], w);
+            // Holding zero: brake (a voltage against the motion) or nothing; never drive the wheel
+            // the other way, which the integral left over from the stop would otherwise do.
+            let pushes = u * w > 0.0 || (w == 0.0 && u != 0.0);
+            self.volts[k] = if holding && (w.abs() <= 1.01 * quantum || pushes) {
+                self.pis[k].reset();
+                0.0
+            } else {
+                u
+            };
         }
         self.volts
     }
