@@ -141,7 +141,7 @@ fn killing_the_commander_stops_the_chair() {
     });
     // At least the one activation after the kill (a commander descheduled for 200 ms on a loaded
     // host also fires it, correctly).
-    assert!(h.counters[2] >= 1, "deadman activations {:?}", h.counters)
+    assert!(h.counters[2] >= 1, "deadman activations {:?}", h.counters);
     assert!(h.counters[0] > 10, "commands accepted {:?}", h.counters);
 }
 
