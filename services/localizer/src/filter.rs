@@ -16,6 +16,34 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// A multiplicative hasher for integer bin coordinates: the clustering does up to 27 map
+/// lookups per occupied bin, where SipHash's cost dominated the estimate of a global set.
+#[derive(Default, Clone, Copy)]
+struct BinHasher(u64);
+
+impl Hasher for BinHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
+    }
+    fn write_usize(&mut self, v: usize) {
+        self.write_u64(v as u64);
+    }
+}
+
+type BinMap<K, V> = HashMap<K, V, BuildHasherDefault<BinHasher>>;
 
 /// Parameters of the sampling loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -99,6 +127,7 @@ impl Estimate {
 }
 
 /// A weighted particle set and the machinery to update it.
+#[derive(Clone)]
 pub struct ParticleFilter {
     params: FilterParams,
     z: f64,
@@ -334,7 +363,8 @@ impl ParticleFilter {
                 ((t / std::f64::consts::TAU * nt as f64) as i64).min(nt - 1),
             )
         };
-        let mut index: HashMap<(i64, i64, i64), usize> = HashMap::with_capacity(n.min(65536));
+        let mut index: BinMap<(i64, i64, i64), usize> =
+            BinMap::with_capacity_and_hasher(n.min(65536), Default::default());
         let mut bin_of = Vec::with_capacity(n);
         let mut bins: Vec<(i64, i64, i64)> = Vec::new();
         for p in &self.particles {
@@ -372,7 +402,7 @@ impl ParticleFilter {
                 }
             }
         }
-        let mut cluster_w: HashMap<usize, f64> = HashMap::new();
+        let mut cluster_w: BinMap<usize, f64> = BinMap::default();
         let roots: Vec<usize> = (0..bins.len()).map(|b| find(&mut parent, b)).collect();
         for (i, &b) in bin_of.iter().enumerate() {
             *cluster_w.entry(roots[b]).or_insert(0.0) += self.weights[i];

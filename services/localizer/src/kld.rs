@@ -114,6 +114,7 @@ pub fn kld_sample_bound(k: usize, epsilon: f64, z: f64, min: usize, max: usize) 
 /// A set of occupied `(x, y, theta)` bins: open addressing over packed keys, cleared in O(1) by
 /// bumping a generation counter, so counting bins in the sampling loop costs one hash probe per
 /// particle and no allocation.
+#[derive(Clone)]
 pub struct BinSet {
     keys: Vec<u64>,
     generation: Vec<u32>,

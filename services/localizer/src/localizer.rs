@@ -244,7 +244,10 @@ impl Localizer {
             }
         };
         let mut update = None;
-        if moved || self.first_update_due {
+        // While not tracking, update on every scan: a chair standing still must still
+        // converge (and leave Lost), or it would never be allowed to move.
+        let converging = self.status != PoseStatus::Tracking;
+        if moved || self.first_update_due || converging {
             field.ensure_range(beams.range_max_m);
             self.prepared.prepare(beams, &self.mount, field.params());
             if self.prepared.is_empty() {
