@@ -25,7 +25,11 @@ fn bench(c: &mut Criterion) {
     field.ensure_range(beams.range_max_m);
     let mut prep = PreparedScan::default();
     prep.prepare(&beams, &Pose::default(), field.params());
-    let u = OdometryIncrement { rot1: 0.0, trans: 0.05, rot2: 0.0 };
+    let u = OdometryIncrement {
+        rot1: 0.0,
+        trans: 0.05,
+        rot2: 0.0,
+    };
 
     // Tracking: converge on the scan first, then time one update + estimate.
     let mut f = ParticleFilter::new(cfg.filter_params(), 1);
@@ -33,36 +37,56 @@ fn bench(c: &mut Criterion) {
     for _ in 0..5 {
         f.update(&u, &prep, &field, cfg.weight_exponent, 0.0);
     }
-    let n = f.update(&u, &prep, &field, cfg.weight_exponent, 0.0).particles;
+    let n = f
+        .update(&u, &prep, &field, cfg.weight_exponent, 0.0)
+        .particles;
     eprintln!("tracking update: {n} particles");
-    // One realistic tracking step: from the converged set at `truth`, move 5 cm forward and
-    // weight with the scan taken there. Each batch starts from a copy of the converged set.
+    // Realistic tracking steps without cloning the filter per iteration (a batch of clones of
+    // its 30 000-particle buffers exhausts memory): alternate a 5 cm step forward, weighted with
+    // the scan taken there, and the step back, weighted with the scan at `truth`, so the set
+    // stays where the scans are however many iterations criterion runs.
     let ahead = truth.compose(&Pose::new(0.05, 0.0, 0.0));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-    let next_scan = ScanBeams::from_laser_scan(&LaserSim::default().scan(&field.map, &ahead, 0, &mut rng));
+    let next_scan =
+        ScanBeams::from_laser_scan(&LaserSim::default().scan(&field.map, &ahead, 0, &mut rng));
     let mut next = PreparedScan::default();
     next.prepare(&next_scan, &Pose::default(), field.params());
+    let back = OdometryIncrement {
+        rot1: 0.0,
+        trans: -0.05,
+        rot2: 0.0,
+    };
+    let mut forward = true;
     c.bench_function("update_tracking", |b| {
-        b.iter_batched_ref(
-            || f.clone(),
-            |f| {
-                let s = f.update(&u, &next, &field, cfg.weight_exponent, 0.0);
-                std::hint::black_box((s, f.estimate()))
-            },
-            BatchSize::SmallInput,
-        )
+        b.iter(|| {
+            let (step, scan) = if forward { (&u, &next) } else { (&back, &prep) };
+            forward = !forward;
+            let s = f.update(step, scan, &field, cfg.weight_exponent, 0.0);
+            std::hint::black_box((s, f.estimate()))
+        })
     });
+    eprintln!(
+        "tracking set after the benchmark: {} particles, fit {:.2}",
+        f.len(),
+        f.fit_averages().0
+    );
 
     // Global localization: the first update of a uniform 30 000-particle set.
     let mut coarse = prep.clone();
     coarse.coarse = true;
     let mut g = ParticleFilter::new(cfg.filter_params(), 2);
     g.init_uniform(&field);
-    let n = g.update(&u, &coarse, &field, cfg.global_weight_exponent, 0.0).particles;
-    eprintln!("global update: {n} particles drawn from {} uniform", cfg.max_particles);
+    let n = g
+        .update(&u, &coarse, &field, cfg.global_weight_exponent, 0.0)
+        .particles;
+    eprintln!(
+        "global update: {n} particles drawn from {} uniform",
+        cfg.max_particles
+    );
     let mut group = c.benchmark_group("global");
     group.sample_size(20);
     group.bench_function("update_global_30000", |b| {
+        // A fresh uniform set per iteration (PerIteration: one set alive at a time).
         b.iter_batched_ref(
             || {
                 let mut g = ParticleFilter::new(cfg.filter_params(), 2);
@@ -73,7 +97,7 @@ fn bench(c: &mut Criterion) {
                 let s = g.update(&u, &coarse, &field, cfg.global_weight_exponent, 0.0);
                 std::hint::black_box((s, g.estimate()))
             },
-            BatchSize::LargeInput,
+            BatchSize::PerIteration,
         )
     });
     group.finish();

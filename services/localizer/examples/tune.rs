@@ -14,12 +14,19 @@ fn main() {
     let text = std::env::var("TUNE").unwrap_or_default();
     let base: LocalizerConfig = toml::from_str(&text).expect("TUNE is a [localizer] TOML body");
     let mode = std::env::var("MODE").unwrap_or_else(|_| "track".into());
-    let seeds: u64 = std::env::var("SEEDS").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
+    let seeds: u64 = std::env::var("SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10);
     let world = building();
     let laser = LaserSim::default();
     let mut all = Vec::new();
     for seed in 0..seeds {
-        let along = if mode == "track" { seed as f64 * 4.8 } else { 3.7 + seed as f64 * 4.9 };
+        let along = if mode == "track" {
+            seed as f64 * 4.8
+        } else {
+            3.7 + seed as f64 * 4.9
+        };
         let scans = if mode == "track" { 400 } else { 80 };
         let mut drive = Drive::on_loop(building_loop(), along, 0.5, 0.1);
         let start = drive.pose;
@@ -63,7 +70,13 @@ fn main() {
         all.push(r.0);
         let nf = n as f64;
         let st = loc.last_update();
-        println!("  final fit {:.3} fast {:.3} slow {:.3} status {:?}", st.fit, st.w_fast, st.w_slow, loc.status());
+        println!(
+            "  final fit {:.3} fast {:.3} slow {:.3} status {:?}",
+            st.fit,
+            st.w_fast,
+            st.w_slow,
+            loc.status()
+        );
         println!(
             "  along rms {:.1} mean {:.1}, cross rms {:.1} mean {:.1} mm",
             (sal / nf).sqrt() * 1e3,
@@ -80,5 +93,9 @@ fn main() {
         );
     }
     all.sort_by(|a, b| a.total_cmp(b));
-    println!("worst {:.1} mm, median {:.1} mm", all.last().unwrap() * 1e3, all[all.len() / 2] * 1e3);
+    println!(
+        "worst {:.1} mm, median {:.1} mm",
+        all.last().unwrap() * 1e3,
+        all[all.len() / 2] * 1e3
+    );
 }

@@ -27,9 +27,16 @@ pub struct CarmenScan {
 #[derive(Debug, thiserror::Error)]
 pub enum CarmenError {
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}: {reason}")]
-    Parse { path: String, line: usize, reason: String },
+    Parse {
+        path: String,
+        line: usize,
+        reason: String,
+    },
 }
 
 /// Ranges at or above this read as no return (the SICK's 81.83 m "no echo" value).
@@ -41,7 +48,11 @@ impl CarmenScan {
     pub fn beams(&self) -> ScanBeams {
         let n = self.ranges.len().max(1);
         let fov = std::f64::consts::PI;
-        let inc = if n == 181 { fov / 180.0 } else { fov / n as f64 };
+        let inc = if n == 181 {
+            fov / 180.0
+        } else {
+            fov / n as f64
+        };
         ScanBeams {
             angle_min: -std::f64::consts::FRAC_PI_2,
             angle_increment: inc,
@@ -60,14 +71,22 @@ pub fn parse(text: &str, path: &str) -> Result<Vec<CarmenScan>, CarmenError> {
         if it.next() != Some("FLASER") {
             continue;
         }
-        let err = |reason: String| CarmenError::Parse { path: path.to_string(), line: ln + 1, reason };
+        let err = |reason: String| CarmenError::Parse {
+            path: path.to_string(),
+            line: ln + 1,
+            reason,
+        };
         let fields: Vec<&str> = it.collect();
         let n: usize = fields
             .first()
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| err("FLASER without a range count".into()))?;
         if fields.len() < 1 + n + 7 {
-            return Err(err(format!("FLASER with {n} ranges needs {} fields, has {}", n + 8, fields.len())));
+            return Err(err(format!(
+                "FLASER with {n} ranges needs {} fields, has {}",
+                n + 8,
+                fields.len()
+            )));
         }
         let num = |k: usize| -> Result<f64, CarmenError> {
             fields[k]
@@ -93,14 +112,20 @@ pub fn parse(text: &str, path: &str) -> Result<Vec<CarmenScan>, CarmenError> {
 pub fn read_log(path: impl AsRef<Path>) -> Result<Vec<CarmenScan>, CarmenError> {
     let path = path.as_ref();
     let name = path.display().to_string();
-    let io = |source| CarmenError::Io { path: name.clone(), source };
+    let io = |source| CarmenError::Io {
+        path: name.clone(),
+        source,
+    };
     let bytes = std::fs::read(path).map_err(io)?;
     let text = if bytes.starts_with(&[0x1f, 0x8b]) {
         let mut s = String::new();
-        flate2::read::GzDecoder::new(&bytes[..]).read_to_string(&mut s).map_err(io)?;
+        flate2::read::GzDecoder::new(&bytes[..])
+            .read_to_string(&mut s)
+            .map_err(io)?;
         s
     } else {
-        String::from_utf8(bytes).map_err(|e| io(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))?
+        String::from_utf8(bytes)
+            .map_err(|e| io(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))?
     };
     parse(&text, &name)
 }
@@ -121,13 +146,18 @@ mod tests {
         assert_eq!(b.reading(2), Some(None), "81.83 m is no return");
         let e = parse("FLASER 3 1 2\n", "y.log").unwrap_err().to_string();
         assert!(e.starts_with("y.log:1:"), "{e}");
-        let e = parse("FLASER 1 x 0 0 0 0 0 0 1 h 1\n", "z.log").unwrap_err().to_string();
+        let e = parse("FLASER 1 x 0 0 0 0 0 0 1 h 1\n", "z.log")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("not a number"), "{e}");
     }
 
     #[test]
     fn reads_the_intel_log() {
-        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/data/intel-corrected.log.gz");
+        let p = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../tests/data/intel-corrected.log.gz"
+        );
         let s = read_log(p).unwrap();
         // tests/data/README.md: 910 FLASER lines of 180 beams.
         assert_eq!(s.len(), 910);

@@ -123,7 +123,12 @@ impl Default for LocalizerConfig {
             kld_delta: f.kld_delta,
             bin_xy_m: f.bin_xy_m,
             bin_theta_deg: f.bin_theta_rad.to_degrees(),
-            odom_alpha: [f.noise.alpha1, f.noise.alpha2, f.noise.alpha3, f.noise.alpha4],
+            odom_alpha: [
+                f.noise.alpha1,
+                f.noise.alpha2,
+                f.noise.alpha3,
+                f.noise.alpha4,
+            ],
             model: m.kind,
             beams: m.beams,
             sigma_hit_m: m.sigma_hit_m,
@@ -165,41 +170,58 @@ pub struct ConfigError {
     pub reason: String,
 }
 
+/// `v > 0`, false for NaN (so a NaN in the config is refused, not accepted).
+fn positive(v: f64) -> bool {
+    v > 0.0
+}
+
 impl LocalizerConfig {
     /// Checks ranges that serde cannot.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let bad = |key, reason: &str| Err(ConfigError { key, reason: reason.to_string() });
+        let bad = |key, reason: &str| {
+            Err(ConfigError {
+                key,
+                reason: reason.to_string(),
+            })
+        };
         if self.min_particles == 0 || self.min_particles > self.max_particles {
-            return bad("min_particles", "must be at least 1 and at most max_particles");
+            return bad(
+                "min_particles",
+                "must be at least 1 and at most max_particles",
+            );
         }
-        if !(self.kld_epsilon > 0.0) {
+        if !positive(self.kld_epsilon) {
             return bad("kld_epsilon", "must be positive");
         }
         if !(self.kld_delta > 0.0 && self.kld_delta < 1.0) {
             return bad("kld_delta", "must be in (0, 1)");
         }
-        if !(self.bin_xy_m > 0.0) {
+        if !positive(self.bin_xy_m) {
             return bad("bin_xy_m", "must be positive");
         }
         if !(self.bin_theta_deg > 0.0 && self.bin_theta_deg <= 360.0) {
             return bad("bin_theta_deg", "must be in (0, 360]");
         }
-        if self.odom_alpha.iter().any(|a| !(a.is_finite() && *a >= 0.0)) {
+        if self
+            .odom_alpha
+            .iter()
+            .any(|a| !(a.is_finite() && *a >= 0.0))
+        {
             return bad("odom_alpha", "all four must be finite and >= 0");
         }
-        if !(self.sigma_hit_m > 0.0 && self.global_sigma_hit_m > 0.0) {
+        if !(positive(self.sigma_hit_m) && positive(self.global_sigma_hit_m)) {
             return bad("sigma_hit_m", "must be positive");
         }
-        if !(self.z_hit > 0.0) || self.z_rand < 0.0 || self.z_short < 0.0 || self.z_max < 0.0 {
+        if !positive(self.z_hit) || self.z_rand < 0.0 || self.z_short < 0.0 || self.z_max < 0.0 {
             return bad("z_hit", "mixture weights must be >= 0 and z_hit > 0");
         }
-        if !(self.max_dist_m > 0.0) {
+        if !positive(self.max_dist_m) {
             return bad("max_dist_m", "must be positive");
         }
-        if !(self.weight_exponent > 0.0) {
+        if !positive(self.weight_exponent) {
             return bad("weight_exponent", "must be positive");
         }
-        if !(self.global_weight_exponent > 0.0) {
+        if !positive(self.global_weight_exponent) {
             return bad("global_weight_exponent", "must be positive");
         }
         if self.update_min_d_m < 0.0 || self.update_min_a_rad < 0.0 {
@@ -208,10 +230,15 @@ impl LocalizerConfig {
         if !(0.0..=1.0).contains(&self.alpha_slow) || !(0.0..=1.0).contains(&self.alpha_fast) {
             return bad("alpha_fast", "alpha_slow and alpha_fast must be in [0, 1]");
         }
-        if !(0.0..=1.0).contains(&self.max_injection) || !(0.0..=1.0).contains(&self.lost_injection) {
+        if !(0.0..=1.0).contains(&self.max_injection) || !(0.0..=1.0).contains(&self.lost_injection)
+        {
             return bad("max_injection", "must be in [0, 1]");
         }
-        if self.initial_std.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+        if self
+            .initial_std
+            .iter()
+            .any(|s| !(s.is_finite() && *s >= 0.0))
+        {
             return bad("initial_std", "must be finite and >= 0");
         }
         if let Some(p) = self.initial_pose {

@@ -27,7 +27,7 @@ impl ScanSelection {
         match self {
             Self::All => true,
             Self::Odd => i % 2 == 1,
-            Self::Even => i % 2 == 0,
+            Self::Even => i.is_multiple_of(2),
         }
     }
 }
@@ -73,8 +73,18 @@ pub struct EvalReport {
 }
 
 /// Runs the localizer over `log` in `map`.
-pub fn evaluate(map: GridMap, log: &[CarmenScan], cfg: &LocalizerConfig, opts: &EvalOptions) -> Result<EvalReport, crate::measurement::FieldError> {
-    let scans: Vec<&CarmenScan> = log.iter().enumerate().filter(|(i, _)| opts.scans.includes(*i)).map(|(_, s)| s).collect();
+pub fn evaluate(
+    map: GridMap,
+    log: &[CarmenScan],
+    cfg: &LocalizerConfig,
+    opts: &EvalOptions,
+) -> Result<EvalReport, crate::measurement::FieldError> {
+    let scans: Vec<&CarmenScan> = log
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| opts.scans.includes(*i))
+        .map(|(_, s)| s)
+        .collect();
     let mut cfg = cfg.clone();
     cfg.initial_pose = match (opts.global, scans.first()) {
         (false, Some(s)) => Some([s.pose.x, s.pose.y, s.pose.theta]),
@@ -100,7 +110,9 @@ pub fn evaluate(map: GridMap, log: &[CarmenScan], cfg: &LocalizerConfig, opts: &
         prev = Some(s.pose);
         let beams = s.beams();
         let t0 = Instant::now();
-        let Some(out) = loc.on_beams(&beams, odom) else { continue };
+        let Some(out) = loc.on_beams(&beams, odom) else {
+            continue;
+        };
         if let Some(u) = out.update {
             durations.push(t0.elapsed().as_secs_f64() * 1e6);
             particles += out.particles;

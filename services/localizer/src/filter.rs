@@ -146,7 +146,9 @@ pub struct ParticleFilter {
 impl ParticleFilter {
     /// An empty filter; call one of the `init_*` methods before updating.
     pub fn new(params: FilterParams, seed: u64) -> Self {
-        let n_theta = (std::f64::consts::TAU / params.bin_theta_rad).round().max(1.0) as i64;
+        let n_theta = (std::f64::consts::TAU / params.bin_theta_rad)
+            .round()
+            .max(1.0) as i64;
         Self {
             params,
             z: inverse_normal_cdf(1.0 - params.kld_delta),
@@ -270,7 +272,11 @@ impl ParticleFilter {
         }
         let total = acc;
         // Table 8.3 line 12: inject with probability max(0, 1 - w_fast / w_slow).
-        let ratio = if self.w_slow > 0.0 { 1.0 - self.w_fast / self.w_slow } else { 0.0 };
+        let ratio = if self.w_slow > 0.0 {
+            1.0 - self.w_fast / self.w_slow
+        } else {
+            0.0
+        };
         let inject = ratio.max(min_injection).clamp(0.0, p.max_injection);
         self.bins.clear();
         self.next.clear();
@@ -283,7 +289,10 @@ impl ParticleFilter {
                 field.random_free_pose(&mut self.rng)
             } else {
                 let r = self.rng.random::<f64>() * total;
-                let j = self.cdf.partition_point(|&c| c < r).min(self.particles.len() - 1);
+                let j = self
+                    .cdf
+                    .partition_point(|&c| c < r)
+                    .min(self.particles.len() - 1);
                 sample_motion_model_odometry(&self.particles[j], u, sd, &mut self.rng)
             };
             let lw = scan.log_score(field, &pose);
@@ -292,7 +301,13 @@ impl ParticleFilter {
             self.next_log.push(lw);
             if self.bins.insert(key) && self.bins.len() > 1 {
                 // M_x(k) (algorithm 4.1), clamped to [M_min, M_max]; k = 1 keeps M_min.
-                mx = kld_sample_bound(self.bins.len(), p.kld_epsilon, self.z, p.min_particles.max(1), p.max_particles);
+                mx = kld_sample_bound(
+                    self.bins.len(),
+                    p.kld_epsilon,
+                    self.z,
+                    p.min_particles.max(1),
+                    p.max_particles,
+                );
             }
             let m = self.next.len();
             if m >= p.max_particles.max(1) || m >= mx {
@@ -301,7 +316,11 @@ impl ParticleFilter {
         }
         // Weights: w_i ∝ exp(gamma * sum ln q), normalized via the largest log score.
         let nb = scan.len().max(1) as f64;
-        let max_log = self.next_log.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let max_log = self
+            .next_log
+            .iter()
+            .cloned()
+            .fold(f64::NEG_INFINITY, f64::max);
         let mut sum = 0.0;
         let mut fit = 0.0;
         self.weights.clear();
@@ -342,7 +361,8 @@ impl ParticleFilter {
     pub fn predict(&mut self, u: &OdometryIncrement) {
         let sd = self.params.noise.std_devs(u);
         for i in 0..self.particles.len() {
-            self.particles[i] = sample_motion_model_odometry(&self.particles[i], u, sd, &mut self.rng);
+            self.particles[i] =
+                sample_motion_model_odometry(&self.particles[i], u, sd, &mut self.rng);
         }
     }
 
@@ -409,7 +429,11 @@ impl ParticleFilter {
         }
         let (&best, &best_w) = cluster_w
             .iter()
-            .max_by(|a, b| a.1.partial_cmp(b.1).unwrap_or(std::cmp::Ordering::Equal).then(b.0.cmp(a.0)))
+            .max_by(|a, b| {
+                a.1.partial_cmp(b.1)
+                    .unwrap_or(std::cmp::Ordering::Equal)
+                    .then(b.0.cmp(a.0))
+            })
             .expect("at least one cluster");
         // Weighted mean (circular for the heading), then covariance about it.
         let (mut sx, mut sy, mut ss, mut sc, mut sw) = (0.0, 0.0, 0.0, 0.0, 0.0);

@@ -88,7 +88,11 @@ impl Localizer {
             last_stats: UpdateStats::default(),
         };
         if let Some(p) = cfg.initial_pose {
-            l.set_pose(Pose::new(p[0], p[1], p[2]), cfg.initial_std[0], cfg.initial_std[1]);
+            l.set_pose(
+                Pose::new(p[0], p[1], p[2]),
+                cfg.initial_std[0],
+                cfg.initial_std[1],
+            );
         }
         l
     }
@@ -135,7 +139,8 @@ impl Localizer {
         let Some(field) = &self.field else { return };
         match self.pending_pose.take() {
             Some((pose, sxy, st)) => {
-                self.filter.init_gaussian(pose, sxy, st, self.cfg.pose_particles);
+                self.filter
+                    .init_gaussian(pose, sxy, st, self.cfg.pose_particles);
                 self.status = PoseStatus::Tracking;
                 self.estimate = Estimate {
                     pose,
@@ -255,12 +260,24 @@ impl Localizer {
             } else {
                 let u = match self.last_update_odom {
                     Some(l) => OdometryIncrement::between(&l, &odom),
-                    None => OdometryIncrement { rot1: 0.0, trans: 0.0, rot2: 0.0 },
+                    None => OdometryIncrement {
+                        rot1: 0.0,
+                        trans: 0.0,
+                        rot2: 0.0,
+                    },
                 };
                 let tracking = self.status == PoseStatus::Tracking;
                 self.prepared.coarse = !tracking;
-                let gamma = if tracking { self.cfg.weight_exponent } else { self.cfg.global_weight_exponent };
-                let inject = if self.status == PoseStatus::Lost { self.cfg.lost_injection } else { 0.0 };
+                let gamma = if tracking {
+                    self.cfg.weight_exponent
+                } else {
+                    self.cfg.global_weight_exponent
+                };
+                let inject = if self.status == PoseStatus::Lost {
+                    self.cfg.lost_injection
+                } else {
+                    0.0
+                };
                 let stats = self.filter.update(&u, &self.prepared, field, gamma, inject);
                 self.estimate = self.filter.estimate();
                 self.last_update_odom = Some(odom);

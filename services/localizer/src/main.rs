@@ -122,7 +122,18 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Cmd::Eval { map, log, scans, odom_noise, seed, global, config, beams, model, json } => {
+        Cmd::Eval {
+            map,
+            log,
+            scans,
+            odom_noise,
+            seed,
+            global,
+            config,
+            beams,
+            model,
+            json,
+        } => {
             let mut cfg = load_config(config.as_deref())?;
             if let Some(b) = beams {
                 cfg.beams = b;
@@ -139,9 +150,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 return Err(UsageError(format!("{}: no FLASER lines", log.display())).into());
             }
             let noise: [f64; 4] = odom_noise.as_slice().try_into().map_err(|_| {
-                UsageError(format!("--odom-noise takes 4 comma-separated values, got {}", odom_noise.len()))
+                UsageError(format!(
+                    "--odom-noise takes 4 comma-separated values, got {}",
+                    odom_noise.len()
+                ))
             })?;
-            let opts = EvalOptions { scans, odom_noise: noise, seed, global };
+            let opts = EvalOptions {
+                scans,
+                odom_noise: noise,
+                seed,
+                global,
+            };
             let r = evaluate(grid, &records, &cfg, &opts)
                 .map_err(|e| UsageError(format!("{}: {e}", map.display())))?;
             if json {
@@ -190,16 +209,25 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
     if let Some(p) = &cfg.map {
         let path = config_key_path(config, p);
         let map = load_map(&path)?;
-        loc.set_map(map).map_err(|e| UsageError(format!("[localizer] map {}: {e}", path.display())))?;
+        loc.set_map(map)
+            .map_err(|e| UsageError(format!("[localizer] map {}: {e}", path.display())))?;
         tracing::info!(map = %path.display(), "static map loaded");
     }
-    let state_path = cfg.state_file.as_deref().map(|p| config_key_path(config, p));
+    let state_path = cfg
+        .state_file
+        .as_deref()
+        .map(|p| config_key_path(config, p));
     let (sxy, st) = (cfg.initial_std[0], cfg.initial_std[1]);
     // Restore, first from the state file (the topic's history, if any, is newer and wins below).
     if let Some(p) = &state_path {
         match SavedPose::load(p) {
             Ok(Some(s)) if s.age_s() <= cfg.restore_max_age_s => {
-                tracing::info!(x = s.x, y = s.y, theta = s.theta, "pose restored from the state file");
+                tracing::info!(
+                    x = s.x,
+                    y = s.y,
+                    theta = s.theta,
+                    "pose restored from the state file"
+                );
                 loc.set_pose(s.pose(), sxy, st);
             }
             Ok(_) => {}
@@ -222,7 +250,11 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
     let mut last_update_us = 0u64;
     let restore_max_age_ns = (cfg.restore_max_age_s * 1e9) as u64;
     rt.set_state(ServiceState::Starting);
-    rt.set_text(if cfg.map.is_some() { "static map" } else { "waiting for the grid" });
+    rt.set_text(if cfg.map.is_some() {
+        "static map"
+    } else {
+        "waiting for the grid"
+    });
     rt.run(
         Cycle::every(Duration::from_millis(200))
             .input(&scans, Some(timeout))
@@ -272,13 +304,16 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                 Wake::Input(2) => {
                     if let Some(g) = grid.latest()? {
                         let changed = last_grid_version != Some(g.version);
-                        let due = now.saturating_sub(last_rebuild_ns) as f64 >= cfg.grid_rebuild_s * 1e9
+                        let due = now.saturating_sub(last_rebuild_ns) as f64
+                            >= cfg.grid_rebuild_s * 1e9
                             || last_grid_version.is_none();
                         if cfg.map.is_none() && changed && due {
                             last_grid_version = Some(g.version);
                             last_rebuild_ns = now;
                             match loc.set_map(GridMap::from_msg(&g)) {
-                                Ok(()) => tracing::info!(version = g.version, "map from the grid topic"),
+                                Ok(()) => {
+                                    tracing::info!(version = g.version, "map from the grid topic")
+                                }
                                 Err(e) => {
                                     map_errors += 1;
                                     tracing::warn!("grid version {}: {e}", g.version);
@@ -293,7 +328,12 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                         let fresh = now.saturating_sub(p.header().sent_ns) <= restore_max_age_ns;
                         let usable = matches!(p.status(), PoseStatus::Tracking | PoseStatus::Lost);
                         if restoring && sent_before_us && fresh && usable {
-                            tracing::info!(x = p.x, y = p.y, theta = p.theta, "pose restored from the pose topic");
+                            tracing::info!(
+                                x = p.x,
+                                y = p.y,
+                                theta = p.theta,
+                                "pose restored from the pose topic"
+                            );
                             loc.set_pose(Pose::new(p.x, p.y, p.theta), sxy, st);
                         }
                     }
@@ -318,7 +358,13 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
             {
                 rt.set_counter(i, v);
             }
-            rt.set_errors(c.scans_skipped + c.scans_without_odometry + map_errors + scans.errors() + odom.errors());
+            rt.set_errors(
+                c.scans_skipped
+                    + c.scans_without_odometry
+                    + map_errors
+                    + scans.errors()
+                    + odom.errors(),
+            );
             let degraded = silent.iter().any(|&s| s) || loc.status() != PoseStatus::Tracking;
             rt.set_state(if loc.field().is_none() {
                 ServiceState::Starting

@@ -197,7 +197,10 @@ impl MapField {
     /// `f = (z_rand / z_max) / (z_hit N(0; sigma))`, table 6.3 relative to a perfect hit.
     fn build_table(&mut self, range_max_m: f64) {
         let dmax2 = self.params.max_dist_m * self.params.max_dist_m;
-        for (c, sigma) in [self.params.sigma_hit_m, self.params.global_sigma_hit_m].into_iter().enumerate() {
+        for (c, sigma) in [self.params.sigma_hit_m, self.params.global_sigma_hit_m]
+            .into_iter()
+            .enumerate()
+        {
             let floor = self.floor_ratio(range_max_m, sigma);
             let s2 = 2.0 * sigma * sigma;
             let norm = (1.0 + floor).ln();
@@ -376,7 +379,11 @@ impl PreparedScan {
             })
             .collect();
         let n = usable.len();
-        let take = if params.beams == 0 { n } else { params.beams.min(n) };
+        let take = if params.beams == 0 {
+            n
+        } else {
+            params.beams.min(n)
+        };
         for k in 0..take {
             // Evenly spread, centred in each stride.
             let (i, r) = usable[(k * n + n / 2) / take.max(1)];
@@ -436,7 +443,11 @@ impl PreparedScan {
     /// Table 6.1: the four-component mixture against a ray-cast expected range.
     fn beam_model(&self, field: &MapField, pose: &Pose) -> f64 {
         let p = &field.params;
-        let sigma = if self.coarse { p.global_sigma_hit_m } else { p.sigma_hit_m };
+        let sigma = if self.coarse {
+            p.global_sigma_hit_m
+        } else {
+            p.sigma_hit_m
+        };
         let zmax = self.range_max_m.max(0.1);
         let lo = pose.compose(&self.laser);
         let norm_hit = 1.0 / ((2.0 * std::f64::consts::PI).sqrt() * sigma);
@@ -530,7 +541,10 @@ mod tests {
             ] {
                 let p = Pose::new(truth.x + off.x, truth.y + off.y, truth.theta + off.theta);
                 let s = prep.log_score(&field, &p);
-                assert!(s < best - 1.0, "{kind:?}: {off:?} scores {s} vs truth {best}");
+                assert!(
+                    s < best - 1.0,
+                    "{kind:?}: {off:?} scores {s} vs truth {best}"
+                );
             }
             // Scores are relative to a perfect hit, so never positive.
             assert!(best <= 1e-6, "{best}");
@@ -560,6 +574,10 @@ mod tests {
         };
         prep.prepare(&scan, &Pose::default(), &beam);
         // 5.6 and 9.0 are max-range readings; an infinite range is invalid.
-        assert_eq!(prep.len(), 3, "the beam model also scores the two max-range readings");
+        assert_eq!(
+            prep.len(),
+            3,
+            "the beam model also scores the two max-range readings"
+        );
     }
 }

@@ -139,8 +139,8 @@ mod tests {
         let a = Pose::new(1.0, 2.0, 0.3);
         for b in [
             Pose::new(1.5, 2.4, 1.2),
-            Pose::new(0.2, 1.9, 0.25),  // backwards
-            Pose::new(1.0, 2.0, -2.0),  // on the spot
+            Pose::new(0.2, 1.9, 0.25), // backwards
+            Pose::new(1.0, 2.0, -2.0), // on the spot
             Pose::new(-1.0, 5.0, 3.1),
         ] {
             let u = OdometryIncrement::between(&a, &b);

@@ -4,10 +4,10 @@
 
 use crate::motion::{perturb, MotionNoise, OdometryIncrement};
 use crate::pose::{wrap_angle, Pose};
+use bytemuck::Zeroable;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use bytemuck::Zeroable;
 use shared_types::geometry::raycast;
 use shared_types::map::GridMap;
 use shared_types::{LaserScan, CELL_MAX, RANGE_INVALID, SCAN_CAPACITY};
@@ -97,8 +97,18 @@ impl Drive {
             let len = (b.0 - a.0).hypot(b.1 - a.1);
             if s <= len {
                 let f = s / len;
-                let pose = Pose::new(a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1), (b.1 - a.1).atan2(b.0 - a.0));
-                return Self { waypoints, next: (k + 1) % n, pose, speed, dt };
+                let pose = Pose::new(
+                    a.0 + f * (b.0 - a.0),
+                    a.1 + f * (b.1 - a.1),
+                    (b.1 - a.1).atan2(b.0 - a.0),
+                );
+                return Self {
+                    waypoints,
+                    next: (k + 1) % n,
+                    pose,
+                    speed,
+                    dt,
+                };
             }
             s -= len;
             k = (k + 1) % n;
@@ -161,7 +171,13 @@ impl Default for LaserSim {
 impl LaserSim {
     /// One scan of `world` from the base pose `pose`: ray cast, noise, dropouts; no return
     /// within range reads as `range_max`.
-    pub fn scan<R: Rng + ?Sized>(&self, world: &GridMap, pose: &Pose, stamp_ns: u64, rng: &mut R) -> LaserScan {
+    pub fn scan<R: Rng + ?Sized>(
+        &self,
+        world: &GridMap,
+        pose: &Pose,
+        stamp_ns: u64,
+        rng: &mut R,
+    ) -> LaserScan {
         let mut s = LaserScan::zeroed();
         s.header.stamp_ns = stamp_ns;
         s.angle_min = self.angle_min as f32;
@@ -175,7 +191,14 @@ impl LaserSim {
         for i in 0..n {
             // The wire angles are f32; cast along the angle the receiver will compute.
             let a = s.angle(i) as f64;
-            let r = raycast(world, lp.x, lp.y, lp.theta + a, self.range_max_m, GridMap::is_occupied_value);
+            let r = raycast(
+                world,
+                lp.x,
+                lp.y,
+                lp.theta + a,
+                self.range_max_m,
+                GridMap::is_occupied_value,
+            );
             s.ranges_mm[i] = if rng.random::<f64>() < self.dropout {
                 RANGE_INVALID
             } else if r >= self.range_max_m {
@@ -201,7 +224,12 @@ pub struct OdometrySim {
 impl OdometrySim {
     /// Odometry starting at the origin of the odom frame, at true pose `start`.
     pub fn new(start: Pose, noise: MotionNoise, seed: u64) -> Self {
-        Self { noise, last_true: start, odom: Pose::default(), rng: ChaCha8Rng::seed_from_u64(seed) }
+        Self {
+            noise,
+            last_true: start,
+            odom: Pose::default(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
     }
 
     /// Reads odometry after the robot moved to true pose `truth`.
@@ -230,7 +258,10 @@ mod tests {
         for _ in 0..1000 {
             let p = d.step();
             let (i, j) = world.cell_of(p.x, p.y).expect("inside the map");
-            assert!(dist[world.index(i, j)] > 0.5, "drive passes within 0.5 m of an obstacle at {p:?}");
+            assert!(
+                dist[world.index(i, j)] > 0.5,
+                "drive passes within 0.5 m of an obstacle at {p:?}"
+            );
         }
     }
 }

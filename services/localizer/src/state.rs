@@ -28,13 +28,21 @@ pub enum StateError {
 }
 
 fn now_unix_s() -> f64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 impl SavedPose {
     /// A record of `pose`, stamped now.
     pub fn now(pose: Pose) -> Self {
-        Self { x: pose.x, y: pose.y, theta: pose.theta, saved_unix_s: now_unix_s() }
+        Self {
+            x: pose.x,
+            y: pose.y,
+            theta: pose.theta,
+            saved_unix_s: now_unix_s(),
+        }
     }
 
     /// The pose.
@@ -49,7 +57,8 @@ impl SavedPose {
 
     /// Writes the file atomically (temporary file and rename).
     pub fn save(&self, path: &Path) -> Result<(), StateError> {
-        let text = serde_json::to_string(self).map_err(|e| StateError::Parse(path.display().to_string(), e))?;
+        let text = serde_json::to_string(self)
+            .map_err(|e| StateError::Parse(path.display().to_string(), e))?;
         shared_types::map::write_atomic(path, text.as_bytes())?;
         Ok(())
     }
@@ -58,7 +67,9 @@ impl SavedPose {
     pub fn load(path: &Path) -> Result<Option<Self>, StateError> {
         let name = path.display().to_string();
         match std::fs::read_to_string(path) {
-            Ok(t) => serde_json::from_str(&t).map(Some).map_err(|e| StateError::Parse(name, e)),
+            Ok(t) => serde_json::from_str(&t)
+                .map(Some)
+                .map_err(|e| StateError::Parse(name, e)),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(e) => Err(StateError::Io(name, e)),
         }
@@ -80,6 +91,9 @@ mod tests {
         assert_eq!(r.pose(), s.pose());
         assert!(r.age_s() < 60.0);
         std::fs::write(&p, "{").unwrap();
-        assert!(SavedPose::load(&p).unwrap_err().to_string().contains("pose.json"));
+        assert!(SavedPose::load(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("pose.json"));
     }
 }

@@ -9,7 +9,10 @@ use wheelchair_mapper::build::build_from_records;
 use wheelchair_mapper::carmen::read_flaser;
 use wheelchair_mapper::MapperConfig;
 
-const LOG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/data/intel-corrected.log.gz");
+const LOG: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../tests/data/intel-corrected.log.gz"
+);
 
 /// Odometry noise for the odd scans (motion-model alphas `[rad²/rad², rad²/m², m²/m², m²/rad²]`):
 /// 10 % std of each rotation and translation, 1.8 degrees per metre. Consecutive odd scans are
@@ -23,7 +26,10 @@ const FILTER_ALPHA: [f64; 4] = [0.02, 0.002, 0.02, 0.002];
 fn even_map() -> shared_types::map::GridMap {
     let records = read_flaser(std::path::Path::new(LOG)).unwrap();
     let even: Vec<_> = records.iter().step_by(2).cloned().collect();
-    build_from_records(&even, &MapperConfig::default()).map().view().clone()
+    build_from_records(&even, &MapperConfig::default())
+        .map()
+        .view()
+        .clone()
 }
 
 #[test]
@@ -39,13 +45,33 @@ fn odd_scans_localize_within_10_cm_in_a_map_of_the_even_scans() {
         ..Default::default()
     };
     for seed in [1, 2, 3] {
-        let opts = EvalOptions { scans: ScanSelection::Odd, odom_noise: ODOM_NOISE, seed, global: false };
+        let opts = EvalOptions {
+            scans: ScanSelection::Odd,
+            odom_noise: ODOM_NOISE,
+            seed,
+            global: false,
+        };
         let r = evaluate(map.clone(), &log, &cfg, &opts).unwrap();
-        eprintln!("intel odd scans, seed {seed}: {}", serde_json::to_string(&r).unwrap());
+        eprintln!(
+            "intel odd scans, seed {seed}: {}",
+            serde_json::to_string(&r).unwrap()
+        );
         assert_eq!(r.scans, 455);
         // The issue: position RMSE <= 10 cm and no divergence.
-        assert!(r.rmse_m <= 0.10, "seed {seed}: position RMSE {:.3} m > 0.10 m", r.rmse_m);
-        assert_eq!(r.diverged_scans, 0, "seed {seed}: {} scans more than 1 m off", r.diverged_scans);
-        assert!(r.max_error_m < 0.5, "seed {seed}: max error {:.2} m", r.max_error_m);
+        assert!(
+            r.rmse_m <= 0.10,
+            "seed {seed}: position RMSE {:.3} m > 0.10 m",
+            r.rmse_m
+        );
+        assert_eq!(
+            r.diverged_scans, 0,
+            "seed {seed}: {} scans more than 1 m off",
+            r.diverged_scans
+        );
+        assert!(
+            r.max_error_m < 0.5,
+            "seed {seed}: max error {:.2} m",
+            r.max_error_m
+        );
     }
 }

@@ -29,19 +29,31 @@ struct Run {
 
 /// Drives `scans` steps from `along_m` on the loop; `kidnap` = (scan index, metres to jump
 /// ahead along the loop without telling the odometry).
-fn run(seed: u64, along_m: f64, scans: usize, known_start: bool, kidnap: Option<(usize, f64)>) -> Run {
+fn run(
+    seed: u64,
+    along_m: f64,
+    scans: usize,
+    known_start: bool,
+    kidnap: Option<(usize, f64)>,
+) -> Run {
     let world = building();
     let mut drive = Drive::on_loop(building_loop(), along_m, SPEED, DT);
     let start = drive.pose;
-    let mut cfg = LocalizerConfig::default();
-    cfg.seed = seed;
-    cfg.initial_pose = known_start.then_some([start.x, start.y, start.theta]);
+    let cfg = LocalizerConfig {
+        seed,
+        initial_pose: known_start.then_some([start.x, start.y, start.theta]),
+        ..Default::default()
+    };
     let mut loc = Localizer::new(&cfg);
     loc.set_map(world.clone()).unwrap();
     let mut odom = OdometrySim::new(start, MotionNoise::from_array(ODOM_NOISE), seed + 1000);
     let laser = LaserSim::default();
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed + 2000);
-    let mut r = Run { errors: Vec::new(), statuses: Vec::new(), updates: Vec::new() };
+    let mut r = Run {
+        errors: Vec::new(),
+        statuses: Vec::new(),
+        updates: Vec::new(),
+    };
     let mut travelled = along_m;
     for k in 0..scans {
         if let Some((at, jump)) = kidnap {
@@ -54,8 +66,13 @@ fn run(seed: u64, along_m: f64, scans: usize, known_start: bool, kidnap: Option<
         travelled += SPEED * DT;
         let o = odom.step(&truth);
         let scan = laser.scan(&world, &truth, k as u64 * 100_000_000, &mut rng);
-        let out = loc.on_beams(&ScanBeams::from_laser_scan(&scan), o).expect("map is set");
-        r.errors.push((out.pose.distance(&truth), wrap_angle(out.pose.theta - truth.theta).to_degrees()));
+        let out = loc
+            .on_beams(&ScanBeams::from_laser_scan(&scan), o)
+            .expect("map is set");
+        r.errors.push((
+            out.pose.distance(&truth),
+            wrap_angle(out.pose.theta - truth.theta).to_degrees(),
+        ));
         r.statuses.push(out.status);
         if out.update.is_some() {
             r.updates.push((out.status, out.particles));
@@ -100,12 +117,22 @@ fn tracking_over_a_20_m_drive_is_within_5_cm_and_2_degrees() {
         let r = run(seed, seed as f64 * 4.8, 400, true, None);
         let pos = rmse(r.errors.iter().map(|e| e.0));
         let deg = rmse(r.errors.iter().map(|e| e.1));
-        let tracking = r.statuses.iter().filter(|s| **s == PoseStatus::Tracking).count();
+        let tracking = r
+            .statuses
+            .iter()
+            .filter(|s| **s == PoseStatus::Tracking)
+            .count();
         particles.extend(r.updates.iter().map(|u| u.1));
-        eprintln!("seed {seed}: rmse {:.1} mm, {deg:.2} deg, tracking {tracking}/400", pos * 1e3);
+        eprintln!(
+            "seed {seed}: rmse {:.1} mm, {deg:.2} deg, tracking {tracking}/400",
+            pos * 1e3
+        );
         assert!(pos <= 0.05, "seed {seed}: position RMSE {pos:.3} m > 5 cm");
         assert!(deg <= 2.0, "seed {seed}: heading RMSE {deg:.2} deg > 2 deg");
-        assert!(tracking >= 390, "seed {seed}: status tracking on only {tracking}/400 scans");
+        assert!(
+            tracking >= 390,
+            "seed {seed}: status tracking on only {tracking}/400 scans"
+        );
         worst = (worst.0.max(pos), worst.1.max(deg));
     }
     eprintln!(
@@ -125,7 +152,10 @@ fn global_localization_converges_within_30_scans_and_kld_adapts() {
         let at = settled_from(&r.errors, 0);
         let ok = at.is_some_and(|k| k < 30) && *r.statuses.last().unwrap() == PoseStatus::Tracking;
         converged += ok as usize;
-        eprintln!("seed {seed}: settled from scan {at:?}, final status {:?}", r.statuses.last().unwrap());
+        eprintln!(
+            "seed {seed}: settled from scan {at:?}, final status {:?}",
+            r.statuses.last().unwrap()
+        );
         for &(s, n) in &r.updates {
             match s {
                 PoseStatus::Global => global_counts.push(n),
@@ -136,11 +166,20 @@ fn global_localization_converges_within_30_scans_and_kld_adapts() {
     }
     let (g, t) = (mean(&global_counts), mean(&tracking_counts));
     eprintln!("global localization: {converged}/10 converged within 30 scans");
-    eprintln!("KLD: mean particles {g:.0} during global localization, {t:.0} while tracking ({:.1} %)", 100.0 * t / g);
-    assert!(converged >= 9, "only {converged}/10 seeds converged within 30 scans");
+    eprintln!(
+        "KLD: mean particles {g:.0} during global localization, {t:.0} while tracking ({:.1} %)",
+        100.0 * t / g
+    );
+    assert!(
+        converged >= 9,
+        "only {converged}/10 seeds converged within 30 scans"
+    );
     assert!(!global_counts.is_empty() && !tracking_counts.is_empty());
     // The issue: tracking uses at most 10 % of the particles of global localization.
-    assert!(t <= 0.1 * g, "tracking {t:.0} particles vs global {g:.0}: KLD did not adapt");
+    assert!(
+        t <= 0.1 * g,
+        "tracking {t:.0} particles vs global {g:.0}: KLD did not adapt"
+    );
 }
 
 #[test]
@@ -151,15 +190,24 @@ fn a_kidnapped_robot_recovers_within_50_scans() {
         let along = 0.5 + (seed % 2) as f64 * 24.0 + (seed / 2) as f64 * 1.5;
         let r = run(seed, along, 140, true, Some((40, 5.0)));
         let before = &r.errors[..40];
-        assert!(before.iter().all(|e| e.0 < 0.1), "seed {seed}: not tracking before the kidnapping");
-        assert!(r.errors[40].0 > 4.0, "seed {seed}: the kidnapping did not move the robot 5 m");
+        assert!(
+            before.iter().all(|e| e.0 < 0.1),
+            "seed {seed}: not tracking before the kidnapping"
+        );
+        assert!(
+            r.errors[40].0 > 4.0,
+            "seed {seed}: the kidnapping did not move the robot 5 m"
+        );
         let at = settled_from(&r.errors, 40).map(|k| k - 40);
-        let lost = r.statuses[40..].iter().any(|s| *s == PoseStatus::Lost);
+        let lost = r.statuses[40..].contains(&PoseStatus::Lost);
         eprintln!("seed {seed}: recovered after {at:?} scans, lost reported {lost}");
         recovered += at.is_some_and(|k| k <= 50) as usize;
     }
     eprintln!("kidnapping: {recovered}/10 recovered within 50 scans");
-    assert!(recovered >= 8, "only {recovered}/10 recovered within 50 scans");
+    assert!(
+        recovered >= 8,
+        "only {recovered}/10 recovered within 50 scans"
+    );
 }
 
 #[test]
@@ -169,9 +217,11 @@ fn the_published_pose_follows_odometry_between_updates() {
     let world = building();
     let mut drive = Drive::on_loop(building_loop(), 1.0, SPEED, DT);
     let start = drive.pose;
-    let mut cfg = LocalizerConfig::default();
-    cfg.initial_pose = Some([start.x, start.y, start.theta]);
-    cfg.update_min_d_m = 0.1;
+    let cfg = LocalizerConfig {
+        initial_pose: Some([start.x, start.y, start.theta]),
+        update_min_d_m: 0.1,
+        ..Default::default()
+    };
     let mut loc = Localizer::new(&cfg);
     loc.set_map(world.clone()).unwrap();
     let laser = LaserSim::default();
@@ -184,11 +234,25 @@ fn the_published_pose_follows_odometry_between_updates() {
         odom_pose = odom_pose.compose(&last.between(&truth)); // exact odometry
         last = truth;
         let scan = laser.scan(&world, &truth, k * 100_000_000, &mut rng);
-        let out = loc.on_beams(&ScanBeams::from_laser_scan(&scan), odom_pose).unwrap();
+        let out = loc
+            .on_beams(&ScanBeams::from_laser_scan(&scan), odom_pose)
+            .unwrap();
         let e = out.pose.distance(&truth);
-        if out.update.is_some() { updated.push(e) } else { propagated.push(e) }
+        if out.update.is_some() {
+            updated.push(e)
+        } else {
+            propagated.push(e)
+        }
     }
-    assert!(propagated.len() >= 30 && updated.len() >= 30, "{} / {}", propagated.len(), updated.len());
+    assert!(
+        propagated.len() >= 30 && updated.len() >= 30,
+        "{} / {}",
+        propagated.len(),
+        updated.len()
+    );
     let (p, u) = (rmse(propagated.into_iter()), rmse(updated.into_iter()));
-    assert!(p < 0.05 && p < u + 0.01, "propagated {p:.3} m vs updated {u:.3} m");
+    assert!(
+        p < 0.05 && p < u + 0.01,
+        "propagated {p:.3} m vs updated {u:.3} m"
+    );
 }
