@@ -134,6 +134,8 @@ ROBOT = {
     ("actuator", "backend"): '"serial"',
     ("actuator.serial", "output_port"): '"/dev/wheelchair-motor-out"',
     ("actuator.serial", "input_port"): '"/dev/wheelchair-motor-in"',
+    # The unit's StateDirectory (writable; /etc is read-only to the service).
+    ("mapper", "save_path"): '"/var/lib/wheelchair/live_map.yaml"',
 }
 SIM = {
     ("world", "map"): WORLD_MAP,
@@ -142,6 +144,9 @@ SIM = {
     ("sensor", "backend"): '"sim"',
     ("sensor.sim", "map"): WORLD_MAP,
     ("actuator", "backend"): '"sim"',
+    # Not next to this file (a checkout's deploy/config); note that mapping mode reloads it on
+    # the next run: delete it for a fresh map.
+    ("mapper", "save_path"): '"/tmp/wheelchair-sim/live_map.yaml"',
 }
 
 

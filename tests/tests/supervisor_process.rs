@@ -964,3 +964,66 @@ fn install_sh_stages_binaries_configs_unit_and_rules() {
         .join("etc/wheelchair/config/robot.toml.new")
         .exists());
 }
+
+#[test]
+fn the_real_simulated_pipeline_survives_kill_9_of_each_service() {
+    let _g = serial();
+    let services = [
+        "world",
+        "actuator",
+        "sensor",
+        "mapper",
+        "planner",
+        "controller",
+    ];
+    let real = real_services();
+    if let Some(m) = services.iter().find(|s| !real.contains(s)) {
+        println!("SKIPPED: wheelchair-{m} is not built (cargo build --workspace --bins)");
+        return;
+    }
+    let deploy = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
+    let world = deploy.join("worlds/flat.yaml").canonicalize().unwrap();
+    let scratch = tempfile::tempdir().unwrap();
+    // deploy/config/sim.toml as it is, with the paths made absolute (the copy lives elsewhere),
+    // the mapper's save file in a scratch directory, and the localizer left out: its first
+    // global localization blocks its loop for over the 1 s hung timeout.
+    let config = std::fs::read_to_string(deploy.join("config/sim.toml"))
+        .unwrap()
+        .replace("\"../worlds/flat.yaml\"", &format!("{world:?}"))
+        .replace(
+            "\"/tmp/wheelchair-sim/live_map.yaml\"",
+            &format!("{:?}", scratch.path().join("live_map.yaml")),
+        )
+        .replace(
+            "[launch.localizer]\nenabled = true",
+            "[launch.localizer]\nenabled = false",
+        );
+    let mut sup = Sup::start("realsim", &config, &[]);
+    sup.wait_all_running(&services, Duration::from_secs(30));
+    for (k, victim) in services.iter().enumerate() {
+        let before = sup.wait(Duration::from_secs(5), "every service running", |s| {
+            services
+                .iter()
+                .all(|svc| state(&row(s, svc)) == SupervisedState::Running)
+        });
+        let pids: Vec<u32> = services.iter().map(|s| row(&before, s).pid).collect();
+        let t0 = Instant::now();
+        signal(pids[k], libc::SIGKILL);
+        let after = sup.wait(
+            Duration::from_secs(3),
+            &format!("{victim} running again"),
+            |s| {
+                let r = row(s, victim);
+                state(&r) == SupervisedState::Running && r.pid != pids[k] && r.pid != 0
+            },
+        );
+        let took = t0.elapsed();
+        println!("real {victim}: kill -9 to healthy again {took:?}");
+        assert!(took < Duration::from_secs(1), "{victim} took {took:?}");
+        for (j, other) in services.iter().enumerate() {
+            if j != k {
+                assert_eq!(row(&after, other).pid, pids[j], "{other} restarted");
+            }
+        }
+    }
+}
