@@ -3,8 +3,8 @@
 //! `wheelchair up --config FILE` reads the `[launch]` section of the robot or simulation
 //! config ([`config`]), checks every service's section with `wheelchair-<svc> check-config`,
 //! starts the service binaries found next to its own executable in dependency order (world,
-//! actuator, sensor, mapper, localizer, planner, controller), each once the one before it
-//! publishes `Health`, and then supervises them: restarts with a doubling delay and a cap
+//! actuator, sensor, mapper, localizer, planner, controller, and the optional console), each
+//! once the one before it publishes `Health` from its loop, and then supervises them: restarts with a doubling delay and a cap
 //! ([`restart`]), hung detection, run-time backend swaps, ordered shutdown, and systemd
 //! readiness and watchdog ([`notify`]). It publishes its status table
 //! ([`shared_types::supervisor::STATUS`]) for `wheelchair status`, and takes requests

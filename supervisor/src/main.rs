@@ -27,7 +27,8 @@ enum Cmd {
     ///
     /// Checks the whole config first (the [launch] section here, every service's section with
     /// `wheelchair-<svc> check-config`), then starts the binaries found next to this one in
-    /// dependency order (world, actuator, sensor, mapper, localizer, planner, controller),
+    /// dependency order (world, actuator, sensor, mapper, localizer, planner, controller,
+    /// console),
     /// each once the previous one publishes Health. Restarts a service that exits or hangs
     /// (no Health for 1 s) with a doubling delay and a cap; on SIGTERM/SIGINT stops the
     /// controller, then the actuator, then the rest. Under systemd (NOTIFY_SOCKET) it sends
@@ -55,7 +56,7 @@ enum Cmd {
     ///
     /// Waits until the supervisor has restarted it and it is healthy again.
     Restart {
-        /// world, actuator, sensor, mapper, localizer, planner or controller.
+        /// world, actuator, sensor, mapper, localizer, planner, controller or console.
         service: String,
         /// New backend: sensor urg[:DEV] | sim | replay:LOG; actuator serial[:DEV] | sim.
         #[arg(long, value_name = "NAME[:ARG]")]
