@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Draws the default simulated world, a small flat (12 m x 8 m at 0.05 m per cell), as a ROS
-map_server PGM + YAML: living room, hall, bedroom, kitchen and bathroom, 1.0 m doorways
+map_server PGM + YAML: living room, hall, bedroom, kitchen and bathroom, 1.2 m doorways
 (wheelchair-accessible), some furniture. Run it to regenerate flat.pgm; the output is committed."""
 
 RES = 0.05
@@ -26,12 +26,12 @@ box(0, 4.7, 12, 4.7 + t)          # north wall of the hall
 box(7.0, 0, 7.0 + t, 3.1)         # living room | kitchen
 box(6.0, 4.7, 6.0 + t, 8)         # bedroom | bathroom
 box(9.0, 4.7, 9.0 + t, 8)         # bathroom | study
-# Doorways (1.0 m) cut back to free space.
-box(2.5, 3.0, 3.5, 3.3, FREE)     # living room -> hall
-box(9.0, 3.0, 10.0, 3.3, FREE)    # kitchen -> hall
-box(2.0, 4.6, 3.0, 4.9, FREE)     # hall -> bedroom
-box(7.0, 4.6, 8.0, 4.9, FREE)     # hall -> bathroom
-box(10.2, 4.6, 11.2, 4.9, FREE)   # hall -> study
+# Doorways (1.2 m) cut back to free space.
+box(2.4, 3.0, 3.6, 3.3, FREE)     # living room -> hall
+box(8.9, 3.0, 10.1, 3.3, FREE)    # kitchen -> hall
+box(1.9, 4.6, 3.1, 4.9, FREE)     # hall -> bedroom
+box(6.9, 4.6, 8.1, 4.9, FREE)     # hall -> bathroom
+box(10.2, 4.6, 11.4, 4.9, FREE)   # hall -> study
 # Furniture.
 box(0.8, 0.8, 2.6, 1.6)           # sofa
 box(4.5, 1.2, 5.5, 2.2)           # table

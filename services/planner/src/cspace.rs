@@ -50,9 +50,10 @@ impl ConfigSpace {
             .cells
             .iter()
             .map(|&v| {
-                // Neither free nor occupied: never observed, or observed but undecided.
+                // Occupied, or never observed (when unknown counts as an obstacle). A cell
+                // observed but undecided (between the thresholds) is not unknown.
                 let blocked = GridMap::is_occupied_value(v)
-                    || (unknown_is_obstacle && !GridMap::is_free_value(v));
+                    || (unknown_is_obstacle && v == shared_types::CELL_UNKNOWN);
                 blocked as u8
             })
             .collect();
