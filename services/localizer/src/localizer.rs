@@ -249,9 +249,14 @@ impl Localizer {
             }
         };
         let mut update = None;
-        // While not tracking, update on every scan: a chair standing still must still
-        // converge (and leave Lost), or it would never be allowed to move.
-        let converging = self.status != PoseStatus::Tracking;
+        // While not tracking, a chair standing still updates on every scan: it must still
+        // converge (and leave Lost), or it would never be allowed to move. A moving chair
+        // keeps the travel thresholds (updating on every scan of a slow drive would spend the
+        // same evidence many times and keep the particle count up).
+        let standing = self.last_update_odom.is_some_and(|l| {
+            l.distance(&odom) < 1e-3 && wrap_angle(odom.theta - l.theta).abs() < 1e-3
+        });
+        let converging = self.status != PoseStatus::Tracking && standing;
         if moved || self.first_update_due || converging {
             field.ensure_range(beams.range_max_m);
             self.prepared.prepare(beams, &self.mount, field.params());
