@@ -2,6 +2,8 @@
 //! service, send a goal. Thin wiring around the `wheelchair` library; see its crate docs.
 
 mod client;
+mod mission;
+mod sim;
 mod up;
 
 use clap::{Parser, Subcommand};
@@ -23,6 +25,13 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Run the whole mission in simulation: the world and the six services under the
+    /// supervisor, wait until the localizer tracks, send the goal, show progress, and end
+    /// when the goal is reached or at the timeout. Prints the mission report (JSON).
+    ///
+    /// With no options it uses the embedded default world (a small flat) with its start and
+    /// goal. Exit 0 when the goal was reached without a collision.
+    Sim(sim::SimArgs),
     /// Start every service of the config's [launch] section and supervise them until SIGTERM.
     ///
     /// Checks the whole config first (the [launch] section here, every service's section with
@@ -89,6 +98,10 @@ enum Cmd {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.cmd {
+        Cmd::Sim(args) => match sim::run(args) {
+            Ok(code) => return code,
+            Err(e) => Err(e),
+        },
         Cmd::Up { config, replace } => up::up(&config, &replace),
         Cmd::Status { json, timeout_s } => client::status(json, timeout_s),
         Cmd::Restart {

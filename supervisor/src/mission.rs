@@ -1,0 +1,351 @@
+//! The mission judge of `wheelchair sim`: records what the pipeline and the simulated world
+//! publish during a run (true and estimated poses, the planned path, wheel commands) and turns
+//! it into the mission report and a picture. Pure: fed messages, no IPC.
+
+use serde::Serialize;
+use shared_types::map::GridMap;
+use shared_types::msg::{Path, PoseEstimate, RunVerdict, TruthPose, WheelCommand};
+
+/// The mission report (`--report R.json`).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct MissionReport {
+    /// The chair reached the goal (within the controller's tolerance) before the timeout.
+    pub reached: bool,
+    /// Distinct contacts of the footprint with a wall, judged by the world from the true pose.
+    pub collisions: u32,
+    /// Seconds from sending the goal to reaching it (or to the timeout).
+    pub time_s: f64,
+    /// Distance the chair really travelled, m.
+    pub path_length_m: f64,
+    /// RMS distance of the true position from the planned path, m.
+    pub tracking_rmse_m: f64,
+    /// RMS distance of the localizer's estimate from the true position at the estimate's time, m.
+    pub localization_rmse_m: f64,
+    /// Smallest footprint-to-wall distance over the run, m (world's judgement).
+    pub min_clearance_m: f64,
+    /// Scan-to-wheel-command latency: for each scan, from its measurement time to the first
+    /// wheel command computed from the pose it produced; median and 99th percentile, µs.
+    pub e2e_latency_p50_us: f64,
+    pub e2e_latency_p99_us: f64,
+    /// Service restarts the supervisor made during the run.
+    pub restarts: u32,
+}
+
+/// Everything recorded during one mission.
+#[derive(Default)]
+pub struct MissionLog {
+    /// (time ns, x, y, theta) of the true pose.
+    pub truth: Vec<(u64, f64, f64, f64)>,
+    /// (stamp ns, x, y, theta) of the estimates.
+    pub estimates: Vec<(u64, f64, f64, f64)>,
+    /// The latest planned path that was ok.
+    pub path: Vec<[f64; 2]>,
+    /// Scan-to-command latencies, ns.
+    pub e2e_ns: Vec<u64>,
+    last_origin_seq: u64,
+    /// When tracking started counting (goal sent), ns.
+    pub goal_sent_ns: Option<u64>,
+}
+
+impl MissionLog {
+    /// Records a true pose (the world publishes them at 100 Hz).
+    pub fn on_truth(&mut self, t: &TruthPose) {
+        self.truth.push((t.header.stamp_ns, t.x, t.y, t.theta));
+    }
+
+    /// Records an estimate.
+    pub fn on_pose(&mut self, p: &PoseEstimate) {
+        self.estimates.push((p.header.stamp_ns, p.x, p.y, p.theta));
+    }
+
+    /// Keeps the newest ok path.
+    pub fn on_path(&mut self, p: &Path) {
+        if p.status() == shared_types::PathStatus::Ok && p.count > 0 {
+            self.path = p.points().to_vec();
+        }
+    }
+
+    /// Records the scan-to-command latency of the first command that carries a new origin.
+    pub fn on_wheel_command(&mut self, c: &WheelCommand) {
+        let h = &c.header;
+        if h.origin_seq != 0 && h.origin_seq != self.last_origin_seq && h.origin_stamp_ns != 0 {
+            self.last_origin_seq = h.origin_seq;
+            self.e2e_ns
+                .push(h.sent_ns.saturating_sub(h.origin_stamp_ns));
+        }
+    }
+
+    /// True position at time `t_ns`, interpolated between the two nearest samples.
+    pub fn truth_at(&self, t_ns: u64) -> Option<(f64, f64)> {
+        let k = self.truth.partition_point(|s| s.0 < t_ns);
+        if k == 0 || k >= self.truth.len() {
+            return None;
+        }
+        let (a, b) = (self.truth[k - 1], self.truth[k]);
+        let span = (b.0 - a.0).max(1) as f64;
+        let f = (t_ns - a.0) as f64 / span;
+        Some((a.1 + f * (b.1 - a.1), a.2 + f * (b.2 - a.2)))
+    }
+
+    /// Distance travelled by the true pose, m.
+    pub fn travelled_m(&self) -> f64 {
+        self.truth
+            .windows(2)
+            .map(|w| ((w[1].1 - w[0].1).powi(2) + (w[1].2 - w[0].2).powi(2)).sqrt())
+            .sum()
+    }
+
+    /// RMS of the estimate error against the interpolated truth.
+    pub fn localization_rmse_m(&self) -> f64 {
+        rms(self.estimates.iter().filter_map(|e| {
+            self.truth_at(e.0)
+                .map(|(x, y)| ((e.1 - x).powi(2) + (e.2 - y).powi(2)).sqrt())
+        }))
+    }
+
+    /// RMS distance of the true position from the planned path, over the samples after the
+    /// goal was sent.
+    pub fn tracking_rmse_m(&self) -> f64 {
+        if self.path.len() < 2 {
+            return f64::NAN;
+        }
+        let from = self.goal_sent_ns.unwrap_or(0);
+        rms(self
+            .truth
+            .iter()
+            .filter(|t| t.0 >= from)
+            .map(|t| distance_to_polyline(&self.path, t.1, t.2)))
+    }
+
+    /// Percentile `q` (0..1) of the scan-to-command latency, µs.
+    pub fn e2e_percentile_us(&self, q: f64) -> f64 {
+        percentile(&self.e2e_ns, q) / 1e3
+    }
+
+    /// The report, given the world's verdict and the outcome.
+    pub fn report(
+        &self,
+        verdict: &RunVerdict,
+        reached: bool,
+        time_s: f64,
+        restarts: u32,
+    ) -> MissionReport {
+        MissionReport {
+            reached,
+            collisions: verdict.collisions,
+            time_s,
+            path_length_m: self.travelled_m(),
+            tracking_rmse_m: self.tracking_rmse_m(),
+            localization_rmse_m: self.localization_rmse_m(),
+            min_clearance_m: verdict.min_clearance_m,
+            e2e_latency_p50_us: self.e2e_percentile_us(0.5),
+            e2e_latency_p99_us: self.e2e_percentile_us(0.99),
+            restarts,
+        }
+    }
+}
+
+fn rms(values: impl Iterator<Item = f64>) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for v in values {
+        sum += v * v;
+        n += 1;
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        (sum / n as f64).sqrt()
+    }
+}
+
+/// Nearest-rank percentile of `values` (ns), `NaN` when empty.
+pub fn percentile(values: &[u64], q: f64) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = values.to_vec();
+    v.sort_unstable();
+    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    v[rank - 1] as f64
+}
+
+/// Distance from `(x, y)` to the nearest point of the polyline `pts`.
+pub fn distance_to_polyline(pts: &[[f64; 2]], x: f64, y: f64) -> f64 {
+    pts.windows(2)
+        .map(|w| {
+            let (ax, ay, bx, by) = (w[0][0], w[0][1], w[1][0], w[1][1]);
+            let (dx, dy) = (bx - ax, by - ay);
+            let len2 = dx * dx + dy * dy;
+            let t = if len2 > 0.0 {
+                (((x - ax) * dx + (y - ay) * dy) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            ((ax + t * dx - x).powi(2) + (ay + t * dy - y).powi(2)).sqrt()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// An RGB picture of the run: the world (free white, walls black, unknown grey), the mapper's
+/// occupied cells in blue where they differ from the world, the planned path in green, the
+/// true trajectory in red and the estimated one in blue.
+pub fn draw(
+    world: &GridMap,
+    grid: Option<&GridMap>,
+    log: &MissionLog,
+    scale: u32,
+) -> (u32, u32, Vec<u8>) {
+    let (w, h) = (world.width * scale, world.height * scale);
+    let mut img = vec![0u8; (w * h * 3) as usize];
+    for j in 0..world.height {
+        for i in 0..world.width {
+            let v = world.get(i, j);
+            let mut c = if GridMap::is_occupied_value(v) {
+                [0, 0, 0]
+            } else if GridMap::is_free_value(v) {
+                [255, 255, 255]
+            } else {
+                [170, 170, 170]
+            };
+            if let Some(g) = grid {
+                let (x, y) = world.center_of(i, j);
+                if let Some((gi, gj)) = g.cell_of(x, y) {
+                    let gv = g.get(gi, gj);
+                    if GridMap::is_occupied_value(gv) && !GridMap::is_occupied_value(v) {
+                        c = [90, 120, 255];
+                    }
+                }
+            }
+            for dy in 0..scale {
+                for dx in 0..scale {
+                    let px = i * scale + dx;
+                    let py = (world.height - 1 - j) * scale + dy;
+                    let k = ((py * w + px) * 3) as usize;
+                    img[k..k + 3].copy_from_slice(&c);
+                }
+            }
+        }
+    }
+    let mut plot = |x: f64, y: f64, c: [u8; 3], r: i64| {
+        let px = ((x - world.origin_x) / world.resolution * scale as f64) as i64;
+        let py = h as i64 - 1 - ((y - world.origin_y) / world.resolution * scale as f64) as i64;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (qx, qy) = (px + dx, py + dy);
+                if qx >= 0 && qy >= 0 && qx < w as i64 && qy < h as i64 {
+                    let k = ((qy as u32 * w + qx as u32) * 3) as usize;
+                    img[k..k + 3].copy_from_slice(&c);
+                }
+            }
+        }
+    };
+    let line = |pts: &mut dyn Iterator<Item = (f64, f64)>,
+                c: [u8; 3],
+                r: i64,
+                plot: &mut dyn FnMut(f64, f64, [u8; 3], i64)| {
+        let mut prev: Option<(f64, f64)> = None;
+        for (x, y) in pts {
+            if let Some((px, py)) = prev {
+                let n = (((x - px).hypot(y - py)) / (world.resolution / scale as f64 * 0.5))
+                    .ceil()
+                    .max(1.0) as usize;
+                for s in 0..=n {
+                    let f = s as f64 / n as f64;
+                    plot(px + f * (x - px), py + f * (y - py), c, r);
+                }
+            }
+            prev = Some((x, y));
+        }
+    };
+    line(
+        &mut log.path.iter().map(|p| (p[0], p[1])),
+        [0, 170, 0],
+        1,
+        &mut plot,
+    );
+    line(
+        &mut log.truth.iter().map(|t| (t.1, t.2)),
+        [220, 0, 0],
+        0,
+        &mut plot,
+    );
+    line(
+        &mut log.estimates.iter().map(|e| (e.1, e.2)),
+        [0, 0, 230],
+        0,
+        &mut plot,
+    );
+    (w, h, img)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::msg::Header;
+
+    fn truth(t_ms: u64, x: f64, y: f64) -> TruthPose {
+        TruthPose {
+            header: Header {
+                stamp_ns: t_ms * 1_000_000,
+                ..Default::default()
+            },
+            x,
+            y,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn straight_run_along_a_straight_path_has_zero_tracking_error_and_its_length() {
+        let mut log = MissionLog::default();
+        for k in 0..=100 {
+            log.on_truth(&truth(k * 10, k as f64 * 0.01, 0.0));
+        }
+        log.path = vec![[0.0, 0.0], [2.0, 0.0]];
+        assert!((log.travelled_m() - 1.0).abs() < 1e-9);
+        assert!(log.tracking_rmse_m() < 1e-12);
+        log.path = vec![[0.0, 0.1], [2.0, 0.1]];
+        assert!(
+            (log.tracking_rmse_m() - 0.1).abs() < 1e-9,
+            "offset path: RMS is the offset"
+        );
+    }
+
+    #[test]
+    fn localization_error_is_measured_against_interpolated_truth() {
+        let mut log = MissionLog::default();
+        log.on_truth(&truth(0, 0.0, 0.0));
+        log.on_truth(&truth(100, 1.0, 0.0));
+        // Estimate at 50 ms claims (0.5, 0.03): truth there is (0.5, 0): error 3 cm.
+        log.estimates.push((50_000_000, 0.5, 0.03, 0.0));
+        assert!((log.localization_rmse_m() - 0.03).abs() < 1e-9);
+    }
+
+    #[test]
+    fn e2e_counts_only_the_first_command_per_scan() {
+        let mut log = MissionLog::default();
+        let cmd = |origin_seq: u64, origin_ms: u64, sent_ms: u64| WheelCommand {
+            header: Header {
+                origin_seq,
+                origin_stamp_ns: origin_ms * 1_000_000,
+                sent_ns: sent_ms * 1_000_000,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        log.on_wheel_command(&cmd(1, 100, 103));
+        log.on_wheel_command(&cmd(1, 100, 120)); // a later tick reusing the same pose: not counted
+        log.on_wheel_command(&cmd(2, 200, 205));
+        assert_eq!(log.e2e_ns, vec![3_000_000, 5_000_000]);
+        assert_eq!(log.e2e_percentile_us(0.5), 3000.0);
+        assert_eq!(log.e2e_percentile_us(0.99), 5000.0);
+    }
+
+    #[test]
+    fn polyline_distance_handles_segments_and_ends() {
+        let p = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]];
+        assert!((distance_to_polyline(&p, 0.5, 0.2) - 0.2).abs() < 1e-12);
+        assert!((distance_to_polyline(&p, 1.3, 0.5) - 0.3).abs() < 1e-12);
+        assert!((distance_to_polyline(&p, -1.0, 0.0) - 1.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,497 @@
+//! `wheelchair sim`: the whole mission in simulation. Brings up `wheelchair-world` and the six
+//! services with their simulated backends under the supervisor (`wheelchair up`, as a child),
+//! waits until the localizer is tracking, sends the goal, shows progress on a live status line,
+//! and ends when the goal is reached or at the timeout; then writes the mission report (JSON)
+//! and, on request, a picture of the run.
+
+use crate::mission::{draw, MissionLog, MissionReport};
+use anyhow::Context;
+use shared_types::map::GridMap;
+use shared_types::msg::{Goal, PoseStatus, RunVerdict, HEALTH_FLAG_GOAL_REACHED};
+use shared_types::time::monotonic_ns;
+use shared_types::topics;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+use wheelchair_runtime::{Cycle, Flow, Runtime, UsageError};
+
+/// The default world: a small flat, shipped in `deploy/worlds/` and embedded in the binary.
+const FLAT_PGM: &[u8] = include_bytes!("../../deploy/worlds/flat.pgm");
+const FLAT_YAML: &str = include_str!("../../deploy/worlds/flat.yaml");
+/// Start (x, y, theta) and goal (x, y) in the default world: living room to study.
+const FLAT_START: [f64; 3] = [1.5, 2.3, 0.0];
+const FLAT_GOAL: [f64; 2] = [10.3, 6.0];
+/// The simulation config, embedded so `wheelchair sim` works from any directory.
+const SIM_TOML: &str = include_str!("../../deploy/config/sim.toml");
+
+/// Options of `wheelchair sim`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SimArgs {
+    /// World map (map_server YAML); default: the embedded small flat.
+    #[arg(long, value_name = "MAP.yaml")]
+    pub world: Option<PathBuf>,
+    /// Start pose X,Y,THETA (metres, radians) in the world's map frame.
+    #[arg(long, value_name = "X,Y,THETA")]
+    pub start: Option<String>,
+    /// Goal X,Y (metres).
+    #[arg(long, value_name = "X,Y")]
+    pub goal: Option<String>,
+    /// Give up after this many seconds of navigation.
+    #[arg(long, default_value_t = 180.0, value_name = "S")]
+    pub timeout: f64,
+    /// Write the mission report (JSON) here.
+    #[arg(long, value_name = "R.json")]
+    pub report: Option<PathBuf>,
+    /// Draw the world, the map, the path and the true and estimated trajectories here.
+    #[arg(long, value_name = "P.png")]
+    pub png: Option<PathBuf>,
+    /// Keep the generated config and logs here (default: a new directory under /tmp).
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// Also serve the rider's console on this address (e.g. 127.0.0.1:8080).
+    #[arg(long, value_name = "ADDR")]
+    pub console: Option<String>,
+}
+
+/// Parses `X,Y[,THETA]` with finite numbers.
+pub fn parse_numbers(what: &str, text: &str, n: usize) -> Result<Vec<f64>, UsageError> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|s| s.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| {
+            UsageError(format!(
+                "--{what} {text:?}: expected {n} comma-separated numbers"
+            ))
+        })?;
+    if v.len() != n || v.iter().any(|x| !x.is_finite()) {
+        return Err(UsageError(format!(
+            "--{what} {text:?}: expected {n} finite comma-separated numbers"
+        )));
+    }
+    Ok(v)
+}
+
+struct Plan {
+    world: PathBuf,
+    start: [f64; 3],
+    goal: [f64; 2],
+    /// Distance of the controlled point P_l ahead of the axle, m (d + L of the controller).
+    lookahead: f64,
+}
+
+fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
+    let (world, default_start, default_goal) = match &args.world {
+        Some(w) => {
+            let w = std::fs::canonicalize(w)
+                .map_err(|e| UsageError(format!("--world {}: {e}", w.display())))?;
+            (w, None, None)
+        }
+        None => {
+            std::fs::write(run_dir.join("flat.pgm"), FLAT_PGM)?;
+            std::fs::write(run_dir.join("flat.yaml"), FLAT_YAML)?;
+            (run_dir.join("flat.yaml"), Some(FLAT_START), Some(FLAT_GOAL))
+        }
+    };
+    let start = match &args.start {
+        Some(s) => {
+            let v = parse_numbers("start", s, 3)?;
+            [v[0], v[1], v[2]]
+        }
+        None => default_start
+            .ok_or_else(|| UsageError("--start X,Y,THETA is needed with --world".into()))?,
+    };
+    let goal = match &args.goal {
+        Some(s) => {
+            let v = parse_numbers("goal", s, 2)?;
+            [v[0], v[1]]
+        }
+        None => {
+            default_goal.ok_or_else(|| UsageError("--goal X,Y is needed with --world".into()))?
+        }
+    };
+    // Check both against the world before starting anything.
+    let map = GridMap::load_yaml(&world).map_err(|e| UsageError(format!("--world: {e}")))?;
+    for (what, x, y) in [("start", start[0], start[1]), ("goal", goal[0], goal[1])] {
+        let (i, j) = map
+            .cell_of(x, y)
+            .ok_or_else(|| UsageError(format!("--{what} ({x}, {y}) is outside the world map")))?;
+        if !GridMap::is_free_value(map.get(i, j)) {
+            return Err(UsageError(format!(
+                "--{what} ({x}, {y}) is not on free floor in the world map"
+            ))
+            .into());
+        }
+    }
+    let cfg: toml::Table = SIM_TOML.parse().context("embedded sim.toml")?;
+    let controller = cfg.get("controller");
+    let num = |t: Option<&toml::Value>, k: &str, d: f64| {
+        t.and_then(|t| t.get(k))
+            .and_then(|v| v.as_float())
+            .unwrap_or(d)
+    };
+    let chair = controller.and_then(|c| c.get("chair"));
+    let lookahead = num(chair, "com_offset_m", 0.12) + num(controller, "lookahead_l_m", 0.15);
+    Ok(Plan {
+        world,
+        start,
+        goal,
+        lookahead,
+    })
+}
+
+/// Writes the run's config: the embedded simulation config with the world and start filled in.
+fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::Result<PathBuf> {
+    let mut cfg: toml::Table = SIM_TOML.parse().context("embedded sim.toml")?;
+    let world = plan.world.to_string_lossy().to_string();
+    let start = toml::Value::Array(plan.start.iter().map(|&v| toml::Value::Float(v)).collect());
+    let set = |cfg: &mut toml::Table, path: &[&str], v: toml::Value| {
+        let mut t = cfg;
+        for k in &path[..path.len() - 1] {
+            t = t
+                .entry(k.to_string())
+                .or_insert_with(|| toml::Value::Table(Default::default()))
+                .as_table_mut()
+                .expect("config section is a table");
+        }
+        t.insert(path[path.len() - 1].to_string(), v);
+    };
+    set(
+        &mut cfg,
+        &["world", "map"],
+        toml::Value::String(world.clone()),
+    );
+    set(&mut cfg, &["world", "start"], start.clone());
+    set(
+        &mut cfg,
+        &["sensor", "sim", "map"],
+        toml::Value::String(world.clone()),
+    );
+    // The mapper keeps the world as its prior and adds live obstacles; the localizer tracks
+    // in it from the known start (the laser sits where the simulated sensor mounts it).
+    set(
+        &mut cfg,
+        &["mapper", "mode"],
+        toml::Value::String("navigation".into()),
+    );
+    set(
+        &mut cfg,
+        &["mapper", "prior_map"],
+        toml::Value::String(world.clone()),
+    );
+    set(&mut cfg, &["localizer", "map"], toml::Value::String(world));
+    set(&mut cfg, &["localizer", "initial_pose"], start);
+    let mount = cfg
+        .get("sensor")
+        .and_then(|s| s.get("sim"))
+        .and_then(|s| s.get("mount_x_m"))
+        .and_then(|v| v.as_float())
+        .unwrap_or(0.145);
+    let offset = toml::Value::Array(vec![
+        toml::Value::Float(mount),
+        toml::Value::Float(0.0),
+        toml::Value::Float(0.0),
+    ]);
+    set(&mut cfg, &["localizer", "laser_offset"], offset);
+    // The chair's body is judged as a 0.25 m disc around the axle; the planner keeps 0.30 m
+    // (plus its half-cell safety margin) from walls and the controller's obstacle corridor is
+    // the body's width, so normal tracking errors of a few centimetres never touch a wall.
+    set(
+        &mut cfg,
+        &["world", "footprint_radius_m"],
+        toml::Value::Float(0.25),
+    );
+    set(
+        &mut cfg,
+        &["planner", "robot_radius_m"],
+        toml::Value::Float(0.30),
+    );
+    set(
+        &mut cfg,
+        &["planner", "max_sweeps"],
+        toml::Value::Integer(3000),
+    );
+    set(
+        &mut cfg,
+        &["controller", "chair_half_width_m"],
+        toml::Value::Float(0.25),
+    );
+    // Live obstacles only from hits within 3 m: far, grazing beams along a wall carry the
+    // laser's 3 % range noise sideways and would paint phantom obstacles across a hall.
+    set(
+        &mut cfg,
+        &["mapper", "max_hit_range_m"],
+        toml::Value::Float(3.0),
+    );
+    // Passers-by and the laser's noise lower the scan fit in a lived-in flat; only a poor fit
+    // for a sustained stretch should count as lost.
+    set(
+        &mut cfg,
+        &["localizer", "lost_fit_min"],
+        toml::Value::Float(0.3),
+    );
+    if let Some(addr) = console {
+        set(
+            &mut cfg,
+            &["console", "listen"],
+            toml::Value::String(addr.to_string()),
+        );
+        set(
+            &mut cfg,
+            &["launch", "console", "enabled"],
+            toml::Value::Boolean(true),
+        );
+    }
+    let path = run_dir.join("sim.toml");
+    std::fs::write(&path, toml::to_string_pretty(&cfg)?)?;
+    Ok(path)
+}
+
+/// Runs the mission; the exit code is 0 when the goal was reached without a collision.
+pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
+    if !args.timeout.is_finite() || args.timeout <= 0.0 {
+        return Err(UsageError(format!(
+            "--timeout {}: must be a positive number of seconds",
+            args.timeout
+        ))
+        .into());
+    }
+    let ns = std::env::var(topics::NAMESPACE_ENV)
+        .unwrap_or_else(|_| format!("sim{}", std::process::id()));
+    topics::validate_namespace(&ns).map_err(UsageError)?;
+    let run_dir = match &args.run_dir {
+        Some(d) => d.clone(),
+        None => std::env::temp_dir().join(format!("wheelchair-sim-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("run dir {}", run_dir.display()))?;
+    let plan = plan(&args, &run_dir)?;
+    let config = write_config(&plan, &run_dir, args.console.as_deref())?;
+    let world_map = GridMap::load_yaml(&plan.world)?;
+
+    let exe = std::env::current_exe()?;
+    let log = std::fs::File::create(run_dir.join("supervisor.log"))?;
+    eprintln!(
+        "wheelchair sim: world {}, start ({:.2}, {:.2}, {:.2}), goal ({:.2}, {:.2}); logs in {}",
+        plan.world.display(),
+        plan.start[0],
+        plan.start[1],
+        plan.start[2],
+        plan.goal[0],
+        plan.goal[1],
+        run_dir.display()
+    );
+    let mut supervisor = Command::new(&exe)
+        .args(["up", "--config"])
+        .arg(&config)
+        .env(topics::NAMESPACE_ENV, &ns)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .context("cannot start the supervisor")?;
+    let outcome = monitor(
+        &ns,
+        &plan,
+        args.timeout,
+        &mut supervisor,
+        &run_dir.join("supervisor.log"),
+    );
+    stop_child(&mut supervisor);
+    let (log, verdict, reached, time_s, restarts, grid) = outcome?;
+    let report: MissionReport = log.report(&verdict, reached, time_s, restarts);
+    let json = serde_json::to_string_pretty(&report)?;
+    println!("{json}");
+    if let Some(p) = &args.report {
+        std::fs::write(p, &json).with_context(|| format!("report {}", p.display()))?;
+    }
+    if let Some(p) = &args.png {
+        let (w, h, rgb) = draw(&world_map, grid.as_ref(), &log, 3);
+        write_png(p, w, h, &rgb).with_context(|| format!("picture {}", p.display()))?;
+    }
+    wheelchair_runtime::namespace::remove_namespace_files(&ns);
+    Ok(if report.reached && report.collisions == 0 {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::from(1)
+    })
+}
+
+fn stop_child(child: &mut Child) {
+    // SAFETY: kill(2) on our own child, not yet reaped.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    for _ in 0..200 {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+type Outcome = (MissionLog, RunVerdict, bool, f64, u32, Option<GridMap>);
+
+#[derive(PartialEq, Clone, Copy, Debug)]
+enum Phase {
+    WaitTracking,
+    Navigating,
+    Done,
+}
+
+fn monitor(
+    ns: &str,
+    plan: &Plan,
+    timeout_s: f64,
+    supervisor: &mut Child,
+    log_path: &Path,
+) -> anyhow::Result<Outcome> {
+    use std::io::IsTerminal;
+    let live = std::io::stderr().is_terminal();
+    let rt = Runtime::with_namespace("sim-monitor", ns)?;
+    let truth = rt.subscriber(&topics::TRUTH_POSE)?;
+    let pose = rt.subscriber(&topics::POSE)?;
+    let path = rt.subscriber(&topics::PATH)?;
+    let commands = rt.subscriber(&topics::WHEEL_COMMAND)?;
+    let verdict_in = rt.subscriber(&topics::RUN_VERDICT)?;
+    let controller = rt.subscriber(&topics::health("controller"))?;
+    let grid_in = rt.subscriber(&topics::GRID)?;
+    let status_in = rt.subscriber(&shared_types::supervisor::STATUS)?;
+    let goal_out = rt.publisher(&topics::GOAL)?;
+
+    let mut log = MissionLog::default();
+    let mut verdict = RunVerdict::default();
+    let mut grid: Option<GridMap> = None;
+    let mut phase = Phase::WaitTracking;
+    let start = monotonic_ns();
+    let mut goal_sent = 0u64;
+    let mut goal_id = 0u64;
+    let mut path_status = String::from("-");
+    let mut loc_status = PoseStatus::Initializing;
+    let mut reached = false;
+    let mut restarts = 0u32;
+    let mut last_line = 0u64;
+    let mut last_goal_send = 0u64;
+    let mut answered_ok = false;
+    let mut speed = 0.0;
+    let mut failure: Option<String> = None;
+    let startup_limit = 90_000_000_000u64;
+    rt.run(
+        Cycle::every(Duration::from_millis(50)).input(&commands, None).input(&truth, None),
+        |_| {
+            let now = monotonic_ns();
+            if let Ok(Some(status)) = supervisor.try_wait() {
+                let log = std::fs::read_to_string(log_path).unwrap_or_default();
+                let last = log.lines().rev().find(|l| l.contains("error")).unwrap_or("").to_string();
+                failure = Some(format!("the supervisor exited ({status}): {last}"));
+                return Ok(Flow::Stop);
+            }
+            while let Some(t) = truth.take()? {
+                speed = t.v;
+                log.on_truth(&t);
+            }
+            while let Some(p) = pose.take()? {
+                loc_status = p.status();
+                log.on_pose(&p);
+            }
+            while let Some(c) = commands.take()? {
+                log.on_wheel_command(&c);
+            }
+            if let Some(v) = verdict_in.latest()? {
+                verdict = *v;
+            }
+            if let Some(g) = grid_in.latest()? {
+                grid = Some(GridMap::from_msg(&g));
+            }
+            if let Some(s) = status_in.latest()? {
+                restarts = s.services[..(s.count as usize).min(s.services.len())].iter().map(|r| r.restarts).sum();
+            }
+            while let Some(p) = path.take()? {
+                if p.goal_id == goal_id && goal_id != 0 {
+                    path_status = p.status().name().to_string();
+                    log.on_path(&p);
+                    match p.status() {
+                        shared_types::PathStatus::Ok => answered_ok = true,
+                        // The planner has no grid yet: ask again.
+                        shared_types::PathStatus::NoMap => path_status = "-".into(),
+                        // A first answer that is not ok is final (the goal is bad); after a
+                        // path was found, a failed replan is waited out: the controller holds
+                        // the chair while the planner tries again.
+                        _ if !answered_ok => failure = Some(format!("the planner answered {path_status} for the goal")),
+                        _ => {}
+                    }
+                }
+            }
+            if let Some(h) = controller.latest()? {
+                if phase == Phase::Navigating && h.flags & HEALTH_FLAG_GOAL_REACHED != 0 && path_status == "ok" {
+                    // The controller steers the point P_l, `lookahead` ahead of the axle.
+                    let at_goal = log.truth.last().is_some_and(|t| {
+                        let (px, py) = (t.1 + plan.lookahead * t.3.cos(), t.2 + plan.lookahead * t.3.sin());
+                        (px - plan.goal[0]).hypot(py - plan.goal[1]) < 0.25
+                    });
+                    if at_goal {
+                        reached = true;
+                        phase = Phase::Done;
+                    }
+                }
+            }
+            match phase {
+                Phase::WaitTracking => {
+                    if loc_status == PoseStatus::Tracking && grid.is_some() {
+                        phase = Phase::Navigating;
+                        goal_id = now;
+                        goal_sent = now;
+                        log.goal_sent_ns = Some(now);
+                    } else if now - start > startup_limit {
+                        failure = Some("the localizer did not reach tracking within 90 s".into());
+                    }
+                }
+                Phase::Navigating => {
+                    if now - goal_sent > (timeout_s * 1e9) as u64 {
+                        failure = Some(format!("timeout after {timeout_s} s"));
+                    }
+                }
+                Phase::Done => {}
+            }
+            // (Re)send the goal until the planner has answered it.
+            if phase == Phase::Navigating && path_status == "-" && now - last_goal_send > 1_000_000_000 {
+                last_goal_send = now;
+                goal_out.send_copy(None, now, &Goal { goal_id, x: plan.goal[0], y: plan.goal[1], ..bytemuck::Zeroable::zeroed() })?;
+            }
+            let line_every = if live { 200_000_000 } else { 5_000_000_000 };
+            if now - last_line > line_every {
+                last_line = now;
+                let to_go = log.truth.last().map(|t| (t.1 - plan.goal[0]).hypot(t.2 - plan.goal[1])).unwrap_or(f64::NAN);
+                let elapsed = if goal_sent > 0 { (now - goal_sent) as f64 * 1e-9 } else { 0.0 };
+                let line = format!("[{:6.1} s] {:<12} path {:<18} to go {:5.2} m  speed {:4.2} m/s  collisions {}  restarts {}",
+                    elapsed, loc_status.name(), path_status, to_go, speed, verdict.collisions, restarts);
+                if live {
+                    eprint!("\r{line}   ");
+                } else {
+                    eprintln!("{line}");
+                }
+                let _ = std::io::stderr().flush();
+            }
+            Ok(if phase == Phase::Done || failure.is_some() { Flow::Stop } else { Flow::Continue })
+        },
+    )?;
+    eprintln!();
+    if let Some(f) = &failure {
+        eprintln!("wheelchair sim: {f}");
+    }
+    let time_s = if goal_sent > 0 {
+        (monotonic_ns() - goal_sent) as f64 * 1e-9
+    } else {
+        0.0
+    };
+    Ok((log, verdict, reached, time_s, restarts, grid))
+}
+
+fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> anyhow::Result<()> {
+    let f = std::fs::File::create(path)?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(f), w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header()?.write_image_data(rgb)?;
+    Ok(())
+}
