@@ -42,6 +42,8 @@ pub struct MissionLog {
     pub path: Vec<[f64; 2]>,
     /// Scan-to-command latencies, ns.
     pub e2e_ns: Vec<u64>,
+    /// Distance of each true position (after the goal was sent) from the path in force then.
+    pub tracking_errors: Vec<f64>,
     last_origin_seq: u64,
     /// When tracking started counting (goal sent), ns.
     pub goal_sent_ns: Option<u64>,
@@ -51,6 +53,10 @@ impl MissionLog {
     /// Records a true pose (the world publishes them at 100 Hz).
     pub fn on_truth(&mut self, t: &TruthPose) {
         self.truth.push((t.header.stamp_ns, t.x, t.y, t.theta));
+        if self.goal_sent_ns.is_some_and(|g| t.header.stamp_ns >= g) && self.path.len() >= 2 {
+            self.tracking_errors
+                .push(distance_to_polyline(&self.path, t.x, t.y));
+        }
     }
 
     /// Records an estimate.
@@ -103,18 +109,10 @@ impl MissionLog {
         }))
     }
 
-    /// RMS distance of the true position from the planned path, over the samples after the
-    /// goal was sent.
+    /// RMS distance of the true position from the path in force at the time, over the samples
+    /// after the goal was sent.
     pub fn tracking_rmse_m(&self) -> f64 {
-        if self.path.len() < 2 {
-            return f64::NAN;
-        }
-        let from = self.goal_sent_ns.unwrap_or(0);
-        rms(self
-            .truth
-            .iter()
-            .filter(|t| t.0 >= from)
-            .map(|t| distance_to_polyline(&self.path, t.1, t.2)))
+        rms(self.tracking_errors.iter().copied())
     }
 
     /// Percentile `q` (0..1) of the scan-to-command latency, µs.

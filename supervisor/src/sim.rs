@@ -217,7 +217,7 @@ fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::R
         &["controller", "chair_half_width_m"],
         toml::Value::Float(0.25),
     );
-    // Live obstacles only from hits within 3 m: far, grazing beams along a wall carry the
+    // Live obstacles only from hits within 2.5 m: far, grazing beams along a wall carry the
     // laser's 3 % range noise sideways and would paint phantom obstacles across a hall.
     set(
         &mut cfg,
