@@ -296,16 +296,23 @@ mod tests {
     #[test]
     fn straight_run_along_a_straight_path_has_zero_tracking_error_and_its_length() {
         let mut log = MissionLog::default();
-        for k in 0..=100 {
+        log.goal_sent_ns = Some(0);
+        log.path = vec![[0.0, 0.0], [2.0, 0.0]];
+        for k in 0..=50 {
             log.on_truth(&truth(k * 10, k as f64 * 0.01, 0.0));
         }
-        log.path = vec![[0.0, 0.0], [2.0, 0.0]];
-        assert!((log.travelled_m() - 1.0).abs() < 1e-9);
         assert!(log.tracking_rmse_m() < 1e-12);
+        // A replanned path offset by 0.1 m: the samples after it count 0.1 m each.
         log.path = vec![[0.0, 0.1], [2.0, 0.1]];
+        for k in 51..=100 {
+            log.on_truth(&truth(k * 10, k as f64 * 0.01, 0.0));
+        }
+        assert!((log.travelled_m() - 1.0).abs() < 1e-9);
+        let expected = (50.0 * 0.01f64 / 101.0).sqrt();
         assert!(
-            (log.tracking_rmse_m() - 0.1).abs() < 1e-9,
-            "offset path: RMS is the offset"
+            (log.tracking_rmse_m() - expected).abs() < 1e-9,
+            "{}",
+            log.tracking_rmse_m()
         );
     }
 
