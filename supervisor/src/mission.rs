@@ -295,9 +295,11 @@ mod tests {
 
     #[test]
     fn straight_run_along_a_straight_path_has_zero_tracking_error_and_its_length() {
-        let mut log = MissionLog::default();
-        log.goal_sent_ns = Some(0);
-        log.path = vec![[0.0, 0.0], [2.0, 0.0]];
+        let mut log = MissionLog {
+            goal_sent_ns: Some(0),
+            path: vec![[0.0, 0.0], [2.0, 0.0]],
+            ..Default::default()
+        };
         for k in 0..=50 {
             log.on_truth(&truth(k * 10, k as f64 * 0.01, 0.0));
         }
