@@ -417,8 +417,13 @@ pub struct MotorDrive {
     pub header: Header,
     /// Left, right armature voltage, V.
     pub voltage: [f64; 2],
+    /// 1 engages the parking brakes (electromagnetic, fail-safe on a powered chair): the
+    /// actuator asks for them whenever it holds the wheels at zero (start-up, deadman, stop
+    /// request, shutdown), so a stop does not depend on the motors' weak back-EMF braking.
+    pub brake: u8,
+    pub _pad: [u8; 7],
 }
-assert_layout!(MotorDrive, 56, 8);
+assert_layout!(MotorDrive, 64, 8);
 
 /// Simulation only: what the simulated motor input board reports, an 8-bit tick counter per
 /// wheel like the seed's interface (wraps; the reader differences consecutive values).

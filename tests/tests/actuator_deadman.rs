@@ -20,8 +20,6 @@ use wheelchair_tests::{wait_for, TestEnv};
 const QUANTUM_RAD_S: f64 = std::f64::consts::TAU / 8192.0 / 0.02;
 /// The commanded wheel speed, rad/s (0.16 m/s).
 const OMEGA: f64 = 1.0;
-/// Worst deceleration bound at −12 V (module doc), rad/s².
-const DECEL_RAD_S2: f64 = 2.5;
 
 /// One config for both processes. The actuator asks for SCHED_FIFO (as on the robot) so that a
 /// loaded test host does not delay its 2 ms loop; without the privilege it runs normally.
@@ -109,18 +107,13 @@ fn killing_the_commander_stops_the_chair() {
     );
     let zero_s = zero_ns.saturating_sub(killed_ns) as f64 * 1e-9;
     eprintln!("true wheel speed zero {zero_s:.3} s after the kill");
-    // 0.25 s to command the stop, OMEGA/DECEL to brake at −12 V, 0.4 s for the loop's tail
-    // (critically damped at 10 rad/s, plus the 20 ms speed window).
-    let limit_s = 0.25 + OMEGA / DECEL_RAD_S2 + 0.4;
+    // 0.25 s to command the stop, then the parking brakes (engaged by the actuator's hold,
+    // 15 N·m per wheel on the loaded wheel) and −12 V stop the wheel from OMEGA in well under
+    // 0.3 s; 0.1 s more for a loaded host.
+    let limit_s = 0.25 + 0.3 + 0.1;
     assert!(
         zero_s <= limit_s,
         "true wheel speed zero {zero_s:.3} s after the kill (limit {limit_s:.2} s)"
-    );
-    // Physics alone (not the deadman delay: a descheduled commander may have fallen silent before
-    // the kill): at most ~3 rad/s² at −12 V.
-    assert!(
-        zero_s >= 0.8 * OMEGA / 3.0,
-        "stopped faster ({zero_s:.3} s) than 12 V can brake: is the truth real?"
     );
 
     // The actuator keeps holding zero and counts one deadman activation. (The true speed is not

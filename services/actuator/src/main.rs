@@ -226,7 +226,9 @@ impl Boards {
         }
     }
 
-    fn send(&mut self, volts: [f64; 2], now_ns: u64) -> anyhow::Result<()> {
+    /// Sends the drive voltages; `brake` asks the simulated boards to hold the parking brakes
+    /// (the serial boards brake on their own when stopped or when their watchdog trips).
+    fn send(&mut self, volts: [f64; 2], brake: bool, now_ns: u64) -> anyhow::Result<()> {
         match self {
             Boards::Serial(b) => {
                 b.send(volts, now_ns);
@@ -234,13 +236,15 @@ impl Boards {
             }
             Boards::Sim(sim) => sim.drive.publish(None, now_ns, |m| {
                 m.voltage = volts;
+                m.brake = brake as u8;
+                m._pad = [0; 7];
             }),
         }
     }
 
     /// Final zero: 0 V, and on the serial boards a Stop frame.
     fn stop(&mut self, now_ns: u64) {
-        if let Err(e) = self.send([0.0; 2], now_ns) {
+        if let Err(e) = self.send([0.0; 2], true, now_ns) {
             tracing::warn!("final 0 V: {e:#}");
         }
         if let Boards::Serial(b) = self {
@@ -337,7 +341,9 @@ impl Service {
         }
         let volts = self.lp.control(now_ns);
         if !ex.down && !ex.reconnected {
-            self.boards.send(volts, now_ns)?;
+            // Any hold (start-up, deadman, stop request, shutdown) engages the brakes.
+            let brake = self.lp.deadman.hold_reason().is_some();
+            self.boards.send(volts, brake, now_ns)?;
         }
         self.publish(now_ns)
     }

@@ -12,6 +12,8 @@ pub struct MotorBoards {
     commanded: [f64; 2],
     last_command_ns: Option<u64>,
     tripped: bool,
+    /// Brakes asked for by the latest drive command.
+    brake_requested: bool,
     encoders: [Encoder; 2],
     /// Drive commands accepted.
     pub commands: u64,
@@ -44,6 +46,7 @@ impl MotorBoards {
             commands: 0,
             rejected: 0,
             watchdog_trips: 0,
+            brake_requested: false,
         }
     }
 
@@ -81,7 +84,12 @@ impl MotorBoards {
     /// Whether the boards hold the parking brakes: before the first command and after a
     /// watchdog trip (a board that is not driving brakes, like a powered chair's controller).
     pub fn brake_engaged(&self) -> bool {
-        self.last_command_ns.is_none() || self.tripped
+        self.last_command_ns.is_none() || self.tripped || self.brake_requested
+    }
+
+    /// The brake request that came with the latest drive command (`MotorDrive.brake`).
+    pub fn set_brake_request(&mut self, brake: bool) {
+        self.brake_requested = brake;
     }
 
     /// When the watchdog will cut the current command, ns (None: not driving).

@@ -142,6 +142,11 @@ impl World {
     /// old voltages (so the new ones take effect exactly then). If the world has already
     /// integrated past `at_ns`, the command takes effect at the world's current time.
     /// Returns what became due.
+    /// Sets the brake request of the drive commands that follow (see [`Boards::set_brake_request`]).
+    pub fn set_brake_request(&mut self, brake: bool) {
+        self.boards.set_brake_request(brake);
+    }
+
     pub fn on_drive(&mut self, volts: [f64; 2], at_ns: u64) -> Due {
         let at = at_ns.max(self.sim_ns);
         let due = self.advance_to(at);
