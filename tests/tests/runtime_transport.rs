@@ -4,6 +4,15 @@
 use std::time::Duration;
 use wheelchair_tests::{wait_for, TestEnv};
 
+/// These tests measure delivery between processes; run them one at a time so that their
+/// processes do not compete for the two cores with each other (a descheduled subscriber
+/// overflows its 4-sample queue, which is the designed behaviour, not a transport loss).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn json(s: &str) -> serde_json::Value {
     let line = s
         .lines()
@@ -15,6 +24,7 @@ fn json(s: &str) -> serde_json::Value {
 
 #[test]
 fn a_thousand_scans_arrive_in_order_with_headers_intact() {
+    let _serial = serial();
     let mut env = TestEnv::new("order");
     env.spawn(
         "sub",
@@ -27,7 +37,7 @@ fn a_thousand_scans_arrive_in_order_with_headers_intact() {
     env.spawn(
         "pub",
         "wheelchair-probe",
-        &["publish-scans", "--count", "1000", "--interval-us", "2000"],
+        &["publish-scans", "--count", "1000", "--interval-us", "8000"],
     );
     let status = env.wait_exit("sub", Duration::from_secs(40));
     assert!(status.success(), "subscriber failed: {}", env.stderr("sub"));
@@ -41,6 +51,7 @@ fn a_thousand_scans_arrive_in_order_with_headers_intact() {
 
 #[test]
 fn a_late_subscriber_receives_the_last_grid_from_history() {
+    let _serial = serial();
     let mut env = TestEnv::new("history");
     env.spawn("pub", "wheelchair-probe", &["publish-grid"]);
     wait_for(Duration::from_secs(10), "grid sent", || {
@@ -63,6 +74,7 @@ fn a_late_subscriber_receives_the_last_grid_from_history() {
 
 #[test]
 fn parallel_namespaces_do_not_see_each_other() {
+    let _serial = serial();
     let mut a = TestEnv::new("nsa");
     let mut b = TestEnv::new("nsb");
     a.spawn(
@@ -99,6 +111,7 @@ fn parallel_namespaces_do_not_see_each_other() {
 
 #[test]
 fn a_subscriber_with_another_layout_gets_an_error_naming_the_topic() {
+    let _serial = serial();
     let mut env = TestEnv::new("layout");
     env.spawn(
         "pub",
@@ -132,6 +145,7 @@ fn a_subscriber_with_another_layout_gets_an_error_naming_the_topic() {
 
 #[test]
 fn only_sigint_and_sigterm_end_a_service_loop() {
+    let _serial = serial();
     let mut env = TestEnv::new("signals");
     env.spawn("svc", "wheelchair-probe", &["idle", "--name", "sigtest"]);
     wait_for(Duration::from_secs(10), "probe running", || {
