@@ -130,6 +130,24 @@ impl TestEnv {
         std::fs::read_to_string(self.dir.path().join(format!("{label}.out"))).unwrap_or_default()
     }
 
+    /// Runs `<binary> check-config` on a config file holding `toml` and asserts the contract
+    /// every service shares for bad input: exit code 2 and one line on stderr naming the file
+    /// and `key`.
+    pub fn assert_config_rejected(&self, binary: &str, toml: &str, key: &str) {
+        let cfg = self.dir.path().join("bad.toml");
+        std::fs::write(&cfg, toml).unwrap();
+        let out = self
+            .command(binary)
+            .args(["check-config", "--config"])
+            .arg(&cfg)
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run {binary}: {e}"));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{binary}: {err}");
+        assert!(err.contains(key) && err.contains("bad.toml"), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+
     /// An in-process runtime in this namespace, to publish and subscribe from the test.
     pub fn runtime(&self, name: &str) -> wheelchair_runtime::Runtime {
         wheelchair_runtime::Runtime::with_namespace(name, &self.namespace)

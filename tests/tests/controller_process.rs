@@ -36,21 +36,11 @@ fn track_json_meets_the_seed_figure_on_the_cosine() {
 #[test]
 fn bad_config_key_exits_2_naming_it() {
     let env = TestEnv::new("ctl_cfg");
-    let cfg = env.dir.path().join("bad.toml");
-    std::fs::write(&cfg, "[controller]\nmax_sped_m_s = 1.0\n").unwrap();
-    let out = env
-        .command("wheelchair-controller")
-        .args(["check-config", "--config"])
-        .arg(&cfg)
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("max_sped_m_s") && err.contains("bad.toml"),
-        "{err}"
+    env.assert_config_rejected(
+        "wheelchair-controller",
+        "[controller]\nmax_sped_m_s = 1.0\n",
+        "max_sped_m_s",
     );
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
 
 /// Newest wheel command received within `timeout` that satisfies `pred`.

@@ -32,21 +32,11 @@ fn check_json_summarises_the_real_capture() {
 #[test]
 fn bad_config_key_exits_2_naming_it() {
     let env = TestEnv::new("sens_cfg");
-    let cfg = env.dir.path().join("bad.toml");
-    std::fs::write(&cfg, "[sensor.urg]\nbaudrate = 9600\n").unwrap();
-    let out = env
-        .command("wheelchair-sensor")
-        .args(["check-config", "--config"])
-        .arg(&cfg)
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("baudrate") && err.contains("bad.toml"),
-        "{err}"
+    env.assert_config_rejected(
+        "wheelchair-sensor",
+        "[sensor.urg]\nbaudrate = 9600\n",
+        "baudrate",
     );
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
 
 #[test]

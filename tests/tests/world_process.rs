@@ -10,21 +10,11 @@ use wheelchair_tests::{wait_for, TestEnv};
 #[test]
 fn bad_config_exits_2_naming_the_key() {
     let env = TestEnv::new("wld_cfg");
-    let cfg = env.dir.path().join("bad.toml");
-    std::fs::write(&cfg, "[world]\nphysics_rate_hz = 200.0\n").unwrap();
-    let out = env
-        .command("wheelchair-world")
-        .args(["check-config", "--config"])
-        .arg(&cfg)
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("physics_rate_hz") && err.contains("bad.toml"),
-        "{err}"
+    env.assert_config_rejected(
+        "wheelchair-world",
+        "[world]\nphysics_rate_hz = 200.0\n",
+        "physics_rate_hz",
     );
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
 
 #[test]
