@@ -16,6 +16,7 @@ macro_rules! assert_layout {
         const _: () = assert!(core::mem::align_of::<$t>() == $align);
     };
 }
+pub(crate) use assert_layout;
 
 /// Writes `text` into a fixed, NUL-padded byte field (truncated at a UTF-8 boundary).
 pub fn write_str(field: &mut [u8], text: &str) {

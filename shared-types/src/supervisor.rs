@@ -4,17 +4,10 @@
 //! with another backend). Same rules as [`crate::msg`]: `#[repr(C)]`, plain old data, fixed
 //! capacity, explicit padding, a size assertion for each.
 
-use crate::msg::{Header, Message};
+use crate::msg::{assert_layout, Header, Message};
 use crate::topics::{Qos, Topic};
 use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
-
-macro_rules! assert_layout {
-    ($t:ty, $size:expr, $align:expr) => {
-        const _: () = assert!(core::mem::size_of::<$t>() == $size);
-        const _: () = assert!(core::mem::align_of::<$t>() == $align);
-    };
-}
 
 /// Services a status can describe (the six services plus the simulated world).
 pub const MAX_SUPERVISED: usize = 8;
