@@ -197,3 +197,95 @@ pub fn goal(x: &str, y: &str, theta: Option<&str>, wait: f64) -> anyhow::Result<
         std::thread::sleep(Duration::from_millis(10));
     }
 }
+
+/// `wheelchair trace [--seconds N] [--json] [--chrome OUT.json]`
+pub fn trace(seconds: f64, json: bool, chrome: Option<&std::path::Path>) -> anyhow::Result<()> {
+    use wheelchair::trace::TraceCollector;
+    if !seconds.is_finite() || !(1.0..=3600.0).contains(&seconds) {
+        return Err(UsageError(format!("--seconds {seconds}: must be 1 to 3600")).into());
+    }
+    let ns = topics::namespace().map_err(UsageError)?;
+    let rt = cli_runtime("trace")?;
+    let services: Vec<&str> = Service::START_ORDER.iter().map(|s| s.name()).collect();
+    let health = services
+        .iter()
+        .map(|s| rt.subscriber(&topics::health(s)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let latency = services
+        .iter()
+        .map(|s| rt.subscriber(&topics::latency(s)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    // The pipeline's messages, by producer: a slice per message in the Chrome trace.
+    let scans = rt.subscriber(&topics::SCAN)?;
+    let odom = rt.subscriber(&topics::ODOMETRY)?;
+    let grids = rt.subscriber(&topics::GRID)?;
+    let poses = rt.subscriber(&topics::POSE)?;
+    let paths = rt.subscriber(&topics::PATH)?;
+    let commands = rt.subscriber(&topics::WHEEL_COMMAND)?;
+    let mut c = TraceCollector::new();
+    let start = Instant::now();
+    let total = Duration::from_secs_f64(seconds);
+    let mut last_progress = Instant::now();
+    while start.elapsed() < total {
+        for sub in &health {
+            while let Some(h) = sub.take()? {
+                c.on_health(&h);
+            }
+        }
+        for sub in &latency {
+            while let Some(r) = sub.take()? {
+                c.on_latency(&r);
+            }
+        }
+        while let Some(m) = scans.take()? {
+            c.on_message("sensor", "scan", m.header());
+        }
+        while let Some(m) = odom.take()? {
+            c.on_message("actuator", "odom", m.header());
+        }
+        while let Some(m) = grids.take()? {
+            c.on_message("mapper", "grid", m.header());
+        }
+        while let Some(m) = poses.take()? {
+            c.on_message("localizer", "pose", m.header());
+        }
+        while let Some(m) = paths.take()? {
+            c.on_message("planner", "path", m.header());
+        }
+        while let Some(m) = commands.take()? {
+            c.on_message("controller", "wheel_command", m.header());
+        }
+        if last_progress.elapsed() >= Duration::from_secs(1) && !json {
+            eprint!(
+                "\rtracing namespace {ns}: {:.0} / {seconds:.0} s, {} messages",
+                start.elapsed().as_secs_f64(),
+                c.messages().len()
+            );
+            last_progress = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    if !json {
+        eprintln!();
+    }
+    if c.rows().is_empty() {
+        anyhow::bail!(
+            "no service reported in namespace {ns} within {seconds} s (is the supervisor running?)"
+        );
+    }
+    if let Some(path) = chrome {
+        std::fs::write(path, serde_json::to_vec(&c.chrome_trace())?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+        eprintln!(
+            "Chrome trace with {} messages written to {} (open it in https://ui.perfetto.dev)",
+            c.messages().len(),
+            path.display()
+        );
+    }
+    if json {
+        println!("{}", c.json());
+    } else {
+        print!("{}", c.table(seconds));
+    }
+    Ok(())
+}

@@ -20,6 +20,7 @@
 //! wheelchair status --json
 //! wheelchair restart sensor --backend sim
 //! wheelchair goal 2.0 1.5 0.0
+//! wheelchair trace --seconds 10 --chrome trace.json
 //! ```
 
 pub mod config;
@@ -28,6 +29,7 @@ pub mod notify;
 pub mod report;
 pub mod restart;
 pub mod service;
+pub mod trace;
 
 pub use config::{ConfigError, LaunchConfig};
 pub use machine::{Action, Supervisor};

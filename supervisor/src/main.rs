@@ -74,6 +74,23 @@ enum Cmd {
         #[arg(long, default_value_t = 10.0, value_name = "S")]
         timeout_s: f64,
     },
+    /// Trace latency for a while: per service its cycle rate, and per hop the transport
+    /// p50/p99 of each input, the processing p50/p99 and the end-to-end age p99 of each output
+    /// (from the services' Health and LatencyReport messages).
+    ///
+    /// `--chrome OUT.json` also writes a Chrome trace (open it in Perfetto) with one track
+    /// per service and a slice per pipeline message from its sensor time to its send time.
+    Trace {
+        /// How long to listen, seconds.
+        #[arg(long, default_value_t = 5.0, value_name = "N")]
+        seconds: f64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Write a Chrome trace file here.
+        #[arg(long, value_name = "OUT.json")]
+        chrome: Option<PathBuf>,
+    },
     /// Send the chair to (X, Y) in the map frame, metres, optionally ending at heading THETA
     /// (radians), and print the planner's answer.
     ///
@@ -109,6 +126,11 @@ fn main() -> ExitCode {
             backend,
             timeout_s,
         } => client::restart(&service, backend.as_deref(), timeout_s),
+        Cmd::Trace {
+            seconds,
+            json,
+            chrome,
+        } => client::trace(seconds, json, chrome.as_deref()),
         Cmd::Goal {
             x,
             y,

@@ -11,6 +11,7 @@ use shared_types::msg::{Goal, PoseStatus, RunVerdict, HEALTH_FLAG_GOAL_REACHED};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
 use std::io::Write;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
@@ -281,7 +282,19 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
         plan.goal[1],
         run_dir.display()
     );
-    let mut supervisor = Command::new(&exe)
+    let mut command = Command::new(&exe);
+    // SAFETY: only async-signal-safe prctl between fork and exec.
+    unsafe {
+        command.pre_exec(|| {
+            // If this command dies, even by SIGKILL, the supervisor gets SIGTERM and stops
+            // the services in order instead of driving on unwatched.
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let mut supervisor = command
         .args(["up", "--config"])
         .arg(&config)
         .env(topics::NAMESPACE_ENV, &ns)

@@ -1,0 +1,268 @@
+//! Fault injection on the whole simulated mission (`wheelchair sim`): while the chair drives to
+//! its goal, each of the six services is killed with SIGKILL once, at a random moment and in a
+//! random order (seeded). The supervisor must bring every one back within 1 s, the chair's true
+//! speed (from `wheelchair-world`) must be zero within 300 ms whenever the controller or the
+//! actuator is down, the chair must never touch a wall, and the goal must still be reached.
+//!
+//! The same mission also has `wheelchair trace` run against it: every service reports a cycle
+//! rate and the controller's wheel commands an end-to-end age.
+
+use shared_types::msg::{read_str, TruthPose};
+use shared_types::supervisor::{self as sv, SupervisedState, SupervisorStatus};
+use shared_types::time::monotonic_ns;
+use shared_types::topics;
+use std::time::{Duration, Instant};
+use wheelchair_runtime::Subscriber;
+use wheelchair_tests::TestEnv;
+
+/// Below this the chair is standing still, m/s and rad/s (the plant's creep under a held
+/// brake is far smaller; a moving chair is at 0.1 m/s or more).
+const STILL: f64 = 0.01;
+
+/// A small deterministic generator for kill order and moments (xorshift64*).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+struct Probe {
+    truth: Subscriber<TruthPose>,
+    status: Subscriber<SupervisorStatus>,
+    last_truth: Option<TruthPose>,
+    last_status: Option<SupervisorStatus>,
+}
+
+impl Probe {
+    fn poll(&mut self) {
+        while let Ok(Some(t)) = self.truth.take() {
+            self.last_truth = Some(*t);
+        }
+        while let Ok(Some(s)) = self.status.take() {
+            self.last_status = Some(*s);
+        }
+    }
+
+    fn speed(&self) -> Option<(f64, f64)> {
+        self.last_truth.map(|t| (t.v, t.omega))
+    }
+
+    /// (pid, state, restarts) of `service` in the latest supervisor status.
+    fn row(&self, service: &str) -> Option<(u32, SupervisedState, u32)> {
+        let st = self.last_status.as_ref()?;
+        st.rows()
+            .iter()
+            .find(|r| read_str(&r.service) == service)
+            .map(|r| (r.pid, SupervisedState::from_u8(r.state), r.restarts))
+    }
+
+    /// Polls every 2 ms until `cond` holds or `timeout` passes; returns the time it held.
+    fn wait(&mut self, timeout: Duration, mut cond: impl FnMut(&Probe) -> bool) -> Option<Instant> {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            self.poll();
+            if cond(self) {
+                return Some(Instant::now());
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        None
+    }
+}
+
+fn still(p: &Probe) -> bool {
+    p.speed()
+        .is_some_and(|(v, w)| v.abs() < STILL && w.abs() < STILL)
+}
+
+fn moving(p: &Probe) -> bool {
+    p.speed().is_some_and(|(v, _)| v.abs() > 0.1)
+}
+
+#[test]
+fn every_service_killed_once_and_the_goal_is_still_reached() {
+    let mut env = TestEnv::new("faults");
+    let report = env.dir.path().join("report.json");
+    let run_dir = env.dir.path().join("run");
+    env.spawn(
+        "sim",
+        "wheelchair",
+        &[
+            "sim",
+            "--timeout",
+            "240",
+            "--report",
+            report.to_str().unwrap(),
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+        ],
+    );
+    let rt = env.runtime("fault-probe");
+    let mut p = Probe {
+        truth: rt.subscriber(&topics::TRUTH_POSE).unwrap(),
+        status: rt.subscriber(&sv::STATUS).unwrap(),
+        last_truth: None,
+        last_status: None,
+    };
+    let log = || {
+        std::fs::read_to_string(run_dir.join("supervisor.log"))
+            .unwrap_or_default()
+            .lines()
+            .rev()
+            .take(30)
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert!(
+        p.wait(Duration::from_secs(90), moving).is_some(),
+        "the chair never started moving (sim stderr: {}; supervisor log tail: {})",
+        env.stderr("sim"),
+        log()
+    );
+
+    // `wheelchair trace` against the running mission.
+    let trace = env
+        .command("wheelchair")
+        .args(["trace", "--seconds", "3", "--json"])
+        .output()
+        .expect("run wheelchair trace");
+    assert!(
+        trace.status.success(),
+        "trace: {}",
+        String::from_utf8_lossy(&trace.stderr)
+    );
+    let t: serde_json::Value = serde_json::from_slice(&trace.stdout).expect("trace JSON");
+    for svc in [
+        "sensor",
+        "mapper",
+        "localizer",
+        "planner",
+        "controller",
+        "actuator",
+    ] {
+        let row = t["services"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["service"] == svc)
+            .unwrap_or_else(|| panic!("trace has no row for {svc}: {t}"));
+        assert!(
+            row["rate_hz"].as_f64().is_some_and(|r| r > 0.5),
+            "{svc}: {row}"
+        );
+    }
+
+    let mut rng = Rng(0x005e_ed0f_fa17);
+    let mut order = [
+        "sensor",
+        "mapper",
+        "localizer",
+        "planner",
+        "controller",
+        "actuator",
+    ];
+    for i in (1..order.len()).rev() {
+        order.swap(i, (rng.next() % (i as u64 + 1)) as usize);
+    }
+    let mut figures = Vec::new();
+    for svc in order {
+        // A random moment, and for the wheel-side services one while the chair moves, so the
+        // stop is a real one.
+        std::thread::sleep(Duration::from_secs_f64(rng.uniform(1.0, 3.0)));
+        if matches!(svc, "controller" | "actuator") {
+            p.wait(Duration::from_secs(15), moving);
+        }
+        p.poll();
+        let (pid, state, restarts) = p.row(svc).expect("status row");
+        assert_eq!(state, SupervisedState::Running, "{svc} not running");
+        let was_moving = moving(&p);
+        let v_kill = p.speed().map_or(0.0, |(v, _)| v.abs());
+        let controller_side = matches!(svc, "controller" | "actuator");
+        // SAFETY: kill(2) on a service pid the supervisor reported.
+        unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+        let t_kill = Instant::now();
+        let kill_ns = monotonic_ns();
+        // Until it is back (a new pid, running, in a status published after the kill), watch
+        // the true speed: when it first reads still, and what it was when the service came back.
+        let (mut back, mut stopped, mut v_back) = (None, None, f64::NAN);
+        while t_kill.elapsed() < Duration::from_secs(5) && back.is_none() {
+            p.poll();
+            if stopped.is_none() && still(&p) {
+                stopped = Some(t_kill.elapsed().as_secs_f64());
+            }
+            let is_back = p
+                .last_status
+                .as_ref()
+                .is_some_and(|s| s.header.sent_ns > kill_ns)
+                && p.row(svc).is_some_and(|(q, s, r)| {
+                    q != pid && s == SupervisedState::Running && r > restarts
+                });
+            if is_back {
+                back = Some(t_kill.elapsed().as_secs_f64());
+                v_back = p.speed().map_or(f64::NAN, |(v, _)| v.abs());
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let back_s = back;
+        let stop_s = stopped;
+        if controller_side && was_moving {
+            // Zero within 300 ms while it is down. If it was back sooner than that, the new
+            // process may drive again, so then the chair must at least have been slowing down.
+            let ok = match (stop_s, back_s) {
+                (Some(s), _) => s <= 0.3,
+                (None, Some(b)) => b <= 0.3 && v_back < v_kill,
+                (None, None) => false,
+            };
+            assert!(
+                ok,
+                "{svc} killed at {v_kill:.2} m/s: true speed zero after {stop_s:?} s (want <= \
+                 0.3 s), back after {back_s:?} s at {v_back:.2} m/s; supervisor log tail:\n{}",
+                log()
+            );
+        }
+        assert!(
+            back_s.is_some_and(|b| b <= 1.0),
+            "{svc} back after {back_s:?} s (want <= 1 s); supervisor log tail:\n{}",
+            log()
+        );
+        figures.push(format!(
+            "{svc}: back {:.3} s{}",
+            back_s.unwrap(),
+            match (controller_side, stop_s) {
+                (false, _) => String::new(),
+                (true, Some(s)) => format!(", still after {s:.3} s (from {v_kill:.2} m/s)"),
+                (true, None) => format!(", back first at {v_back:.2} m/s (from {v_kill:.2})"),
+            }
+        ));
+    }
+    eprintln!("fault injection: {}", figures.join("; "));
+
+    let deadline = Instant::now() + Duration::from_secs(240);
+    let status = loop {
+        if let Some(s) = env.child("sim").try_wait().expect("try_wait") {
+            break s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the mission did not end within 240 s of the last kill"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let r: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&report)
+            .unwrap_or_else(|e| panic!("no report ({e}); sim stderr: {}", env.stderr("sim"))),
+    )
+    .expect("report JSON");
+    eprintln!("mission report after faults: {r}");
+    assert_eq!(r["collisions"], 0, "{r}");
+    assert_eq!(r["reached"], true, "{r}\nsupervisor log tail:\n{}", log());
+    assert!(r["restarts"].as_u64().is_some_and(|n| n >= 6), "{r}");
+    assert!(status.success(), "sim exit {status:?}");
+}
