@@ -24,6 +24,7 @@
 //! ```
 
 pub mod config;
+pub mod cpu;
 pub mod machine;
 pub mod notify;
 pub mod report;

@@ -29,6 +29,13 @@ pub struct MissionReport {
     pub e2e_latency_p99_us: f64,
     /// Service restarts the supervisor made during the run.
     pub restarts: u32,
+    /// Legs driven (`--laps`).
+    pub laps: u32,
+    /// CPU time per second of wall time of each of the six services while navigating, percent
+    /// of one core (from `/proc/<pid>/stat`, restarts included).
+    pub cpu_percent: std::collections::BTreeMap<String, f64>,
+    /// The six together, percent of one core.
+    pub cpu_percent_six_services: f64,
 }
 
 /// Everything recorded during one mission.
@@ -139,6 +146,9 @@ impl MissionLog {
             e2e_latency_p50_us: self.e2e_percentile_us(0.5),
             e2e_latency_p99_us: self.e2e_percentile_us(0.99),
             restarts,
+            laps: 1,
+            cpu_percent: Default::default(),
+            cpu_percent_six_services: f64::NAN,
         }
     }
 }

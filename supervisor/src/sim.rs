@@ -38,6 +38,10 @@ pub struct SimArgs {
     /// Goal X,Y (metres).
     #[arg(long, value_name = "X,Y")]
     pub goal: Option<String>,
+    /// Legs to drive: 1 goes to the goal; 2 goes there and back to the start; and so on
+    /// (a longer mission for the pipeline benchmark).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub laps: u32,
     /// Give up after this many seconds of navigation.
     #[arg(long, default_value_t = 180.0, value_name = "S")]
     pub timeout: f64,
@@ -258,6 +262,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
         ))
         .into());
     }
+    if args.laps == 0 {
+        return Err(UsageError("--laps 0: at least one leg is needed".into()).into());
+    }
     let ns = std::env::var(topics::NAMESPACE_ENV)
         .unwrap_or_else(|_| format!("sim{}", std::process::id()));
     topics::validate_namespace(&ns).map_err(UsageError)?;
@@ -307,12 +314,24 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
         &ns,
         &plan,
         args.timeout,
+        args.laps,
         &mut supervisor,
         &run_dir.join("supervisor.log"),
     );
     stop_child(&mut supervisor);
-    let (log, verdict, reached, time_s, restarts, grid) = outcome?;
-    let report: MissionReport = log.report(&verdict, reached, time_s, restarts);
+    let Outcome {
+        log,
+        verdict,
+        reached,
+        time_s,
+        restarts,
+        grid,
+        cpu_percent,
+    } = outcome?;
+    let mut report: MissionReport = log.report(&verdict, reached, time_s, restarts);
+    report.cpu_percent_six_services = (cpu_percent.values().sum::<f64>() * 100.0).round() / 100.0;
+    report.cpu_percent = cpu_percent;
+    report.laps = args.laps;
     let json = serde_json::to_string_pretty(&report)?;
     println!("{json}");
     if let Some(p) = &args.report {
@@ -343,7 +362,17 @@ fn stop_child(child: &mut Child) {
     let _ = child.wait();
 }
 
-type Outcome = (MissionLog, RunVerdict, bool, f64, u32, Option<GridMap>);
+/// What the monitor saw: the log, the world's verdict, whether every leg was reached, the
+/// navigation time, the restarts, the last grid and the CPU use of the six services.
+struct Outcome {
+    log: MissionLog,
+    verdict: RunVerdict,
+    reached: bool,
+    time_s: f64,
+    restarts: u32,
+    grid: Option<GridMap>,
+    cpu_percent: std::collections::BTreeMap<String, f64>,
+}
 
 #[derive(PartialEq, Clone, Copy, Debug)]
 enum Phase {
@@ -356,6 +385,7 @@ fn monitor(
     ns: &str,
     plan: &Plan,
     timeout_s: f64,
+    laps: u32,
     supervisor: &mut Child,
     log_path: &Path,
 ) -> anyhow::Result<Outcome> {
@@ -389,6 +419,11 @@ fn monitor(
     let mut speed = 0.0;
     let mut failure: Option<String> = None;
     let startup_limit = 90_000_000_000u64;
+    // Leg k drives to the goal when k is even, back to the start when it is odd.
+    let mut leg = 0u32;
+    let mut target = plan.goal;
+    let mut cpu = wheelchair::cpu::CpuMeter::new();
+    let mut cpu_window: Option<(u64, u64)> = None;
     rt.run(
         Cycle::every(Duration::from_millis(50)).input(&commands, None).input(&truth, None),
         |_| {
@@ -417,6 +452,16 @@ fn monitor(
                 grid = Some(GridMap::from_msg(&g));
             }
             if let Some(s) = status_in.latest()? {
+                if phase == Phase::Navigating {
+                    for r in s.rows() {
+                        let name = shared_types::msg::read_str(&r.service);
+                        if !matches!(name, "world" | "console") {
+                            cpu.sample(name, r.pid);
+                        }
+                    }
+                    let w = cpu_window.get_or_insert((now, now));
+                    w.1 = now;
+                }
                 restarts = s.services[..(s.count as usize).min(s.services.len())].iter().map(|r| r.restarts).sum();
             }
             while let Some(p) = path.take()? {
@@ -440,9 +485,17 @@ fn monitor(
                     // The controller steers the point P_l, `lookahead` ahead of the axle.
                     let at_goal = log.truth.last().is_some_and(|t| {
                         let (px, py) = (t.1 + plan.lookahead * t.3.cos(), t.2 + plan.lookahead * t.3.sin());
-                        (px - plan.goal[0]).hypot(py - plan.goal[1]) < 0.25
+                        (px - target[0]).hypot(py - target[1]) < 0.25
                     });
-                    if at_goal {
+                    if at_goal && leg + 1 < laps {
+                        leg += 1;
+                        target = if leg % 2 == 1 { [plan.start[0], plan.start[1]] } else { plan.goal };
+                        goal_id = now;
+                        path_status = "-".into();
+                        answered_ok = false;
+                        last_goal_send = 0;
+                        eprintln!("\nleg {} of {laps} reached; now to ({:.2}, {:.2})", leg, target[0], target[1]);
+                    } else if at_goal {
                         reached = true;
                         phase = Phase::Done;
                     }
@@ -469,12 +522,12 @@ fn monitor(
             // (Re)send the goal until the planner has answered it.
             if phase == Phase::Navigating && path_status == "-" && now - last_goal_send > 1_000_000_000 {
                 last_goal_send = now;
-                goal_out.send_copy(None, now, &Goal { goal_id, x: plan.goal[0], y: plan.goal[1], ..bytemuck::Zeroable::zeroed() })?;
+                goal_out.send_copy(None, now, &Goal { goal_id, x: target[0], y: target[1], ..bytemuck::Zeroable::zeroed() })?;
             }
             let line_every = if live { 200_000_000 } else { 5_000_000_000 };
             if now - last_line > line_every {
                 last_line = now;
-                let to_go = log.truth.last().map(|t| (t.1 - plan.goal[0]).hypot(t.2 - plan.goal[1])).unwrap_or(f64::NAN);
+                let to_go = log.truth.last().map(|t| (t.1 - target[0]).hypot(t.2 - target[1])).unwrap_or(f64::NAN);
                 let elapsed = if goal_sent > 0 { (now - goal_sent) as f64 * 1e-9 } else { 0.0 };
                 let line = format!("[{:6.1} s] {:<12} path {:<18} to go {:5.2} m  speed {:4.2} m/s  collisions {}  restarts {}",
                     elapsed, loc_status.name(), path_status, to_go, speed, verdict.collisions, restarts);
@@ -497,7 +550,21 @@ fn monitor(
     } else {
         0.0
     };
-    Ok((log, verdict, reached, time_s, restarts, grid))
+    let cpu_percent = match cpu_window {
+        Some((a, b)) if b > a => {
+            cpu.percent((b - a) as f64 * 1e-9, wheelchair::cpu::ticks_per_second())
+        }
+        _ => Default::default(),
+    };
+    Ok(Outcome {
+        log,
+        verdict,
+        reached,
+        time_s,
+        restarts,
+        grid,
+        cpu_percent,
+    })
 }
 
 fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> anyhow::Result<()> {
