@@ -42,7 +42,7 @@ pub struct SimArgs {
     /// (a longer mission for the pipeline benchmark).
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub laps: u32,
-    /// Give up after this many seconds of navigation.
+    /// Give up after this many seconds of navigation (`--interactive`: run this long).
     #[arg(long, default_value_t = 180.0, value_name = "S")]
     pub timeout: f64,
     /// Write the mission report (JSON) here.
@@ -54,6 +54,10 @@ pub struct SimArgs {
     /// Keep the generated config and logs here (default: a new directory under /tmp).
     #[arg(long, value_name = "DIR")]
     pub run_dir: Option<PathBuf>,
+    /// Send no goal: wait for goals from elsewhere (the console, `wheelchair goal`) and keep
+    /// running until the timeout or Ctrl-C. Best with `--console`.
+    #[arg(long)]
+    pub interactive: bool,
     /// Also serve the rider's console on this address (e.g. 127.0.0.1:8080).
     #[arg(long, value_name = "ADDR")]
     pub console: Option<String>,
@@ -315,6 +319,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
         &plan,
         args.timeout,
         args.laps,
+        args.interactive,
         &mut supervisor,
         &run_dir.join("supervisor.log"),
     );
@@ -378,6 +383,8 @@ struct Outcome {
 enum Phase {
     WaitTracking,
     Navigating,
+    /// Interactive: no goal, or the last one reached; waiting for the next.
+    Idle,
     Done,
 }
 
@@ -386,6 +393,7 @@ fn monitor(
     plan: &Plan,
     timeout_s: f64,
     laps: u32,
+    interactive: bool,
     supervisor: &mut Child,
     log_path: &Path,
 ) -> anyhow::Result<Outcome> {
@@ -401,6 +409,8 @@ fn monitor(
     let grid_in = rt.subscriber(&topics::GRID)?;
     let status_in = rt.subscriber(&shared_types::supervisor::STATUS)?;
     let goal_out = rt.publisher(&topics::GOAL)?;
+    // Interactive: the goals come from others; follow the newest.
+    let goal_in = rt.subscriber(&topics::GOAL)?;
 
     let mut log = MissionLog::default();
     let mut verdict = RunVerdict::default();
@@ -464,6 +474,19 @@ fn monitor(
                 }
                 restarts = s.services[..(s.count as usize).min(s.services.len())].iter().map(|r| r.restarts).sum();
             }
+            if interactive {
+                while let Some(g) = goal_in.take()? {
+                    if phase != Phase::WaitTracking && g.goal_id != goal_id && g.x.is_finite() && g.y.is_finite() {
+                        goal_id = g.goal_id;
+                        target = [g.x, g.y];
+                        path_status = "sent".into();
+                        answered_ok = false;
+                        reached = false;
+                        phase = Phase::Navigating;
+                        eprintln!("\nnew goal ({:.2}, {:.2}) from outside", g.x, g.y);
+                    }
+                }
+            }
             while let Some(p) = path.take()? {
                 if p.goal_id == goal_id && goal_id != 0 {
                     path_status = p.status().name().to_string();
@@ -475,7 +498,7 @@ fn monitor(
                         // A first answer that is not ok is final (the goal is bad); after a
                         // path was found, a failed replan is waited out: the controller holds
                         // the chair while the planner tries again.
-                        _ if !answered_ok => failure = Some(format!("the planner answered {path_status} for the goal")),
+                        _ if !answered_ok && !interactive => failure = Some(format!("the planner answered {path_status} for the goal")),
                         _ => {}
                     }
                 }
@@ -495,6 +518,10 @@ fn monitor(
                         answered_ok = false;
                         last_goal_send = 0;
                         eprintln!("\nleg {} of {laps} reached; now to ({:.2}, {:.2})", leg, target[0], target[1]);
+                    } else if at_goal && interactive {
+                        reached = true;
+                        phase = Phase::Idle;
+                        eprintln!("\ngoal ({:.2}, {:.2}) reached; waiting for the next one", target[0], target[1]);
                     } else if at_goal {
                         reached = true;
                         phase = Phase::Done;
@@ -503,7 +530,12 @@ fn monitor(
             }
             match phase {
                 Phase::WaitTracking => {
-                    if loc_status == PoseStatus::Tracking && grid.is_some() {
+                    if loc_status == PoseStatus::Tracking && grid.is_some() && interactive {
+                        phase = Phase::Idle;
+                        goal_sent = now;
+                        log.goal_sent_ns = Some(now);
+                        eprintln!("\ntracking; waiting for a goal (console or `wheelchair goal`)");
+                    } else if loc_status == PoseStatus::Tracking && grid.is_some() {
                         phase = Phase::Navigating;
                         goal_id = now;
                         goal_sent = now;
@@ -512,15 +544,18 @@ fn monitor(
                         failure = Some("the localizer did not reach tracking within 90 s".into());
                     }
                 }
-                Phase::Navigating => {
-                    if now - goal_sent > (timeout_s * 1e9) as u64 {
+                Phase::Navigating | Phase::Idle => {
+                    if now - goal_sent > (timeout_s * 1e9) as u64 && !interactive {
                         failure = Some(format!("timeout after {timeout_s} s"));
                     }
                 }
                 Phase::Done => {}
             }
+            if interactive && now - start > (timeout_s * 1e9) as u64 {
+                return Ok(Flow::Stop);
+            }
             // (Re)send the goal until the planner has answered it.
-            if phase == Phase::Navigating && path_status == "-" && now - last_goal_send > 1_000_000_000 {
+            if phase == Phase::Navigating && !interactive && path_status == "-" && now - last_goal_send > 1_000_000_000 {
                 last_goal_send = now;
                 goal_out.send_copy(None, now, &Goal { goal_id, x: target[0], y: target[1], ..bytemuck::Zeroable::zeroed() })?;
             }

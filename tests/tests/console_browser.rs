@@ -1,0 +1,433 @@
+//! The rider's console in a real browser: the simulated mission runs with `--interactive
+//! --console`, and headless Chromium (Debian's `chromium` and `chromium-driver`, driven over
+//! the W3C WebDriver protocol) uses the page like a rider would.
+//!
+//! Must show (issue "browser console"): the map is drawn (the screenshot is saved as a test
+//! artifact, and a wall and a free point of the world read dark and light in it); a click on a
+//! free point makes the planner publish a path to it and the chair reaches it; a click on a
+//! wall is refused on the page with the planner's reason; the stop button stops the chair
+//! within 300 ms, and resume lets it go on.
+//!
+//! `.ci/run` installs Chromium where it is missing. Where no `chromedriver` is on the PATH
+//! (a fresh machine with only the Rust toolchain), the test says so and does nothing.
+
+use serde_json::{json, Value};
+use shared_types::map::GridMap;
+use shared_types::msg::{Path as PathMsg, PathStatus, TruthPose};
+use shared_types::topics;
+use std::net::TcpListener;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use wheelchair_runtime::Subscriber;
+use wheelchair_tests::TestEnv;
+
+/// A free point of the default world, 2.5 m from the start in the same room (see
+/// deploy/worlds/flat.yaml; the test checks it is free with clearance).
+const FREE_GOAL: [f64; 2] = [3.6, 1.6];
+/// A point on a piece of furniture (a large table) in the start room.
+const WALL: [f64; 2] = [1.7, 1.2];
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free local port")
+}
+
+/// A minimal W3C WebDriver client over HTTP.
+struct Driver {
+    agent: ureq::Agent,
+    base: String,
+    session: String,
+    process: Child,
+}
+
+impl Driver {
+    fn start() -> Option<Self> {
+        let exe = ["chromedriver", "chromium-driver"]
+            .into_iter()
+            .find(|e| Command::new(e).arg("--version").output().is_ok())?;
+        let port = free_port();
+        let process = Command::new(exe)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromedriver");
+        let agent: ureq::Agent = ureq::Agent::config_builder()
+            .http_status_as_error(false)
+            .timeout_global(Some(Duration::from_secs(60)))
+            .build()
+            .into();
+        let base = format!("http://127.0.0.1:{port}");
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while agent.get(&format!("{base}/status")).call().is_err() {
+            assert!(
+                Instant::now() < deadline,
+                "chromedriver did not answer within 20 s"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let mut d = Self {
+            agent,
+            base,
+            session: String::new(),
+            process,
+        };
+        let binary = ["/usr/bin/chromium", "/usr/bin/chromium-browser"]
+            .into_iter()
+            .find(|p| std::path::Path::new(p).exists());
+        let mut options = json!({"args": ["--headless=new", "--no-sandbox", "--disable-gpu",
+            "--disable-dev-shm-usage", "--window-size=1000,760"]});
+        if let Some(b) = binary {
+            options["binary"] = json!(b);
+        }
+        let r = d.post(
+            "/session",
+            json!({"capabilities": {"alwaysMatch": {"browserName": "chrome",
+                "goog:chromeOptions": options}}}),
+        );
+        d.session = r["sessionId"]
+            .as_str()
+            .unwrap_or_else(|| panic!("no WebDriver session: {r}"))
+            .to_string();
+        Some(d)
+    }
+
+    fn request(&self, method: &str, path: &str, body: Option<Value>) -> Value {
+        let url = if path.starts_with("/session") && !self.session.is_empty() {
+            format!("{}/session/{}{}", self.base, self.session, &path[8..])
+        } else {
+            format!("{}{}", self.base, path)
+        };
+        let resp = match (method, body) {
+            ("GET", _) => self.agent.get(&url).call(),
+            ("DELETE", _) => self.agent.delete(&url).call(),
+            (_, b) => self.agent.post(&url).send_json(b.unwrap_or(json!({}))),
+        };
+        let mut resp = resp.unwrap_or_else(|e| panic!("WebDriver {method} {path}: {e}"));
+        let v: Value = resp
+            .body_mut()
+            .with_config()
+            .limit(64 << 20)
+            .read_json()
+            .unwrap_or_else(|e| panic!("WebDriver {method} {path}: bad JSON: {e}"));
+        assert!(
+            v["value"].get("error").is_none(),
+            "WebDriver {method} {path}: {}",
+            v["value"]
+        );
+        v["value"].clone()
+    }
+
+    fn post(&self, path: &str, body: Value) -> Value {
+        self.request("POST", path, Some(body))
+    }
+
+    fn script(&self, js: &str) -> Value {
+        self.post("/session/execute/sync", json!({"script": js, "args": []}))
+    }
+
+    /// Clicks the viewport point (x, y), CSS pixels, with a mouse.
+    fn click_at(&self, x: f64, y: f64) {
+        self.post(
+            "/session/actions",
+            json!({"actions": [{"type": "pointer", "id": "mouse",
+                "parameters": {"pointerType": "mouse"}, "actions": [
+                {"type": "pointerMove", "duration": 0, "origin": "viewport",
+                 "x": x.round() as i64, "y": y.round() as i64},
+                {"type": "pointerDown", "button": 0},
+                {"type": "pointerUp", "button": 0}]}]}),
+        );
+        self.request("DELETE", "/session/actions", None);
+    }
+
+    /// The viewport position of map point (x, y) on the page's canvas.
+    fn map_point(&self, x: f64, y: f64) -> (f64, f64) {
+        let v = self.script(&format!(
+            "const p = window.mapToCanvas({x}, {y}); if (!p) return null; \
+             const r = document.getElementById('map').getBoundingClientRect(); \
+             return [r.left + p[0], r.top + p[1]];"
+        ));
+        let a = v
+            .as_array()
+            .unwrap_or_else(|| panic!("the page has no map view yet: {v}"));
+        (a[0].as_f64().unwrap(), a[1].as_f64().unwrap())
+    }
+
+    fn message(&self) -> String {
+        self.script("return document.getElementById('message').textContent;")
+            .as_str()
+            .unwrap_or_default()
+            .to_string()
+    }
+
+    fn wait_script(&self, timeout: Duration, what: &str, js: &str) -> Value {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let v = self.script(js);
+            if !v.is_null() && v != json!(false) {
+                return v;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "timed out after {timeout:?} waiting for {what}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        if !self.session.is_empty() {
+            let url = format!("{}/session/{}", self.base, self.session);
+            let _ = self.agent.delete(&url).call();
+        }
+        let _ = self.process.kill();
+        let _ = self.process.wait();
+    }
+}
+
+fn latest_truth(sub: &Subscriber<TruthPose>, last: &mut Option<TruthPose>) -> Option<TruthPose> {
+    while let Ok(Some(t)) = sub.take() {
+        *last = Some(*t);
+    }
+    *last
+}
+
+/// Reads a pixel (RGB) of a PNG screenshot at CSS pixel (x, y) (device scale 1).
+fn pixel(png_bytes: &[u8], x: f64, y: f64) -> [u8; 3] {
+    let decoder = png::Decoder::new(std::io::Cursor::new(png_bytes));
+    let mut reader = decoder.read_info().expect("screenshot PNG");
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).expect("PNG frame");
+    let ch = info.color_type.samples();
+    let (xi, yi) = (x.round() as usize, y.round() as usize);
+    let o = yi * info.line_size + xi * ch;
+    [buf[o], buf[o + 1], buf[o + 2]]
+}
+
+#[test]
+fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
+    let world = GridMap::load_yaml(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/worlds/flat.yaml"),
+    )
+    .expect("default world");
+    let clearance = shared_types::geometry::obstacle_distance_m(&world);
+    let (gi, gj) = world.cell_of(FREE_GOAL[0], FREE_GOAL[1]).unwrap();
+    assert!(
+        clearance[gj as usize * world.width as usize + gi as usize] > 0.5,
+        "the free goal must be clear of walls"
+    );
+    let (wi, wj) = world.cell_of(WALL[0], WALL[1]).unwrap();
+    assert!(
+        GridMap::is_occupied_value(world.get(wi, wj)),
+        "the furniture point must be occupied"
+    );
+
+    let Some(driver) = Driver::start() else {
+        eprintln!(
+            "console_browser: no chromedriver on the PATH; install Debian's chromium and \
+             chromium-driver (as .ci/run does) to run this test. Nothing was checked."
+        );
+        return;
+    };
+
+    let mut env = TestEnv::new("console");
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let run_dir = env.dir.path().join("run");
+    env.spawn(
+        "sim",
+        "wheelchair",
+        &[
+            "sim",
+            "--interactive",
+            "--console",
+            &addr,
+            "--timeout",
+            "300",
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+        ],
+    );
+    let rt = env.runtime("browser-probe");
+    let truth = rt.subscriber(&topics::TRUTH_POSE).unwrap();
+    let paths: Subscriber<PathMsg> = rt.subscriber(&topics::PATH).unwrap();
+    let mut last = None;
+
+    // The page loads once the console serves it, and draws the map once the mapper's grid
+    // and the localizer's pose have arrived.
+    let url = format!("http://{addr}/");
+    let deadline = Instant::now() + Duration::from_secs(90);
+    loop {
+        let up = ureq::get(&url).call().is_ok();
+        if up {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the console never served {url}; sim stderr: {}",
+            env.stderr("sim")
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    driver.post("/session/url", json!({ "url": url }));
+    driver.wait_script(
+        Duration::from_secs(90),
+        "the page to show the map and a tracking pose",
+        "const s = window.consoleState(); const img = document.querySelector('canvas'); \
+         return !!(s && s.map && s.map.width > 0 && s.pose && s.pose.status === 'tracking' \
+                   && img);",
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let shot = driver.request("GET", "/session/screenshot", None);
+    let png_bytes = base64_decode(shot.as_str().expect("screenshot"));
+    let artifacts = wheelchair_tests::bin_dir().join("test-artifacts");
+    std::fs::create_dir_all(&artifacts).unwrap();
+    let shot_path = artifacts.join("console.png");
+    std::fs::write(&shot_path, &png_bytes).unwrap();
+    eprintln!("console screenshot: {}", shot_path.display());
+    let (wx, wy) = driver.map_point(WALL[0], WALL[1]);
+    let (fx, fy) = driver.map_point(FREE_GOAL[0], FREE_GOAL[1]);
+    let (wall_px, free_px) = (pixel(&png_bytes, wx, wy), pixel(&png_bytes, fx, fy));
+    assert!(
+        wall_px.iter().all(|&c| c < 100),
+        "the wall at {WALL:?} is not drawn dark: {wall_px:?} ({})",
+        shot_path.display()
+    );
+    assert!(
+        free_px.iter().all(|&c| c > 180),
+        "the free floor at {FREE_GOAL:?} is not drawn light: {free_px:?} ({})",
+        shot_path.display()
+    );
+
+    // A click on a wall is refused with the reason, and nothing is planned.
+    while let Ok(Some(_)) = paths.take() {}
+    driver.click_at(wx, wy);
+    let msg = driver
+        .wait_script(
+            Duration::from_secs(5),
+            "the page's answer to the wall click",
+            "const m = document.getElementById('message').textContent; \
+             return m.includes('refused') ? m : null;",
+        )
+        .as_str()
+        .unwrap()
+        .to_string();
+    assert!(msg.contains("goal_in_obstacle"), "{msg}");
+
+    // A click on a free point: the planner publishes a path ending there.
+    driver.click_at(fx, fy);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let path = loop {
+        if let Ok(Some(p)) = paths.take() {
+            if p.status() == PathStatus::Ok && p.count > 1 {
+                let end = p.points[p.count as usize - 1];
+                break (p.count, end);
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no path after the click on a free point; page says: {}",
+            driver.message()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let end = (path.1[0], path.1[1]);
+    assert!(
+        (end.0 - FREE_GOAL[0]).hypot(end.1 - FREE_GOAL[1]) < 0.15,
+        "the path ends at {end:?}, not at the clicked {FREE_GOAL:?}"
+    );
+
+    // While it drives there: STOP, and the true speed is zero within 300 ms.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while latest_truth(&truth, &mut last).is_none_or(|t| t.v.abs() < 0.1) {
+        assert!(Instant::now() < deadline, "the chair never started moving");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Stop from cruising speed if it gets there within a few seconds.
+    let cruise = Instant::now() + Duration::from_secs(4);
+    while Instant::now() < cruise && latest_truth(&truth, &mut last).is_some_and(|t| t.v < 0.3) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let stop =
+        driver.script("return document.getElementById('stop').getBoundingClientRect().toJSON();");
+    let (sx, sy) = (
+        stop["x"].as_f64().unwrap() + stop["width"].as_f64().unwrap() / 2.0,
+        stop["y"].as_f64().unwrap() + stop["height"].as_f64().unwrap() / 2.0,
+    );
+    let v_before = latest_truth(&truth, &mut last).unwrap().v;
+    let t_click = Instant::now();
+    driver.click_at(sx, sy);
+    let stopped = loop {
+        let t = latest_truth(&truth, &mut last).unwrap();
+        if t.v.abs() < 0.01 && t.omega.abs() < 0.01 {
+            break t_click.elapsed();
+        }
+        assert!(
+            t_click.elapsed() < Duration::from_secs(3),
+            "the chair did not stop within 3 s of STOP"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    eprintln!("STOP at {v_before:.2} m/s: still after {stopped:?}");
+    assert!(
+        stopped <= Duration::from_millis(300),
+        "STOP at {v_before:.2} m/s: true speed zero only after {stopped:?} (want <= 300 ms)"
+    );
+    // It stays stopped until resumed.
+    std::thread::sleep(Duration::from_millis(700));
+    let t = latest_truth(&truth, &mut last).unwrap();
+    assert!(t.v.abs() < 0.01, "moving again while stopped: {t:?}");
+    assert!(driver.message().contains("STOPPED"), "{}", driver.message());
+    // The page on the way, stopped by the rider, with its path: the README's screenshot.
+    let shot = driver.request("GET", "/session/screenshot", None);
+    std::fs::write(
+        artifacts.join("console-stopped.png"),
+        base64_decode(shot.as_str().expect("screenshot")),
+    )
+    .unwrap();
+
+    // RESUME, and the chair reaches the clicked point.
+    driver.click_at(sx, sy);
+    let deadline = Instant::now() + Duration::from_secs(90);
+    loop {
+        let t = latest_truth(&truth, &mut last).unwrap();
+        if (t.x - FREE_GOAL[0]).hypot(t.y - FREE_GOAL[1]) < 0.4 && t.v.abs() < 0.02 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the chair did not reach the clicked goal {FREE_GOAL:?}: at ({:.2}, {:.2}); page: {}",
+            t.x,
+            t.y,
+            driver.message()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Standard base64 (the screenshot), without a crate for one call.
+fn base64_decode(s: &str) -> Vec<u8> {
+    let val = |c: u8| match c {
+        b'A'..=b'Z' => Some(c - b'A'),
+        b'a'..=b'z' => Some(c - b'a' + 26),
+        b'0'..=b'9' => Some(c - b'0' + 52),
+        b'+' => Some(62),
+        b'/' => Some(63),
+        _ => None,
+    };
+    let mut out = Vec::with_capacity(s.len() * 3 / 4);
+    let (mut acc, mut bits) = (0u32, 0);
+    for v in s.bytes().filter_map(val) {
+        acc = (acc << 6) | v as u32;
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+        }
+    }
+    out
+}
