@@ -211,7 +211,7 @@ fn pixel(png_bytes: &[u8], x: f64, y: f64) -> [u8; 3] {
 #[test]
 fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
     let world = GridMap::load_yaml(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/worlds/flat.yaml"),
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/worlds/flat.yaml"),
     )
     .expect("default world");
     let clearance = shared_types::geometry::obstacle_distance_m(&world);
