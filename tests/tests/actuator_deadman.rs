@@ -4,11 +4,16 @@
 //!
 //! Physics sets the bounds. The chair (115 kg on 0.16 m wheels, the seed's 12 V motors with
 //! Km = 0.78, Rm = 2.42 Ω) carries J = 0.0103 + 0.04 + 115·0.16²/2 = 1.52 kg·m² per wheel, so at
-//! −12 V a wheel decelerates by at most about Km·12/(Rm·J) + Km²·ω/(Rm·J) = 2.5 rad/s² (+0.17·ω):
-//! a wheel at 1 rad/s cannot stop in less than ~0.35 s however early the deadman acts. The tests
-//! therefore check (a) that the actuator commands the stop within 250 ms of the commander's death
-//! (200 ms deadman + 30 ms ramp + one 20 ms MotorState period) and (b) that the true wheel speed
-//! reaches zero within that plus the physical stopping time plus the loop's settling tail.
+//! −12 V alone a wheel decelerates by at most about Km·12/(Rm·J) + Km²·ω/(Rm·J) = 2.5 rad/s²
+//! (+0.17·ω), too weak to stop it quickly. The actuator's deadman (100 ms without a valid command)
+//! therefore also engages the parking brakes (15 N·m per wheel: +9.9 rad/s²): 12.6 rad/s², i.e.
+//! 2.0 m/s² at the rim (0.2 g), so from 1 rad/s (0.16 m/s) the wheel stops in about 80 ms. Where
+//! the time goes after a kill -9 of the commander (measured, unloaded host): the last command came
+//! 0-20 ms before the kill, the deadman brakes 100 ms after it (+1-2 ms for the 2 ms loop and the
+//! IPC), the wheels are at rest 80 ms later: about 0.18 s, against the issue's 0.25 s. The test
+//! takes the brake time from the stamps of the actuator's MotorDrive samples and the stop time
+//! from the world's TruthPose samples (500 Hz in this config), each taken as it comes, so the
+//! test's polling does not add to the figures; every figure is in the failure messages.
 
 use shared_types::msg::Health;
 use shared_types::time::monotonic_ns;
@@ -25,13 +30,31 @@ const OMEGA: f64 = 1.0;
 /// loaded test host does not delay its 2 ms loop; without the privilege it runs normally.
 fn world_config(env: &TestEnv) -> String {
     let p = env.dir.path().join("sim.toml");
-    let text = "[world]\nstart = [0.0, 0.0, 0.0]\n\n[actuator]\nrealtime_priority = 20\n";
+    let text = "[world]\nstart = [0.0, 0.0, 0.0]\ntruth_rate_hz = 500.0\n\n[actuator]\nrealtime_priority = 20\n";
     std::fs::write(&p, text).unwrap();
     p.to_string_lossy().into_owned()
 }
 
+/// Puts the simulated world (the chair's physics and boards) under SCHED_FIFO like the actuator,
+/// when the host allows it: real physics is never descheduled, and a world process that a loaded
+/// host stalls for tens of ms integrates the stall in retrospect with the drive commands it missed
+/// (its MotorDrive buffer holds 4, 8 ms), which would delay the brakes in simulated time by the
+/// stall. Without the privilege the figures show the stall (largest TruthPose gap).
+fn physics_in_real_time(pid: u32) {
+    let param = libc::sched_param { sched_priority: 20 };
+    // SAFETY: sched_setscheduler on a child's pid with a valid, initialized sched_param.
+    let rc = unsafe { libc::sched_setscheduler(pid as i32, libc::SCHED_FIFO, &param) };
+    if rc != 0 {
+        eprintln!(
+            "wheelchair-world stays at normal priority: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
 fn start_chair(env: &mut TestEnv, cfg: &str) {
-    env.spawn("world", "wheelchair-world", &["run", "--config", cfg]);
+    let world = env.spawn("world", "wheelchair-world", &["run", "--config", cfg]);
+    physics_in_real_time(world);
     let args = ["run", "--backend", "sim", "--config", cfg];
     env.spawn("actuator", "wheelchair-actuator", &args);
     env.spawn("jog", "wheelchair-actuator", &["jog", "--omega", "1.0,1.0"]);
@@ -44,6 +67,8 @@ fn killing_the_commander_stops_the_chair() {
     let rt = env.runtime("act_test");
     let truth = rt.subscriber(&topics::TRUTH_POSE).unwrap();
     let state = rt.subscriber(&topics::MOTOR_STATE).unwrap();
+    let drive = rt.subscriber(&topics::MOTOR_DRIVE).unwrap();
+    let commands = rt.subscriber(&topics::WHEEL_COMMAND).unwrap();
     start_chair(&mut env, &cfg);
 
     // Up to speed: both true wheel speeds within 3 % of the command (bounded wait: start-up of
@@ -55,24 +80,111 @@ fn killing_the_commander_stops_the_chair() {
             .filter(|t| t.wheel_speed.iter().all(|w| (w - OMEGA).abs() < 0.03))
             .map(|_| ())
     });
+    // Drain everything older than the kill.
     while state.take().unwrap().is_some() {}
+    while drive.take().unwrap().is_some() {}
+    while truth.take().unwrap().is_some() {}
+    let mut last_cmd_ns = 0;
+    while let Some(c) = commands.take().unwrap() {
+        last_cmd_ns = c.header().sent_ns;
+    }
 
     env.signal("jog", libc::SIGKILL);
     let killed_ns = monotonic_ns();
-    env.wait_exit("jog", Duration::from_secs(5));
+    // A command sent in the instant before the kill may still be queued.
+    while let Some(c) = commands.take().unwrap() {
+        last_cmd_ns = c.header().sent_ns;
+    }
+    let ms = |t: u64| t.saturating_sub(killed_ns) as f64 * 1e-6;
+    let silence_ms = killed_ns.saturating_sub(last_cmd_ns) as f64 * 1e-6;
 
-    // (a) The actuator's MotorState shows the deadman (it fires 200 ms after the last command,
-    // which came before the kill; MotorState is published every 20 ms: nominally <= 220 ms, the
-    // 250 ms limit leaves 30 ms for scheduling), and then the set-point ramped to zero (30 ms).
-    let mut fired_ns = None;
+    // Everything after the kill is measured on the stamps of the samples themselves, each taken
+    // as it comes (the actuator's MotorDrive every 2 ms, the world's TruthPose every 2 ms), so
+    // neither the test's polling nor a late look at the topics adds to the figures.
+    let mut brake_ns = None; // first MotorDrive with the brakes on
+    let mut zero_ns = None; // first TruthPose with both wheels below one speed quantum
+    let mut prev: Option<(u64, f64)> = None;
+    let mut peak_decel = 0.0f64; // m/s² at the rim, from consecutive TruthPose samples
+    let mut truth_gap = 0u64; // largest gap between TruthPose samples (world stalls), ns
+    let mut drive_gap = 0u64; // largest gap between MotorDrive samples (actuator stalls), ns
+    let mut prev_drive: Option<u64> = None;
+    let r = 0.16;
+    let figures = |brake: Option<u64>, zero: Option<u64>, decel: f64, tg: u64, dg: u64| {
+        format!(
+            "last command {silence_ms:.1} ms before the kill; brakes on {}; true wheel speed zero \
+             {}; peak deceleration {decel:.2} m/s²; largest gaps: TruthPose {:.1} ms, MotorDrive \
+             {:.1} ms",
+            brake.map_or("never".into(), |t| format!("{:.1} ms", ms(t))),
+            zero.map_or("never".into(), |t| format!("{:.1} ms", ms(t))),
+            tg as f64 * 1e-6,
+            dg as f64 * 1e-6,
+        )
+    };
+    // Bounded wait, polled every 0.5 ms (fast enough to take every 2 ms sample before a buffer
+    // of 4 overflows).
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while brake_ns.is_none() || zero_ns.is_none() {
+        while let Some(d) = drive.take().unwrap() {
+            let ds = d.header().stamp_ns;
+            if let Some(p) = prev_drive {
+                drive_gap = drive_gap.max(ds.saturating_sub(p));
+            }
+            prev_drive = Some(ds);
+            if d.brake != 0 && brake_ns.is_none() {
+                brake_ns = Some(ds);
+            }
+        }
+        while let Some(t) = truth.take().unwrap() {
+            let ts = t.header().stamp_ns;
+            let w = 0.5 * (t.wheel_speed[0] + t.wheel_speed[1]);
+            if let Some((tp, wp)) = prev {
+                truth_gap = truth_gap.max(ts.saturating_sub(tp));
+                if ts > tp + 500_000 {
+                    peak_decel = peak_decel.max((wp - w) * r / ((ts - tp) as f64 * 1e-9));
+                }
+            }
+            prev = Some((ts, w));
+            if zero_ns.is_none() && t.wheel_speed.iter().all(|w| w.abs() < QUANTUM_RAD_S) {
+                zero_ns = Some(ts);
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no brakes or no stop 3 s after the kill: {}",
+            figures(brake_ns, zero_ns, peak_decel, truth_gap, drive_gap)
+        );
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    let text = figures(brake_ns, zero_ns, peak_decel, truth_gap, drive_gap);
+    eprintln!("kill -9 of the commander: {text}");
+    let (brake_ms, zero_ms) = (ms(brake_ns.unwrap()), ms(zero_ns.unwrap()));
+    // (a) The deadman fires 100 ms after the last valid command (which came before the kill) and
+    // engages the brakes in the same 2 ms period; 30 ms allowed for a loaded host.
+    assert!(
+        brake_ms <= 100.0 + 30.0,
+        "the deadman braked {brake_ms:.1} ms after the kill (limit 130: 100 ms timeout + 30 ms \
+         scheduling): {text}"
+    );
+    // (b) The issue's figure: the true wheel speed (wheelchair-world) at zero within 250 ms of the
+    // kill. From 0.16 m/s the brakes and -12 V stop the chair in about 80 ms (2 m/s²), so the
+    // nominal figure is about 180 ms and 70 ms are left for a loaded host.
+    assert!(
+        zero_ms <= 250.0,
+        "true wheel speed zero {zero_ms:.1} ms after the kill (limit 250): {text}"
+    );
+    // Not by an implausible stop: the deceleration stays what a seated rider can take (the
+    // docs state 2.0-2.3 m/s², 0.2 g); 3 m/s² allows for the sampling of the truth.
+    assert!(
+        peak_decel <= 3.0,
+        "peak deceleration {peak_decel:.2} m/s² is too harsh for a rider: {text}"
+    );
+
+    // (c) The actuator's MotorState shows the deadman with the set-point at zero.
     let stop_ns = wait_for(
         Duration::from_secs(3),
-        "MotorState with the set-point at zero",
+        "MotorState with the deadman flag and the set-point at zero",
         || {
             while let Some(m) = state.take().unwrap() {
-                if m.deadman == 1 && fired_ns.is_none() {
-                    fired_ns = Some(m.header().stamp_ns);
-                }
                 if m.deadman == 1 && m.wheels.iter().all(|w| w.setpoint == 0.0) {
                     return Some(m.header().stamp_ns);
                 }
@@ -80,40 +192,9 @@ fn killing_the_commander_stops_the_chair() {
             None
         },
     );
-    let fired_ms = fired_ns.unwrap().saturating_sub(killed_ns) as f64 * 1e-6;
-    let stop_ms = stop_ns.saturating_sub(killed_ns) as f64 * 1e-6;
-    eprintln!("deadman fired {fired_ms:.0} ms, set-point zero {stop_ms:.0} ms after the kill");
-    assert!(
-        fired_ms <= 250.0,
-        "the deadman fired {fired_ms:.0} ms after the kill (limit 250)"
-    );
-    assert!(
-        stop_ms - fired_ms <= 30.0 + 20.0 + 30.0,
-        "the ramp took {:.0} ms (30 ms + one MotorState period + 30 ms)",
-        stop_ms - fired_ms
-    );
-
-    // (b) The true wheel speed reaches zero (below what the encoders resolve).
-    let zero_ns = wait_for(
-        Duration::from_secs(5),
-        "the true wheel speed at zero",
-        || {
-            truth
-                .latest()
-                .unwrap()
-                .filter(|t| t.wheel_speed.iter().all(|w| w.abs() < QUANTUM_RAD_S))
-                .map(|t| t.header().stamp_ns)
-        },
-    );
-    let zero_s = zero_ns.saturating_sub(killed_ns) as f64 * 1e-9;
-    eprintln!("true wheel speed zero {zero_s:.3} s after the kill");
-    // 0.25 s to command the stop, then the parking brakes (engaged by the actuator's hold,
-    // 15 N·m per wheel on the loaded wheel) and −12 V stop the wheel from OMEGA in well under
-    // 0.3 s; 0.1 s more for a loaded host.
-    let limit_s = 0.25 + 0.3 + 0.1;
-    assert!(
-        zero_s <= limit_s,
-        "true wheel speed zero {zero_s:.3} s after the kill (limit {limit_s:.2} s)"
+    eprintln!(
+        "MotorState set-point zero {:.0} ms after the kill",
+        ms(stop_ns)
     );
 
     // The actuator keeps holding zero and counts one deadman activation. (The true speed is not
@@ -132,7 +213,7 @@ fn killing_the_commander_stops_the_chair() {
     let h: Health = wait_for(Duration::from_secs(2), "actuator health", || {
         health.latest().unwrap().map(|h| *h)
     });
-    // At least the one activation after the kill (a commander descheduled for 200 ms on a loaded
+    // At least the one activation after the kill (a commander descheduled for 100 ms on a loaded
     // host also fires it, correctly).
     assert!(h.counters[2] >= 1, "deadman activations {:?}", h.counters);
     assert!(h.counters[0] > 10, "commands accepted {:?}", h.counters);

@@ -172,7 +172,7 @@ fn serial_backend_connects_drives_and_stops_on_sigterm() {
         &board.types[..first_drive]
     );
     // No command was ever sent: the take-over starts at the measured speed (5 ticks per request),
-    // and 200 ms later the deadman ramps the set-point to zero, so the loop brakes the (emulated,
+    // and 100 ms later the deadman ramps the set-point to zero, so the loop brakes the (emulated,
     // ever-turning) wheel: after 300 periods every drive is negative.
     let tail = &board.drive_mv[board.drive_mv.len() - 50..];
     assert!(

@@ -22,7 +22,8 @@ pub struct ActuatorConfig {
     /// Closed-loop double pole of the "loaded" gains, rad/s. Default 10 (time constant 0.1 s; the
     /// 12 V limit, not the gains, bounds how fast the 115 kg chair can change speed).
     pub loaded_bandwidth_rad_s: f64,
-    /// Deadman: no valid wheel command for this long ramps the wheels to zero, s. Default 0.2.
+    /// Deadman: no valid wheel command for this long ramps the wheels to zero (and engages the
+    /// brakes), s. Default 0.1; at most 0.2 (DESIGN.md's stop rule).
     pub deadman_timeout_s: f64,
     /// Duration of the set-point ramp to zero (deadman, stop, shutdown), s. Default 0.03.
     pub stop_ramp_s: f64,
@@ -44,7 +45,7 @@ pub struct ActuatorConfig {
     /// than this (the boards' watchdog has not zeroed them yet), s. Default 0.1.
     pub takeover_max_age_s: f64,
     /// SCHED_FIFO priority of the loop thread (1-99), 0 = normal scheduling. Default 0; the
-    /// robot should use one (e.g. 50): the 200 ms deadman and the 2 ms period assume the loop is
+    /// robot should use one (e.g. 50): the 100 ms deadman and the 2 ms period assume the loop is
     /// scheduled on time. Needs CAP_SYS_NICE; without it a warning is logged and the loop runs
     /// normally.
     pub realtime_priority: u8,
@@ -148,6 +149,13 @@ impl ActuatorConfig {
                 why: "must be 0 (off) or 1..=99",
             });
         }
+        if self.deadman_timeout_s > 0.2 {
+            return Err(ConfigValueError::Range {
+                key: "deadman_timeout_s",
+                value: self.deadman_timeout_s,
+                why: "must be <= 0.2 (DESIGN.md: the wheels stop when no valid command came for 200 ms)",
+            });
+        }
         if self.period_s > 0.02 {
             return Err(ConfigValueError::Range {
                 key: "period_s",
@@ -219,6 +227,12 @@ mod tests {
         };
         let e = cfg.loop_config().unwrap_err().to_string();
         assert!(e.contains("deadman_timeout_s"), "{e}");
+        let cfg = ActuatorConfig {
+            deadman_timeout_s: 0.25,
+            ..Default::default()
+        };
+        let e = cfg.loop_config().unwrap_err().to_string();
+        assert!(e.contains("deadman_timeout_s") && e.contains("0.2"), "{e}");
         let mut cfg = ActuatorConfig::default();
         cfg.chair.wheel_radius_m = f64::NAN;
         let e = cfg.loop_config().unwrap_err().to_string();

@@ -6,8 +6,9 @@
 //! * valid speeds are clamped to `±max_wheel_speed_rad_s` (clamps are counted);
 //! * `WheelCommand.stop = 1` ramps to zero like the deadman (it is a valid command: it feeds the
 //!   deadman, so a controller that holds the chair with `stop` is not reported as silent);
-//! * no valid command for `timeout_s` (200 ms) ramps to zero (a deadman activation is counted once
-//!   per silence) until the next valid command;
+//! * no valid command for `timeout_s` (100 ms by default: five periods of the 50 Hz controller,
+//!   half of DESIGN.md's 200 ms bound) ramps to zero (a deadman activation is counted once per
+//!   silence) until the next valid command;
 //! * [`Deadman::shutdown`] ramps to zero for good.
 //!
 //! Ramps are linear in time from the set-point held when the stop began to zero over `ramp_s`,
@@ -21,7 +22,9 @@ use shared_types::msg::WheelCommand;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DeadmanConfig {
-    /// Silence after the last valid command that triggers the stop, s. Default 0.2.
+    /// Silence after the last valid command that triggers the stop, s. Default 0.1 (five periods
+    /// of the 50 Hz controller; DESIGN.md allows at most 0.2). With the brakes and −12 V stopping
+    /// the chair at about 2 m/s², a chair at 0.16 m/s is at rest 0.18 s after its commander dies.
     pub timeout_s: f64,
     /// Duration of the linear ramp of the set-point to zero, s. Default 0.03.
     pub ramp_s: f64,
@@ -36,7 +39,7 @@ pub struct DeadmanConfig {
 impl Default for DeadmanConfig {
     fn default() -> Self {
         Self {
-            timeout_s: 0.2,
+            timeout_s: 0.1,
             ramp_s: 0.03,
             max_wheel_speed_rad_s: 10.0,
             max_accel_rad_s2: 5.0,
@@ -291,20 +294,21 @@ mod tests {
     }
 
     #[test]
-    fn silence_of_200ms_ramps_to_zero_within_the_ramp_time() {
+    fn silence_of_100ms_ramps_to_zero_within_the_ramp_time() {
         let mut d = Deadman::new(instant());
         d.on_command(&cmd(4.0, -4.0), 0);
         // Still following 1 ms before the timeout.
-        assert_eq!(d.setpoint(199 * MS), [4.0, -4.0]);
-        // Fires at 200 ms; the ramp is linear over 30 ms.
-        assert_eq!(d.setpoint(200 * MS), [4.0, -4.0]);
+        assert_eq!(d.setpoint(99 * MS), [4.0, -4.0]);
+        // Fires at 100 ms; the ramp is linear over 30 ms.
+        assert_eq!(d.setpoint(100 * MS), [4.0, -4.0]);
         assert_eq!(d.counters.activations, 1);
-        let mid = d.setpoint(215 * MS);
+        assert!(d.deadman_active());
+        let mid = d.setpoint(115 * MS);
         assert!(
             (mid[0] - 2.0).abs() < 1e-9 && (mid[1] + 2.0).abs() < 1e-9,
             "{mid:?}"
         );
-        assert_eq!(d.setpoint(230 * MS), [0.0; 2]);
+        assert_eq!(d.setpoint(130 * MS), [0.0; 2]);
         assert_eq!(d.setpoint(400 * MS), [0.0; 2]);
         assert_eq!(d.counters.activations, 1, "one activation per silence");
         assert!(d.at_rest());
@@ -321,7 +325,7 @@ mod tests {
             .into_iter()
             .enumerate()
         {
-            let t = (50 + 50 * k as u64) * MS;
+            let t = (25 + 25 * k as u64) * MS;
             assert_eq!(d.on_command(&cmd(bad, 1.0), t), CommandVerdict::Rejected);
             assert_eq!(
                 d.setpoint(t),
@@ -330,7 +334,7 @@ mod tests {
             );
         }
         assert_eq!(d.counters.rejected, 3);
-        d.setpoint(200 * MS);
+        d.setpoint(100 * MS);
         assert_eq!(
             d.counters.activations, 1,
             "rejected commands must not keep the chair alive"
@@ -389,10 +393,10 @@ mod tests {
     fn a_stop_during_a_ramp_does_not_restart_it_from_the_old_speed() {
         let mut d = Deadman::new(instant());
         d.on_command(&cmd(4.0, 4.0), 0);
-        d.setpoint(200 * MS); // deadman fires, ramp from 4
-        let mid = d.setpoint(215 * MS);
-        d.shutdown(215 * MS);
-        let after = d.setpoint(216 * MS);
+        d.setpoint(100 * MS); // deadman fires, ramp from 4
+        let mid = d.setpoint(115 * MS);
+        d.shutdown(115 * MS);
+        let after = d.setpoint(116 * MS);
         assert!(after[0] <= mid[0], "{after:?} vs {mid:?}");
     }
 
@@ -421,10 +425,10 @@ mod tests {
         d.take_over([1.5, 1.4], 0);
         assert_eq!(d.setpoint(2 * MS), [1.5, 1.4]);
         assert!(!d.deadman_active());
-        // No command follows: the deadman fires 200 ms after the take-over and ramps to zero.
-        d.setpoint(200 * MS);
+        // No command follows: the deadman fires 100 ms after the take-over and ramps to zero.
+        d.setpoint(100 * MS);
         assert_eq!(d.counters.activations, 1);
-        assert_eq!(d.setpoint(231 * MS), [0.0; 2]);
+        assert_eq!(d.setpoint(131 * MS), [0.0; 2]);
         // A chair at rest keeps the start-up hold.
         let mut d = Deadman::new(DeadmanConfig::default());
         d.take_over([0.0, 0.0], 0);

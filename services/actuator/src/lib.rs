@@ -16,7 +16,12 @@
 //!   simulated boards (which have the real boards' 100 ms watchdog).
 //!
 //! Safety ([`deadman`]): zero at start-up until the first valid command; no valid command for
-//! 200 ms ramps the set-points to zero (over 30 ms); `WheelCommand.stop` ramps to zero; NaN or
+//! 100 ms (`deadman_timeout_s`, at most DESIGN.md's 200 ms) ramps the set-points to zero (over
+//! 30 ms) and engages the parking brakes (sim: `MotorDrive.brake`); with −12 V on the motors
+//! the chair then decelerates at about 2.0 m/s² (0.2 g; 2.3 m/s² from full speed), a hard but
+//! seated-rider-safe stop: measured with real processes (`tests/tests/actuator_deadman.rs`),
+//! a chair at 0.16 m/s is at rest about 0.18 s after its commander is killed with -9 (issue
+//! limit 0.25 s). `WheelCommand.stop` ramps to zero; NaN or
 //! infinite commands are rejected and counted; set-points are clamped to the configured limit and
 //! slew-limited; on SIGTERM the loop brakes to a standstill (at most `shutdown_brake_s`), then
 //! sends 0 V and (serial) a Stop frame. A restarted actuator reads the encoders for one speed window

@@ -566,7 +566,9 @@ mod tests {
         });
         assert!((plant.wheel_speeds()[0] - 1.0).abs() < 0.05);
         // Commands stop. Physics: at −12 V the loaded wheel decelerates at about
-        // Km·12/(Rm·J) = 2.5 rad/s², so 1 rad/s takes ≥ 0.4 s after the 0.2 s deadman.
+        // Km·12/(Rm·J) = 2.5 rad/s², so 1 rad/s takes ≥ 0.4 s after the deadman (0.1 s). (This
+        // plant has no brakes: in the processes the boards' parking brakes add 9.9 rad/s².)
+        let timeout = c.deadman.timeout_s;
         let t_silent = t;
         let mut stopped_at = None;
         run(&mut lp, &mut plant, &mut enc, &mut t, 3.0, |_, p, now| {
@@ -580,10 +582,13 @@ mod tests {
         let decel = m.km * 12.0 / (m.rm * m.jm);
         // No faster than physics allows, no slower than deadman + ramp + physics + 0.3 s of PI tail.
         assert!(
-            stop_s > 0.2 + 0.8 / decel,
+            stop_s > timeout + 0.8 / decel,
             "stop in {stop_s} s is faster than 12 V allows"
         );
-        assert!(stop_s < 0.23 + 1.0 / decel + 0.3, "stop took {stop_s} s");
+        assert!(
+            stop_s < timeout + 0.03 + 1.0 / decel + 0.3,
+            "stop took {stop_s} s"
+        );
         // "Stopped" = below one speed quantum (1 tick per 20 ms window, 0.038 rad/s): what the
         // encoders can tell from zero.
         let w = plant.wheel_speeds();

@@ -204,8 +204,9 @@ fn run(cfg: WorldConfig, map: Option<GridMap>, config_path: Option<&Path>) -> an
                     // The command took effect when it was sent (same host clock), unless the world
                     // already integrated past that instant; never later than now.
                     let at = cmd.header().sent_ns.min(monotonic_ns());
-                    world.set_brake_request(cmd.brake != 0);
+                    // Voltages and brakes both change at `at` (the plant first runs up to it).
                     let due = world.on_drive(cmd.voltage, at);
+                    world.set_brake_request(cmd.brake != 0);
                     publish(due)?;
                 }
             }
