@@ -172,6 +172,13 @@ pub struct SerialBoards<O: PortOpener> {
     pub last_disconnect: Option<String>,
 }
 
+/// Most requests kept waiting for their report; beyond it the oldest counts as a timeout. A
+/// period uses at most two of the 8-bit sequence numbers (Drive + ReadEncoders), so up to 127
+/// outstanding requests have distinct numbers; 100 leaves a margin and, at 2 ms periods, lets
+/// a reply come up to 0.2 s late before the cap rather than `reply_timeout_s` decides (the
+/// default 5 ms keeps 3 outstanding; tests on a loaded host use longer timeouts).
+pub const MAX_OUTSTANDING: usize = 100;
+
 fn ns(s: f64) -> u64 {
     (s.max(0.0) * 1e9) as u64
 }
@@ -189,7 +196,7 @@ impl<O: PortOpener> SerialBoards<O> {
             },
             decoder: Decoder::new(),
             frames: Vec::with_capacity(16),
-            outstanding: VecDeque::with_capacity(32),
+            outstanding: VecDeque::with_capacity(MAX_OUTSTANDING),
             seq: 0,
             ever_connected: false,
             garbled_seen: 0,
@@ -397,7 +404,7 @@ impl<O: PortOpener> SerialBoards<O> {
             self.go_down(now_ns, e);
             return false;
         }
-        if self.outstanding.len() >= 32 {
+        if self.outstanding.len() >= MAX_OUTSTANDING {
             self.outstanding.pop_front();
             self.counters.timeouts += 1;
         }
@@ -426,7 +433,7 @@ impl<O: PortOpener> SerialBoards<O> {
             self.go_down(now_ns, e);
             return false;
         }
-        if self.outstanding.len() >= 32 {
+        if self.outstanding.len() >= MAX_OUTSTANDING {
             self.outstanding.pop_front();
             self.counters.timeouts += 1;
         }

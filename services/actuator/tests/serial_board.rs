@@ -2,15 +2,27 @@
 //! (`serialport::TTYPort::pair`): commands reach the board, encoder reports are parsed, garbled and
 //! late reports are counted without stalling the loop, and a closed port leads to reconnect
 //! attempts with backoff and a `Stop` as the first frame after reconnecting.
+//!
+//! The four tests run one at a time ([`one_at_a_time`]): each has a board thread polling its pty
+//! every millisecond and a loop thread with 2 ms periods, and four such pairs at once on a loaded
+//! 2-core host starve each other's board threads into reply timeouts that say nothing about the
+//! backend.
 
 use serialport::{SerialPort, TTYPort};
 use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
-use std::sync::{mpsc, Arc, Mutex};
+use std::sync::{mpsc, Arc, Mutex, MutexGuard};
 use std::thread;
 use std::time::{Duration, Instant};
 use wheelchair_actuator::protocol::{self, BoardFrame, Decoder};
 use wheelchair_actuator::serial::{BoardPorts, PortOpener, SerialBoards, SerialConfig};
+
+/// Serializes the tests of this file (see the file doc); a test that failed while holding it
+/// does not block the others.
+fn one_at_a_time() -> MutexGuard<'static, ()> {
+    static LOCK: Mutex<()> = Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// How the emulated board answers the next `ReadEncoders`.
 const NORMAL: u8 = 0;
@@ -23,6 +35,8 @@ const SILENT: u8 = 3;
 struct Board {
     frames: Arc<Mutex<Vec<BoardFrame>>>,
     mode: Arc<AtomicU8>,
+    /// When the board began holding back its late reply, and when it sent it.
+    late_window: Arc<Mutex<Option<(Instant, Instant)>>>,
     quit: Arc<AtomicBool>,
     handle: Option<thread::JoinHandle<()>>,
 }
@@ -32,7 +46,13 @@ impl Board {
         let frames = Arc::new(Mutex::new(Vec::new()));
         let mode = Arc::new(AtomicU8::new(NORMAL));
         let quit = Arc::new(AtomicBool::new(false));
-        let (f, m, q) = (frames.clone(), mode.clone(), quit.clone());
+        let late_window = Arc::new(Mutex::new(None));
+        let (f, m, q, lw) = (
+            frames.clone(),
+            mode.clone(),
+            quit.clone(),
+            late_window.clone(),
+        );
         master.set_timeout(Duration::from_millis(1)).unwrap();
         let handle = thread::spawn(move || {
             let mut dec = Decoder::new();
@@ -59,7 +79,9 @@ impl Board {
                                 m.store(NORMAL, Ordering::Relaxed);
                             }
                             LATE_NEXT => {
+                                let from = Instant::now();
                                 thread::sleep(Duration::from_millis(150));
+                                *lw.lock().unwrap() = Some((from, Instant::now()));
                                 m.store(NORMAL, Ordering::Relaxed);
                             }
                             SILENT => continue,
@@ -74,6 +96,7 @@ impl Board {
         Self {
             frames,
             mode,
+            late_window,
             quit,
             handle: Some(handle),
         }
@@ -143,27 +166,74 @@ fn now_ns(t0: Instant) -> u64 {
     t0.elapsed().as_nanos() as u64
 }
 
-/// Runs the backend's loop at 2 ms periods for `seconds` of wall time, returns the accepted
-/// samples and the longest single exchange.
-fn run<O: PortOpener>(
+/// What [`run`] saw.
+struct Run {
+    /// The samples the loop accepted, in order.
+    samples: Vec<[u8; 2]>,
+    /// The longest single exchange.
+    worst: Duration,
+    /// Periods that sent a Drive and a ReadEncoders request.
+    requests: u64,
+    /// Exchanges made.
+    exchanges: u64,
+    /// The longest interval between the starts of two exchanges (2 ms nominally; a loaded host
+    /// stretches it, and with it every deadline the backend keeps).
+    max_period: Duration,
+}
+
+/// Runs the backend's loop at 2 ms periods for `seconds` of wall time.
+fn run<O: PortOpener>(b: &mut SerialBoards<O>, t0: Instant, seconds: f64, volts: [f64; 2]) -> Run {
+    run_while(b, t0, volts, |_, elapsed| elapsed.as_secs_f64() < seconds)
+}
+
+/// Runs the backend's loop at 2 ms periods while `go(run so far, elapsed)` holds.
+fn run_while<O: PortOpener>(
     b: &mut SerialBoards<O>,
     t0: Instant,
-    seconds: f64,
     volts: [f64; 2],
-) -> (Vec<[u8; 2]>, Duration) {
-    let mut samples = Vec::new();
-    let mut worst = Duration::ZERO;
+    go: impl Fn(&Run, Duration) -> bool,
+) -> Run {
+    let mut out = Run {
+        samples: Vec::new(),
+        worst: Duration::ZERO,
+        requests: 0,
+        exchanges: 0,
+        max_period: Duration::ZERO,
+    };
     let start = Instant::now();
-    while start.elapsed().as_secs_f64() < seconds {
+    let mut prev: Option<Instant> = None;
+    while go(&out, start.elapsed()) {
         let s = Instant::now();
+        if let Some(p) = prev {
+            out.max_period = out.max_period.max(s - p);
+        }
+        prev = Some(s);
+        out.exchanges += 1;
         let ex = b.exchange(volts, now_ns(t0));
-        worst = worst.max(s.elapsed());
+        out.worst = out.worst.max(s.elapsed());
         if let Some(x) = ex.sample {
-            samples.push(x.counters);
+            out.samples.push(x.counters);
+        }
+        if !ex.down && !ex.reconnected {
+            out.requests += 1;
         }
         thread::sleep(Duration::from_millis(2));
     }
-    (samples, worst)
+    out
+}
+
+/// Only receives (no new requests) every millisecond for `seconds`: every outstanding request is
+/// then either answered or past its reply timeout. Returns the samples accepted meanwhile.
+fn drain<O: PortOpener>(b: &mut SerialBoards<O>, t0: Instant, seconds: f64) -> Vec<[u8; 2]> {
+    let mut samples = Vec::new();
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < seconds {
+        if let Some(x) = b.receive(now_ns(t0)).sample {
+            samples.push(x.counters);
+        }
+        thread::sleep(Duration::from_millis(1));
+    }
+    samples
 }
 
 fn setup() -> (
@@ -171,16 +241,30 @@ fn setup() -> (
     mpsc::Sender<TTYPort>,
     Arc<Mutex<Vec<Instant>>>,
 ) {
+    // Generous for a loaded test host (the board thread can be descheduled for tens of ms; the
+    // protocol's 5 ms / 100 ms defaults assume a dedicated board); the late reply below is
+    // 150 ms, well past the reply timeout.
+    setup_with(0.05, 0.5)
+}
+
+fn setup_with(
+    reply_timeout_s: f64,
+    link_timeout_s: f64,
+) -> (
+    SerialBoards<PtyOpener>,
+    mpsc::Sender<TTYPort>,
+    Arc<Mutex<Vec<Instant>>>,
+) {
     let (tx, rx) = mpsc::channel();
     let attempts = Arc::new(Mutex::new(Vec::new()));
     let cfg = SerialConfig {
-        // Generous for a loaded test host (the board thread can be descheduled for tens of ms;
-        // the protocol's 5 ms / 100 ms defaults assume a dedicated board); the late reply below is
-        // 150 ms, well past the reply timeout.
-        reply_timeout_s: 0.05,
-        link_timeout_s: 0.5,
+        reply_timeout_s,
+        link_timeout_s,
         reconnect_initial_s: 0.05,
         reconnect_max_s: 0.4,
+        // The 2 ms default bounds a period on a real port; on a loaded host a pty write can wait
+        // that long for the kernel to move bytes, which would take the link down.
+        write_timeout_s: 0.1,
         ..Default::default()
     };
     (
@@ -198,11 +282,24 @@ fn setup() -> (
 
 #[test]
 fn commands_reach_the_board_and_reports_are_parsed() {
+    let _one = one_at_a_time();
     let (board, slave) = pty_board();
-    let (mut b, tx, _) = setup();
+    // This test is about every request being answered or accounted for, not about timing: a
+    // 1 s reply timeout (2 s link timeout) only counts a reply as missing when the board thread
+    // or the pty's kernel worker (which moves the bytes between the two sides) was starved for a
+    // second. Seen on a loaded 2-core host: replies 0.25-0.5 s late. The late-reply test below
+    // covers short timeouts.
+    let (mut b, tx, _) = setup_with(1.0, 2.0);
     tx.send(slave).unwrap();
     let t0 = Instant::now();
-    let (samples, _) = run(&mut b, t0, 0.3, [3.5, -1.25]);
+    // A number of periods, not a time: a loaded host may give the loop only a few in 0.3 s.
+    const REQUESTS: u64 = 100;
+    let limit = Duration::from_secs(10);
+    let r = run_while(&mut b, t0, [3.5, -1.25], |r, el| {
+        r.requests < REQUESTS && el < limit
+    });
+    let mut samples = r.samples;
+    samples.extend(drain(&mut b, t0, 1.1));
     let frames = board.settled_frames();
     // The first frame after connecting is a Stop; then Drive + ReadEncoders every period.
     assert!(
@@ -217,12 +314,12 @@ fn commands_reach_the_board_and_reports_are_parsed() {
             _ => None,
         })
         .collect();
-    // One per period (≥ 2 ms): at most 150 in 0.3 s; a loaded host stretches periods, so ask for
-    // a sixth of that.
+    // One per period that sent.
     assert!(
-        drives.len() >= 25,
-        "only {} drive frames in 0.3 s: {:?} {:?}",
+        r.requests == REQUESTS && drives.len() as u64 == r.requests,
+        "{} drive frames for {} requests ({REQUESTS} asked, within {limit:?}): {:?} {:?}",
         drives.len(),
+        r.requests,
         b.counters,
         b.last_disconnect
     );
@@ -231,82 +328,191 @@ fn commands_reach_the_board_and_reports_are_parsed() {
         "{:?}",
         drives.first()
     );
-    // Reports: most periods answered (the board answers each request within ~1 ms), and the
-    // counters advance by the board's +3/−2 per request, modulo 256.
-    assert!(
-        samples.len() * 10 >= drives.len() * 8,
-        "only {} reports for {} requests ({:?})",
-        samples.len(),
-        drives.len(),
-        b.counters
+    // Every request reached the board, and every one is accounted for: answered, or counted as
+    // a timeout (the drain above waited out the reply timeout).
+    let c = b.counters;
+    eprintln!(
+        "{} requests: {} reports, {} timeouts, {} late",
+        r.requests, c.reports, c.timeouts, c.late
     );
+    let received = frames
+        .iter()
+        .filter(|f| matches!(f, BoardFrame::ReadEncoders { .. }))
+        .count() as u64;
+    assert_eq!(
+        received, r.requests,
+        "the board got {received} of {} requests",
+        r.requests
+    );
+    assert_eq!(
+        c.reports + c.timeouts,
+        r.requests,
+        "{} requests but {} reports + {} timeouts ({c:?}, {:?})",
+        r.requests,
+        c.reports,
+        c.timeouts,
+        b.last_disconnect
+    );
+    // Most answered in time (the board answers each request within ~1 ms; only a board starved
+    // for 1 s misses one), and the counters advance by the board's +3/−2 per request, modulo 256.
+    assert!(
+        c.reports * 10 >= r.requests * 9,
+        "only {} reports for {} requests ({c:?}, {:?})",
+        c.reports,
+        r.requests,
+        b.last_disconnect
+    );
+    // Between two samples the board answered k ≥ 1 requests (several when a burst of reports
+    // arrives in one period: only the newest becomes the sample): left +3k, right −2k, mod 256.
+    // 3 is invertible mod 256 (3 × 171 = 513 ≡ 1), so the left counter gives k.
     for w in samples.windows(2) {
         let dl = w[1][0].wrapping_sub(w[0][0]);
         let dr = w[0][1].wrapping_sub(w[1][1]);
-        assert!(
-            dl % 3 == 0 && dl > 0 && dr % 2 == 0 && dr > 0 && dl / 3 == dr / 2,
-            "{w:?}"
-        );
+        let k = dl.wrapping_mul(171);
+        assert!(k != 0 && k.wrapping_mul(2) == dr, "{w:?}: k {k}");
     }
     assert_eq!(b.counters.garbled, 0);
-    assert_eq!(b.counters.disconnects, 0);
+    assert_eq!(b.counters.disconnects, 0, "{:?}", b.last_disconnect);
     drop(board);
+}
+
+/// One exchange of [`run_until`]: when it ended, how long it took, the late count after it.
+type Ended = (Instant, Duration, u64);
+
+/// Runs the loop (as [`run`]) until `done(backend, exchanges so far)` holds, at most `limit`;
+/// appends every exchange to `ends` and returns whether `done` came true.
+fn run_until<O: PortOpener>(
+    b: &mut SerialBoards<O>,
+    t0: Instant,
+    limit: Duration,
+    done: impl Fn(&SerialBoards<O>, &[Ended]) -> bool,
+    ends: &mut Vec<Ended>,
+) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if done(b, ends) {
+            return true;
+        }
+        let s = Instant::now();
+        b.exchange([1.0, 1.0], now_ns(t0));
+        ends.push((Instant::now(), s.elapsed(), b.counters.late));
+        thread::sleep(Duration::from_millis(2));
+    }
+    done(b, ends)
 }
 
 #[test]
 fn garbled_and_late_replies_are_counted_without_stalling() {
+    let _one = one_at_a_time();
     let (board, slave) = pty_board();
-    let (mut b, tx, _) = setup();
+    // 50 ms reply timeout (the late reply is 150 ms); a 2 s link timeout, so a host that stalls
+    // the pty for half a second does not take the link down in this test (the silent-board test
+    // covers that).
+    let (mut b, tx, _) = setup_with(0.05, 2.0);
     tx.send(slave).unwrap();
     let t0 = Instant::now();
     run(&mut b, t0, 0.05, [1.0, 1.0]);
     let before = b.counters;
+    let mut ends = Vec::new();
+    let limit = Duration::from_secs(3);
+    // Each fault waits (bounded) until the board has made it and the loop has seen it, so a
+    // descheduled board thread delays the test instead of failing it.
     board.mode.store(GARBLE_NEXT, Ordering::Relaxed);
-    let (_, worst1) = run(&mut b, t0, 0.05, [1.0, 1.0]);
+    let garbled = run_until(
+        &mut b,
+        t0,
+        limit,
+        |b, _| b.counters.garbled > before.garbled,
+        &mut ends,
+    );
+    assert!(garbled, "garbled reply not counted: {:?}", b.counters);
+    let before_late = b.counters;
     board.mode.store(LATE_NEXT, Ordering::Relaxed);
-    let (_, worst2) = run(&mut b, t0, 0.4, [1.0, 1.0]);
+    // Until the board has sent its held-back reply and a late report was counted after it: more
+    // than after the last exchange that ended before the reply was sent (on a loaded host a slow
+    // pty can make other replies late too).
+    let held = |board: &Board| *board.late_window.lock().unwrap();
+    let late = run_until(
+        &mut b,
+        t0,
+        limit,
+        |b, ends| match held(&board) {
+            None => false,
+            Some((_, sent)) => {
+                let before_reply = ends
+                    .iter()
+                    .rev()
+                    .find(|e| e.0 < sent)
+                    .map_or(before_late.late, |e| e.2);
+                b.counters.late > before_reply
+            }
+        },
+        &mut ends,
+    );
+    assert!(late, "late reply not counted: {:?}", b.counters);
+    // Still up and still parsing reports after both faults.
+    let parsing = run_until(
+        &mut b,
+        t0,
+        limit,
+        |b, _| b.counters.reports > before_late.reports + 20,
+        &mut ends,
+    );
     let c = b.counters;
-    assert!(c.garbled > before.garbled, "garbled not counted: {c:?}");
-    assert!(c.late > before.late, "late reply not counted: {c:?}");
+    assert!(parsing, "reports stopped after the faults: {c:?}");
     assert!(
-        c.timeouts > before.timeouts,
+        c.timeouts > before_late.timeouts,
         "missing reply not counted as a timeout: {c:?}"
     );
-    // Still up and still parsing reports after both faults.
     assert!(b.is_up() && c.disconnects == 0, "{c:?}");
-    assert!(c.reports > before.reports + 20, "{c:?}");
-    // No stall: an exchange never waits for a report. One that waited would take the 150 ms of
-    // the late reply; the bound leaves room for host scheduling hiccups.
+    // No stall: an exchange never waits for a report. While the board held its reply back for
+    // 150 ms, the loop kept exchanging (nominally 75 periods; one that waited for the reply would
+    // complete none in that window). Counted on exchange end times, not on the longest exchange,
+    // which a loaded host stretches by preempting the test.
+    let (from, to) = held(&board).expect("late window");
+    let during = ends.iter().filter(|(e, _, _)| *e > from && *e < to).count();
+    let worst = ends.iter().map(|(_, d, _)| *d).max().unwrap_or_default();
+    eprintln!("{during} exchanges while the late reply was held back; longest exchange {worst:?}");
     assert!(
-        worst1.max(worst2) < Duration::from_millis(100),
-        "an exchange took {:?}",
-        worst1.max(worst2)
+        during >= 3,
+        "only {during} exchanges completed while the board held its reply for 150 ms (longest \
+         exchange {worst:?}): the loop waits for replies"
     );
     drop(board);
 }
 
 #[test]
 fn a_closed_port_reconnects_with_backoff_and_stops_first() {
+    let _one = one_at_a_time();
     let (board, slave) = pty_board();
-    let (mut b, tx, attempts) = setup();
+    // The closed port is found by the I/O error; a 2 s link timeout keeps a loaded host's slow
+    // pty from taking the new board's link down again (the silent-board test covers that).
+    let (mut b, tx, attempts) = setup_with(0.05, 2.0);
     tx.send(slave).unwrap();
     let t0 = Instant::now();
     run(&mut b, t0, 0.05, [2.0, 2.0]);
     assert!(b.is_up());
     // The board (and its pty) vanishes.
     board.close();
-    let (_, worst) = run(&mut b, t0, 1.6, [2.0, 2.0]);
+    let down = run(&mut b, t0, 1.6, [2.0, 2.0]);
     assert!(
         !b.is_up(),
         "link still up after the port closed: {:?}",
         b.counters
     );
     assert_eq!(b.counters.disconnects, 1, "{:?}", b.last_disconnect);
+    // The loop keeps its periods while the boards are gone (nominally 800 in 1.6 s; one that
+    // blocked on the dead port for the 50-400 ms between attempts would make a handful).
     assert!(
-        worst < Duration::from_millis(100),
-        "an exchange took {worst:?}"
+        down.exchanges >= 100 && down.worst < Duration::from_millis(500),
+        "{} exchanges in 1.6 s, the longest {:?}",
+        down.exchanges,
+        down.worst
     );
-    // Attempts back off: 50, 100, 200, 400, 400 ms ... so the gaps grow and stay at the maximum.
+    // Attempts back off: after the first retry 50 ms after the loss, the gaps are 50, 100, 200,
+    // then 400 ms (the maximum). An attempt is made in the first period at or after its time, so
+    // each gap is its nominal value plus at most one period (the longest period measured, which
+    // a loaded host stretches), and never less.
     let at = attempts.lock().unwrap().clone();
     assert!(at.len() >= 5, "only {} reconnect attempts", at.len() - 1);
     let gaps: Vec<f64> = at
@@ -314,19 +520,31 @@ fn a_closed_port_reconnects_with_backoff_and_stops_first() {
         .skip(1)
         .map(|w| (w[1] - w[0]).as_secs_f64())
         .collect();
-    assert!(
-        gaps[1] > 1.5 * gaps[0] && gaps[2] > 1.5 * gaps[1],
-        "no backoff: {gaps:?}"
-    );
-    assert!(
-        gaps.iter().all(|g| *g < 0.4 + 0.1),
-        "backoff above its maximum: {gaps:?}"
-    );
+    let slack = down.max_period.as_secs_f64() + 0.005;
+    for (k, g) in gaps.iter().enumerate() {
+        let nominal = (0.05 * 2f64.powi(k as i32)).min(0.4);
+        assert!(
+            *g >= 0.95 * nominal && *g <= nominal + slack,
+            "gap {k} between attempts {g:.3} s, expected {nominal:.3} s (+ up to {slack:.3} s of \
+             loop period): {gaps:?}"
+        );
+    }
     // A new board appears: the first frame it gets is a Stop, then the loop drives it again.
     let (board2, slave2) = pty_board();
     tx.send(slave2).unwrap();
-    run(&mut b, t0, 0.6, [2.0, 2.0]);
-    assert!(b.is_up(), "{:?}", b.counters);
+    // The next attempt is at most 0.4 s away; then 20 periods of driving (bounded: a loaded host
+    // stretches both).
+    let limit = Duration::from_secs(5);
+    let back = run_while(&mut b, t0, [2.0, 2.0], |r, el| {
+        r.requests < 20 && el < limit
+    });
+    assert!(
+        b.is_up() && back.requests == 20,
+        "{} periods drove the new board within {limit:?}: {:?} {:?}",
+        back.requests,
+        b.counters,
+        b.last_disconnect
+    );
     assert_eq!(b.counters.reconnects, 1);
     let frames = board2.settled_frames();
     assert!(
@@ -349,14 +567,24 @@ fn a_closed_port_reconnects_with_backoff_and_stops_first() {
 
 #[test]
 fn a_silent_board_takes_the_link_down() {
+    let _one = one_at_a_time();
     let (board, slave) = pty_board();
     let (mut b, tx, _) = setup();
     tx.send(slave).unwrap();
     let t0 = Instant::now();
     run(&mut b, t0, 0.05, [0.0, 0.0]);
     board.mode.store(SILENT, Ordering::Relaxed);
-    run(&mut b, t0, 0.7, [0.0, 0.0]);
-    assert_eq!(b.counters.disconnects, 1, "{:?}", b.counters);
+    let silent = Instant::now();
+    // The link goes down 0.5 s (link_timeout_s) after the last report; bounded wait of 5 s.
+    while b.counters.disconnects == 0 && silent.elapsed() < Duration::from_secs(5) {
+        run(&mut b, t0, 0.01, [0.0, 0.0]);
+    }
+    let after = silent.elapsed();
+    assert_eq!(
+        b.counters.disconnects, 1,
+        "{:?} after {after:?}",
+        b.counters
+    );
     assert!(
         b.last_disconnect
             .as_deref()
