@@ -11,7 +11,7 @@ use wheelchair_model::{pi, ChairParams, ModelError};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ActuatorConfig {
-    /// Backend when `--backend` is not given: "serial[:DEVICE]" or "sim". Default "serial".
+    /// Backend when `--backend` is not given: `"serial[:DEVICE]"` or `"sim"`. Default "serial".
     pub backend: String,
     /// Loop period, s; 0 = the seed's rule on the motor model, T = 1/(20 × bandwidth) = 1.97 ms.
     /// Default 0.

@@ -31,7 +31,9 @@
 //!
 //! Gains ([`wheel_loop::GainSet`]): the seed's design is made on the bare motor; on the chair the
 //! wheel carries 150x the rotor's inertia and that design is damped ≈ 0.1, so by default the loop
-//! places a critically damped double pole for the loaded wheel ([`wheel_loop::loaded_gains`]).
+//! places a critically damped double pole for the loaded wheel (`wheelchair_model::pi::loaded_gains`)
+//! and runs it in the positional PI form those gains need (`wheelchair_model::pi::ClampedPi`);
+//! the PI design and both PI forms live in `wheelchair-model`, which the controller uses too.
 //! `wheelchair-actuator design --json` prints the seed design with rise and settling times
 //! measured on a simulated step of the discretized loop, and the gains the loop runs.
 //!
@@ -45,7 +47,6 @@
 //! serial backend against an emulated board on a pseudo-terminal); process tests in
 //! `tests/tests/actuator_*.rs`; jitter benchmark: `cargo bench -p wheelchair-actuator`.
 
-pub mod clamped_pi;
 pub mod config;
 pub mod deadman;
 pub mod protocol;

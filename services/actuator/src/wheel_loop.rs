@@ -5,16 +5,15 @@
 //! counters (if the boards answered), [`WheelLoop::control`] for the voltages to send. Commands go
 //! to [`WheelLoop::on_command`] whenever they arrive. Everything takes the caller's clock.
 
-use crate::clamped_pi::ClampedPi;
 use crate::deadman::{CommandVerdict, Deadman, DeadmanConfig};
 use serde::{Deserialize, Serialize};
 use shared_types::msg::{MotorState, Odometry, WheelCommand};
 use std::collections::VecDeque;
 use wheelchair_model::encoder::TickDecoder;
-use wheelchair_model::{kinematics, pi, ChairParams, ModelError, WheelSpeedPi};
+use wheelchair_model::{kinematics, pi, ChairParams, ClampedPi, ModelError, WheelSpeedPi};
 
 /// One wheel's PI: the seed's velocity form for the seed gains, the positional form with
-/// conditional integration for the high-gain loaded loop (see [`crate::clamped_pi`] for why).
+/// conditional integration for the high-gain loaded loop (see [`pi::ClampedPi`] for why).
 #[derive(Clone, Debug)]
 enum WheelPi {
     Seed(WheelSpeedPi),
@@ -76,39 +75,19 @@ pub struct LoopGains {
     pub voltage_limit: f64,
 }
 
-/// Gains for the wheel as it is loaded on the ground. The seed's motor (eq. 8.1-8.4) with the
-/// chair's straight-driving inertia at its shaft ([`ChairParams::loaded_motor_params`]) is, with the
-/// electrical pole (−900 rad/s) neglected, `J·ω̇ = (Km/Rm)·V − (Km²/Rm + bm)·ω`, i.e.
-/// `ω̇ = b0·V − a0·ω`. With the PI `V = Kp·(e + ∫e/Ti)` the closed loop is
-/// `s² + (a0 + b0·Kp)·s + b0·Kp/Ti`; placing both roots at `−ω_n` gives
-/// `Kp = (2ω_n − a0)/b0` and `Ti = b0·Kp/ω_n²`. The period stays the seed's (ω_n ≪ 1/T).
+/// Gains for the wheel as it is loaded on the ground: [`pi::loaded_gains`] (a critically damped
+/// double pole at `bandwidth_rad_s`, placed on the motor with the chair's inertia at its shaft),
+/// run at `period_s` with the seed's ±12 V limit.
 pub fn loaded_gains(
     chair: &ChairParams,
     bandwidth_rad_s: f64,
     period_s: f64,
 ) -> Result<LoopGains, ModelError> {
-    chair.validate()?;
-    if !(bandwidth_rad_s.is_finite() && bandwidth_rad_s > 0.0) {
-        return Err(ModelError::InvalidParameter {
-            name: "loaded_bandwidth_rad_s",
-            value: bandwidth_rad_s,
-            why: "must be > 0",
-        });
-    }
-    let m = chair.loaded_motor_params();
-    let b0 = m.km / (m.jm * m.rm);
-    let a0 = m.c() / (m.jm * m.rm);
-    let wn = bandwidth_rad_s;
-    if 2.0 * wn <= a0 {
-        return Err(ModelError::Design(format!(
-            "loaded bandwidth {wn} rad/s is slower than the open loop ({a0:.3}/2 rad/s)"
-        )));
-    }
-    let kp = (2.0 * wn - a0) / b0;
+    let g = pi::loaded_gains(chair, bandwidth_rad_s)?;
     Ok(LoopGains {
         set: GainSet::Loaded,
-        kp,
-        ti_s: b0 * kp / (wn * wn),
+        kp: g.kp,
+        ti_s: g.ti_s,
         period_s,
         voltage_limit: pi::DesignSpec::SEED.voltage_limit,
     })
@@ -487,17 +466,6 @@ mod tests {
             plant.step(period, u);
             *t_ns += (period * 1e9) as u64;
         }
-    }
-
-    #[test]
-    fn loaded_gains_place_a_double_pole() {
-        let c = cfg();
-        let m = c.chair.loaded_motor_params();
-        let (b0, a0) = (m.km / (m.jm * m.rm), m.c() / (m.jm * m.rm));
-        let g = c.gains;
-        // s² + (a0 + b0 Kp) s + b0 Kp / Ti = (s + 10)²
-        assert!((a0 + b0 * g.kp - 20.0).abs() < 1e-9);
-        assert!((b0 * g.kp / g.ti_s - 100.0).abs() < 1e-9);
     }
 
     #[test]

@@ -2,8 +2,8 @@
 //! everything in one process on a virtual clock.
 //!
 //! The loop is the robot's, with the IPC taken out: the controller ticks at its rate and sends
-//! wheel-speed set-points; two [`WheelSpeedPi`] loops (the actuator's, designed by
-//! [`pi::design`] for the motor carrying the chair's load) turn set-points and measured wheel
+//! wheel-speed set-points; two [`WheelSpeedPi`] loops (with the actuator's gains,
+//! [`pi::loaded_gains`] for the motor carrying the chair's load) turn set-points and measured wheel
 //! speeds into armature voltages every PI period; the [`Plant`] integrates the dynamics
 //! (eq. 6.26-6.29) with the DC motors (eq. 8.5) by RK2. The controller sees what it sees on the
 //! robot: odometry at its rate, integrated from the wheel angles, and a localizer pose at
@@ -218,9 +218,10 @@ pub fn track(
         th0,
     ]);
     plant.set_pose(x0, y0, th0);
-    let (kp, ti) = loaded_pi_gains(chair, settings.pi_bandwidth_rad_s)?;
+    let g = pi::loaded_gains(chair, settings.pi_bandwidth_rad_s)?;
     let limit = pi::DesignSpec::SEED.voltage_limit;
-    let mut pis = [0, 1].map(|_| WheelSpeedPi::with_gains(kp, ti, settings.pi_period_s, limit));
+    let mut pis =
+        [0, 1].map(|_| WheelSpeedPi::with_gains(g.kp, g.ti_s, settings.pi_period_s, limit));
 
     let mut path: Box<Path> = bytemuck::zeroed_box();
     path.status = PathStatus::Ok as u8;
@@ -352,24 +353,6 @@ pub fn track(
         final_goal_distance_m: (goal[0] - y[0]).hypot(goal[1] - y[1]),
         ticks,
     })
-}
-
-/// PI gains (Kp V/(rad/s), Ti s) for a critically damped double pole at `-wn` on the wheel as
-/// it is loaded on the ground: the actuator's default ("loaded") design. The seed's design on
-/// the bare motor ([`pi::design`]) leaves the loaded chair's loop badly damped, so the actuator
-/// does not use it. With `ω̇ = b0·V − a0·ω` (the loaded motor, electrical pole neglected) and
-/// `V = Kp (e + ∫e / Ti)`: `Kp = (2 wn − a0) / b0`, `Ti = b0 Kp / wn²`.
-pub fn loaded_pi_gains(chair: &ChairParams, wn: f64) -> Result<(f64, f64), TrackError> {
-    let m = chair.loaded_motor_params();
-    let b0 = m.km / (m.jm * m.rm);
-    let a0 = m.c() / (m.jm * m.rm);
-    if !(wn.is_finite() && 2.0 * wn > a0) {
-        return Err(TrackError::Model(wheelchair_model::ModelError::Design(
-            format!("PI bandwidth {wn} rad/s must exceed half the open-loop pole {a0:.3} rad/s"),
-        )));
-    }
-    let kp = (2.0 * wn - a0) / b0;
-    Ok((kp, b0 * kp / (wn * wn)))
 }
 
 /// |θ - direction of the path at the point nearest the axle centre|, rad.

@@ -5,7 +5,10 @@
 //! * [`pi`]: the PI wheel-speed controller (eq. 8.12): design by pole placement ([`pi::design`]),
 //!   the discrete Tustin form ([`pi::WheelSpeedPi`], ch. 9.2) with a ±12 V limit, anti-windup and
 //!   bumpless take-over, and a simulated step response ([`pi::simulate_step`]) that measures rise and
-//!   settling time of the discretized loop driving the motor model.
+//!   settling time of the discretized loop driving the motor model; and the loop the chair really
+//!   runs: gains placed for the loaded wheel ([`pi::loaded_gains`]) and the positional PI with
+//!   conditional-integration anti-windup those high gains need ([`pi::ClampedPi`]), used by the
+//!   actuator and by the controller's offline runs.
 //! * [`chair`]: the prototype's geometry and masses ([`ChairParams`], serde, every field documented).
 //! * [`kinematics`]: S(q) of eq. 6.10 (q̇ = S(q)η) and wheel/body speed conversions.
 //! * [`plant`]: the chair's dynamics (eq. 6.26-6.29) driven by two DC motors, integrated by RK2
@@ -39,7 +42,7 @@ pub mod rk2;
 
 pub use chair::{ChairParams, SlipParams};
 pub use motor::MotorParams;
-pub use pi::{PiDesign, WheelSpeedPi};
+pub use pi::{ClampedPi, PiDesign, WheelSpeedPi};
 pub use plant::Plant;
 
 /// Errors from this library: parameters that make the physics or the design meaningless.

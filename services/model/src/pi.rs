@@ -15,7 +15,15 @@
 //! The velocity form keeps the integrator in the output itself, so clamping the output to ±12 V
 //! is the anti-windup (the seed has none; it matters when a loaded chair starts and saturates),
 //! and a restarted actuator can load the last applied voltage for a bumpless take-over.
+//!
+//! On the chair ([`loaded_gains`], [`ClampedPi`]): the seed designs on the bare motor, but on the
+//! ground each wheel carries 150x the rotor's inertia and that design is damped ≈ 0.1. The loop
+//! the actuator runs (and the controller's offline runs model) places a critically damped double
+//! pole for the loaded wheel instead, and its high gain (Kp ≈ 94 V/(rad/s)) needs the positional
+//! form with conditional integration ([`ClampedPi`]) as its anti-windup: one implementation here,
+//! used by `wheelchair-actuator` and `wheelchair-controller`.
 
+use crate::chair::ChairParams;
 use crate::motor::{DcMotor, MotorParams};
 use crate::ModelError;
 
@@ -234,6 +242,146 @@ impl WheelSpeedPi {
     }
 }
 
+/// Gains of [`loaded_gains`]: the PI placed for the wheel as it is loaded on the ground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadedGains {
+    /// Proportional gain, V per rad/s.
+    pub kp: f64,
+    /// Integral time, s.
+    pub ti_s: f64,
+    /// The closed loop's double pole, rad/s (the requested bandwidth).
+    pub bandwidth_rad_s: f64,
+}
+
+/// PI gains for a critically damped double pole at `−bandwidth_rad_s` on the wheel as it is
+/// loaded on the ground (the actuator's default "loaded" design; the controller's offline runs
+/// use the same). The seed's motor (eq. 8.1-8.4) with the chair's straight-driving inertia at its
+/// shaft ([`ChairParams::loaded_motor_params`]) is, with the electrical pole (−900 rad/s)
+/// neglected, `J·ω̇ = (Km/Rm)·V − (Km²/Rm + bm)·ω`, i.e. `ω̇ = b0·V − a0·ω`. With the PI
+/// `V = Kp·(e + ∫e/Ti)` (eq. 8.12) the closed loop is `s² + (a0 + b0·Kp)·s + b0·Kp/Ti`; placing
+/// both roots at `−ω_n` gives `Kp = (2ω_n − a0)/b0` and `Ti = b0·Kp/ω_n²`. With the default chair
+/// and ω_n = 10 rad/s: Kp = 93.8 V/(rad/s), Ti = 0.198 s. The sample period stays the seed's
+/// (ω_n ≪ 1/T).
+pub fn loaded_gains(chair: &ChairParams, bandwidth_rad_s: f64) -> Result<LoadedGains, ModelError> {
+    chair.validate()?;
+    if !(bandwidth_rad_s.is_finite() && bandwidth_rad_s > 0.0) {
+        return Err(ModelError::InvalidParameter {
+            name: "loaded_bandwidth_rad_s",
+            value: bandwidth_rad_s,
+            why: "must be > 0",
+        });
+    }
+    let m = chair.loaded_motor_params();
+    let b0 = m.km / (m.jm * m.rm);
+    let a0 = m.c() / (m.jm * m.rm);
+    let wn = bandwidth_rad_s;
+    if 2.0 * wn <= a0 {
+        return Err(ModelError::Design(format!(
+            "loaded bandwidth {wn} rad/s is slower than the open loop ({a0:.3}/2 rad/s)"
+        )));
+    }
+    let kp = (2.0 * wn - a0) / b0;
+    Ok(LoadedGains {
+        kp,
+        ti_s: b0 * kp / (wn * wn),
+        bandwidth_rad_s: wn,
+    })
+}
+
+/// The PI in positional form with conditional integration, for the high-gain loaded loop.
+///
+/// [`WheelSpeedPi`] is the seed's Tustin PI in velocity form (eq. 8.12 discretized as
+/// `u_k = u_{k−1} + Kp·Δe + Kp·T/(2Ti)·(e_k + e_{k−1})`), whose anti-windup is the clamp of `u`
+/// itself. That is exact for the seed's gains, but with the loaded chair's gains (Kp ≈ 94
+/// V/(rad/s)) one encoder tick of speed noise moves `Kp·Δe` by ±3.6 V each period, and at the
+/// 12 V clamp the upward half of that noise is cut off while the downward half passes: the output
+/// ratchets away from the limit and the chair accelerates far below what 12 V can do (seen in the
+/// process tests: 1 rad/s reached after 4 s instead of 0.6 s). Here the same Tustin integral
+/// (`I_k = I_{k−1} + Kp·T/(2Ti)·(e_k + e_{k−1})`) is kept as a state of its own, the output is
+/// `u = Kp·e + I` clamped to ±limit, and `I` only integrates while that does not push `u` further
+/// into the limit; noise then averages out instead of ratcheting.
+#[derive(Clone, Debug)]
+pub struct ClampedPi {
+    kp: f64,
+    ki_half: f64,
+    limit: f64,
+    integral: f64,
+    e_prev: Option<f64>,
+    u: f64,
+    saturated: bool,
+}
+
+impl ClampedPi {
+    /// `kp` V/(rad/s), `ti_s` s, period `t_s` s (the rate the caller really runs at), output
+    /// limit `limit` V.
+    pub fn new(kp: f64, ti_s: f64, t_s: f64, limit: f64) -> Self {
+        Self {
+            kp,
+            ki_half: kp * t_s / (2.0 * ti_s),
+            limit,
+            integral: 0.0,
+            e_prev: None,
+            u: 0.0,
+            saturated: false,
+        }
+    }
+
+    /// One sample: the voltage for the next period. Non-finite inputs hold the previous output.
+    pub fn step(&mut self, setpoint: f64, measured: f64) -> f64 {
+        let e = setpoint - measured;
+        if !e.is_finite() {
+            return self.u;
+        }
+        let e_prev = self.e_prev.unwrap_or(e);
+        let candidate = self.integral + self.ki_half * (e + e_prev);
+        let u_free = self.kp * e + candidate;
+        // Integrate unless the output is saturated and integrating would drive it further in.
+        let winding = (u_free > self.limit && e > 0.0) || (u_free < -self.limit && e < 0.0);
+        if !winding {
+            self.integral = candidate.clamp(-self.limit, self.limit);
+        }
+        let u = self.kp * e + self.integral;
+        self.u = u.clamp(-self.limit, self.limit);
+        self.saturated = self.u != u;
+        self.e_prev = Some(e);
+        self.u
+    }
+
+    /// Back to rest: 0 V, no history.
+    pub fn reset(&mut self) {
+        self.integral = 0.0;
+        self.e_prev = None;
+        self.u = 0.0;
+        self.saturated = false;
+    }
+
+    /// Bumpless take-over: the output continues from `volts` at the current error (the integral is
+    /// set to `volts − Kp·e`).
+    pub fn preload(&mut self, volts: f64, setpoint: f64, measured: f64) {
+        let v = if volts.is_finite() {
+            volts.clamp(-self.limit, self.limit)
+        } else {
+            0.0
+        };
+        let e = setpoint - measured;
+        let e = if e.is_finite() { e } else { 0.0 };
+        self.integral = v - self.kp * e;
+        self.e_prev = Some(e);
+        self.u = v;
+        self.saturated = false;
+    }
+
+    /// The last output, V.
+    pub fn output(&self) -> f64 {
+        self.u
+    }
+
+    /// True when the last output was clamped.
+    pub fn saturated(&self) -> bool {
+        self.saturated
+    }
+}
+
 /// A simulated step response of the sampled loop: PI at period T, zero-order hold, motor model.
 #[derive(Debug, Clone, Default)]
 pub struct StepResponse {
@@ -442,6 +590,89 @@ mod tests {
         assert!((u2 - want).abs() < 1e-12, "{u2} vs {want}");
         pi2.reset();
         assert_eq!(pi2.output(), 0.0);
+    }
+
+    #[test]
+    fn loaded_gains_place_a_double_pole() {
+        let chair = ChairParams::default();
+        let g = loaded_gains(&chair, 10.0).unwrap();
+        let m = chair.loaded_motor_params();
+        let (b0, a0) = (m.km / (m.jm * m.rm), m.c() / (m.jm * m.rm));
+        // s² + (a0 + b0 Kp) s + b0 Kp / Ti = (s + 10)²
+        assert!((a0 + b0 * g.kp - 20.0).abs() < 1e-9);
+        assert!((b0 * g.kp / g.ti_s - 100.0).abs() < 1e-9);
+        // The figures the docs quote: Kp 93.8 V/(rad/s), Ti 0.198 s.
+        assert!(
+            (g.kp - 93.83).abs() < 0.01 && (g.ti_s - 0.198).abs() < 5e-4,
+            "{g:?}"
+        );
+        assert!(matches!(
+            loaded_gains(&chair, 0.05),
+            Err(ModelError::Design(_))
+        ));
+        assert!(matches!(
+            loaded_gains(&chair, f64::NAN),
+            Err(ModelError::InvalidParameter { .. })
+        ));
+    }
+
+    #[test]
+    fn clamped_pi_matches_the_velocity_form_while_unsaturated() {
+        // Same Tustin discretization: without saturation both forms give the same output (from
+        // a start at zero error: the velocity form takes its first output as the reference).
+        let (kp, ti, t) = (2.794, 0.03936, 0.00197);
+        let mut a = ClampedPi::new(kp, ti, t, 12.0);
+        let mut b = WheelSpeedPi::with_gains(kp, ti, t, 12.0);
+        for k in 0..200 {
+            let m = 1.0 - 0.5 * (k as f64 * 0.05).sin();
+            let (ua, ub) = (a.step(1.0, m), b.step(1.0, m));
+            assert!((ua - ub).abs() < 1e-9, "k {k}: {ua} vs {ub}");
+        }
+    }
+
+    #[test]
+    fn clamped_pi_noise_at_the_limit_does_not_ratchet_the_output_down() {
+        // Large error (the chair far below its set-point) plus ±1 quantum of measurement noise:
+        // the output must stay at the limit.
+        let (kp, ti, t) = (93.8, 0.198, 0.00197);
+        let mut pi = ClampedPi::new(kp, ti, t, 12.0);
+        let mut vel = WheelSpeedPi::with_gains(kp, ti, t, 12.0);
+        let q = 0.038;
+        let (mut low_c, mut low_v) = (0, 0);
+        for k in 0..500 {
+            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+            let m = 0.3 + sign * q * ((k / 3) % 2) as f64;
+            if pi.step(1.0, m) < 11.9 {
+                low_c += 1;
+            }
+            if vel.step(1.0, m) < 11.9 {
+                low_v += 1;
+            }
+        }
+        assert_eq!(low_c, 0, "positional form left the limit {low_c} times");
+        assert!(
+            low_v > 100,
+            "velocity form expected to ratchet (left the limit {low_v} times)"
+        );
+    }
+
+    #[test]
+    fn clamped_pi_preload_is_bumpless_and_integration_stops_in_saturation() {
+        let mut pi = ClampedPi::new(10.0, 0.1, 0.002, 12.0);
+        pi.preload(3.0, 1.0, 0.9);
+        let u = pi.step(1.0, 0.9);
+        // Only the integral of the unchanged 0.1 error moves it: Kp·T/Ti·0.1 = 0.02 V.
+        assert!((u - 3.02).abs() < 1e-12, "{u}");
+        assert_eq!(pi.output(), u);
+        for _ in 0..1000 {
+            pi.step(10.0, 0.0);
+        }
+        assert!(pi.saturated());
+        // Leaves saturation as soon as the error reverses (no wound-up integral).
+        let u = pi.step(0.0, 0.5);
+        assert!(u < 12.0, "{u}");
+        pi.reset();
+        assert_eq!(pi.output(), 0.0);
     }
 
     #[test]
