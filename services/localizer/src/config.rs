@@ -37,6 +37,17 @@ pub struct LocalizerConfig {
     /// Odometry motion-model noise `[alpha1 rad²/rad², alpha2 rad²/m², alpha3 m²/m²,
     /// alpha4 m²/rad²]`. Default `[0.05, 0.05, 0.05, 0.05]`.
     pub odom_alpha: [f64; 4],
+    /// Odometry faster than this is implausible (a frozen or garbled wheel odometry), m/s.
+    /// Default 2.0 (the chair's top speed is 1.6 m/s).
+    pub odom_max_speed_m_s: f64,
+    /// ... or turning faster than this, rad/s. Default 4.0.
+    pub odom_max_rate_rad_s: f64,
+    /// While the odometry is implausible, scans update the filter with zero motion and this
+    /// much noise per second since the last update: `[m/s, rad/s]`. Default `[0.5, 1.0]`.
+    pub odom_fallback_std: [f64; 2],
+    /// A scan newer than the newest odometry reading extrapolates it with its velocities for
+    /// at most this long, s. Default 0.1.
+    pub odom_extrapolate_s: f64,
     /// Measurement model: `likelihood_field` or `beam`. Default `likelihood_field`.
     pub model: ModelKind,
     /// Beams scored per scan, spread evenly over the usable beams; 0 = all. Default 60.
@@ -67,13 +78,18 @@ pub struct LocalizerConfig {
     pub global_weight_exponent: f64,
     /// Likelihood field: interpolate bilinearly between cells. Default true.
     pub interpolate: bool,
+    /// Range noise growing with the range, as a fraction of the reading: a beam of range `r`
+    /// is scored with `sqrt(sigma_hit_m^2 + (f r)^2)` while tracking. Default 0.03 (the
+    /// URG-04LX's 3 % beyond 1 m, seed table 2.3; the simulated sensor uses the same).
+    pub range_noise_fraction: f64,
     /// Run a filter update after this much travel, m. Default 0.05 (every scan at 0.5 m/s).
     pub update_min_d_m: f64,
     /// ... or this much rotation, rad. Default 0.1.
     pub update_min_a_rad: f64,
     /// Long-term fit average smoothing (augmented MCL). Default 0.001.
     pub alpha_slow: f64,
-    /// Short-term fit average smoothing (augmented MCL). Default 0.1.
+    /// Short-term fit average smoothing (augmented MCL). Default 0.2 (a kidnapping is noticed
+    /// within about 20 updates).
     pub alpha_fast: f64,
     /// Largest fraction of random particles injected per update. Default 0.5.
     pub max_injection: f64,
@@ -129,6 +145,10 @@ impl Default for LocalizerConfig {
                 f.noise.alpha3,
                 f.noise.alpha4,
             ],
+            odom_max_speed_m_s: 2.0,
+            odom_max_rate_rad_s: 4.0,
+            odom_fallback_std: [0.5, 1.0],
+            odom_extrapolate_s: 0.1,
             model: m.kind,
             beams: m.beams,
             sigma_hit_m: m.sigma_hit_m,
@@ -142,6 +162,7 @@ impl Default for LocalizerConfig {
             weight_exponent: m.weight_exponent,
             global_weight_exponent: 0.1,
             interpolate: m.interpolate,
+            range_noise_fraction: 0.0,
             update_min_d_m: 0.05,
             update_min_a_rad: 0.1,
             alpha_slow: f.alpha_slow,
@@ -209,6 +230,19 @@ impl LocalizerConfig {
         {
             return bad("odom_alpha", "all four must be finite and >= 0");
         }
+        if !(positive(self.odom_max_speed_m_s) && positive(self.odom_max_rate_rad_s)) {
+            return bad("odom_max_speed_m_s", "odometry limits must be positive");
+        }
+        if self
+            .odom_fallback_std
+            .iter()
+            .any(|a| !(a.is_finite() && *a >= 0.0))
+        {
+            return bad("odom_fallback_std", "both must be finite and >= 0");
+        }
+        if !(self.odom_extrapolate_s >= 0.0 && self.odom_extrapolate_s <= 1.0) {
+            return bad("odom_extrapolate_s", "must be in [0, 1]");
+        }
         if !(positive(self.sigma_hit_m) && positive(self.global_sigma_hit_m)) {
             return bad("sigma_hit_m", "must be positive");
         }
@@ -217,6 +251,9 @@ impl LocalizerConfig {
         }
         if !positive(self.max_dist_m) {
             return bad("max_dist_m", "must be positive");
+        }
+        if !(self.range_noise_fraction >= 0.0 && self.range_noise_fraction < 1.0) {
+            return bad("range_noise_fraction", "must be in [0, 1)");
         }
         if !positive(self.weight_exponent) {
             return bad("weight_exponent", "must be positive");
@@ -280,6 +317,7 @@ impl LocalizerConfig {
             max_dist_m: self.max_dist_m,
             weight_exponent: self.weight_exponent,
             interpolate: self.interpolate,
+            range_noise_fraction: self.range_noise_fraction,
         }
     }
 }

@@ -81,7 +81,7 @@ impl Default for FilterParams {
             bin_theta_rad: 10f64.to_radians(),
             noise: MotionNoise::from_array([0.05, 0.05, 0.05, 0.05]),
             alpha_slow: 0.001,
-            alpha_fast: 0.1,
+            alpha_fast: 0.2,
             max_injection: 0.5,
         }
     }
@@ -136,6 +136,8 @@ pub struct ParticleFilter {
     weights: Vec<f64>,
     next: Vec<Pose>,
     next_log: Vec<f64>,
+    /// Whether each particle of `next` is a random injection.
+    next_random: Vec<bool>,
     cdf: Vec<f64>,
     bins: BinSet,
     rng: ChaCha8Rng,
@@ -157,6 +159,7 @@ impl ParticleFilter {
             weights: Vec::new(),
             next: Vec::new(),
             next_log: Vec::new(),
+            next_random: Vec::new(),
             cdf: Vec::new(),
             bins: BinSet::with_capacity(params.max_particles.max(16)),
             rng: ChaCha8Rng::seed_from_u64(seed),
@@ -258,11 +261,35 @@ impl ParticleFilter {
         gamma: f64,
         min_injection: f64,
     ) -> UpdateStats {
+        let sd = self.params.noise.std_devs(u);
+        let max = self.params.max_injection;
+        self.update_with(u, sd, scan, field, gamma, min_injection, max, true)
+    }
+
+    /// [`ParticleFilter::update`] with the motion noise given as standard deviations of
+    /// (rot1, trans, rot2) instead of from the odometry increment (the localizer widens them
+    /// while the odometry is implausible), the injected fraction capped at `max_injection`, and
+    /// `kld_counts_injected` telling whether the bins of random particles count towards `k`.
+    /// While tracking they should not: a few hundred random particles occupy a few hundred
+    /// bins and would drive `M` to `M_max` for a set that is in fact compact; the stop test then
+    /// counts the drawn particles only. While lost or localizing globally they should (the
+    /// set must grow to search).
+    #[allow(clippy::too_many_arguments)]
+    pub fn update_with(
+        &mut self,
+        u: &OdometryIncrement,
+        sd: (f64, f64, f64),
+        scan: &PreparedScan,
+        field: &MapField,
+        gamma: f64,
+        min_injection: f64,
+        max_injection: f64,
+        kld_counts_injected: bool,
+    ) -> UpdateStats {
         if self.particles.is_empty() {
             return UpdateStats::default();
         }
         let p = self.params;
-        let sd = p.noise.std_devs(u);
         // Cumulative weights of the previous set for drawing by weight.
         self.cdf.clear();
         let mut acc = 0.0;
@@ -277,14 +304,18 @@ impl ParticleFilter {
         } else {
             0.0
         };
-        let inject = ratio.max(min_injection).clamp(0.0, p.max_injection);
+        let inject = ratio
+            .max(min_injection)
+            .clamp(0.0, max_injection.min(p.max_injection));
         self.bins.clear();
         self.next.clear();
         self.next_log.clear();
+        self.next_random.clear();
         let mut mx = p.min_particles.max(1);
         let mut injected = 0usize;
         loop {
-            let pose = if inject > 0.0 && self.rng.random::<f64>() < inject {
+            let random = inject > 0.0 && self.rng.random::<f64>() < inject;
+            let pose = if random {
                 injected += 1;
                 field.random_free_pose(&mut self.rng)
             } else {
@@ -299,7 +330,9 @@ impl ParticleFilter {
             let key = self.bin_key(&pose);
             self.next.push(pose);
             self.next_log.push(lw);
-            if self.bins.insert(key) && self.bins.len() > 1 {
+            self.next_random.push(random);
+            let counted = !random || kld_counts_injected;
+            if counted && self.bins.insert(key) && self.bins.len() > 1 {
                 // M_x(k) (algorithm 4.1), clamped to [M_min, M_max]; k = 1 keeps M_min.
                 mx = kld_sample_bound(
                     self.bins.len(),
@@ -310,7 +343,8 @@ impl ParticleFilter {
                 );
             }
             let m = self.next.len();
-            if m >= p.max_particles.max(1) || m >= mx {
+            let drawn = if kld_counts_injected { m } else { m - injected };
+            if m >= p.max_particles.max(1) || drawn >= mx {
                 break;
             }
         }
@@ -324,10 +358,14 @@ impl ParticleFilter {
         let mut sum = 0.0;
         let mut fit = 0.0;
         self.weights.clear();
-        for &lw in &self.next_log {
+        for (&lw, &random) in self.next_log.iter().zip(&self.next_random) {
             let w = (gamma * (lw - max_log)).exp();
             sum += w;
-            fit += (lw / nb).exp();
+            // The fit of the drawn particles only: random ones fit badly by construction, and
+            // counting them would lower w_fast, which injects more (a runaway to M_max).
+            if !random {
+                fit += (lw / nb).exp();
+            }
             self.weights.push(w);
         }
         for w in &mut self.weights {
@@ -335,7 +373,7 @@ impl ParticleFilter {
         }
         std::mem::swap(&mut self.particles, &mut self.next);
         let m = self.particles.len();
-        fit /= m as f64;
+        fit /= (m - injected).max(1) as f64;
         // Augmented MCL, table 8.3 lines 9-10 (started at the first observed average).
         if scan.is_empty() {
             // No information: keep the averages.

@@ -37,7 +37,8 @@
 //! | 7 | times the status went to lost |
 //!
 //! Errors (`Health::errors`) count scans skipped (no map, no usable beam), scans without
-//! odometry, and failed map loads.
+//! odometry, implausible odometry readings (faster than `odom_max_speed_m_s` /
+//! `odom_max_rate_rad_s`, or a jump; the scans then carry the pose alone), and failed map loads.
 
 pub mod carmen;
 pub mod config;

@@ -14,6 +14,21 @@ use std::collections::VecDeque;
 /// 50 Hz).
 const ODOM_BUFFER: usize = 64;
 
+/// Filter updates after an initial or restored pose during which a cloud not yet converged
+/// keeps the status tracking (its fit must still pass the lost test).
+const SETTLING_UPDATES: u32 = 5;
+
+/// One odometry reading in the interpolation buffer.
+#[derive(Clone, Copy, Debug)]
+struct OdomReading {
+    stamp_ns: u64,
+    pose: Pose,
+    /// Body velocities (0 when unknown or implausible), for extrapolating past the newest.
+    v: f64,
+    omega: f64,
+    plausible: bool,
+}
+
 /// The localizer's answer to one scan.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LocalizerOutput {
@@ -40,6 +55,11 @@ pub struct Counters {
     pub odometry: u64,
     /// Scans handled before any odometry arrived (motion assumed zero).
     pub scans_without_odometry: u64,
+    /// Odometry readings found implausible (too fast, a jump, not finite).
+    pub odometry_implausible: u64,
+    /// Scans handled without odometry motion because the odometry since the last update was
+    /// implausible.
+    pub scans_without_odometry_motion: u64,
     /// Scans skipped: no map yet, or no usable beam.
     pub scans_skipped: u64,
     /// Random particles injected in total (augmented MCL).
@@ -56,8 +76,15 @@ pub struct Localizer {
     filter: ParticleFilter,
     status: PoseStatus,
     pending_pose: Option<(Pose, f64, f64)>,
-    odom: VecDeque<(u64, Pose)>,
+    odom: VecDeque<OdomReading>,
     last_update_odom: Option<Pose>,
+    /// Scan stamp of the last filter update (0 before the first).
+    last_update_stamp: u64,
+    /// Long-term fine fit when tracking was last lost (0 before): a recovered pose must fit
+    /// comparably.
+    tracked_w_slow: f64,
+    /// Updates left in which a cloud around a given pose may still be wider than converged.
+    settling_updates: u32,
     first_update_due: bool,
     estimate: Estimate,
     beams: ScanBeams,
@@ -80,6 +107,9 @@ impl Localizer {
             pending_pose: None,
             odom: VecDeque::with_capacity(ODOM_BUFFER),
             last_update_odom: None,
+            last_update_stamp: 0,
+            tracked_w_slow: 0.0,
+            settling_updates: 0,
             first_update_due: true,
             estimate: Estimate::default(),
             beams: ScanBeams::default(),
@@ -142,6 +172,7 @@ impl Localizer {
                 self.filter
                     .init_gaussian(pose, sxy, st, self.cfg.pose_particles);
                 self.status = PoseStatus::Tracking;
+                self.settling_updates = SETTLING_UPDATES;
                 self.estimate = Estimate {
                     pose,
                     covariance: [sxy * sxy, 0.0, 0.0, 0.0, sxy * sxy, 0.0, 0.0, 0.0, st * st],
@@ -179,35 +210,88 @@ impl Localizer {
         &self.filter
     }
 
-    /// Records an odometry reading (`odom` frame) taken at `stamp_ns`.
+    /// Records an odometry reading (`odom` frame) taken at `stamp_ns`, without velocities
+    /// (only the jump from the previous reading is checked for plausibility).
     pub fn on_odometry(&mut self, stamp_ns: u64, pose: Pose) {
+        self.on_odometry_reading(stamp_ns, pose, None);
+    }
+
+    /// Records a wire odometry message: pose and body velocities.
+    pub fn on_odometry_msg(&mut self, o: &shared_types::Odometry) {
+        self.on_odometry_reading(
+            o.header.stamp_ns,
+            Pose::new(o.x, o.y, o.theta),
+            Some((o.v, o.omega)),
+        );
+    }
+
+    /// Records an odometry reading with optional body velocities `(v m/s, omega rad/s)`.
+    ///
+    /// A reading is *implausible* when a coordinate is not finite, a velocity exceeds
+    /// `odom_max_speed_m_s` / `odom_max_rate_rad_s`, or the pose jumped farther than those
+    /// speeds allow since the previous reading. Scans whose odometry increment spans an
+    /// implausible reading do not use it (see [`Localizer::on_scan`]).
+    pub fn on_odometry_reading(&mut self, stamp_ns: u64, pose: Pose, vel: Option<(f64, f64)>) {
         self.counters.odometry += 1;
-        if let Some(&(last, _)) = self.odom.back() {
-            if stamp_ns < last {
+        if let Some(last) = self.odom.back() {
+            if stamp_ns < last.stamp_ns {
                 // Out of order (a restarted producer): start over.
                 self.odom.clear();
             }
         }
+        let (vmax, wmax) = (self.cfg.odom_max_speed_m_s, self.cfg.odom_max_rate_rad_s);
+        let finite = pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite();
+        let vel_ok = vel.is_none_or(|(v, w)| v.abs() <= vmax && w.abs() <= wmax);
+        let jump_ok = self.odom.back().is_none_or(|last| {
+            let dt = (stamp_ns - last.stamp_ns) as f64 * 1e-9;
+            // 2 cm and 0.05 rad of slack for quantization and a late stamp.
+            last.pose.distance(&pose) <= vmax * dt + 0.02
+                && wrap_angle(pose.theta - last.pose.theta).abs() <= wmax * dt + 0.05
+        });
+        let plausible = finite && vel_ok && jump_ok;
+        if !plausible {
+            self.counters.odometry_implausible += 1;
+        }
         if self.odom.len() == ODOM_BUFFER {
             self.odom.pop_front();
         }
-        self.odom.push_back((stamp_ns, pose));
+        let (v, w) = vel.unwrap_or((0.0, 0.0));
+        self.odom.push_back(OdomReading {
+            stamp_ns,
+            pose: if finite {
+                pose
+            } else {
+                self.odom.back().map_or(Pose::default(), |l| l.pose)
+            },
+            v: if plausible && v.is_finite() { v } else { 0.0 },
+            omega: if plausible && w.is_finite() { w } else { 0.0 },
+            plausible,
+        });
     }
 
-    /// The odometry pose at `stamp_ns`, interpolated between the readings around it (clamped to
-    /// the oldest and newest); `None` before the first reading.
+    /// The odometry pose at `stamp_ns`, interpolated between the readings around it; before
+    /// the oldest reading the oldest pose; after the newest, extrapolated with its velocities
+    /// for at most `odom_extrapolate_s` (the laser's stamp is often a few ms newer than the
+    /// last 50 Hz odometry reading). `None` before the first reading.
     pub fn odometry_at(&self, stamp_ns: u64) -> Option<Pose> {
-        let (&(t_last, p_last), &(t_first, p_first)) = (self.odom.back()?, self.odom.front()?);
-        if stamp_ns >= t_last {
-            return Some(p_last);
+        let (last, first) = (self.odom.back()?, self.odom.front()?);
+        if stamp_ns >= last.stamp_ns {
+            let dt = ((stamp_ns - last.stamp_ns) as f64 * 1e-9).min(self.cfg.odom_extrapolate_s);
+            let p = last.pose;
+            let heading = p.theta + 0.5 * last.omega * dt;
+            return Some(Pose::new(
+                p.x + last.v * dt * heading.cos(),
+                p.y + last.v * dt * heading.sin(),
+                wrap_angle(p.theta + last.omega * dt),
+            ));
         }
-        if stamp_ns <= t_first {
-            return Some(p_first);
+        if stamp_ns <= first.stamp_ns {
+            return Some(first.pose);
         }
-        let k = self.odom.partition_point(|&(t, _)| t <= stamp_ns);
-        let (t0, a) = self.odom[k - 1];
-        let (t1, b) = self.odom[k];
-        let f = (stamp_ns - t0) as f64 / (t1 - t0).max(1) as f64;
+        let k = self.odom.partition_point(|r| r.stamp_ns <= stamp_ns);
+        let (r0, r1) = (&self.odom[k - 1], &self.odom[k]);
+        let (a, b) = (r0.pose, r1.pose);
+        let f = (stamp_ns - r0.stamp_ns) as f64 / (r1.stamp_ns - r0.stamp_ns).max(1) as f64;
         Some(Pose::new(
             a.x + f * (b.x - a.x),
             a.y + f * (b.y - a.y),
@@ -215,18 +299,51 @@ impl Localizer {
         ))
     }
 
-    /// Handles a wire scan: odometry is interpolated at the scan's stamp.
+    /// Whether an implausible odometry reading lies in `(from_ns, to_ns]`, or the newest reading
+    /// before `to_ns` is implausible (a frozen odometry keeps reporting it).
+    fn odometry_troubled(&self, from_ns: u64, to_ns: u64) -> bool {
+        let mut newest_ok = true;
+        for r in &self.odom {
+            if r.stamp_ns > to_ns {
+                break;
+            }
+            if r.stamp_ns > from_ns && !r.plausible {
+                return true;
+            }
+            newest_ok = r.plausible;
+        }
+        !newest_ok
+    }
+
+    /// Handles a wire scan: odometry is interpolated (or briefly extrapolated) at the scan's
+    /// stamp. When the odometry since the last filter update was implausible (the wheel
+    /// odometry froze or jumped), the scan runs a filter update without it: zero motion with
+    /// `odom_fallback_std` of noise per second since the last update, so that the scans alone
+    /// carry the pose until the odometry is sane again.
     pub fn on_scan(&mut self, scan: &shared_types::LaserScan) -> Option<LocalizerOutput> {
-        let odom = match self.odometry_at(scan.header.stamp_ns) {
+        let stamp = scan.header.stamp_ns;
+        let odom = match self.odometry_at(stamp) {
             Some(p) => p,
             None => {
                 self.counters.scans_without_odometry += 1;
                 Pose::default()
             }
         };
+        // 50 ms of margin: the reading just before the last update's stamp entered its
+        // interpolated pose.
+        let since = self.last_update_stamp.saturating_sub(50_000_000);
+        let troubled = !self.odom.is_empty() && self.odometry_troubled(since, stamp);
+        let dt = if self.last_update_stamp == 0 || stamp <= self.last_update_stamp {
+            0.1
+        } else {
+            ((stamp - self.last_update_stamp) as f64 * 1e-9).clamp(0.01, 1.0)
+        };
         let mut beams = std::mem::take(&mut self.beams);
         beams.fill_from(scan);
-        let out = self.on_beams(&beams, odom);
+        let out = self.handle(&beams, odom, troubled.then_some(dt));
+        if out.as_ref().is_some_and(|o| o.update.is_some()) {
+            self.last_update_stamp = stamp;
+        }
         self.beams = beams;
         out
     }
@@ -236,6 +353,17 @@ impl Localizer {
     /// after an initialization), else propagates the last estimate with the odometry increment.
     /// `None` while there is no map.
     pub fn on_beams(&mut self, beams: &ScanBeams, odom: Pose) -> Option<LocalizerOutput> {
+        self.handle(beams, odom, None)
+    }
+
+    /// [`Localizer::on_beams`]; with `fallback_dt = Some(dt)` the odometry is not trusted: the
+    /// scan runs an update with zero motion and noise for `dt` seconds of unknown motion.
+    fn handle(
+        &mut self,
+        beams: &ScanBeams,
+        odom: Pose,
+        fallback_dt: Option<f64>,
+    ) -> Option<LocalizerOutput> {
         self.counters.scans += 1;
         let Some(field) = self.field.as_mut() else {
             self.counters.scans_skipped += 1;
@@ -256,20 +384,36 @@ impl Localizer {
         let standing = self.last_update_odom.is_some_and(|l| {
             l.distance(&odom) < 1e-3 && wrap_angle(odom.theta - l.theta).abs() < 1e-3
         });
-        let converging = self.status != PoseStatus::Tracking && standing;
-        if moved || self.first_update_due || converging {
+        // The same for a cloud around a given pose that is still settling.
+        let converging =
+            (self.status != PoseStatus::Tracking || self.settling_updates > 0) && standing;
+        if fallback_dt.is_some() {
+            self.counters.scans_without_odometry_motion += 1;
+        }
+        if moved || self.first_update_due || converging || fallback_dt.is_some() {
             field.ensure_range(beams.range_max_m);
             self.prepared.prepare(beams, &self.mount, field.params());
             if self.prepared.is_empty() {
                 self.counters.scans_skipped += 1;
             } else {
-                let u = match self.last_update_odom {
-                    Some(l) => OdometryIncrement::between(&l, &odom),
-                    None => OdometryIncrement {
-                        rot1: 0.0,
-                        trans: 0.0,
-                        rot2: 0.0,
-                    },
+                let zero = OdometryIncrement {
+                    rot1: 0.0,
+                    trans: 0.0,
+                    rot2: 0.0,
+                };
+                let (u, sd) = match (fallback_dt, self.last_update_odom) {
+                    (Some(dt), _) => {
+                        // Unknown motion: a diffusion as large as the chair's plausible motion
+                        // in dt (rotation split over rot1 and rot2).
+                        let [sv, sw] = self.cfg.odom_fallback_std;
+                        let r = sw * dt * std::f64::consts::FRAC_1_SQRT_2;
+                        (zero, (r, sv * dt, r))
+                    }
+                    (None, Some(l)) => {
+                        let u = OdometryIncrement::between(&l, &odom);
+                        (u, self.filter.params().noise.std_devs(&u))
+                    }
+                    (None, None) => (zero, (0.0, 0.0, 0.0)),
                 };
                 let tracking = self.status == PoseStatus::Tracking;
                 self.prepared.coarse = !tracking;
@@ -283,7 +427,19 @@ impl Localizer {
                 } else {
                     0.0
                 };
-                let stats = self.filter.update(&u, &self.prepared, field, gamma, inject);
+                // While tracking, random particles do not count towards KLD's k: a tracked set
+                // whose fit dips (a long hall where the laser's noise grows with range) would
+                // otherwise grow to M_max for its few random particles.
+                let stats = self.filter.update_with(
+                    &u,
+                    sd,
+                    &self.prepared,
+                    field,
+                    gamma,
+                    inject,
+                    self.cfg.max_injection,
+                    !tracking,
+                );
                 self.estimate = self.filter.estimate();
                 self.last_update_odom = Some(odom);
                 self.first_update_due = false;
@@ -316,14 +472,37 @@ impl Localizer {
         let converged = e.cluster_weight >= c.converged_weight
             && e.position_std() <= c.converged_std_m
             && e.heading_std() <= c.converged_std_rad;
-        // The fit is comparable with lost_fit_min only on the fine likelihood (tracking).
-        let fit_ok = if self.status == PoseStatus::Tracking {
-            s.w_fast >= c.lost_fit_ratio * s.w_slow && s.w_fast >= c.lost_fit_min
-        } else {
-            true
+        // The fit is comparable with lost_fit_min only on the fine likelihood: the averages
+        // while tracking; otherwise the fine fit of the estimate itself, which must also reach
+        // lost_fit_ratio of the long-term fit the set had before it got lost (else a compact
+        // cluster at a look-alike place would flip back to tracking after one update).
+        let fit_ok = match self.status {
+            PoseStatus::Tracking => {
+                s.w_fast >= c.lost_fit_ratio * s.w_slow && s.w_fast >= c.lost_fit_min
+            }
+            _ if !converged => false,
+            _ => {
+                let field = self.field.as_ref().expect("an update ran on a map");
+                let coarse = std::mem::replace(&mut self.prepared.coarse, false);
+                let n = self.prepared.len().max(1) as f64;
+                let fit = (self.prepared.log_score(field, &e.pose) / n).exp();
+                self.prepared.coarse = coarse;
+                fit >= c.lost_fit_min && fit >= c.lost_fit_ratio * self.tracked_w_slow
+            }
         };
         let was_global = matches!(self.status, PoseStatus::Global | PoseStatus::Initializing);
+        let settling = self.settling_updates > 0;
+        self.settling_updates = self.settling_updates.saturating_sub(1);
+        if settling {
+            // The fit of a cloud still settling is no reference for the lost test: the
+            // averages start once it has settled.
+            self.filter.reset_averages();
+        }
         let next = if converged && fit_ok {
+            PoseStatus::Tracking
+        } else if settling && self.status == PoseStatus::Tracking {
+            // A cloud around a given pose starts wider than the converged bounds (and its mean
+            // fit is low): it is not lost while its first updates shrink it.
             PoseStatus::Tracking
         } else if was_global {
             PoseStatus::Global
@@ -332,6 +511,7 @@ impl Localizer {
         };
         if next == PoseStatus::Lost && self.status != PoseStatus::Lost {
             self.counters.lost_events += 1;
+            self.tracked_w_slow = s.w_slow;
         }
         if (next == PoseStatus::Tracking) != (self.status == PoseStatus::Tracking) {
             // The likelihood changes between fine and coarse: the fit averages restart.

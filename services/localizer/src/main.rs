@@ -267,6 +267,11 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                 Wake::Input(0) => {
                     silent[0] = false;
                     restoring = false;
+                    // Odometry first: a reading that arrived with the scan is usually the one
+                    // just before its stamp, which the interpolation needs.
+                    while let Some(o) = odom.take()? {
+                        loc.on_odometry_msg(&o);
+                    }
                     while let Some(s) = scans.take()? {
                         let t0 = monotonic_ns();
                         let Some(out) = loc.on_scan(&s) else { continue };
@@ -298,7 +303,7 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                 Wake::Input(1) => {
                     silent[1] = false;
                     while let Some(o) = odom.take()? {
-                        loc.on_odometry(o.header().stamp_ns, Pose::new(o.x, o.y, o.theta));
+                        loc.on_odometry_msg(&o);
                     }
                 }
                 Wake::Input(2) => {
@@ -361,6 +366,7 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
             rt.set_errors(
                 c.scans_skipped
                     + c.scans_without_odometry
+                    + c.odometry_implausible
                     + map_errors
                     + scans.errors()
                     + odom.errors(),

@@ -59,6 +59,11 @@ pub struct MeasurementParams {
     pub weight_exponent: f64,
     /// Likelihood field: interpolate bilinearly between cells instead of the nearest cell.
     pub interpolate: bool,
+    /// Range noise that grows with the range, as a fraction of the reading: a beam of range
+    /// `r` is scored with `sigma = sqrt(sigma_hit^2 + (f r)^2)` while tracking (the URG-04LX:
+    /// 3 % of the reading beyond 1 m, seed table 2.3). Without it, the far beams of a long hall
+    /// fit badly at the true pose and the fit dips where there is nothing wrong.
+    pub range_noise_fraction: f64,
 }
 
 impl Default for MeasurementParams {
@@ -76,6 +81,7 @@ impl Default for MeasurementParams {
             max_dist_m: 2.0,
             weight_exponent: 1.0,
             interpolate: true,
+            range_noise_fraction: 0.0,
         }
     }
 }
@@ -108,6 +114,13 @@ pub struct MapField {
     log_q_outside: [f32; 2],
     /// Maximum range the table was built for, m.
     table_range_max_m: f64,
+    /// The coarse `-ln q` of each cell (nearest cell, no interpolation), quantized to
+    /// `coarse_step` per code: global localization scores tens of thousands of particles, and
+    /// one byte per cell keeps the table in cache. The coarse sigma (0.3 m) is six cells wide,
+    /// so neither the quantization (< 0.01 per beam) nor the missing interpolation matter.
+    coarse_code: Vec<u8>,
+    coarse_step: f32,
+    coarse_code_outside: u8,
     /// Indices of free cells.
     free_cells: Vec<u32>,
     params: MeasurementParams,
@@ -166,6 +179,9 @@ impl MapField {
             curve_scale: 0.0,
             log_q_outside: [0.0; 2],
             table_range_max_m: 0.0,
+            coarse_code: Vec::new(),
+            coarse_step: 1.0,
+            coarse_code_outside: 0,
             free_cells,
             params,
             inv_res,
@@ -212,6 +228,16 @@ impl MapField {
         }
         self.curve_scale = (CURVE_LEN as f64 / dmax2) as f32;
         self.table_range_max_m = range_max_m;
+        // The coarse per-cell codes: -ln q in [0, -ln q(max_dist)] over 255 steps.
+        let lo = self.log_q_outside[1].min(-1e-6);
+        self.coarse_step = -lo / 255.0;
+        let inv = 1.0 / self.coarse_step;
+        let code = |lq: f32| ((-lq * inv).round().clamp(0.0, 255.0)) as u8;
+        self.coarse_code_outside = code(self.log_q_outside[1]);
+        let mut codes = std::mem::take(&mut self.coarse_code);
+        codes.clear();
+        codes.extend(self.distance_m.iter().map(|&d| code(self.curve_at(d, 1))));
+        self.coarse_code = codes;
     }
 
     /// `ln q` of a signed distance on curve `c` (0 fine, 1 coarse).
@@ -291,9 +317,6 @@ impl MapField {
 /// One beam of a prepared scan in the robot's base frame.
 #[derive(Clone, Copy, Debug)]
 struct BaseBeam {
-    /// Endpoint in the base frame (likelihood field), m.
-    ex: f64,
-    ey: f64,
     /// Beam direction in the base frame, rad (beam model).
     angle: f64,
     /// Measured range, m, or `f64::INFINITY` for a max-range reading (beam model only).
@@ -305,6 +328,11 @@ struct BaseBeam {
 #[derive(Clone, Debug, Default)]
 pub struct PreparedScan {
     beams: Vec<BaseBeam>,
+    /// The likelihood field's view of the beams, as flat f32 arrays: endpoint in the base
+    /// frame (m) and the factor `sigma_hit / sigma(r)` that scales a distance before the lookup.
+    ex: Vec<f32>,
+    ey: Vec<f32>,
+    scale: Vec<f32>,
     /// Laser origin in the base frame (beam model).
     laser: Pose,
     /// Score with the coarse likelihood (global localization, lost) instead of the fine one.
@@ -370,6 +398,9 @@ impl PreparedScan {
     /// through the laser mount `mount` (laser pose in the base frame).
     pub fn prepare(&mut self, scan: &ScanBeams, mount: &Pose, params: &MeasurementParams) {
         self.beams.clear();
+        self.ex.clear();
+        self.ey.clear();
+        self.scale.clear();
         self.laser = *mount;
         self.range_max_m = scan.range_max_m;
         let usable: Vec<(usize, Option<f64>)> = (0..scan.ranges.len())
@@ -397,11 +428,18 @@ impl PreparedScan {
                 (0.0, 0.0)
             };
             self.beams.push(BaseBeam {
-                ex,
-                ey,
                 angle: mount.theta + a,
                 range,
             });
+            let sigma = params.sigma_hit_m;
+            let grown = if range.is_finite() {
+                sigma.hypot(params.range_noise_fraction * range)
+            } else {
+                sigma
+            };
+            self.ex.push(ex as f32);
+            self.ey.push(ey as f32);
+            self.scale.push((sigma / grown) as f32);
         }
     }
 
@@ -423,19 +461,68 @@ impl PreparedScan {
         }
     }
 
-    /// Table 6.3: one lookup per beam endpoint.
+    /// Table 6.3: one lookup per beam endpoint. The endpoints are moved into the grid's cell
+    /// coordinates with one rotation per particle (its sine and cosine computed once, scaled
+    /// by the inverse resolution) and f32 arithmetic; the coarse likelihood reads one byte per
+    /// beam, the fine one interpolates the distance and looks the scaled distance up.
     fn likelihood_field(&self, field: &MapField, pose: &Pose) -> f64 {
+        let m = &field.map;
+        let inv = field.inv_res;
         let (s, c) = pose.theta.sin_cos();
-        let curve = self.coarse as usize;
+        let (s, c) = ((s * inv) as f32, (c * inv) as f32);
+        let (w, h) = (m.width as usize, m.height as usize);
+        if self.coarse {
+            let ox = ((pose.x - m.origin_x) * inv) as f32;
+            let oy = ((pose.y - m.origin_y) * inv) as f32;
+            let codes = &field.coarse_code;
+            let outside = field.coarse_code_outside as u32;
+            let mut sum = 0u32;
+            for (&ex, &ey) in self.ex.iter().zip(&self.ey) {
+                let fx = ox + c * ex - s * ey;
+                let fy = oy + s * ex + c * ey;
+                // Negative and NaN coordinates saturate to 0 / fail the compare below.
+                let (i, j) = (fx as usize, fy as usize);
+                sum += if fx >= 0.0 && fy >= 0.0 && i < w && j < h {
+                    codes[j * w + i] as u32
+                } else {
+                    outside
+                };
+            }
+            return -(sum as f64) * field.coarse_step as f64;
+        }
         let mut sum = 0f32;
-        for b in &self.beams {
-            let x = pose.x + c * b.ex - s * b.ey;
-            let y = pose.y + s * b.ex + c * b.ey;
-            sum += if field.params.interpolate {
-                field.log_q_interpolated(x, y, curve)
-            } else {
-                field.log_q_at(x, y, curve)
-            };
+        if field.params.interpolate {
+            // Cell centres at integer coordinates for the bilinear weights.
+            let ox = ((pose.x - m.origin_x) * inv - 0.5) as f32;
+            let oy = ((pose.y - m.origin_y) * inv - 0.5) as f32;
+            let t = &field.distance_m;
+            for ((&ex, &ey), &k) in self.ex.iter().zip(&self.ey).zip(&self.scale) {
+                let fx = ox + c * ex - s * ey;
+                let fy = oy + s * ex + c * ey;
+                let (i, j) = (fx as usize, fy as usize);
+                sum += if fx >= 0.0 && fy >= 0.0 && i + 1 < w && j + 1 < h {
+                    let (u, v) = (fx - i as f32, fy - j as f32);
+                    let q = j * w + i;
+                    let a = t[q] + u * (t[q + 1] - t[q]);
+                    let b = t[q + w] + u * (t[q + w + 1] - t[q + w]);
+                    field.curve_at((a + v * (b - a)) * k, 0)
+                } else {
+                    field.log_q_outside[0]
+                };
+            }
+        } else {
+            let ox = ((pose.x - m.origin_x) * inv) as f32;
+            let oy = ((pose.y - m.origin_y) * inv) as f32;
+            for ((&ex, &ey), &k) in self.ex.iter().zip(&self.ey).zip(&self.scale) {
+                let fx = ox + c * ex - s * ey;
+                let fy = oy + s * ex + c * ey;
+                let (i, j) = (fx as usize, fy as usize);
+                sum += if fx >= 0.0 && fy >= 0.0 && i < w && j < h {
+                    field.curve_at(field.distance_m[j * w + i] * k, 0)
+                } else {
+                    field.log_q_outside[0]
+                };
+            }
         }
         sum as f64
     }

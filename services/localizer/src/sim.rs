@@ -64,6 +64,71 @@ pub fn building() -> GridMap {
     m
 }
 
+/// A small flat (12 m x 8 m at 5 cm) with 1.2 m doorways, drawn like the default world of
+/// `wheelchair sim` (`deploy/worlds/make_flat.py`): living room, a 1.5 m hall, bedroom,
+/// bathroom, study, kitchen, furniture. Walls 0.1 m thick; everything else free.
+pub fn flat() -> GridMap {
+    let res = BUILDING_RESOLUTION;
+    let (w, h) = (240u32, 160u32);
+    let mut m = GridMap::unknown(w, h, res, 0.0, 0.0);
+    m.cells.fill(0);
+    let fill = |x0: f64, y0: f64, x1: f64, y1: f64, v: u8, m: &mut GridMap| {
+        let (i0, i1) = ((x0 / res).round() as i64, (x1 / res).round() as i64);
+        let (j0, j1) = ((y0 / res).round() as i64, (y1 / res).round() as i64);
+        for j in j0.max(0)..j1.min(h as i64) {
+            for i in i0.max(0)..i1.min(w as i64) {
+                let k = m.index(i as u32, j as u32);
+                m.cells[k] = v;
+            }
+        }
+    };
+    let t = 0.1;
+    for b in [
+        // Outer walls, the hall's walls, the room walls.
+        (0.0, 0.0, 12.0, t),
+        (0.0, 8.0 - t, 12.0, 8.0),
+        (0.0, 0.0, t, 8.0),
+        (12.0 - t, 0.0, 12.0, 8.0),
+        (0.0, 3.1, 12.0, 3.1 + t),
+        (0.0, 4.7, 12.0, 4.7 + t),
+        (7.0, 0.0, 7.0 + t, 3.1),
+        (6.0, 4.7, 6.0 + t, 8.0),
+        (9.0, 4.7, 9.0 + t, 8.0),
+    ] {
+        fill(b.0, b.1, b.2, b.3, CELL_MAX, &mut m);
+    }
+    // Doorways (1.2 m).
+    for b in [
+        (2.4, 3.0, 3.6, 3.3),
+        (8.9, 3.0, 10.1, 3.3),
+        (1.9, 4.6, 3.1, 4.9),
+        (6.9, 4.6, 8.1, 4.9),
+        (10.2, 4.6, 11.4, 4.9),
+    ] {
+        fill(b.0, b.1, b.2, b.3, 0, &mut m);
+    }
+    // Furniture.
+    for b in [
+        (0.8, 0.8, 2.6, 1.6),
+        (4.5, 1.2, 5.5, 2.2),
+        (10.5, 0.2, 11.8, 2.0),
+        (7.6, 2.0, 8.6, 2.6),
+        (0.4, 6.2, 2.4, 7.7),
+        (4.6, 7.2, 5.8, 7.8),
+        (11.0, 6.8, 11.8, 7.8),
+    ] {
+        fill(b.0, b.1, b.2, b.3, CELL_MAX, &mut m);
+    }
+    m
+}
+
+/// The mission of `wheelchair sim` in [`flat`]: from the living room (1.5, 2.3) through its
+/// doorway into the hall, along the hall and through the study's doorway (waypoints; the drive
+/// ends at the study, about 12 m).
+pub fn flat_mission() -> Vec<(f64, f64)> {
+    vec![(1.5, 2.3), (3.0, 2.4), (3.0, 3.9), (10.8, 3.9), (10.8, 6.3)]
+}
+
 /// The corridor loop through [`building`], counter-clockwise, 48 m long.
 pub fn building_loop() -> Vec<(f64, f64)> {
     vec![(2.0, 2.0), (18.0, 2.0), (18.0, 10.0), (2.0, 10.0)]
@@ -145,6 +210,9 @@ pub struct LaserSim {
     pub range_max_m: f64,
     /// Gaussian range noise, m.
     pub noise_m: f64,
+    /// Range noise growing with the range: std `sqrt(noise_m^2 + (noise_fraction r)^2)`
+    /// (the sensor's simulated URG-04LX uses 3 % of the reading).
+    pub noise_fraction: f64,
     /// Probability that a beam reads invalid.
     pub dropout: f64,
     /// Laser pose in the base frame.
@@ -162,6 +230,7 @@ impl Default for LaserSim {
             range_min_m: 0.02,
             range_max_m: 5.6,
             noise_m: 0.01,
+            noise_fraction: 0.0,
             dropout: 0.02,
             mount: Pose::default(),
         }
@@ -205,7 +274,8 @@ impl LaserSim {
                 (self.range_max_m * 1000.0) as u16
             } else {
                 let z: f64 = rng.sample(StandardNormal);
-                ((r + self.noise_m * z).max(self.range_min_m) * 1000.0).round() as u16
+                let sd = self.noise_m.hypot(self.noise_fraction * r);
+                ((r + sd * z).max(self.range_min_m) * 1000.0).round() as u16
             };
         }
         s
