@@ -13,45 +13,66 @@
 //! per cell update:
 //!
 //! * **Scaled variables.** With a guess `g ≈ -ln ψ` we write ψ = e^(-g) Ψ. Eq. 5.5,
-//!   ψ_i = ¼ Σ_j ψ_j, becomes the linear iteration Ψ_i = Σ_j w_ij Ψ_j with w_ij = ¼ e^(g_i - g_j),
-//!   a diagonal similarity transform of the same system (same convergence, same solution). Ψ
-//!   stays of order one everywhere, so nothing underflows or cancels however small ψ is, and
-//!   `ln ψ = -g + ln Ψ` is exact to f64 relative precision at any distance. If Ψ ever drifts far
-//!   from 1 the guess is folded in (`g -= ln Ψ`, Ψ = 1) and the weights recomputed.
+//!   ψ_i = ¼ Σ_j ψ_j, becomes the linear system Ψ_i = Σ_j w_ij Ψ_j with w_ij = ¼ e^(g_i - g_j),
+//!   a diagonal similarity transform of the same system (same solution). Ψ stays of order one
+//!   where the guess is good and within e^(±700) everywhere, so nothing underflows or cancels
+//!   however small ψ is, and `ln ψ = -g + ln Ψ` is exact to f64 relative precision at any
+//!   distance (the field of a 600-cell corridor spans e^-170; a building floor e^-500).
 //! * **Initial guess.** `g` comes from a Dijkstra pass from the goal over the free cells (which
 //!   also gives the goal's connected component, i.e. reachability) with the local decay rate of
 //!   the fundamental mode of a channel, π / (2 c) per cell where c is the distance to the
-//!   nearest blocked cell. A warm start uses `g = -ln ψ` of the previous solution instead.
-//! * **Red-black SOR** with ω from the largest free disk in the map (a square room of that
-//!   diameter sets the slowest mode): ω = 2 / (1 + sin(π / (D + 1))).
-//! * **Convergence** is judged in relative terms: the largest |Σ w Ψ - Ψ| / Ψ over the domain,
-//!   i.e. the relative residual of eq. 5.5 in ψ, must fall below the tolerance.
+//!   nearest blocked cell; integer bucket queue (Dial), so it is linear in the cells. A warm
+//!   start uses `g = -ln ψ` of the previous solution instead wherever it has one.
+//! * **Multigrid** ([`crate::multigrid`]): red-black Gauss-Seidel on the fine grid, coarse
+//!   levels by aggregating connected 2 x 2 blocks with Galerkin operators that stay local ratios
+//!   (so they keep the log-space range), exact solve on the coarsest. A few cycles replace the
+//!   thousands of sweeps of SOR.
+//! * **Convergence** means the relative residual of eq. 5.5 in ψ, max_i |¼ Σ_j ψ_j - ψ_i| / ψ_i
+//!   over every unknown cell, is at most the tolerance. It is relative, so the far end of the
+//!   building counts as much as the goal's room. The default 1e-5 is chosen from the measured
+//!   path quality (README: paths at 1e-3..1e-5 agree with the 1e-8 reference to within a
+//!   fraction of a cell; the A* comparison and clearance are unchanged).
 
 use crate::cspace::ConfigSpace;
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
+use crate::multigrid::{CycleConfig, Hierarchy};
 use std::time::{Duration, Instant};
 
 /// Settings of the harmonic solver.
 #[derive(Clone, Debug)]
 pub struct SolverConfig {
-    /// Over-relaxation factor; 0 picks it from the map (see the module doc).
+    /// Relaxation factor of the fine-level smoother; 0 picks 1 (Gauss-Seidel), which is what
+    /// a multigrid smoother wants (it damps the rough error, the coarse levels do the rest).
     pub omega: f64,
     /// Largest relative residual of eq. 5.5 accepted as converged.
     pub tolerance: f64,
-    /// Sweep cap (one sweep = one red and one black half-sweep).
+    /// Cap on fine-level sweeps (a cycle costs `fine_sweeps` of them plus about one more for
+    /// the residual, restriction and coarse levels).
     pub max_sweeps: u32,
-    /// Sweeps between residual checks.
-    pub check_every: u32,
+    /// Fine-level red-black sweeps per cycle.
+    pub fine_sweeps: u32,
+    /// Coarse-level cycle index: 1 = V-cycle, 2 = W-cycle.
+    pub gamma: u32,
+    /// Factor on every coarse correction (see [`CycleConfig::over_correction`]).
+    pub over_correction: f64,
+    /// Cycles between fold-ins of the solution into the guess (g -= ln Ψ, Ψ = 1, hierarchy
+    /// numbers recomputed): a Newton step in log space that makes the coarse levels' shape
+    /// e^(-g) right; 0 never folds.
+    pub fold_every: u32,
+    /// Largest g difference (nats) inside one coarse aggregate.
+    pub aggregate_nats: f64,
 }
 
 impl Default for SolverConfig {
     fn default() -> Self {
         Self {
             omega: 0.0,
-            tolerance: 1e-6,
+            tolerance: 1e-5,
             max_sweeps: 20_000,
-            check_every: 10,
+            fine_sweeps: 4,
+            gamma: 2,
+            over_correction: 2.0,
+            fold_every: 2,
+            aggregate_nats: 4.0,
         }
     }
 }
@@ -67,16 +88,22 @@ pub struct Potential {
     pub goal: (u32, u32),
     /// ln ψ for every map cell (row-major like the map); `-inf` outside the goal's component.
     pub log_psi: Vec<f64>,
-    /// Sweeps run.
+    /// Fine-level smoothing sweeps run.
     pub sweeps: u32,
+    /// Multigrid cycles run.
+    pub cycles: u32,
+    /// Multigrid levels (fine level included).
+    pub levels: u32,
     /// Whether the relative residual reached the tolerance.
     pub converged: bool,
     /// Final largest relative residual.
     pub residual: f64,
-    /// Over-relaxation factor used.
+    /// Smoother relaxation used.
     pub omega: f64,
     /// Whether this solve started from a previous solution.
     pub warm_started: bool,
+    /// Time spent on the guess and the hierarchy (part of the solve), milliseconds.
+    pub setup_ms: f64,
 }
 
 impl Potential {
@@ -94,28 +121,6 @@ impl Potential {
     }
 }
 
-/// One grid level of the solve: which cells are free, and each cell's distance to the nearest
-/// obstacle and the dilation, in this level's cells (for the decay-rate guess).
-struct Level {
-    w: usize,
-    h: usize,
-    free: Vec<bool>,
-    clearance: Vec<f32>,
-    dilation: f64,
-}
-
-impl Level {
-    fn of(cs: &ConfigSpace) -> Self {
-        Self {
-            w: cs.width() as usize,
-            h: cs.height() as usize,
-            free: cs.grid.cells.iter().map(|&v| v == 0).collect(),
-            clearance: cs.clearance_cells.clone(),
-            dilation: cs.dilation_cells,
-        }
-    }
-}
-
 /// Solves the harmonic field of `goal` on `cs`. `goal` must be a free cell (the caller checks).
 /// With `warm` (a previous solution for the same goal and map size) the solve starts from it,
 /// otherwise from the geodesic guess.
@@ -125,287 +130,142 @@ pub fn solve(
     cfg: &SolverConfig,
     warm: Option<&Potential>,
 ) -> Potential {
-    let fine = Level::of(cs);
-    let warm = warm.filter(|p| p.width == cs.width() && p.height == cs.height() && p.goal == goal);
-    let (u, sweeps, converged, residual, omega) = match warm {
-        Some(prev) => solve_level(&fine, goal, cfg, Some(&prev.log_psi)),
-        None => solve_level(&fine, goal, cfg, None),
-    };
-    Potential {
-        width: cs.width(),
-        height: cs.height(),
-        goal,
-        log_psi: u,
-        sweeps,
-        converged,
-        residual,
-        omega,
-        warm_started: warm.is_some(),
-    }
-}
-
-type LevelSolution = (Vec<f64>, u32, bool, f64, f64);
-
-/// Red-black SOR on one level from a guess of ln ψ (cells without one get the geodesic guess
-/// continued from their neighbours). Returns (ln ψ, sweeps, converged, residual, ω).
-fn solve_level(
-    level: &Level,
-    goal: (u32, u32),
-    cfg: &SolverConfig,
-    guess_log_psi: Option<&[f64]>,
-) -> LevelSolution {
-    let (w, h) = (level.w, level.h);
+    let t0 = Instant::now();
+    let (w, h) = (cs.width() as usize, cs.height() as usize);
     let pw = w + 2;
-    let ph = h + 2;
-    let n = pw * ph;
+    let n = pw * (h + 2);
     let pad = |i: usize, j: usize| (j + 1) * pw + (i + 1);
-    let free: Vec<bool> = (0..n)
-        .map(|k| {
-            let (i, j) = (k % pw, k / pw);
-            i > 0 && j > 0 && i <= w && j <= h && level.free[(j - 1) * w + (i - 1)]
-        })
-        .collect();
-    // Local decay rate of the channel mode: π / (2 c), c = distance to the nearest blocked
-    // cell, estimated from the obstacle distance minus the dilation.
-    let rate = |k: usize| {
-        let (i, j) = (k % pw - 1, k / pw - 1);
-        let c = (level.clearance[j * w + i] as f64 - level.dilation + 1.0).max(1.0);
-        std::f64::consts::FRAC_PI_2 / c
-    };
     let goal_k = pad(goal.0 as usize, goal.1 as usize);
-    let seeds: Vec<(usize, f64)> = match guess_log_psi {
-        Some(u) => (0..h)
-            .flat_map(|j| (0..w).map(move |i| (i, j)))
-            .filter(|&(i, j)| u[j * w + i].is_finite())
-            .map(|(i, j)| (pad(i, j), -u[j * w + i]))
-            .collect(),
-        None => Vec::new(),
-    };
-    let (mut g, domain, max_c) = geodesic_guess(&free, pw, goal_k, &seeds, rate);
-    let omega: f64 = if cfg.omega > 0.0 {
-        cfg.omega
-    } else {
-        let d = 2.0 * max_c;
-        2.0 / (1.0 + (std::f64::consts::PI / (d + 1.0)).sin())
-    };
-    // Rows that hold domain cells, and each row's column span, so sweeps skip walls.
-    let mut spans = Vec::new();
-    for j in 1..ph - 1 {
-        let row = &domain[j * pw..(j + 1) * pw];
-        if let (Some(a), Some(b)) = (row.iter().position(|&d| d), row.iter().rposition(|&d| d)) {
-            spans.push((j, a, b));
-        }
-    }
-    let mut weights = vec![[0f32; 4]; n];
-    compute_weights(&mut weights, &g, &domain, pw);
-    let mut psi: Vec<f64> = domain.iter().map(|&d| d as u8 as f64).collect();
-    psi[goal_k] = 1.0;
-
-    let mut sweeps = 0u32;
-    let mut residual = relative_residual(&psi, &weights, &spans, pw, goal_k);
-    let mut best = residual;
-    let mut omega = omega;
-    let check = cfg.check_every.max(1);
-    while residual > cfg.tolerance && sweeps < cfg.max_sweeps {
-        for _ in 0..check {
-            for color in 0..2 {
-                sor_half_sweep(&mut psi, &weights, &spans, pw, color, omega);
-                psi[goal_k] = 1.0;
+    // Decay rate of the channel mode, π / (2 c), c = distance to the nearest blocked cell
+    // (obstacle distance minus the dilation); 0 marks cells that are not free.
+    let mut rate = vec![0f32; n];
+    for j in 0..h {
+        let row = &cs.grid.cells[j * w..(j + 1) * w];
+        let clear = &cs.clearance_cells[j * w..(j + 1) * w];
+        for i in 0..w {
+            if row[i] == crate::cspace::FREE {
+                let c = (clear[i] as f64 - cs.dilation_cells + 1.0).max(1.0);
+                rate[pad(i, j)] = (std::f64::consts::FRAC_PI_2 / c) as f32;
             }
         }
-        sweeps += check;
-        // Fold the correction into the guess before Ψ can leave a comfortable range.
-        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-        for &(j, a, b) in &spans {
-            for k in j * pw + a..=j * pw + b {
-                if domain[k] {
-                    lo = lo.min(psi[k]);
-                    hi = hi.max(psi[k]);
+    }
+    let mut g = geodesic_guess(&rate, pw, goal_k);
+    let warm = warm.filter(|p| p.width == cs.width() && p.height == cs.height() && p.goal == goal);
+    if let Some(prev) = warm {
+        for j in 0..h {
+            for i in 0..w {
+                let (k, u) = (pad(i, j), prev.log_psi[j * w + i]);
+                if g[k].is_finite() && u.is_finite() {
+                    g[k] = -u;
                 }
             }
         }
-        let drift = hi.ln().max(-lo.ln());
-        if drift > 50.0 || !drift.is_finite() {
+    }
+    let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
+    let omega = if cfg.omega > 0.0 { cfg.omega } else { 1.0 };
+    let cycle = CycleConfig {
+        fine_sweeps: cfg.fine_sweeps.max(1),
+        omega,
+        gamma: cfg.gamma.max(1),
+        over_correction: cfg.over_correction,
+    };
+    let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, cfg.aggregate_nats);
+    let setup_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut psi: Vec<f64> = (0..n).map(|k| g[k].is_finite() as u8 as f64).collect();
+    let mut sweeps = 0u32;
+    let mut cycles = 0u32;
+    let mut residual = f64::INFINITY;
+    let fold_every = cfg.fold_every;
+    while sweeps < cfg.max_sweeps {
+        residual = mg.step(&mut psi, &cycle, cfg.tolerance);
+        sweeps += cycle.fine_sweeps;
+        if residual <= cfg.tolerance {
+            break;
+        }
+        cycles += 1;
+        if fold_every > 0 && cycles.is_multiple_of(fold_every) {
             for k in 0..n {
-                if domain[k] && psi[k] > 0.0 {
+                if unknown[k] && psi[k] > 0.0 {
                     g[k] -= psi[k].ln();
                     psi[k] = 1.0;
                 }
             }
-            compute_weights(&mut weights, &g, &domain, pw);
+            mg.refresh(&g);
         }
-        residual = relative_residual(&psi, &weights, &spans, pw, goal_k);
-        // Over-relaxation contracts in the energy norm, which weighs far cells by ψ², but not
-        // in the relative (ψ-weighted max) norm that matters here: along paths of thousands
-        // of cells its transient can grow without bound. Gauss-Seidel (ω = 1) is a
-        // non-negative iteration and never expands relative errors, so when the relative
-        // residual blows up (x1000 over the best seen, or overflow), ω backs off towards 1 (and the state is folded into the guess).
-        if !residual.is_finite() || residual > 1e3 * best.max(cfg.tolerance) {
-            omega = 1.0 + (omega - 1.0) * 0.5;
-            if omega < 1.01 {
-                omega = 1.0;
-            }
-            for k in 0..n {
-                if domain[k] {
-                    if psi[k].is_finite() && psi[k] > 0.0 {
-                        g[k] -= psi[k].ln();
-                    }
-                    psi[k] = 1.0;
-                }
-            }
-            psi[goal_k] = 1.0;
-            compute_weights(&mut weights, &g, &domain, pw);
-            residual = relative_residual(&psi, &weights, &spans, pw, goal_k);
-            best = residual;
-        }
-        best = best.min(residual);
     }
     let mut log_psi = vec![f64::NEG_INFINITY; w * h];
     for j in 0..h {
         for i in 0..w {
             let k = pad(i, j);
-            if domain[k] && psi[k] > 0.0 {
-                log_psi[j * w + i] = -g[k] + psi[k].ln();
+            if g[k].is_finite() {
+                // An unconverged solve may leave a cell at Ψ <= 0: keep it in the domain
+                // (finite) at the guess's value so extraction still sees it as reachable.
+                let p = if psi[k] > 0.0 { psi[k] } else { 1e-300 };
+                log_psi[j * w + i] = -g[k] + p.ln();
             }
         }
     }
     log_psi[goal.1 as usize * w + goal.0 as usize] = 0.0;
-    (log_psi, sweeps, residual <= cfg.tolerance, residual, omega)
+    Potential {
+        width: cs.width(),
+        height: cs.height(),
+        goal,
+        log_psi,
+        sweeps,
+        cycles,
+        levels: mg.levels() as u32,
+        converged: residual <= cfg.tolerance,
+        residual,
+        omega,
+        warm_started: warm.is_some(),
+        setup_ms,
+    }
 }
 
-/// Dijkstra from the goal over 4-connected free cells with edge cost = mean decay rate of its
-/// ends. The goal's component is found first (breadth-first); `seeds` (cell, g) inside it
-/// keep their value and the search continues from them, so a coarse-level guess is only
-/// filled in where it has holes. Returns g (0 at the goal), the goal's component, and the
-/// largest clearance proxy (π / (2 rate)) seen in it.
-fn geodesic_guess(
-    free: &[bool],
-    pw: usize,
-    goal_k: usize,
-    seeds: &[(usize, f64)],
-    rate: impl Fn(usize) -> f64,
-) -> (Vec<f64>, Vec<bool>, f64) {
-    let n = free.len();
-    let mut component = vec![false; n];
-    let mut queue = std::collections::VecDeque::from([goal_k]);
-    component[goal_k] = true;
-    while let Some(k) = queue.pop_front() {
-        for nb in [k + 1, k - 1, k + pw, k - pw] {
-            if free[nb] && !component[nb] {
-                component[nb] = true;
-                queue.push_back(nb);
-            }
-        }
-    }
-    let mut g = vec![f64::INFINITY; n];
-    let mut done = vec![false; n];
-    let mut heap = BinaryHeap::new();
-    g[goal_k] = 0.0;
-    heap.push(Reverse((0u64, goal_k as u32)));
-    let mut fixed = vec![false; n];
-    for &(k, v) in seeds {
-        if component[k] && k != goal_k && v.is_finite() {
-            fixed[k] = true;
-            // Shift so every key is positive (f64 bit order is monotone only for positives).
-            g[k] = v.max(0.0);
-            heap.push(Reverse((g[k].to_bits(), k as u32)));
-        }
-    }
-    let mut max_c = 1.0f64;
-    while let Some(Reverse((key, k))) = heap.pop() {
-        let k = k as usize;
-        if done[k] || f64::from_bits(key) > g[k] {
-            continue;
-        }
-        done[k] = true;
-        let rk = rate(k);
-        max_c = max_c.max(std::f64::consts::FRAC_PI_2 / rk);
-        for nb in [k + 1, k - 1, k + pw, k - pw] {
-            if !free[nb] || done[nb] || fixed[nb] {
+/// Dijkstra from the goal over 4-connected free cells (`rate > 0`) with edge cost = mean decay
+/// rate of its ends, in an integer bucket queue (costs in 1/256 nat, exact enough for a
+/// guess). Returns g (0 at the goal, +inf outside the goal's component).
+fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
+    const Q: f32 = 256.0;
+    const B: usize = 1024; // > the largest edge cost, π/2 * 256
+    let n = rate.len();
+    let mut dist = vec![u32::MAX; n];
+    let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); B];
+    dist[goal_k] = 0;
+    buckets[0].push(goal_k as u32);
+    let mut pending = 1usize;
+    let mut cur = 0u32;
+    while pending > 0 {
+        let b = cur as usize % B;
+        while let Some(k) = buckets[b].pop() {
+            pending -= 1;
+            let k = k as usize;
+            if dist[k] != cur {
                 continue;
             }
-            let cand = g[k] + 0.5 * (rk + rate(nb));
-            if cand < g[nb] {
-                g[nb] = cand;
-                heap.push(Reverse((cand.to_bits(), nb as u32)));
+            for nb in [k + 1, k - 1, k + pw, k - pw] {
+                if rate[nb] > 0.0 {
+                    let c = ((0.5 * (rate[k] + rate[nb]) * Q).round() as u32).max(1);
+                    let d = cur + c;
+                    if d < dist[nb] {
+                        dist[nb] = d;
+                        buckets[d as usize % B].push(nb as u32);
+                        pending += 1;
+                    }
+                }
             }
         }
+        cur += 1;
     }
-    (g, component, max_c)
-}
-
-/// w_ij = ¼ e^(g_i - g_j) towards domain neighbours (east, west, north, south), 0 otherwise.
-fn compute_weights(weights: &mut [[f32; 4]], g: &[f64], domain: &[bool], pw: usize) {
-    for k in 0..weights.len() {
-        if !domain[k] {
-            weights[k] = [0.0; 4];
-            continue;
-        }
-        let mut wk = [0f32; 4];
-        for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
-            if domain[nb] {
-                wk[d] = (0.25 * (g[k] - g[nb]).clamp(-80.0, 80.0).exp()) as f32;
+    dist.iter()
+        .map(|&d| {
+            if d == u32::MAX {
+                f64::INFINITY
+            } else {
+                d as f64 / Q as f64
             }
-        }
-        weights[k] = wk;
-    }
-}
-
-/// One colour of red-black SOR on the scaled system (eq. 5.5 in Ψ), kept positive. Cells
-/// outside the domain have zero weights and Ψ = 0, so they stay 0 without a branch.
-fn sor_half_sweep(
-    psi: &mut [f64],
-    weights: &[[f32; 4]],
-    spans: &[(usize, usize, usize)],
-    pw: usize,
-    color: usize,
-    omega: f64,
-) {
-    for &(j, a, b) in spans {
-        let start = a + ((a + j + color) & 1);
-        let mut k = j * pw + start;
-        let end = j * pw + b;
-        while k <= end {
-            let wk = weights[k];
-            let s = wk[0] as f64 * psi[k + 1]
-                + wk[1] as f64 * psi[k - 1]
-                + wk[2] as f64 * psi[k + pw]
-                + wk[3] as f64 * psi[k - pw];
-            // Over-relaxation can overshoot below zero when the guess is far off (Ψ >> s);
-            // never step below a tenth of the Gauss-Seidel value. At the fixed point s = Ψ, so
-            // the clamp is inactive and the solution is that of eq. 5.5.
-            psi[k] = (psi[k] + omega * (s - psi[k])).max(0.1 * s);
-            k += 2;
-        }
-    }
-}
-
-/// Largest |Σ_j w_ij Ψ_j - Ψ_i| / Ψ_i over the domain without the goal.
-fn relative_residual(
-    psi: &[f64],
-    weights: &[[f32; 4]],
-    spans: &[(usize, usize, usize)],
-    pw: usize,
-    goal_k: usize,
-) -> f64 {
-    let mut worst = 0.0f64;
-    for &(j, a, b) in spans {
-        for k in j * pw + a..=j * pw + b {
-            let wk = weights[k];
-            if k == goal_k || wk == [0.0; 4] {
-                continue;
-            }
-            let s = wk[0] as f64 * psi[k + 1]
-                + wk[1] as f64 * psi[k - 1]
-                + wk[2] as f64 * psi[k + pw]
-                + wk[3] as f64 * psi[k - pw];
-            let r = ((s - psi[k]) / psi[k]).abs();
-            if r > worst || r.is_nan() {
-                worst = if r.is_nan() { f64::INFINITY } else { r };
-            }
-        }
-    }
-    worst
+        })
+        .collect()
 }
 
 /// Result of the seed's plain iteration.

@@ -27,6 +27,7 @@
 pub mod astar;
 pub mod cspace;
 pub mod harmonic;
+pub mod multigrid;
 pub mod path;
 pub mod planner;
 pub mod render;

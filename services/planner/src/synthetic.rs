@@ -7,6 +7,8 @@ use rand_chacha::ChaCha8Rng;
 use shared_types::map::GridMap;
 use shared_types::msg::CELL_MAX;
 
+use crate::cspace::ConfigSpace;
+
 /// Cell edge of every synthetic map, metres.
 pub const RESOLUTION: f64 = 0.05;
 
@@ -163,4 +165,23 @@ pub fn office(w: u32, h: u32, seed: u64) -> GridMap {
         band += 1;
     }
     m
+}
+
+/// The goal the benchmark and the examples use on an [`office`] floor: the most open free cell
+/// of the 100 x 100-cell square 20 cells in from the top right corner (the far end of the
+/// floor from a start near the origin).
+pub fn office_goal(cs: &ConfigSpace) -> (u32, u32) {
+    let (w, h) = (cs.width(), cs.height());
+    let mut best = (0, 0);
+    let mut c_best = 0.0;
+    for j in h.saturating_sub(120)..h.saturating_sub(20) {
+        for i in w.saturating_sub(120)..w.saturating_sub(20) {
+            let c = cs.clearance_cells[cs.grid.index(i, j)];
+            if cs.is_free(i as i64, j as i64) && c > c_best {
+                c_best = c;
+                best = (i, j);
+            }
+        }
+    }
+    best
 }

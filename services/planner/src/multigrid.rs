@@ -1,0 +1,695 @@
+//! Aggregation multigrid for the scaled harmonic system of [`crate::harmonic`].
+//!
+//! The fine level is the scaled eq. 5.5 on the (padded) map grid: for every unknown cell i,
+//! `Ψ_i = Σ_j w_ij Ψ_j` with `w_ij = ¼ e^(g_i - g_j)` towards its four domain neighbours (the
+//! goal among them, held at Ψ = 1). It is smoothed by red-black Gauss-Seidel on flat arrays.
+//!
+//! Coarse levels are graphs. Each coarse node is one connected piece of a 2 x 2 block of the
+//! level below (a block that straddles a wall gives two nodes, so a correction never leaks
+//! through a wall), and two nodes only share an aggregate when their g differ by at most
+//! `tau` nats (a piecewise-constant correction in Ψ is only right where the guess's shape
+//! e^(-g) is, so aggregates do not span many nats). The prolongation is piecewise constant in
+//! Ψ (in ψ it has the local shape e^(-g_i) of the guess) and the coarse operator is Galerkin
+//! with the restriction the transpose of the prolongation in ψ, rescaled per coarse row so
+//! its entries stay of order one: `M_c[I,J] = Σ_{i∈I, j∈J} e^(2(g_I - g_i)) M_ij` (g_I the
+//! mean g of I's members). In ψ terms this is `P^T A P` with A the symmetric positive definite
+//! eq. 5.5 matrix, so every coarse operator is similar to a symmetric positive definite one
+//! (positive diagonal) whatever the dynamic range of ψ, and its entries are local ratios.
+//!
+//! The aggregation (which node goes where, the sparsity of every level) is computed once per
+//! solve; [`Hierarchy::refresh`] recomputes only the numbers for a new g, so folding the
+//! solution into the guess (a Newton step in log space) costs a few passes, not a rebuild.
+//! Coarsening stops at [`DENSE_MAX`] nodes (solved exactly by LU) or when it stalls (then the
+//! coarsest level gets Gauss-Seidel sweeps).
+
+// Index loops over several parallel arrays read more plainly than zipped iterators here.
+#![allow(clippy::needless_range_loop)]
+
+/// "No coarse node": cells that are not unknowns (walls, the goal, cells outside the domain).
+pub const NONE: u32 = u32::MAX;
+/// Largest coarsest level solved by dense LU.
+pub const DENSE_MAX: usize = 250;
+/// Marks a fine link whose two ends fall in the same coarse node (it adds to the diagonal).
+const DIAG: u32 = u32::MAX - 1;
+
+/// Settings of one multigrid cycle.
+#[derive(Clone, Copy, Debug)]
+pub struct CycleConfig {
+    /// Fine-level red-black sweeps per cycle.
+    pub fine_sweeps: u32,
+    /// Relaxation of the fine-level smoother (1 = Gauss-Seidel).
+    pub omega: f64,
+    /// Coarse-level cycle index (1 = V-cycle, 2 = W-cycle).
+    pub gamma: u32,
+    /// Factor on every coarse correction. Aggregation with piecewise-constant prolongation
+    /// makes each coarse operator twice too stiff on smooth errors (2 x 2 blocks: the Galerkin
+    /// stencil is 2 x the rediscretised one), so the plain correction is half of what is
+    /// needed, compounding over the levels; 2 restores it (over-correction, Blaheta 1986).
+    pub over_correction: f64,
+}
+
+/// One coarse level: `d_I x_I - Σ_J a_IJ x_J = f_I` in compressed rows, plus how its own
+/// entries map into the next coarser level.
+struct Graph {
+    ptr: Vec<u32>,
+    col: Vec<u32>,
+    val: Vec<f64>,
+    diag: Vec<f64>,
+    inv_diag: Vec<f64>,
+    g: Vec<f64>,
+    /// Node of the next coarser level (empty on the coarsest).
+    parent: Vec<u32>,
+    /// Restriction weight to the parent, e^(2(g_parent - g_self)).
+    rw: Vec<f64>,
+    /// Entry of the next level each of this level's off-diagonal entries adds to (or DIAG).
+    tgt: Vec<u32>,
+    x: Vec<f64>,
+    f: Vec<f64>,
+}
+
+impl Graph {
+    fn n(&self) -> usize {
+        self.diag.len()
+    }
+
+    fn gauss_seidel(&mut self, forward: bool) {
+        let n = self.n();
+        let mut step = |i: usize| {
+            let (a, b) = (self.ptr[i] as usize, self.ptr[i + 1] as usize);
+            let mut s = self.f[i];
+            for e in a..b {
+                s += self.val[e] * self.x[self.col[e] as usize];
+            }
+            self.x[i] = s * self.inv_diag[i];
+        };
+        if forward {
+            (0..n).for_each(&mut step);
+        } else {
+            (0..n).rev().for_each(&mut step);
+        }
+    }
+}
+
+/// LU factors (partial pivoting) of the coarsest level.
+struct Dense {
+    n: usize,
+    lu: Vec<f64>,
+    piv: Vec<usize>,
+}
+
+impl Dense {
+    fn factor(g: &Graph) -> Self {
+        let n = g.n();
+        let mut lu = vec![0.0; n * n];
+        for i in 0..n {
+            lu[i * n + i] = g.diag[i];
+            for e in g.ptr[i] as usize..g.ptr[i + 1] as usize {
+                lu[i * n + g.col[e] as usize] -= g.val[e];
+            }
+        }
+        let mut piv: Vec<usize> = (0..n).collect();
+        for c in 0..n {
+            let p = (c..n)
+                .max_by(|&a, &b| lu[a * n + c].abs().total_cmp(&lu[b * n + c].abs()))
+                .unwrap_or(c);
+            if p != c {
+                for k in 0..n {
+                    lu.swap(c * n + k, p * n + k);
+                }
+                piv.swap(c, p);
+            }
+            let d = lu[c * n + c];
+            if d == 0.0 {
+                continue;
+            }
+            for r in c + 1..n {
+                let m = lu[r * n + c] / d;
+                lu[r * n + c] = m;
+                if m != 0.0 {
+                    for k in c + 1..n {
+                        lu[r * n + k] -= m * lu[c * n + k];
+                    }
+                }
+            }
+        }
+        Self { n, lu, piv }
+    }
+
+    fn solve(&self, f: &[f64], x: &mut [f64]) {
+        let n = self.n;
+        for i in 0..n {
+            let mut s = f[self.piv[i]];
+            for k in 0..i {
+                s -= self.lu[i * n + k] * x[k];
+            }
+            x[i] = s;
+        }
+        for i in (0..n).rev() {
+            let mut s = x[i];
+            for k in i + 1..n {
+                s -= self.lu[i * n + k] * x[k];
+            }
+            let d = self.lu[i * n + i];
+            x[i] = if d != 0.0 { s / d } else { 0.0 };
+        }
+    }
+}
+
+/// The fine level on the padded grid.
+struct Fine {
+    pw: usize,
+    /// `[east, west, north, south]` weights w_ij; zero towards non-domain cells.
+    weights: Vec<[f32; 4]>,
+    /// Rows holding unknowns: (padded row, first, last padded column).
+    spans: Vec<(u32, u32, u32)>,
+    goal_k: usize,
+    /// Coarse node of each padded cell, [`NONE`] where the cell is not an unknown.
+    parent: Vec<u32>,
+    /// Restriction weight of each padded cell to its parent.
+    rw: Vec<f64>,
+    /// Coarse entry each of the four links of a cell adds to (DIAG, or NONE: no link).
+    tgt: Vec<[u32; 4]>,
+    /// Residual after smoothing (scratch).
+    res: Vec<f64>,
+}
+
+/// A multigrid hierarchy for one field.
+pub struct Hierarchy {
+    fine: Fine,
+    graphs: Vec<Graph>,
+    dense: Option<Dense>,
+}
+
+/// Aggregation of one level: parent of each node, the number of coarse nodes, and each coarse
+/// node's block position. `nbs(i, out)` lists node i's neighbours.
+fn aggregate(
+    pos: &[(u32, u32)],
+    g: &[f64],
+    tau: f64,
+    nbs: &dyn Fn(usize, &mut Vec<u32>),
+) -> (Vec<u32>, Vec<(u32, u32)>) {
+    let n = pos.len();
+    let bw = pos.iter().map(|p| p.0 / 2).max().unwrap_or(0) as usize + 1;
+    let bh = pos.iter().map(|p| p.1 / 2).max().unwrap_or(0) as usize + 1;
+    let key = |i: usize| (pos[i].1 / 2) as usize * bw + (pos[i].0 / 2) as usize;
+    // Counting sort of the nodes by block.
+    let mut start = vec![0u32; bw * bh + 1];
+    for i in 0..n {
+        start[key(i) + 1] += 1;
+    }
+    for b in 0..bw * bh {
+        start[b + 1] += start[b];
+    }
+    let mut fill = start.clone();
+    let mut order = vec![0u32; n];
+    for i in 0..n {
+        let b = key(i);
+        order[fill[b] as usize] = i as u32;
+        fill[b] += 1;
+    }
+    fn root(uf: &mut [usize], mut a: usize) -> usize {
+        while uf[a] != a {
+            uf[a] = uf[uf[a]];
+            a = uf[a];
+        }
+        a
+    }
+    let mut parent = vec![NONE; n];
+    let mut nbuf = Vec::with_capacity(8);
+    let mut uf: Vec<usize> = Vec::new();
+    let mut coarse_pos = Vec::new();
+    let mut next = 0u32;
+    for b in 0..bw * bh {
+        let members = &order[start[b] as usize..start[b + 1] as usize];
+        if members.is_empty() {
+            continue;
+        }
+        uf.clear();
+        uf.extend(0..members.len());
+        for (li, &i) in members.iter().enumerate() {
+            nbuf.clear();
+            nbs(i as usize, &mut nbuf);
+            for &j in &nbuf {
+                if key(j as usize) != b || (g[i as usize] - g[j as usize]).abs() > tau {
+                    continue;
+                }
+                if let Some(lj) = members.iter().position(|&m| m == j) {
+                    let (ra, rb) = (root(&mut uf, li), root(&mut uf, lj));
+                    uf[ra] = rb;
+                }
+            }
+        }
+        for li in 0..members.len() {
+            let r = root(&mut uf, li);
+            let ri = members[r] as usize;
+            if parent[ri] == NONE {
+                parent[ri] = next;
+                coarse_pos.push(((b % bw) as u32, (b / bw) as u32));
+                next += 1;
+            }
+            parent[members[li] as usize] = parent[ri];
+        }
+    }
+    (parent, coarse_pos)
+}
+
+/// The sparsity of a coarse level from its members' links: row pointers and columns, and for
+/// every link (`links(i, out)` gives node i's neighbour list in entry order) its target entry.
+fn galerkin_pattern(
+    parent: &[u32],
+    nc: usize,
+    links: &dyn Fn(usize, &mut Vec<u32>),
+    n_fine: usize,
+) -> (Vec<u32>, Vec<u32>, Vec<Vec<u32>>) {
+    // Members of each coarse node.
+    let mut mstart = vec![0u32; nc + 1];
+    for &p in parent {
+        mstart[p as usize + 1] += 1;
+    }
+    for c in 0..nc {
+        mstart[c + 1] += mstart[c];
+    }
+    let mut mfill = mstart.clone();
+    let mut members = vec![0u32; n_fine];
+    for (i, &p) in parent.iter().enumerate() {
+        members[mfill[p as usize] as usize] = i as u32;
+        mfill[p as usize] += 1;
+    }
+    let mut ptr = Vec::with_capacity(nc + 1);
+    ptr.push(0u32);
+    let mut col: Vec<u32> = Vec::with_capacity(nc * 5);
+    let mut tgt: Vec<Vec<u32>> = vec![Vec::new(); n_fine];
+    let mut nbuf = Vec::with_capacity(8);
+    for c in 0..nc {
+        let row0 = col.len();
+        for &i in &members[mstart[c] as usize..mstart[c + 1] as usize] {
+            let i = i as usize;
+            nbuf.clear();
+            links(i, &mut nbuf);
+            let mut t = Vec::with_capacity(nbuf.len());
+            for &j in &nbuf {
+                if j == NONE {
+                    t.push(NONE);
+                    continue;
+                }
+                let pj = parent[j as usize];
+                if pj as usize == c {
+                    t.push(DIAG);
+                } else if let Some(e) = col[row0..].iter().position(|&x| x == pj) {
+                    t.push((row0 + e) as u32);
+                } else {
+                    col.push(pj);
+                    t.push((col.len() - 1) as u32);
+                }
+            }
+            tgt[i] = t;
+        }
+        ptr.push(col.len() as u32);
+    }
+    (ptr, col, tgt)
+}
+
+fn empty_graph(ptr: Vec<u32>, col: Vec<u32>) -> Graph {
+    let nc = ptr.len() - 1;
+    let nnz = col.len();
+    Graph {
+        ptr,
+        col,
+        val: vec![0.0; nnz],
+        diag: vec![0.0; nc],
+        inv_diag: vec![0.0; nc],
+        g: vec![0.0; nc],
+        parent: Vec::new(),
+        rw: Vec::new(),
+        tgt: Vec::new(),
+        x: vec![0.0; nc],
+        f: vec![0.0; nc],
+    }
+}
+
+/// Mean g of each coarse node's members.
+fn coarse_g(parent: &[u32], g_fine: impl Fn(usize) -> f64, gc: &mut [f64]) {
+    let mut count = vec![0u32; gc.len()];
+    gc.iter_mut().for_each(|v| *v = 0.0);
+    for (i, &p) in parent.iter().enumerate() {
+        if p != NONE {
+            gc[p as usize] += g_fine(i);
+            count[p as usize] += 1;
+        }
+    }
+    for (v, &c) in gc.iter_mut().zip(&count) {
+        *v /= c.max(1) as f64;
+    }
+}
+
+impl Hierarchy {
+    /// Builds the hierarchy on the padded grid (`pw` wide) whose unknowns are the cells with
+    /// `unknown[k]` (the goal `goal_k` and non-domain cells are not; domain cells have a finite
+    /// `g`), aggregating across at most `tau` nats, with the numbers for guess `g`.
+    pub fn new(pw: usize, unknown: &[bool], goal_k: usize, g: &[f64], tau: f64) -> Self {
+        let n_pad = unknown.len();
+        let ph = n_pad / pw;
+        let mut spans = Vec::new();
+        for j in 1..ph.saturating_sub(1) {
+            let row = &unknown[j * pw..(j + 1) * pw];
+            if let (Some(a), Some(b)) = (row.iter().position(|&d| d), row.iter().rposition(|&d| d))
+            {
+                spans.push((j as u32, a as u32, b as u32));
+            }
+        }
+        let mut id = vec![NONE; n_pad];
+        let mut cells = Vec::new();
+        for (k, &u) in unknown.iter().enumerate() {
+            if u {
+                id[k] = cells.len() as u32;
+                cells.push(k as u32);
+            }
+        }
+        let mut fine = Fine {
+            pw,
+            weights: vec![[0.0; 4]; n_pad],
+            spans,
+            goal_k,
+            parent: vec![NONE; n_pad],
+            rw: vec![0.0; n_pad],
+            tgt: vec![[NONE; 4]; n_pad],
+            res: vec![0.0; n_pad],
+        };
+        let mut graphs: Vec<Graph> = Vec::new();
+        if !cells.is_empty() {
+            let pos: Vec<(u32, u32)> = cells
+                .iter()
+                .map(|&k| ((k as usize % pw) as u32, (k as usize / pw) as u32))
+                .collect();
+            let gf: Vec<f64> = cells.iter().map(|&k| g[k as usize]).collect();
+            let fine_links = |i: usize, out: &mut Vec<u32>| {
+                let k = cells[i] as usize;
+                for nb in [k + 1, k - 1, k + pw, k - pw] {
+                    out.push(id[nb]);
+                }
+            };
+            let fine_nbs = |i: usize, out: &mut Vec<u32>| {
+                fine_links(i, out);
+                out.retain(|&j| j != NONE);
+            };
+            let (parent, mut cpos) = aggregate(&pos, &gf, tau, &fine_nbs);
+            let (ptr, col, tgt) = galerkin_pattern(&parent, cpos.len(), &fine_links, cells.len());
+            for (i, &k) in cells.iter().enumerate() {
+                let k = k as usize;
+                fine.parent[k] = parent[i];
+                fine.tgt[k] = [tgt[i][0], tgt[i][1], tgt[i][2], tgt[i][3]];
+            }
+            let mut graph = empty_graph(ptr, col);
+            coarse_g(&parent, |i| gf[i], &mut graph.g);
+            while graph.n() > DENSE_MAX {
+                let gr = &graph;
+                let links = |i: usize, out: &mut Vec<u32>| {
+                    out.extend_from_slice(&gr.col[gr.ptr[i] as usize..gr.ptr[i + 1] as usize]);
+                };
+                let (parent, pos2) = aggregate(&cpos, &gr.g, tau, &links);
+                if pos2.len() * 10 > gr.n() * 9 {
+                    break; // coarsening stalled (aggregates would span more than tau)
+                }
+                let (ptr, col, tgt) = galerkin_pattern(&parent, pos2.len(), &links, gr.n());
+                let mut coarse = empty_graph(ptr, col);
+                coarse_g(&parent, |i| gr.g[i], &mut coarse.g);
+                graph.tgt = tgt.into_iter().flatten().collect();
+                graph.parent = parent;
+                graphs.push(graph);
+                graph = coarse;
+                cpos = pos2;
+            }
+            graphs.push(graph);
+        }
+        let mut h = Self {
+            fine,
+            graphs,
+            dense: None,
+        };
+        h.refresh(g);
+        h
+    }
+
+    /// Recomputes every number of the hierarchy (fine weights, restriction weights, Galerkin
+    /// operators, the coarsest LU) for a new guess `g` on the same domain.
+    pub fn refresh(&mut self, g: &[f64]) {
+        let f = &mut self.fine;
+        let pw = f.pw;
+        let n = g.len();
+        // Fine weights: one exp per link pair, w_ji = 1 / (16 w_ij).
+        f.weights.iter_mut().for_each(|w| *w = [0.0; 4]);
+        for k in pw..n - pw {
+            if !g[k].is_finite() {
+                continue;
+            }
+            for (d, nb) in [(0usize, k + 1), (2, k + pw)] {
+                if g[nb].is_finite() {
+                    let e = 0.25 * (g[k] - g[nb]).clamp(-80.0, 80.0).exp();
+                    f.weights[k][d] = e as f32;
+                    f.weights[nb][d + 1] = (0.0625 / e) as f32;
+                }
+            }
+        }
+        f.weights[f.goal_k] = [0.0; 4];
+        if self.graphs.is_empty() {
+            return;
+        }
+        // Level 1 from the fine level.
+        {
+            let c = &mut self.graphs[0];
+            let parent = &f.parent;
+            let mut sum = vec![0.0; c.n()];
+            let mut cnt = vec![0u32; c.n()];
+            for (k, &p) in parent.iter().enumerate() {
+                if p != NONE {
+                    sum[p as usize] += g[k];
+                    cnt[p as usize] += 1;
+                }
+            }
+            for i in 0..c.n() {
+                c.g[i] = sum[i] / cnt[i].max(1) as f64;
+            }
+            c.val.iter_mut().for_each(|v| *v = 0.0);
+            c.diag.iter_mut().for_each(|v| *v = 0.0);
+            for &(j, a, b) in &f.spans {
+                let (j, a, b) = (j as usize, a as usize, b as usize);
+                for k in j * pw + a..=j * pw + b {
+                    let p = f.parent[k];
+                    if p == NONE {
+                        continue;
+                    }
+                    let r = (2.0 * (c.g[p as usize] - g[k])).clamp(-600.0, 600.0).exp();
+                    f.rw[k] = r;
+                    c.diag[p as usize] += r;
+                    let w = f.weights[k];
+                    for d in 0..4 {
+                        match f.tgt[k][d] {
+                            NONE => {}
+                            DIAG => c.diag[p as usize] -= r * w[d] as f64,
+                            e => c.val[e as usize] += r * w[d] as f64,
+                        }
+                    }
+                }
+            }
+        }
+        // Deeper levels.
+        for l in 0..self.graphs.len() - 1 {
+            let (lo, hi) = self.graphs.split_at_mut(l + 1);
+            let (g1, c) = (&mut lo[l], &mut hi[0]);
+            coarse_g(&g1.parent, |i| g1.g[i], &mut c.g);
+            c.val.iter_mut().for_each(|v| *v = 0.0);
+            c.diag.iter_mut().for_each(|v| *v = 0.0);
+            g1.rw.resize(g1.n(), 0.0);
+            for i in 0..g1.n() {
+                let p = g1.parent[i] as usize;
+                let r = (2.0 * (c.g[p] - g1.g[i])).clamp(-600.0, 600.0).exp();
+                g1.rw[i] = r;
+                c.diag[p] += r * g1.diag[i];
+                for e in g1.ptr[i] as usize..g1.ptr[i + 1] as usize {
+                    match g1.tgt[e] {
+                        DIAG => c.diag[p] -= r * g1.val[e],
+                        t => c.val[t as usize] += r * g1.val[e],
+                    }
+                }
+            }
+        }
+        for gr in &mut self.graphs {
+            for i in 0..gr.n() {
+                gr.inv_diag[i] = if gr.diag[i] > 0.0 {
+                    1.0 / gr.diag[i]
+                } else {
+                    0.0
+                };
+            }
+        }
+        let last = self.graphs.last().expect("non-empty");
+        self.dense = (last.n() <= DENSE_MAX).then(|| Dense::factor(last));
+    }
+
+    /// Number of levels, the fine one included.
+    pub fn levels(&self) -> usize {
+        1 + self.graphs.len()
+    }
+
+    /// `sweeps` red-black Gauss-Seidel sweeps (relaxation `omega`) of eq. 5.5 in Ψ on the fine
+    /// level, Ψ held at 1 on the goal.
+    pub fn smooth(&self, psi: &mut [f64], sweeps: u32, omega: f64) {
+        let f = &self.fine;
+        let pw = f.pw;
+        assert!(psi.len() == f.weights.len());
+        for _ in 0..sweeps {
+            for color in 0..2u32 {
+                for &(j, a, b) in &f.spans {
+                    let (j, a, b) = (j as usize, a as usize, b as usize);
+                    let mut k = j * pw + a + ((a + j + color as usize) & 1);
+                    let end = j * pw + b;
+                    while k <= end {
+                        // SAFETY: spans hold interior cells of the padded grid only (rows
+                        // 1..ph-1, columns 1..pw-1), so k ± 1 and k ± pw are in bounds of both
+                        // slices (same padded length, asserted above).
+                        unsafe {
+                            let w = *f.weights.get_unchecked(k);
+                            let s = w[0] as f64 * *psi.get_unchecked(k + 1)
+                                + w[1] as f64 * *psi.get_unchecked(k - 1)
+                                + w[2] as f64 * *psi.get_unchecked(k + pw)
+                                + w[3] as f64 * *psi.get_unchecked(k - pw);
+                            let p = psi.get_unchecked_mut(k);
+                            // Non-unknown cells inside a span have zero weights and stay at
+                            // 0; the goal is put back to 1 below.
+                            *p += omega * (s - *p);
+                        }
+                        k += 2;
+                    }
+                }
+                psi[f.goal_k] = 1.0;
+            }
+        }
+    }
+
+    /// Residual `Σ w Ψ - Ψ` of every unknown into the scratch buffer; returns the largest
+    /// relative residual |r_i| / Ψ_i (the relative residual of eq. 5.5 in ψ; infinite if some
+    /// Ψ_i <= 0).
+    fn residual(&mut self, psi: &[f64]) -> f64 {
+        let f = &mut self.fine;
+        let pw = f.pw;
+        let mut worst = 0.0f64;
+        for &(j, a, b) in &f.spans {
+            let (j, a, b) = (j as usize, a as usize, b as usize);
+            for k in j * pw + a..=j * pw + b {
+                if f.parent[k] == NONE {
+                    continue;
+                }
+                let w = f.weights[k];
+                let r = w[0] as f64 * psi[k + 1]
+                    + w[1] as f64 * psi[k - 1]
+                    + w[2] as f64 * psi[k + pw]
+                    + w[3] as f64 * psi[k - pw]
+                    - psi[k];
+                f.res[k] = r;
+                // Ψ <= 0 (or NaN) is as far from converged as it gets.
+                let rel = if psi[k] > 0.0 {
+                    r.abs() / psi[k]
+                } else {
+                    f64::INFINITY
+                };
+                worst = if rel.is_nan() {
+                    f64::INFINITY
+                } else {
+                    worst.max(rel)
+                };
+            }
+        }
+        worst
+    }
+
+    /// Largest relative residual of `psi`.
+    pub fn relative_residual(&mut self, psi: &[f64]) -> f64 {
+        self.residual(psi)
+    }
+
+    /// One multigrid step on `psi`: `cfg.fine_sweeps` smoothing sweeps, the residual check,
+    /// and (unless the residual is already at or below `tolerance`) one coarse correction.
+    /// Returns the largest relative residual measured after the smoothing, i.e. of the state
+    /// the caller gets back when it is at or below the tolerance.
+    pub fn step(&mut self, psi: &mut [f64], cfg: &CycleConfig, tolerance: f64) -> f64 {
+        self.smooth(psi, cfg.fine_sweeps, cfg.omega);
+        let res = self.residual(psi);
+        if res <= tolerance || self.graphs.is_empty() {
+            return res;
+        }
+        {
+            let f = &self.fine;
+            let c = &mut self.graphs[0];
+            c.f.iter_mut().for_each(|v| *v = 0.0);
+            c.x.iter_mut().for_each(|v| *v = 0.0);
+            let pw = f.pw;
+            for &(j, a, b) in &f.spans {
+                let (j, a, b) = (j as usize, a as usize, b as usize);
+                for k in j * pw + a..=j * pw + b {
+                    let p = f.parent[k];
+                    if p != NONE {
+                        c.f[p as usize] += f.rw[k] * f.res[k];
+                    }
+                }
+            }
+        }
+        self.cycle(0, cfg.gamma.max(1), cfg.over_correction);
+        let x = &self.graphs[0].x;
+        let f = &self.fine;
+        let pw = f.pw;
+        let alpha = cfg.over_correction;
+        for &(j, a, b) in &f.spans {
+            let (j, a, b) = (j as usize, a as usize, b as usize);
+            for k in j * pw + a..=j * pw + b {
+                let p = f.parent[k];
+                if p != NONE {
+                    psi[k] += alpha * x[p as usize];
+                }
+            }
+        }
+        res
+    }
+
+    /// One cycle on coarse level `l` from its current x and f.
+    fn cycle(&mut self, l: usize, gamma: u32, over_correction: f64) {
+        let last = self.graphs.len() - 1;
+        if l == last {
+            let g = &mut self.graphs[l];
+            match &self.dense {
+                Some(d) => d.solve(&g.f, &mut g.x),
+                None => {
+                    for _ in 0..20 {
+                        g.gauss_seidel(true);
+                        g.gauss_seidel(false);
+                    }
+                }
+            }
+            return;
+        }
+        self.graphs[l].gauss_seidel(true);
+        {
+            let (lo, hi) = self.graphs.split_at_mut(l + 1);
+            let (g, c) = (&lo[l], &mut hi[0]);
+            c.f.iter_mut().for_each(|v| *v = 0.0);
+            c.x.iter_mut().for_each(|v| *v = 0.0);
+            for i in 0..g.n() {
+                let mut r = g.f[i] - g.diag[i] * g.x[i];
+                for e in g.ptr[i] as usize..g.ptr[i + 1] as usize {
+                    r += g.val[e] * g.x[g.col[e] as usize];
+                }
+                c.f[g.parent[i] as usize] += g.rw[i] * r;
+            }
+        }
+        for _ in 0..gamma {
+            self.cycle(l + 1, gamma, over_correction);
+        }
+        {
+            let (lo, hi) = self.graphs.split_at_mut(l + 1);
+            let (g, c) = (&mut lo[l], &hi[0]);
+            for i in 0..g.n() {
+                g.x[i] += over_correction * c.x[g.parent[i] as usize];
+            }
+        }
+        self.graphs[l].gauss_seidel(false);
+    }
+}
