@@ -36,6 +36,11 @@
 //! | 6 | duration of the last filter update, µs |
 //! | 7 | times the status went to lost |
 //!
+//! The service handles only the newest of several queued scans (a late pose is no use; working
+//! through a backlog would block the loop); the Health text counts the scans dropped. A map
+//! from the `grid` topic is turned into a likelihood field on a worker thread
+//! ([`FieldBuilder`]), so the loop never stalls on it.
+//!
 //! Errors (`Health::errors`) count scans skipped (no map, no usable beam), scans without
 //! odometry, implausible odometry readings (faster than `odom_max_speed_m_s` /
 //! `odom_max_rate_rad_s`, or a jump; the scans then carry the pose alone), and failed map loads.
@@ -53,5 +58,5 @@ pub mod sim;
 pub mod state;
 
 pub use config::LocalizerConfig;
-pub use localizer::{Localizer, LocalizerOutput};
+pub use localizer::{FieldBuilder, Localizer, LocalizerOutput};
 pub use pose::Pose;

@@ -18,6 +18,47 @@ const ODOM_BUFFER: usize = 64;
 /// keeps the status tracking (its fit must still pass the lost test).
 const SETTLING_UPDATES: u32 = 5;
 
+/// Builds a [`MapField`] on a worker thread, so that a large grid (the mapper's, up to
+/// 1200 x 1000 cells: two distance transforms, the likelihood tables and the free-cell index,
+/// 60-90 ms on the loaded 2-core machine, more under heavier load) never stalls the service
+/// loop and its Health. One build at a time; [`FieldBuilder::poll`] hands over the result.
+#[derive(Default)]
+pub struct FieldBuilder {
+    job: Option<(u64, std::thread::JoinHandle<Result<MapField, FieldError>>)>,
+}
+
+impl FieldBuilder {
+    /// Whether a build is running.
+    pub fn busy(&self) -> bool {
+        self.job.is_some()
+    }
+
+    /// Starts building the field of `map` (tagged `version`); `false` (and nothing started)
+    /// while another build runs.
+    pub fn start(
+        &mut self,
+        version: u64,
+        map: GridMap,
+        params: crate::measurement::MeasurementParams,
+    ) -> bool {
+        if self.job.is_some() {
+            return false;
+        }
+        let h = std::thread::spawn(move || MapField::new(map, params));
+        self.job = Some((version, h));
+        true
+    }
+
+    /// The finished build, if any: `(version, field or error)`.
+    pub fn poll(&mut self) -> Option<(u64, Result<MapField, FieldError>)> {
+        if !self.job.as_ref()?.1.is_finished() {
+            return None;
+        }
+        let (v, h) = self.job.take()?;
+        Some((v, h.join().unwrap_or(Err(FieldError::BuildFailed))))
+    }
+}
+
 /// One odometry reading in the interpolation buffer.
 #[derive(Clone, Copy, Debug)]
 struct OdomReading {
@@ -131,16 +172,26 @@ impl Localizer {
     /// the map frame); the first map starts tracking around a pending pose, or global
     /// localization when there is none.
     pub fn set_map(&mut self, map: GridMap) -> Result<(), FieldError> {
-        let range = self.field.as_ref().map(|f| f.table_range_max());
-        let mut field = MapField::new(map, self.cfg.measurement_params())?;
-        if let Some(r) = range {
+        let field = MapField::new(map, self.cfg.measurement_params())?;
+        self.set_field(field);
+        Ok(())
+    }
+
+    /// Installs a field built elsewhere (by a [`FieldBuilder`] off the service loop), like
+    /// [`Localizer::set_map`].
+    pub fn set_field(&mut self, mut field: MapField) {
+        if let Some(r) = self.field.as_ref().map(|f| f.table_range_max()) {
             field.ensure_range(r);
         }
         self.field = Some(field);
         if self.filter.is_empty() {
             self.initialize();
         }
-        Ok(())
+    }
+
+    /// The measurement parameters a field for this localizer must be built with.
+    pub fn measurement_params(&self) -> crate::measurement::MeasurementParams {
+        self.cfg.measurement_params()
     }
 
     /// The current map field, if any.
@@ -518,5 +569,38 @@ impl Localizer {
             self.filter.reset_averages();
         }
         self.status = next;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_field_builder_hands_over_one_build_at_a_time() {
+        let cfg = LocalizerConfig::default();
+        let mut b = FieldBuilder::default();
+        assert!(b.poll().is_none(), "nothing started");
+        assert!(b.start(7, crate::sim::building(), cfg.measurement_params()));
+        assert!(
+            !b.start(8, crate::sim::building(), cfg.measurement_params()),
+            "a second build while one runs"
+        );
+        let t0 = std::time::Instant::now();
+        let (version, field) = loop {
+            if let Some(r) = b.poll() {
+                break r;
+            }
+            assert!(
+                t0.elapsed() < std::time::Duration::from_secs(20),
+                "the build did not finish in 20 s"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        };
+        assert_eq!(version, 7);
+        let mut loc = Localizer::new(&cfg);
+        loc.set_field(field.expect("the building has free space and walls"));
+        assert_eq!(loc.status(), PoseStatus::Global, "no pose: global localization");
+        assert!(!b.busy());
     }
 }

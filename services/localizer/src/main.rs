@@ -18,7 +18,7 @@ use std::time::Duration;
 use wheelchair_localizer::eval::{evaluate, EvalOptions, ScanSelection};
 use wheelchair_localizer::measurement::ModelKind;
 use wheelchair_localizer::state::SavedPose;
-use wheelchair_localizer::{carmen, Localizer, LocalizerConfig, Pose};
+use wheelchair_localizer::{carmen, FieldBuilder, Localizer, LocalizerConfig, Pose};
 use wheelchair_runtime::config::{load_section, resolve, ConfigError};
 use wheelchair_runtime::{exit_code, Cycle, Flow, Runtime, UsageError, Wake};
 
@@ -245,6 +245,8 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
     let mut silent = [false; 2];
     let mut restoring = true;
     let mut last_grid_version: Option<u64> = None;
+    let mut builder = FieldBuilder::default();
+    let mut scans_dropped = 0u64;
     let mut last_rebuild_ns = 0u64;
     let mut last_save_ns = 0u64;
     let mut last_update_us = 0u64;
@@ -263,6 +265,18 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
             .input(&restore, None),
         |wake| {
             let now = monotonic_ns();
+            if let Some((version, built)) = builder.poll() {
+                match built {
+                    Ok(field) => {
+                        loc.set_field(field);
+                        tracing::info!(version, "map from the grid topic");
+                    }
+                    Err(e) => {
+                        map_errors += 1;
+                        tracing::warn!("grid version {version}: {e}");
+                    }
+                }
+            }
             match wake {
                 Wake::Input(0) => {
                     silent[0] = false;
@@ -272,28 +286,39 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                     while let Some(o) = odom.take()? {
                         loc.on_odometry_msg(&o);
                     }
+                    // Only the newest of several queued scans: when an update fell behind
+                    // (a global update under load), working through the backlog would block
+                    // the loop (and Health) for several updates, for poses already stale.
+                    let mut newest = None;
                     while let Some(s) = scans.take()? {
-                        let t0 = monotonic_ns();
-                        let Some(out) = loc.on_scan(&s) else { continue };
-                        if out.update.is_some() {
-                            last_update_us = (monotonic_ns() - t0) / 1000;
+                        if newest.replace(s).is_some() {
+                            scans_dropped += 1;
                         }
-                        pose_out.publish(Some(s.header()), s.header().stamp_ns, |m| {
-                            m.x = out.pose.x;
-                            m.y = out.pose.y;
-                            m.theta = out.pose.theta;
-                            m.covariance = out.covariance;
-                            m.status = out.status as u8;
-                            m._pad = [0; 3];
-                            m.particles = out.particles as u32;
-                        })?;
-                        if out.status == PoseStatus::Tracking {
-                            if let Some(p) = &state_path {
-                                if now.saturating_sub(last_save_ns) >= 1_000_000_000 {
-                                    last_save_ns = now;
-                                    if let Err(e) = SavedPose::now(out.pose).save(p) {
-                                        map_errors += 1;
-                                        tracing::warn!("{e}");
+                    }
+                    if let Some(s) = newest {
+                        let t0 = monotonic_ns();
+                        let out = loc.on_scan(&s);
+                        if let Some(out) = out {
+                            if out.update.is_some() {
+                                last_update_us = (monotonic_ns() - t0) / 1000;
+                            }
+                            pose_out.publish(Some(s.header()), s.header().stamp_ns, |m| {
+                                m.x = out.pose.x;
+                                m.y = out.pose.y;
+                                m.theta = out.pose.theta;
+                                m.covariance = out.covariance;
+                                m.status = out.status as u8;
+                                m._pad = [0; 3];
+                                m.particles = out.particles as u32;
+                            })?;
+                            if out.status == PoseStatus::Tracking {
+                                if let Some(p) = &state_path {
+                                    if now.saturating_sub(last_save_ns) >= 1_000_000_000 {
+                                        last_save_ns = now;
+                                        if let Err(e) = SavedPose::now(out.pose).save(p) {
+                                            map_errors += 1;
+                                            tracing::warn!("{e}");
+                                        }
                                     }
                                 }
                             }
@@ -312,18 +337,15 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                         let due = now.saturating_sub(last_rebuild_ns) as f64
                             >= cfg.grid_rebuild_s * 1e9
                             || last_grid_version.is_none();
-                        if cfg.map.is_none() && changed && due {
+                        if cfg.map.is_none() && changed && due && !builder.busy() {
                             last_grid_version = Some(g.version);
                             last_rebuild_ns = now;
-                            match loc.set_map(GridMap::from_msg(&g)) {
-                                Ok(()) => {
-                                    tracing::info!(version = g.version, "map from the grid topic")
-                                }
-                                Err(e) => {
-                                    map_errors += 1;
-                                    tracing::warn!("grid version {}: {e}", g.version);
-                                }
-                            }
+                            // Built on a worker thread; installed by the poll below.
+                            builder.start(
+                                g.version,
+                                GridMap::from_msg(&g),
+                                loc.measurement_params(),
+                            );
                         }
                     }
                 }
@@ -381,10 +403,11 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
             });
             let st = loc.last_update();
             rt.set_text(&format!(
-                "{} {} particles fit {:.2}",
+                "{} {} particles fit {:.2} dropped {}",
                 loc.status().name(),
                 loc.filter().len(),
-                st.w_fast
+                st.w_fast,
+                scans_dropped
             ));
             Ok(Flow::Continue)
         },

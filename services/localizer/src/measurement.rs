@@ -136,6 +136,9 @@ pub enum FieldError {
     /// The map has no occupied cell, so nothing can be matched.
     #[error("the map has no occupied cell")]
     NoObstacles,
+    /// The worker thread building the field panicked.
+    #[error("building the likelihood field failed")]
+    BuildFailed,
 }
 
 impl MapField {
