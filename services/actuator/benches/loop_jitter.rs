@@ -1,11 +1,13 @@
 //! Loop-period jitter of the actuator's cycle at the default rate (the seed's T = 1.97 ms) over
 //! 10 s: the runtime's WaitSet interval drives the real per-period work (decode two encoder
 //! counters, odometry, deadman, two PIs, publish a MotorDrive sample), and each period's
-//! |actual − nominal| goes into a histogram. Prints p50, p99 and max.
+//! |actual − nominal| goes into a histogram. Prints p50, p99 and max. Scheduled as the actuator
+//! is ([`wheelchair_actuator::sched`]): 1 ns timer slack, SCHED_FIFO only with `JITTER_FIFO`.
 //!
 //! `cargo bench -p wheelchair-actuator --bench loop_jitter` (set `JITTER_SECONDS` for another
-//! duration, `JITTER_FIFO=50` to run under SCHED_FIFO at that priority like the robot config). It is a plain binary (harness = false): a wall-clock figure, not a statistical
-//! micro-benchmark.
+//! duration, `JITTER_FIFO=50` to run under SCHED_FIFO at that priority like the robot config).
+//! It is a plain binary (harness = false): a wall-clock figure, not a statistical micro-benchmark;
+//! at normal priority it measures the host's load as much as the loop.
 
 use hdrhistogram::Histogram;
 use shared_types::time::monotonic_ns;
@@ -13,6 +15,7 @@ use shared_types::topics;
 use shared_types::WheelCommand;
 use std::time::Duration;
 use wheelchair_actuator::config::ActuatorConfig;
+use wheelchair_actuator::sched;
 use wheelchair_actuator::wheel_loop::WheelLoop;
 use wheelchair_runtime::{Cycle, Flow, Runtime, Wake};
 
@@ -21,20 +24,17 @@ fn main() -> anyhow::Result<()> {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(10.0);
-    let fifo: i32 = std::env::var("JITTER_FIFO")
+    let fifo: u8 = std::env::var("JITTER_FIFO")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(0);
+    // As the actuator does: tight timers always, SCHED_FIFO when asked.
+    if let Err(e) = sched::tight_timers() {
+        eprintln!("timer slack not set: {e}");
+    }
     if fifo > 0 {
-        let param = libc::sched_param {
-            sched_priority: fifo,
-        };
-        // SAFETY: sched_setscheduler on this process with an initialized sched_param.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-            eprintln!(
-                "SCHED_FIFO {fifo} refused: {}",
-                std::io::Error::last_os_error()
-            );
+        if let Err(e) = sched::fifo(fifo) {
+            eprintln!("SCHED_FIFO {fifo} refused: {e}");
         }
     }
     let cfg = ActuatorConfig::default().loop_config()?;

@@ -50,6 +50,7 @@
 pub mod config;
 pub mod deadman;
 pub mod protocol;
+pub mod sched;
 pub mod serial;
 pub mod wheel_loop;
 

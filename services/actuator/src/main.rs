@@ -425,6 +425,9 @@ fn run(path: Option<&Path>, backend: Option<Backend>) -> anyhow::Result<()> {
     let loop_cfg = cfg.loop_config().map_err(|e| UsageError(e.to_string()))?;
     let period = Duration::from_secs_f64(loop_cfg.gains.period_s);
     let rt = Runtime::new(SERVICE)?;
+    if let Err(e) = wheelchair_actuator::sched::tight_timers() {
+        tracing::warn!(error = %e, "cannot set the timer slack; default wake-up slack");
+    }
     if cfg.realtime_priority > 0 {
         set_realtime(cfg.realtime_priority);
     }
@@ -528,14 +531,10 @@ fn run(path: Option<&Path>, backend: Option<Backend>) -> anyhow::Result<()> {
 /// Puts this (single-threaded) process under SCHED_FIFO at `priority`; logs and carries on if the
 /// system refuses (no CAP_SYS_NICE).
 fn set_realtime(priority: u8) {
-    let param = libc::sched_param {
-        sched_priority: priority as i32,
-    };
-    // SAFETY: sched_setscheduler on pid 0 (this process) with a valid, initialized sched_param.
-    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    if rc == 0 {
-        tracing::info!(priority, "SCHED_FIFO");
-    } else {
-        tracing::warn!(priority, error = %std::io::Error::last_os_error(), "cannot use SCHED_FIFO; normal scheduling");
+    match wheelchair_actuator::sched::fifo(priority) {
+        Ok(()) => tracing::info!(priority, "SCHED_FIFO"),
+        Err(e) => {
+            tracing::warn!(priority, error = %e, "cannot use SCHED_FIFO; normal scheduling")
+        }
     }
 }
