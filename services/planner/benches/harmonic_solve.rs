@@ -1,13 +1,19 @@
-//! Full harmonic solve on synthetic office floors of 400 x 400 and 1200 x 1000 cells (5 cm),
-//! against the seed's plain iteration (algorithm 5.1: lexicographic Gauss-Seidel of eq. 5.5 on
-//! φ, free cells starting at 1) in the same run.
+//! Full harmonic solve on synthetic office floors of 400 x 400 and 1200 x 1000 cells (5 cm:
+//! 20 m x 20 m and 60 m x 50 m; 6 m x 5 m rooms with furniture, 1 m doors, 2 m corridors; see
+//! `synthetic::office`), goal in the far corner from the origin, against the seed's plain
+//! iteration (algorithm 5.1: lexicographic Gauss-Seidel of eq. 5.5 on φ, free cells starting
+//! at 1) in the same run.
+//!
+//! Ours: the multigrid solve of `harmonic::solve` with the default settings (relative
+//! residual of eq. 5.5 <= 1e-5), setup (guess, hierarchy) included.
 //!
 //! The plain iteration cannot finish at these sizes inside a benchmark, so it runs for a capped
 //! number of sweeps; its per-sweep time is measured and the sweeps it would need to reach an
 //! absolute change below 1e-9 are extrapolated from the contraction of its largest change over
 //! its last 20 sweeps (`PlainSolution::sweeps_to`). That contraction only creeps closer to 1
 //! as the slow modes take over, so the extrapolation is a lower bound on the plain time and the
-//! speed-up ratio printed is a lower bound too.
+//! speed-up ratio printed is a lower bound too. (And the plain result would still be useless
+//! far from the goal: in f64, φ rounds to 1 about a hundred cells down a corridor.)
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::time::{Duration, Instant};
@@ -15,55 +21,51 @@ use wheelchair_planner::cspace::ConfigSpace;
 use wheelchair_planner::harmonic::{solve, solve_plain, SolverConfig};
 use wheelchair_planner::synthetic;
 
-fn office_goal(cs: &ConfigSpace) -> (u32, u32) {
-    // The most open free cell near the far corner.
-    let (w, h) = (cs.width(), cs.height());
-    let mut best = (0, 0);
-    let mut c_best = 0.0;
-    for j in h - 120..h - 20 {
-        for i in w - 120..w - 20 {
-            let c = cs.clearance_cells[cs.grid.index(i, j)];
-            if cs.is_free(i as i64, j as i64) && c > c_best {
-                c_best = c;
-                best = (i, j);
-            }
-        }
-    }
-    best
-}
-
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("harmonic_solve");
     group.sample_size(10);
-    group.measurement_time(Duration::from_secs(20));
+    group.measurement_time(Duration::from_secs(10));
     for (w, h, plain_cap) in [(400u32, 400u32, 300u32), (1200, 1000, 60)] {
         let cs = ConfigSpace::build(&synthetic::office(w, h, 3), 0.20, true);
-        let goal = office_goal(&cs);
+        let goal = synthetic::office_goal(&cs);
         let cfg = SolverConfig::default();
-        let t0 = Instant::now();
-        let p = solve(&cs, goal, &cfg, None);
-        let ours = t0.elapsed().as_secs_f64();
+        // One-shot figures (median of 5 runs, to resist the shared machine's load spikes).
+        let mut runs: Vec<(f64, u32, u32, u32, f64, bool, f64)> = (0..5)
+            .map(|_| {
+                let t0 = Instant::now();
+                let p = solve(&cs, goal, &cfg, None);
+                let ms = t0.elapsed().as_secs_f64() * 1e3;
+                (
+                    ms,
+                    p.cycles,
+                    p.sweeps,
+                    p.levels,
+                    p.residual,
+                    p.converged,
+                    p.setup_ms,
+                )
+            })
+            .collect();
+        runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (ours_ms, cycles, sweeps, levels, residual, converged, setup_ms) = runs[2];
         let plain = solve_plain(&cs, goal, 1e-9, plain_cap, Duration::from_secs(60), None);
         let per_sweep = plain.elapsed.as_secs_f64() / plain.sweeps.max(1) as f64;
         let need = plain.sweeps_to(1e-9);
         let plain_total = need * per_sweep;
         println!(
-            "{w}x{h}: scaled-log SOR {:.0} ms ({} sweeps, converged {}, residual {:.1e}, omega {:.3}); \
-             plain {} sweeps in {:.0} ms ({:.2} ms/sweep, contraction {:.6}) -> needs >= {:.0} sweeps = {:.1} s; speed-up >= {:.0}x",
-            ours * 1e3,
-            p.sweeps,
-            p.converged,
-            p.residual,
-            p.omega,
+            "{w}x{h}: multigrid {ours_ms:.0} ms median of 5 (setup {setup_ms:.0} ms; {cycles} cycles, \
+             {sweeps} fine sweeps, {levels} levels, residual {residual:.1e}, converged {converged}); \
+             plain seed iteration {} sweeps in {:.0} ms ({:.2} ms/sweep, contraction {:.6}) -> \
+             needs >= {:.0} sweeps = {:.1} s; speed-up >= {:.0}x",
             plain.sweeps,
             plain.elapsed.as_secs_f64() * 1e3,
             per_sweep * 1e3,
             plain.contraction,
             need,
             plain_total,
-            plain_total / ours
+            plain_total / (ours_ms * 1e-3)
         );
-        group.bench_function(format!("scaled_log_sor_{w}x{h}"), |b| {
+        group.bench_function(format!("multigrid_{w}x{h}"), |b| {
             b.iter(|| solve(&cs, goal, &cfg, None))
         });
         group.bench_function(format!("plain_seed_sweep_{w}x{h}"), |b| {

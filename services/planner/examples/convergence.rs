@@ -1,5 +1,5 @@
 //! Solve time, cycles and residual of the harmonic solve on a synthetic office floor, per
-//! tolerance: `cargo run -p wheelchair-planner --example convergence -- W H [GAMMA] [SWEEPS]`.
+//! tolerance: `[TOL=1e-5,1e-6] cargo run -p wheelchair-planner --example convergence -- W H [GAMMA] [SWEEPS]`.
 
 use std::time::Instant;
 use wheelchair_planner::cspace::ConfigSpace;
@@ -16,7 +16,11 @@ fn main() {
     let fine_sweeps = *args.get(3).unwrap_or(&2);
     let cs = ConfigSpace::build(&synthetic::office(w, h, 3), 0.20, true);
     let goal = synthetic::office_goal(&cs);
-    for tol in [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-8] {
+    let tols: Vec<f64> = match std::env::var("TOL") {
+        Ok(v) => v.split(',').filter_map(|t| t.parse().ok()).collect(),
+        Err(_) => vec![1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-8],
+    };
+    for tol in tols {
         let t0 = Instant::now();
         let p = solve(
             &cs,

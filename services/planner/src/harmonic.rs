@@ -29,9 +29,11 @@
 //!   thousands of sweeps of SOR.
 //! * **Convergence** means the relative residual of eq. 5.5 in ψ, max_i |¼ Σ_j ψ_j - ψ_i| / ψ_i
 //!   over every unknown cell, is at most the tolerance. It is relative, so the far end of the
-//!   building counts as much as the goal's room. The default 1e-5 is chosen from the measured
-//!   path quality (README: paths at 1e-3..1e-5 agree with the 1e-8 reference to within a
-//!   fraction of a cell; the A* comparison and clearance are unchanged).
+//!   building counts as much as the goal's room. The default 1e-3 is chosen from the measured
+//!   path quality (`examples/tolerance_quality.rs`, README): at 1e-3 the published paths lie
+//!   within 1 mm of those of a 1e-9 solve on the TurtleBot3 map and the office floors; at 1e-2
+//!   they move by up to a quarter cell; each decade below 1e-3 costs a few more cycles and
+//!   changes nothing measurable.
 
 use crate::cspace::ConfigSpace;
 use crate::multigrid::{CycleConfig, Hierarchy};
@@ -66,8 +68,8 @@ impl Default for SolverConfig {
     fn default() -> Self {
         Self {
             omega: 0.0,
-            tolerance: 1e-5,
-            max_sweeps: 20_000,
+            tolerance: 1e-3,
+            max_sweeps: 400,
             fine_sweeps: 4,
             gamma: 2,
             over_correction: 2.0,

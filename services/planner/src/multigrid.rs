@@ -29,6 +29,12 @@
 pub const NONE: u32 = u32::MAX;
 /// Largest coarsest level solved by dense LU.
 pub const DENSE_MAX: usize = 250;
+/// A level counts as stalled (one visit instead of gamma) when the next one keeps more than
+/// STALL_NUM / STALL_DEN of its nodes.
+const STALL_NUM: usize = 9;
+const STALL_DEN: usize = 10;
+/// Symmetric Gauss-Seidel sweeps on a coarsest level too big for LU.
+const COARSEST_SWEEPS: usize = 4;
 /// Marks a fine link whose two ends fall in the same coarse node (it adds to the diagonal).
 const DIAG: u32 = u32::MAX - 1;
 
@@ -526,6 +532,11 @@ impl Hierarchy {
         self.dense = (last.n() <= DENSE_MAX).then(|| Dense::factor(last));
     }
 
+    /// Unknowns per coarse level (finest first).
+    pub fn coarse_sizes(&self) -> Vec<usize> {
+        self.graphs.iter().map(|g| g.n()).collect()
+    }
+
     /// Number of levels, the fine one included.
     pub fn levels(&self) -> usize {
         1 + self.graphs.len()
@@ -658,7 +669,7 @@ impl Hierarchy {
             match &self.dense {
                 Some(d) => d.solve(&g.f, &mut g.x),
                 None => {
-                    for _ in 0..20 {
+                    for _ in 0..COARSEST_SWEEPS {
                         g.gauss_seidel(true);
                         g.gauss_seidel(false);
                     }
@@ -680,7 +691,15 @@ impl Hierarchy {
                 c.f[g.parent[i] as usize] += g.rw[i] * r;
             }
         }
-        for _ in 0..gamma {
+        // W-cycle only where the next level is much smaller: where coarsening has stalled
+        // (aggregates may not span more than tau nats, so a long path keeps many nodes) a
+        // second visit would multiply the cost of every level below without shrinking it.
+        let visits = if self.graphs[l + 1].n() * STALL_DEN < self.graphs[l].n() * STALL_NUM {
+            gamma
+        } else {
+            1
+        };
+        for _ in 0..visits {
             self.cycle(l + 1, gamma, over_correction);
         }
         {

@@ -20,11 +20,17 @@ pub struct PlannerConfig {
     /// Replanning period while a goal is active, seconds (default 1.0; 0 disables periodic
     /// replanning, leaving goal and map-change triggers).
     pub replan_period_s: f64,
-    /// SOR over-relaxation factor, 0 < ω < 2; 0 chooses it from the map (default 0).
+    /// Relaxation factor of the multigrid's fine-level Gauss-Seidel smoother, 0 < ω < 2; 0
+    /// means 1 (plain Gauss-Seidel, what a multigrid smoother wants). Default 0. (The key
+    /// keeps its old name, from when the solver was SOR, so existing configs stay valid.)
     pub sor_omega: f64,
-    /// Largest relative residual of eq. 5.5 accepted as converged (default 1e-6).
+    /// Largest relative residual of eq. 5.5, max |¼Σψ_j - ψ_i| / ψ_i over all free cells,
+    /// accepted as converged (default 1e-3: paths agree with the 1e-9 field's to within 1 mm
+    /// on every measured case; 1e-2 moves them by up to a quarter cell; README).
     pub tolerance: f64,
-    /// Sweep cap per solve (default 20000).
+    /// Cap on fine-level sweeps per solve, 4 per multigrid cycle (default 400 = 100 cycles;
+    /// a 60 m x 50 m floor converges in about 100 sweeps). A solve that hits it publishes
+    /// its field anyway; paths are still checked cell by cell before they are published.
     pub max_sweeps: u32,
     /// Gradient-ascent step, cells (default 0.5).
     pub step_cells: f64,
@@ -50,8 +56,8 @@ impl Default for PlannerConfig {
             unknown_is_obstacle: true,
             replan_period_s: 1.0,
             sor_omega: 0.0,
-            tolerance: 1e-6,
-            max_sweeps: 20_000,
+            tolerance: 1e-3,
+            max_sweeps: 400,
             step_cells: 0.5,
             waypoint_spacing_m: 0.10,
             smoothing_passes: 20,
