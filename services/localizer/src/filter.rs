@@ -236,6 +236,12 @@ impl ParticleFilter {
         self.w_fast = 0.0;
     }
 
+    /// Sets the fit averages `(w_fast, w_slow)` back to values taken before an update whose
+    /// fit is no evidence (the localizer's updates without odometry).
+    pub fn restore_averages(&mut self, averages: (f64, f64)) {
+        (self.w_fast, self.w_slow) = averages;
+    }
+
     /// Fit averages `(w_fast, w_slow)`.
     pub fn fit_averages(&self) -> (f64, f64) {
         (self.w_fast, self.w_slow)

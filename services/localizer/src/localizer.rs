@@ -481,7 +481,8 @@ impl Localizer {
                 // While tracking, random particles do not count towards KLD's k: a tracked set
                 // whose fit dips (a long hall where the laser's noise grows with range) would
                 // otherwise grow to M_max for its few random particles.
-                let stats = self.filter.update_with(
+                let averages = self.filter.fit_averages();
+                let mut stats = self.filter.update_with(
                     &u,
                     sd,
                     &self.prepared,
@@ -491,13 +492,21 @@ impl Localizer {
                     self.cfg.max_injection,
                     !tracking,
                 );
+                let blind = fallback_dt.is_some() && tracking;
+                if blind {
+                    // Without odometry the set is diffused on purpose and fits worse on average
+                    // than a tracked one: that is no sign of being lost, and must not enter the
+                    // averages the lost test compares with.
+                    self.filter.restore_averages(averages);
+                    (stats.w_fast, stats.w_slow) = averages;
+                }
                 self.estimate = self.filter.estimate();
                 self.last_update_odom = Some(odom);
                 self.first_update_due = false;
                 self.counters.updates += 1;
                 self.counters.injected += stats.injected as u64;
                 self.last_stats = stats;
-                self.decide_status(&stats);
+                self.decide_status(&stats, blind);
                 update = Some(stats);
             }
         }
@@ -517,7 +526,7 @@ impl Localizer {
     /// Status after an update: tracking when the dominant cluster is compact, holds most of the
     /// weight and the scan fits; global while converging from no pose; lost when a tracked pose
     /// stops fitting (kidnapping, or the map is wrong) until it converges again.
-    fn decide_status(&mut self, s: &UpdateStats) {
+    fn decide_status(&mut self, s: &UpdateStats, blind: bool) {
         let e = &self.estimate;
         let c = &self.cfg;
         let converged = e.cluster_weight >= c.converged_weight
@@ -528,6 +537,8 @@ impl Localizer {
         // lost_fit_ratio of the long-term fit the set had before it got lost (else a compact
         // cluster at a look-alike place would flip back to tracking after one update).
         let fit_ok = match self.status {
+            // Odometry implausible: only a set that fell apart is lost.
+            PoseStatus::Tracking if blind => true,
             PoseStatus::Tracking => {
                 s.w_fast >= c.lost_fit_ratio * s.w_slow && s.w_fast >= c.lost_fit_min
             }
@@ -600,7 +611,11 @@ mod tests {
         assert_eq!(version, 7);
         let mut loc = Localizer::new(&cfg);
         loc.set_field(field.expect("the building has free space and walls"));
-        assert_eq!(loc.status(), PoseStatus::Global, "no pose: global localization");
+        assert_eq!(
+            loc.status(),
+            PoseStatus::Global,
+            "no pose: global localization"
+        );
         assert!(!b.busy());
     }
 }
