@@ -1,5 +1,5 @@
 //! Solve time, cycles and residual of the harmonic solve on a synthetic office floor, per
-//! tolerance: `[TOL=1e-5,1e-6] cargo run -p wheelchair-planner --example convergence -- W H [GAMMA] [SWEEPS]`.
+//! tolerance: `[TOL=1e-5,1e-6] cargo run -p wheelchair-planner --example convergence -- W H [GAMMA] [SWEEPS] [FOLD_EVERY] [OVER_CORRECTION] [AGGREGATE_NATS]`.
 
 use std::time::Instant;
 use wheelchair_planner::cspace::ConfigSpace;
@@ -13,9 +13,23 @@ fn main() {
         .collect();
     let (w, h) = (*args.first().unwrap_or(&400), *args.get(1).unwrap_or(&400));
     let gamma = *args.get(2).unwrap_or(&2);
-    let fine_sweeps = *args.get(3).unwrap_or(&2);
+    let fine_sweeps = *args.get(3).unwrap_or(&4);
+    let fargs: Vec<f64> = std::env::args()
+        .skip(5)
+        .filter_map(|a| a.parse().ok())
+        .collect();
+    let d = SolverConfig::default();
+    let fold_every = fargs.first().map_or(d.fold_every, |&v| v as u32);
+    let over_correction = *fargs.get(1).unwrap_or(&d.over_correction);
+    let aggregate_nats = *fargs.get(2).unwrap_or(&d.aggregate_nats);
     let cs = ConfigSpace::build(&synthetic::office(w, h, 3), 0.20, true);
-    let goal = synthetic::office_goal(&cs);
+    let goal = match std::env::var("GOAL_XY") {
+        Ok(v) => {
+            let xy: Vec<f64> = v.split(',').filter_map(|t| t.parse().ok()).collect();
+            cs.grid.cell_of(xy[0], xy[1]).expect("goal inside the map")
+        }
+        Err(_) => synthetic::office_goal(&cs),
+    };
     let tols: Vec<f64> = match std::env::var("TOL") {
         Ok(v) => v.split(',').filter_map(|t| t.parse().ok()).collect(),
         Err(_) => vec![1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-8],
@@ -29,6 +43,10 @@ fn main() {
                 tolerance: tol,
                 gamma,
                 fine_sweeps,
+                fold_every,
+                over_correction,
+                aggregate_nats,
+                max_sweeps: 100_000,
                 ..Default::default()
             },
             None,

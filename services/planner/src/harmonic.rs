@@ -70,9 +70,9 @@ impl Default for SolverConfig {
             omega: 0.0,
             tolerance: 1e-3,
             max_sweeps: 400,
-            fine_sweeps: 4,
+            fine_sweeps: 3,
             gamma: 2,
-            over_correction: 2.0,
+            over_correction: 1.8,
             fold_every: 2,
             aggregate_nats: 4.0,
         }

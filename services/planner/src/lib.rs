@@ -5,9 +5,12 @@
 //!   dilated by an exact Euclidean disk from the shared distance transform. The margin is chosen
 //!   so that every point of a free cell clears the robot radius from every obstacle square.
 //! * [`harmonic`] — eq. 5.5 (four-neighbour average; obstacles φ = 1, goal φ = 0) solved for
-//!   ψ = 1 - φ in scaled log space so the gradient survives at any distance; red-black SOR from a
-//!   geodesic guess or from the previous solution (warm start), relative convergence test. The
-//!   seed's plain iteration is kept as the benchmark baseline.
+//!   ψ = 1 - φ in scaled log space so the gradient survives at any distance; multigrid from a
+//!   geodesic guess or from the previous solution (warm start), with Newton fold-ins of the
+//!   solution into the guess, relative convergence test. The seed's plain iteration is kept as
+//!   the benchmark baseline.
+//! * [`multigrid`] — the aggregation multigrid (red-black Gauss-Seidel on the grid, Galerkin
+//!   coarse graphs that never join cells across a wall, W-cycles, exact coarsest solve).
 //! * [`path`] — gradient ascent of ln ψ with bilinear interpolation (guaranteed to terminate via
 //!   a discrete fallback), resampling at a fixed spacing, smoothing that never leaves free cells.
 //! * [`astar`] — 8-connected A* on the same configuration space, for comparison.

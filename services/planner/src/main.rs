@@ -18,7 +18,7 @@ use wheelchair_runtime::{exit_code, Cycle, Flow, Runtime, UsageError, Wake};
 const SERVICE: &str = "planner";
 
 /// Path planner: harmonic potential (Laplace, seed alg. 5.1) on the dilated configuration
-/// space, solved by red-black SOR in scaled log space, path by gradient ascent.
+/// space, solved by multigrid in scaled log space, path by gradient ascent.
 #[derive(Parser)]
 #[command(name = "wheelchair-planner", version, about, long_about = None)]
 struct Cli {
@@ -150,6 +150,7 @@ fn plan_offline(
             "length_m": out.length_m,
             "min_clearance_m": clearance,
             "iterations": out.sweeps,
+            "cycles": out.cycles,
             "solve_ms": out.solve_ms,
             "converged": out.converged,
             "waypoints": out.points.len(),

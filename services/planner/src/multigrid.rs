@@ -50,7 +50,9 @@ pub struct CycleConfig {
     /// Factor on every coarse correction. Aggregation with piecewise-constant prolongation
     /// makes each coarse operator twice too stiff on smooth errors (2 x 2 blocks: the Galerkin
     /// stencil is 2 x the rediscretised one), so the plain correction is half of what is
-    /// needed, compounding over the levels; 2 restores it (over-correction, Blaheta 1986).
+    /// needed, compounding over the levels; about 2 restores it (over-correction, Blaheta
+    /// 1986). The default 1.8 measured best on the office floors (2.0 is at the edge of
+    /// stability: 56 instead of 15 cycles to 1e-5 for one goal).
     pub over_correction: f64,
 }
 
@@ -265,8 +267,10 @@ fn galerkin_pattern(
     parent: &[u32],
     nc: usize,
     links: &dyn Fn(usize, &mut Vec<u32>),
-    n_fine: usize,
-) -> (Vec<u32>, Vec<u32>, Vec<Vec<u32>>) {
+    offset: &dyn Fn(usize) -> usize,
+    n_links: usize,
+) -> (Vec<u32>, Vec<u32>, Vec<u32>) {
+    let n_fine = parent.len();
     // Members of each coarse node.
     let mut mstart = vec![0u32; nc + 1];
     for &p in parent {
@@ -284,7 +288,7 @@ fn galerkin_pattern(
     let mut ptr = Vec::with_capacity(nc + 1);
     ptr.push(0u32);
     let mut col: Vec<u32> = Vec::with_capacity(nc * 5);
-    let mut tgt: Vec<Vec<u32>> = vec![Vec::new(); n_fine];
+    let mut tgt: Vec<u32> = vec![NONE; n_links];
     let mut nbuf = Vec::with_capacity(8);
     for c in 0..nc {
         let row0 = col.len();
@@ -292,23 +296,22 @@ fn galerkin_pattern(
             let i = i as usize;
             nbuf.clear();
             links(i, &mut nbuf);
-            let mut t = Vec::with_capacity(nbuf.len());
-            for &j in &nbuf {
-                if j == NONE {
-                    t.push(NONE);
-                    continue;
-                }
-                let pj = parent[j as usize];
-                if pj as usize == c {
-                    t.push(DIAG);
-                } else if let Some(e) = col[row0..].iter().position(|&x| x == pj) {
-                    t.push((row0 + e) as u32);
+            let o = offset(i);
+            for (d, &j) in nbuf.iter().enumerate() {
+                tgt[o + d] = if j == NONE {
+                    NONE
                 } else {
-                    col.push(pj);
-                    t.push((col.len() - 1) as u32);
-                }
+                    let pj = parent[j as usize];
+                    if pj as usize == c {
+                        DIAG
+                    } else if let Some(e) = col[row0..].iter().position(|&x| x == pj) {
+                        (row0 + e) as u32
+                    } else {
+                        col.push(pj);
+                        (col.len() - 1) as u32
+                    }
+                };
             }
-            tgt[i] = t;
         }
         ptr.push(col.len() as u32);
     }
@@ -399,11 +402,17 @@ impl Hierarchy {
                 out.retain(|&j| j != NONE);
             };
             let (parent, mut cpos) = aggregate(&pos, &gf, tau, &fine_nbs);
-            let (ptr, col, tgt) = galerkin_pattern(&parent, cpos.len(), &fine_links, cells.len());
+            let (ptr, col, tgt) = galerkin_pattern(
+                &parent,
+                cpos.len(),
+                &fine_links,
+                &|i| 4 * i,
+                4 * cells.len(),
+            );
             for (i, &k) in cells.iter().enumerate() {
                 let k = k as usize;
                 fine.parent[k] = parent[i];
-                fine.tgt[k] = [tgt[i][0], tgt[i][1], tgt[i][2], tgt[i][3]];
+                fine.tgt[k] = [tgt[4 * i], tgt[4 * i + 1], tgt[4 * i + 2], tgt[4 * i + 3]];
             }
             let mut graph = empty_graph(ptr, col);
             coarse_g(&parent, |i| gf[i], &mut graph.g);
@@ -416,10 +425,16 @@ impl Hierarchy {
                 if pos2.len() * 10 > gr.n() * 9 {
                     break; // coarsening stalled (aggregates would span more than tau)
                 }
-                let (ptr, col, tgt) = galerkin_pattern(&parent, pos2.len(), &links, gr.n());
+                let (ptr, col, tgt) = galerkin_pattern(
+                    &parent,
+                    pos2.len(),
+                    &links,
+                    &|i| gr.ptr[i] as usize,
+                    gr.col.len(),
+                );
                 let mut coarse = empty_graph(ptr, col);
                 coarse_g(&parent, |i| gr.g[i], &mut coarse.g);
-                graph.tgt = tgt.into_iter().flatten().collect();
+                graph.tgt = tgt;
                 graph.parent = parent;
                 graphs.push(graph);
                 graph = coarse;

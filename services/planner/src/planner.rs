@@ -28,7 +28,7 @@ pub struct PlannerConfig {
     /// accepted as converged (default 1e-3: paths agree with the 1e-9 field's to within 1 mm
     /// on every measured case; 1e-2 moves them by up to a quarter cell; README).
     pub tolerance: f64,
-    /// Cap on fine-level sweeps per solve, 4 per multigrid cycle (default 400 = 100 cycles;
+    /// Cap on fine-level sweeps per solve, 3 per multigrid cycle (default 400, ~130 cycles;
     /// a 60 m x 50 m floor converges in about 100 sweeps). A solve that hits it publishes
     /// its field anyway; paths are still checked cell by cell before they are published.
     pub max_sweeps: u32,
@@ -152,8 +152,10 @@ pub struct PlanOutcome {
     pub goal: [f64; 2],
     /// Path length, metres (0 unless `Ok`).
     pub length_m: f64,
-    /// SOR sweeps of the solve (0 when a cached field was reused).
+    /// Fine-level multigrid sweeps of the solve (0 when a cached field was reused).
     pub sweeps: u32,
+    /// Multigrid cycles of the solve (0 when a cached field was reused).
+    pub cycles: u32,
     /// Wall time of the harmonic solve, milliseconds (0 when reused).
     pub solve_ms: f64,
     /// Whether the field came from the cache unchanged.
@@ -173,6 +175,7 @@ impl PlanOutcome {
             goal,
             length_m: 0.0,
             sweeps: 0,
+            cycles: 0,
             solve_ms: 0.0,
             reused_field: false,
             warm_started: false,
@@ -283,6 +286,7 @@ pub fn plan_path(
         let potential = harmonic::solve(cs, goal_cell, &cfg.solver(), warm);
         out.solve_ms = t0.elapsed().as_secs_f64() * 1e3;
         out.sweeps = potential.sweeps;
+        out.cycles = potential.cycles;
         out.warm_started = potential.warm_started;
         out.converged = potential.converged;
         *cache = Some(FieldCache {
