@@ -90,6 +90,7 @@ fn main() -> anyhow::Result<()> {
     let (mut se, mut n, mut worst) = (0.0, 0usize, 0.0f64);
     let (mut se_live, mut n_live) = (0.0, 0usize);
     let mut min_ratio = f64::INFINITY;
+    let (mut along, mut cross, mut nmove) = (0.0, 0.0, 0usize);
     let t0 = recs.first().map(|r| r.0).unwrap_or(0);
     for (t, r) in &recs {
         match r {
@@ -100,6 +101,17 @@ fn main() -> anyhow::Result<()> {
                     continue;
                 };
                 let e = out.pose.distance(&tp);
+                let d = tp.between(&out.pose);
+                let moving = truth
+                    .iter()
+                    .rev()
+                    .find(|t| t.header.stamp_ns <= s.header.stamp_ns)
+                    .is_some_and(|t| t.v.abs() > 0.2);
+                if moving {
+                    along += d.x;
+                    cross += d.y;
+                    nmove += 1;
+                }
                 let ea = wrap_angle(out.pose.theta - tp.theta).to_degrees();
                 se += e * e;
                 n += 1;
@@ -142,6 +154,11 @@ fn main() -> anyhow::Result<()> {
             _ => {}
         }
     }
+    println!(
+        "moving: mean along-track error {:+.1} mm, cross-track {:+.1} mm over {nmove} scans",
+        along / nmove.max(1) as f64 * 1e3,
+        cross / nmove.max(1) as f64 * 1e3
+    );
     println!(
         "replayed {n} scans: rmse {:.3} m, worst {:.3} m; live rmse {:.3} m over {n_live}; lost events {}, min fit ratio {:.2}",
         (se / n.max(1) as f64).sqrt(),
