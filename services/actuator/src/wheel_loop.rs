@@ -5,16 +5,15 @@
 //! counters (if the boards answered), [`WheelLoop::control`] for the voltages to send. Commands go
 //! to [`WheelLoop::on_command`] whenever they arrive. Everything takes the caller's clock.
 
-use crate::clamped_pi::ClampedPi;
 use crate::deadman::{CommandVerdict, Deadman, DeadmanConfig};
 use serde::{Deserialize, Serialize};
 use shared_types::msg::{MotorState, Odometry, WheelCommand};
 use std::collections::VecDeque;
 use wheelchair_model::encoder::TickDecoder;
-use wheelchair_model::{kinematics, pi, ChairParams, ModelError, WheelSpeedPi};
+use wheelchair_model::{kinematics, pi, ChairParams, ClampedPi, ModelError, WheelSpeedPi};
 
 /// One wheel's PI: the seed's velocity form for the seed gains, the positional form with
-/// conditional integration for the high-gain loaded loop (see [`crate::clamped_pi`] for why).
+/// conditional integration for the high-gain loaded loop (see [`pi::ClampedPi`] for why).
 #[derive(Clone, Debug)]
 enum WheelPi {
     Seed(WheelSpeedPi),
@@ -76,39 +75,19 @@ pub struct LoopGains {
     pub voltage_limit: f64,
 }
 
-/// Gains for the wheel as it is loaded on the ground. The seed's motor (eq. 8.1-8.4) with the
-/// chair's straight-driving inertia at its shaft ([`ChairParams::loaded_motor_params`]) is, with the
-/// electrical pole (−900 rad/s) neglected, `J·ω̇ = (Km/Rm)·V − (Km²/Rm + bm)·ω`, i.e.
-/// `ω̇ = b0·V − a0·ω`. With the PI `V = Kp·(e + ∫e/Ti)` the closed loop is
-/// `s² + (a0 + b0·Kp)·s + b0·Kp/Ti`; placing both roots at `−ω_n` gives
-/// `Kp = (2ω_n − a0)/b0` and `Ti = b0·Kp/ω_n²`. The period stays the seed's (ω_n ≪ 1/T).
+/// Gains for the wheel as it is loaded on the ground: [`pi::loaded_gains`] (a critically damped
+/// double pole at `bandwidth_rad_s`, placed on the motor with the chair's inertia at its shaft),
+/// run at `period_s` with the seed's ±12 V limit.
 pub fn loaded_gains(
     chair: &ChairParams,
     bandwidth_rad_s: f64,
     period_s: f64,
 ) -> Result<LoopGains, ModelError> {
-    chair.validate()?;
-    if !(bandwidth_rad_s.is_finite() && bandwidth_rad_s > 0.0) {
-        return Err(ModelError::InvalidParameter {
-            name: "loaded_bandwidth_rad_s",
-            value: bandwidth_rad_s,
-            why: "must be > 0",
-        });
-    }
-    let m = chair.loaded_motor_params();
-    let b0 = m.km / (m.jm * m.rm);
-    let a0 = m.c() / (m.jm * m.rm);
-    let wn = bandwidth_rad_s;
-    if 2.0 * wn <= a0 {
-        return Err(ModelError::Design(format!(
-            "loaded bandwidth {wn} rad/s is slower than the open loop ({a0:.3}/2 rad/s)"
-        )));
-    }
-    let kp = (2.0 * wn - a0) / b0;
+    let g = pi::loaded_gains(chair, bandwidth_rad_s)?;
     Ok(LoopGains {
         set: GainSet::Loaded,
-        kp,
-        ti_s: b0 * kp / (wn * wn),
+        kp: g.kp,
+        ti_s: g.ti_s,
         period_s,
         voltage_limit: pi::DesignSpec::SEED.voltage_limit,
     })
@@ -490,17 +469,6 @@ mod tests {
     }
 
     #[test]
-    fn loaded_gains_place_a_double_pole() {
-        let c = cfg();
-        let m = c.chair.loaded_motor_params();
-        let (b0, a0) = (m.km / (m.jm * m.rm), m.c() / (m.jm * m.rm));
-        let g = c.gains;
-        // s² + (a0 + b0 Kp) s + b0 Kp / Ti = (s + 10)²
-        assert!((a0 + b0 * g.kp - 20.0).abs() < 1e-9);
-        assert!((b0 * g.kp / g.ti_s - 100.0).abs() < 1e-9);
-    }
-
-    #[test]
     fn loop_tracks_a_set_point_on_the_chair_and_odometry_follows_the_truth() {
         let c = cfg();
         let mut lp = WheelLoop::new(c);
@@ -566,7 +534,9 @@ mod tests {
         });
         assert!((plant.wheel_speeds()[0] - 1.0).abs() < 0.05);
         // Commands stop. Physics: at −12 V the loaded wheel decelerates at about
-        // Km·12/(Rm·J) = 2.5 rad/s², so 1 rad/s takes ≥ 0.4 s after the 0.2 s deadman.
+        // Km·12/(Rm·J) = 2.5 rad/s², so 1 rad/s takes ≥ 0.4 s after the deadman (0.1 s). (This
+        // plant has no brakes: in the processes the boards' parking brakes add 9.9 rad/s².)
+        let timeout = c.deadman.timeout_s;
         let t_silent = t;
         let mut stopped_at = None;
         run(&mut lp, &mut plant, &mut enc, &mut t, 3.0, |_, p, now| {
@@ -580,10 +550,13 @@ mod tests {
         let decel = m.km * 12.0 / (m.rm * m.jm);
         // No faster than physics allows, no slower than deadman + ramp + physics + 0.3 s of PI tail.
         assert!(
-            stop_s > 0.2 + 0.8 / decel,
+            stop_s > timeout + 0.8 / decel,
             "stop in {stop_s} s is faster than 12 V allows"
         );
-        assert!(stop_s < 0.23 + 1.0 / decel + 0.3, "stop took {stop_s} s");
+        assert!(
+            stop_s < timeout + 0.03 + 1.0 / decel + 0.3,
+            "stop took {stop_s} s"
+        );
         // "Stopped" = below one speed quantum (1 tick per 20 ms window, 0.038 rad/s): what the
         // encoders can tell from zero.
         let w = plant.wheel_speeds();
