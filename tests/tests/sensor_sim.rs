@@ -108,10 +108,21 @@ fn sim_scans_match_an_independent_ray_cast_and_stop_without_a_true_pose() {
     );
     assert!((s.angle_increment.to_degrees() - 0.3515625).abs() < 1e-5);
     assert_eq!(s.range_max_m, 5.6);
-    // Header stamp = the true pose's time.
-    assert!(got
-        .iter()
-        .all(|s| last_truth_stamp.contains(&s.header.stamp_ns)));
+    // Header stamp = the measurement time: after the true pose it used (carried forward with
+    // its speeds, zero here), within the sensor's pose age limit (300 ms), before the send.
+    for s in &got {
+        let used = last_truth_stamp
+            .iter()
+            .filter(|&&t| t <= s.header.stamp_ns)
+            .max()
+            .expect("a scan stamped before any true pose");
+        assert!(
+            s.header.stamp_ns - used <= 300_000_000 && s.header.stamp_ns <= s.header.sent_ns,
+            "stamp {} truth {used} sent {}",
+            s.header.stamp_ns,
+            s.header.sent_ns
+        );
+    }
     // 10 Hz: the header sequence of the last 10 scans spans about 1 s of stamps.
     let n = got.len();
     let span = (got[n - 1].header.stamp_ns - got[n - 11].header.stamp_ns) as f64 * 1e-9;

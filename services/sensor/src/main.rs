@@ -293,6 +293,23 @@ fn run_urg(cfg: UrgConfig) -> anyhow::Result<()> {
     result
 }
 
+/// The true pose `t` carried forward to `now_ns` along its arc (constant v and ω over the gap,
+/// eq. 6.10 integrated exactly).
+fn extrapolate(t: &TruthPose, now_ns: u64) -> (f64, f64, f64) {
+    let dt = now_ns.saturating_sub(t.header.stamp_ns) as f64 * 1e-9;
+    let dth = t.omega * dt;
+    let (dx, dy) = if dth.abs() < 1e-9 {
+        (t.v * dt * t.theta.cos(), t.v * dt * t.theta.sin())
+    } else {
+        let r = t.v / t.omega;
+        (
+            r * ((t.theta + dth).sin() - t.theta.sin()),
+            -r * ((t.theta + dth).cos() - t.theta.cos()),
+        )
+    };
+    (t.x + dx, t.y + dy, t.theta + dth)
+}
+
 fn run_sim(mut laser: SimLaser, cfg: &SensorConfig) -> anyhow::Result<()> {
     let rt = Runtime::new(SERVICE)?;
     let truth_in = rt.subscriber(&topics::TRUTH_POSE)?;
@@ -314,8 +331,13 @@ fn run_sim(mut laser: SimLaser, cfg: &SensorConfig) -> anyhow::Result<()> {
         let fresh = truth.filter(|t| now.saturating_sub(t.header.stamp_ns) <= max_age);
         match fresh {
             Some(t) => {
-                scans_out.publish(None, t.header.stamp_ns, |m: &mut LaserScan| {
-                    laser.scan(t.x, t.y, t.theta, t.header.stamp_ns, m)
+                // The laser measures now: carry the latest true pose (at most one world
+                // period old) forward to now with its own speeds, so the scan's stamp is
+                // its measurement time and its age is the pipeline's, not the world's
+                // publishing period.
+                let (x, y, theta) = extrapolate(&t, now);
+                scans_out.publish(None, now, |m: &mut LaserScan| {
+                    laser.scan(x, y, theta, now, m)
                 })?;
                 published += 1;
                 rt.set_state(ServiceState::Running);
