@@ -465,9 +465,10 @@ impl Hierarchy {
             }
             for (d, nb) in [(0usize, k + 1), (2, k + pw)] {
                 if g[nb].is_finite() {
-                    let e = 0.25 * (g[k] - g[nb]).clamp(-80.0, 80.0).exp();
-                    f.weights[k][d] = e as f32;
-                    f.weights[nb][d + 1] = (0.0625 / e) as f32;
+                    // f32 exp: the weight is stored in f32 anyway.
+                    let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
+                    f.weights[k][d] = e;
+                    f.weights[nb][d + 1] = 0.0625 / e;
                 }
             }
         }
@@ -499,7 +500,11 @@ impl Hierarchy {
                     if p == NONE {
                         continue;
                     }
-                    let r = (2.0 * (c.g[p as usize] - g[k])).clamp(-600.0, 600.0).exp();
+                    // Members of a level-1 node are at most two cells apart, so the exponent
+                    // is a few nats and f32 is exact enough and faster.
+                    let r = (2.0 * (c.g[p as usize] - g[k]) as f32)
+                        .clamp(-80.0, 80.0)
+                        .exp() as f64;
                     f.rw[k] = r;
                     c.diag[p as usize] += r;
                     let w = f.weights[k];
