@@ -403,11 +403,12 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
             });
             let st = loc.last_update();
             rt.set_text(&format!(
-                "{} {} particles fit {:.2} dropped {}",
+                "{} {} particles fit {:.2} dropped {} no-odom {}",
                 loc.status().name(),
                 loc.filter().len(),
                 st.w_fast,
-                scans_dropped
+                scans_dropped,
+                c.scans_without_odometry_motion
             ));
             Ok(Flow::Continue)
         },
