@@ -37,7 +37,8 @@
 //! | 7 | times the status went to lost |
 //!
 //! The service handles only the newest of several queued scans (a late pose is no use; working
-//! through a backlog would block the loop); the Health text counts the scans dropped. A map
+//! through a backlog would block the loop); the Health text counts the scans dropped and the scans
+//! handled without odometry motion (`no-odom`: the odometry was implausible). A map
 //! from the `grid` topic is turned into a likelihood field on a worker thread
 //! ([`FieldBuilder`]), so the loop never stalls on it.
 //!
