@@ -19,15 +19,31 @@
 //! The aggregation (which node goes where, the sparsity of every level) is computed once per
 //! solve; [`Hierarchy::refresh`] recomputes only the numbers for a new g, so folding the
 //! solution into the guess (a Newton step in log space) costs a few passes, not a rebuild.
-//! Coarsening stops at [`DENSE_MAX`] nodes (solved exactly by LU) or when it stalls (then the
-//! coarsest level gets Gauss-Seidel sweeps).
+//! Coarsening stops as soon as a level is cheap to solve exactly by banded LU (about
+//! [`BAND_WORK`] multiply-adds to factor; exact coarse solves also converge better than more
+//! levels of piecewise-constant aggregation) or when it stalls (then the coarsest level gets
+//! Gauss-Seidel sweeps).
 
 // Index loops over several parallel arrays read more plainly than zipped iterators here.
 #![allow(clippy::needless_range_loop)]
 
+/// Whether a level is small enough to be the coarsest and solved exactly: banded LU costs
+/// about n b² to factor (once per refresh) and 4 n b per solve, b the half bandwidth in
+/// reverse Cuthill-McKee order.
+fn direct_is_cheap(g: &Graph) -> bool {
+    if g.n() <= DENSE_MAX {
+        return true;
+    }
+    let b = Banded::bandwidth(g, &rcm(g));
+    (g.n() * b * b) as f64 <= BAND_WORK
+}
+
+/// Largest n b² (multiply-adds) of a banded LU coarsest solve.
+const BAND_WORK: f64 = 4e6;
+
 /// "No coarse node": cells that are not unknowns (walls, the goal, cells outside the domain).
 pub const NONE: u32 = u32::MAX;
-/// Largest coarsest level solved by dense LU.
+/// A coarsest level this small is always solved exactly (banded LU).
 pub const DENSE_MAX: usize = 250;
 /// A level counts as stalled (one visit instead of gamma) when the next one keeps more than
 /// STALL_NUM / STALL_DEN of its nodes.
@@ -98,67 +114,150 @@ impl Graph {
     }
 }
 
-/// LU factors (partial pivoting) of the coarsest level.
-struct Dense {
-    n: usize,
-    lu: Vec<f64>,
-    piv: Vec<usize>,
-}
-
-impl Dense {
-    fn factor(g: &Graph) -> Self {
-        let n = g.n();
-        let mut lu = vec![0.0; n * n];
-        for i in 0..n {
-            lu[i * n + i] = g.diag[i];
+/// Reverse Cuthill-McKee numbering of a level (new index -> node): breadth-first from a
+/// far-out node, neighbours by increasing degree, reversed. A level whose coarsening stalled
+/// is a long chain of aggregates along the paths, and this numbering makes its band a few
+/// nodes wide.
+fn rcm(g: &Graph) -> Vec<u32> {
+    let n = g.n();
+    let deg = |i: usize| (g.ptr[i + 1] - g.ptr[i]) as usize;
+    let mut seen = vec![false; n];
+    let mut order: Vec<u32> = Vec::with_capacity(n);
+    let mut nbs: Vec<u32> = Vec::new();
+    let bfs_last = |start: usize, seen: &mut Vec<bool>| {
+        let mut q = std::collections::VecDeque::from([start]);
+        let mut local = vec![start];
+        seen[start] = true;
+        let mut last = start;
+        while let Some(i) = q.pop_front() {
+            last = i;
             for e in g.ptr[i] as usize..g.ptr[i + 1] as usize {
-                lu[i * n + g.col[e] as usize] -= g.val[e];
+                let j = g.col[e] as usize;
+                if !seen[j] {
+                    seen[j] = true;
+                    local.push(j);
+                    q.push_back(j);
+                }
             }
         }
-        let mut piv: Vec<usize> = (0..n).collect();
-        for c in 0..n {
-            let p = (c..n)
-                .max_by(|&a, &b| lu[a * n + c].abs().total_cmp(&lu[b * n + c].abs()))
-                .unwrap_or(c);
-            if p != c {
-                for k in 0..n {
-                    lu.swap(c * n + k, p * n + k);
+        for &i in &local {
+            seen[i] = false;
+        }
+        last
+    };
+    for s0 in 0..n {
+        if seen[s0] {
+            continue;
+        }
+        let start = bfs_last(s0, &mut seen);
+        let first = order.len();
+        seen[start] = true;
+        order.push(start as u32);
+        let mut head = first;
+        while head < order.len() {
+            let i = order[head] as usize;
+            head += 1;
+            nbs.clear();
+            for e in g.ptr[i] as usize..g.ptr[i + 1] as usize {
+                let j = g.col[e];
+                if !seen[j as usize] {
+                    seen[j as usize] = true;
+                    nbs.push(j);
                 }
-                piv.swap(c, p);
             }
-            let d = lu[c * n + c];
+            nbs.sort_by_key(|&j| deg(j as usize));
+            order.extend_from_slice(&nbs);
+        }
+    }
+    order.reverse();
+    order
+}
+
+/// Banded LU factors (no pivoting) of the coarsest level in reverse Cuthill-McKee order. Its
+/// operator is similar to a symmetric positive definite one (module doc), so elimination
+/// without pivoting is stable.
+struct Banded {
+    n: usize,
+    b: usize,
+    lu: Vec<f64>,
+    /// New index -> node.
+    perm: Vec<u32>,
+}
+
+impl Banded {
+    /// Half bandwidth of a level in the numbering `perm` (new index -> node).
+    fn bandwidth(g: &Graph, perm: &[u32]) -> usize {
+        let mut inv = vec![0usize; g.n()];
+        for (new, &old) in perm.iter().enumerate() {
+            inv[old as usize] = new;
+        }
+        let mut b = 0;
+        for i in 0..g.n() {
+            for e in g.ptr[i] as usize..g.ptr[i + 1] as usize {
+                b = b.max(inv[g.col[e] as usize].abs_diff(inv[i]));
+            }
+        }
+        b
+    }
+
+    fn factor(g: &Graph, perm: Vec<u32>) -> Self {
+        let n = g.n();
+        let b = Self::bandwidth(g, &perm);
+        let mut inv = vec![0usize; n];
+        for (new, &old) in perm.iter().enumerate() {
+            inv[old as usize] = new;
+        }
+        let wdt = 2 * b + 1;
+        let mut lu = vec![0.0; n * wdt];
+        for old in 0..n {
+            let i = inv[old];
+            lu[i * wdt + b] = g.diag[old];
+            for e in g.ptr[old] as usize..g.ptr[old + 1] as usize {
+                let j = inv[g.col[e] as usize];
+                lu[i * wdt + j + b - i] -= g.val[e];
+            }
+        }
+        for k in 0..n {
+            let d = lu[k * wdt + b];
             if d == 0.0 {
                 continue;
             }
-            for r in c + 1..n {
-                let m = lu[r * n + c] / d;
-                lu[r * n + c] = m;
-                if m != 0.0 {
-                    for k in c + 1..n {
-                        lu[r * n + k] -= m * lu[c * n + k];
-                    }
+            let end = (k + b + 1).min(n);
+            for i in k + 1..end {
+                let m = lu[i * wdt + k + b - i] / d;
+                if m == 0.0 {
+                    continue;
+                }
+                lu[i * wdt + k + b - i] = m;
+                for j in k + 1..end {
+                    lu[i * wdt + j + b - i] -= m * lu[k * wdt + j + b - k];
                 }
             }
         }
-        Self { n, lu, piv }
+        Self { n, b, lu, perm }
     }
 
     fn solve(&self, f: &[f64], x: &mut [f64]) {
-        let n = self.n;
+        let (n, b) = (self.n, self.b);
+        let wdt = 2 * b + 1;
+        let mut y: Vec<f64> = self.perm.iter().map(|&o| f[o as usize]).collect();
         for i in 0..n {
-            let mut s = f[self.piv[i]];
-            for k in 0..i {
-                s -= self.lu[i * n + k] * x[k];
+            let mut s = y[i];
+            for k in i.saturating_sub(b)..i {
+                s -= self.lu[i * wdt + k + b - i] * y[k];
             }
-            x[i] = s;
+            y[i] = s;
         }
         for i in (0..n).rev() {
-            let mut s = x[i];
-            for k in i + 1..n {
-                s -= self.lu[i * n + k] * x[k];
+            let mut s = y[i];
+            for j in i + 1..(i + b + 1).min(n) {
+                s -= self.lu[i * wdt + j + b - i] * y[j];
             }
-            let d = self.lu[i * n + i];
-            x[i] = if d != 0.0 { s / d } else { 0.0 };
+            let d = self.lu[i * wdt + b];
+            y[i] = if d != 0.0 { s / d } else { 0.0 };
+        }
+        for (new, &old) in self.perm.iter().enumerate() {
+            x[old as usize] = y[new];
         }
     }
 }
@@ -185,7 +284,7 @@ struct Fine {
 pub struct Hierarchy {
     fine: Fine,
     graphs: Vec<Graph>,
-    dense: Option<Dense>,
+    dense: Option<Banded>,
 }
 
 /// Aggregation of one level: parent of each node, the number of coarse nodes, and each coarse
@@ -416,7 +515,7 @@ impl Hierarchy {
             }
             let mut graph = empty_graph(ptr, col);
             coarse_g(&parent, |i| gf[i], &mut graph.g);
-            while graph.n() > DENSE_MAX {
+            while !direct_is_cheap(&graph) {
                 let gr = &graph;
                 let links = |i: usize, out: &mut Vec<u32>| {
                     out.extend_from_slice(&gr.col[gr.ptr[i] as usize..gr.ptr[i + 1] as usize]);
@@ -549,7 +648,7 @@ impl Hierarchy {
             }
         }
         let last = self.graphs.last().expect("non-empty");
-        self.dense = (last.n() <= DENSE_MAX).then(|| Dense::factor(last));
+        self.dense = direct_is_cheap(last).then(|| Banded::factor(last, rcm(last)));
     }
 
     /// Unknowns per coarse level (finest first).
