@@ -34,6 +34,18 @@ pub struct ActuatorConfig {
     /// Window over which wheel speed is differenced from encoder ticks, s. Default 0.02 (one tick
     /// in the window is 0.038 rad/s at 8192 ticks/rev).
     pub speed_window_s: f64,
+    /// The fastest a wheel can plausibly turn, rad/s; encoder reads implying more are rejected
+    /// and never drive the PI. 0 = 1.5 x the no-load wheel speed at 12 V from the motor model
+    /// (`12·Km/(bm·Rm + Km²)/gear_ratio` = 15.2 rad/s -> 22.8 rad/s, 3.6 m/s). Default 0.
+    pub encoder_max_speed_rad_s: f64,
+    /// The largest wheel acceleration allowed for when the 8-bit counters are unwrapped across a
+    /// read gap with the predicted delta, rad/s². Default 30 (twice the 15 rad/s² that the
+    /// parking brake and full reverse voltage give the loaded wheel): gaps up to ~45 ms keep
+    /// their motion; longer ones resync.
+    pub encoder_max_accel_rad_s2: f64,
+    /// While the wheel speed is unknown after a resync (speed window refilling), hold the last
+    /// voltages for at most this long, then 0 V until it is measured again, s. Default 0.01.
+    pub speed_hold_s: f64,
     /// Odometry publication rate, Hz. Default 50.
     pub odometry_rate_hz: f64,
     /// MotorState publication rate, Hz. Default 50.
@@ -68,6 +80,9 @@ impl Default for ActuatorConfig {
             max_wheel_speed_rad_s: d.max_wheel_speed_rad_s,
             max_accel_rad_s2: d.max_accel_rad_s2,
             speed_window_s: 0.02,
+            encoder_max_speed_rad_s: 0.0,
+            encoder_max_accel_rad_s2: 30.0,
+            speed_hold_s: 0.01,
             odometry_rate_hz: 50.0,
             motor_state_rate_hz: 50.0,
             shutdown_brake_s: 0.5,
@@ -104,6 +119,7 @@ impl ActuatorConfig {
             ("deadman_timeout_s", self.deadman_timeout_s),
             ("max_wheel_speed_rad_s", self.max_wheel_speed_rad_s),
             ("speed_window_s", self.speed_window_s),
+            ("encoder_max_accel_rad_s2", self.encoder_max_accel_rad_s2),
             ("odometry_rate_hz", self.odometry_rate_hz),
             ("motor_state_rate_hz", self.motor_state_rate_hz),
             ("loaded_bandwidth_rad_s", self.loaded_bandwidth_rad_s),
@@ -130,6 +146,8 @@ impl ActuatorConfig {
             ("stop_ramp_s", self.stop_ramp_s),
             ("max_accel_rad_s2", self.max_accel_rad_s2),
             ("shutdown_brake_s", self.shutdown_brake_s),
+            ("encoder_max_speed_rad_s", self.encoder_max_speed_rad_s),
+            ("speed_hold_s", self.speed_hold_s),
             ("takeover_max_age_s", self.takeover_max_age_s),
             ("serial.write_timeout_s", self.serial.write_timeout_s),
         ];
@@ -190,6 +208,15 @@ impl ActuatorConfig {
                 max_accel_rad_s2: self.max_accel_rad_s2,
             },
             speed_window_s: self.speed_window_s,
+            max_plausible_speed_rad_s: if self.encoder_max_speed_rad_s > 0.0 {
+                self.encoder_max_speed_rad_s
+            } else {
+                1.5 * self
+                    .chair
+                    .no_load_wheel_speed_rad_s(pi::DesignSpec::SEED.voltage_limit)
+            },
+            max_wheel_accel_rad_s2: self.encoder_max_accel_rad_s2,
+            speed_hold_s: self.speed_hold_s,
         })
     }
 }
@@ -217,6 +244,16 @@ mod tests {
             "{}",
             lc.gains.period_s
         );
+    }
+
+    #[test]
+    fn plausible_speed_limit_comes_from_the_motor_model() {
+        let lc = ActuatorConfig::default().loop_config().unwrap();
+        // 12 V × Km/(bm·Rm + Km²) = 12 × 0.78/0.61664 = 15.18 rad/s no-load; × 1.5.
+        let w = lc.max_plausible_speed_rad_s;
+        assert!((w - 22.77).abs() < 0.01, "{w}");
+        // Above the commandable 10 rad/s, below the 31-186 rad/s garbage of the recorded runs.
+        assert!(w > lc.deadman.max_wheel_speed_rad_s && w < 31.0);
     }
 
     #[test]

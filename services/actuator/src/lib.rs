@@ -39,8 +39,19 @@
 //!
 //! Health counters (slot: meaning), see [`counters`]: 0 commands accepted, 1 commands rejected
 //! (NaN/inf), 2 deadman activations, 3 set-points clamped, 4 encoder reply timeouts, 5 bad replies
-//! (garbled + late frames + encoder gaps), 6 board link downs, 7 reconnects. `errors` = rejected +
-//! timeouts + bad replies + link downs. State is `degraded` while the boards are unreachable.
+//! (garbled + late frames + encoder resyncs + implausible encoder reads), 6 board link downs,
+//! 7 speed holds (episodes without a measured wheel speed, see below). `errors` = rejected +
+//! timeouts + bad replies + link downs. State is `degraded` while the boards are unreachable. The
+//! Health text ends with "gaps R/B/I rc N": encoder resyncs, gaps bridged by the predicted
+//! delta, implausible reads, reconnects.
+//!
+//! Encoders ([`wheel_loop::WheelLoop::on_encoders`]): the 8-bit counters are unwrapped with the
+//! tick delta predicted from the last measured speed (within its error and
+//! `encoder_max_accel_rad_s2` times its age), so a read gap of up to ~45 ms keeps its motion;
+//! beyond, the decoders resync. A read or window implying more than `encoder_max_speed_rad_s`
+//! (1.5 x the motor's no-load speed at 12 V) is rejected and never drives the PI. While the speed
+//! is unknown (window refilling, reads stale) the PI does not run: the last voltages are held for
+//! `speed_hold_s`, then 0 V, and the PI resumes bumplessly once a full window is measured.
 //!
 //! Configuration: `[actuator]`, `[actuator.chair]`, `[actuator.serial]`, every key documented in
 //! `services/actuator/config.toml`. Tests: `cargo test -p wheelchair-actuator` (unit, and the
@@ -70,12 +81,15 @@ pub mod counters {
     /// Encoder requests unanswered within `reply_timeout_s` (sim: periods with no fresh EncoderTicks
     /// for that long).
     pub const REPLY_TIMEOUTS: usize = 4;
-    /// Garbled frames, late reports, and encoder gaps too long to difference the 8-bit counters.
+    /// Garbled frames, late reports, encoder gaps too long to unwrap the 8-bit counters with the
+    /// predicted delta (resyncs), and encoder reads rejected for an implausible speed.
     pub const BAD_REPLIES: usize = 5;
     /// Times the board link went down (I/O error or `link_timeout_s` without a report).
     pub const LINK_DOWNS: usize = 6;
-    /// Successful reconnections after a link down.
-    pub const RECONNECTS: usize = 7;
+    /// Episodes in which the wheel speed was unknown (resync, rejected read, no read for
+    /// `speed_hold_s`) and the loop held the voltages, then 0 V, instead of running the PI on a
+    /// stale speed. (Slot 7 counted reconnects before; they are in the Health text, "rc N".)
+    pub const SPEED_HOLDS: usize = 7;
 }
 
 /// Which boards the loop drives.

@@ -187,10 +187,12 @@ impl Boards {
                 } = &mut **sim;
                 let mut ex = Exchange::default();
                 if let Some(t) = ticks.latest()? {
-                    // The world stamps each read with its (monotonic) read time; fall back to the
-                    // receive time if the stamp is implausible.
+                    // The world stamps each read with its (monotonic) read time: that is the time
+                    // of the counter, however old (a stale report stamped with its receive time
+                    // was differenced over the wrong interval: the recorded runaways). The
+                    // receive time only for a stamp from another clock (0 or in the future).
                     let stamp = t.header().stamp_ns;
-                    let at = if stamp != 0 && stamp <= now_ns && now_ns - stamp < 50_000_000 {
+                    let at = if stamp != 0 && stamp <= now_ns {
                         stamp
                     } else {
                         t.received_ns
@@ -378,11 +380,20 @@ impl Service {
         rt.set_counter(c::DEADMAN_ACTIVATIONS, d.activations);
         rt.set_counter(c::SETPOINTS_CLAMPED, d.clamped);
         rt.set_counter(c::REPLY_TIMEOUTS, l.timeouts);
-        rt.set_counter(c::BAD_REPLIES, l.garbled + l.late + g.encoder_gaps);
+        rt.set_counter(
+            c::BAD_REPLIES,
+            l.garbled + l.late + g.encoder_gaps + g.implausible_reads,
+        );
         rt.set_counter(c::LINK_DOWNS, l.disconnects);
-        rt.set_counter(c::RECONNECTS, l.reconnects);
+        rt.set_counter(c::SPEED_HOLDS, g.speed_holds);
         rt.set_errors(
-            d.rejected + l.timeouts + l.garbled + l.late + l.disconnects + g.encoder_gaps,
+            d.rejected
+                + l.timeouts
+                + l.garbled
+                + l.late
+                + l.disconnects
+                + g.encoder_gaps
+                + g.implausible_reads,
         );
         let down = self.boards.is_down();
         rt.set_state(if down {
@@ -399,10 +410,14 @@ impl Service {
         };
         let v = self.lp.volts();
         rt.set_text(&format!(
-            "{hold}; boards {}; {:+.1} V {:+.1} V",
+            "{hold}; boards {}; {:+.1} V {:+.1} V; gaps {}/{}/{} rc {}",
             if down { "DOWN" } else { "up" },
             v[0],
-            v[1]
+            v[1],
+            g.encoder_gaps,
+            g.gaps_bridged,
+            g.implausible_reads,
+            l.reconnects,
         ));
     }
 }
@@ -524,7 +539,10 @@ fn run(path: Option<&Path>, backend: Option<Backend>) -> anyhow::Result<()> {
     svc.boards.stop(monotonic_ns());
     svc.report(&rt);
     let _ = rt.publish_health();
-    tracing::info!(speeds = ?svc.lp.odometry().wheel_speed, "stopped");
+    tracing::info!(
+        speeds = ?svc.lp.odometry().wheel_speed, encoder = ?svc.lp.counters, link = ?svc.boards.counters(),
+        "stopped"
+    );
     result.context("actuator loop")
 }
 

@@ -104,16 +104,57 @@ pub struct LoopConfig {
     pub deadman: DeadmanConfig,
     /// Window over which wheel speed is differenced from encoder angles, s.
     pub speed_window_s: f64,
+    /// The fastest a wheel can plausibly turn, rad/s (`encoder_max_speed_rad_s`; by default 1.5 x
+    /// the no-load speed at 12 V, [`ChairParams::no_load_wheel_speed_rad_s`]: 22.8 rad/s). A read
+    /// implying more is rejected (resync) and never stored as the wheel speed; it also bounds the
+    /// prediction that unwraps the 8-bit counters, so the gap limit cannot collapse.
+    pub max_plausible_speed_rad_s: f64,
+    /// The largest wheel acceleration the counter unwrapping allows for between a measured speed
+    /// and a read, rad/s² (`encoder_max_accel_rad_s2`, default 30: twice what the parking brake
+    /// plus full reverse voltage give the loaded wheel, 15 rad/s²).
+    pub max_wheel_accel_rad_s2: f64,
+    /// While the wheel speed is unknown (the speed window refilling after a resync) the loop holds
+    /// the last voltages for at most this long, then 0 V until the speed is measured again, s
+    /// (`speed_hold_s`, default 0.01: 5 periods).
+    pub speed_hold_s: f64,
 }
+
+/// Largest uncertainty of a predicted tick delta, ticks, for which the 8-bit counter is still
+/// unwrapped (the chosen delta is right while the true one is within ±128 ticks of the
+/// prediction; 100 leaves margin for quantization and read noise). Beyond it the decoders resync.
+pub const MAX_PREDICTION_UNCERTAINTY_TICKS: f64 = 100.0;
 
 /// Counters of the loop (Health).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct LoopCounters {
     /// Encoder reads so far.
     pub encoder_reads: u64,
-    /// Gaps between reads long enough for the 8-bit counter to be ambiguous at the speed limit;
-    /// the decoder is resynchronised (that gap's motion is lost from odometry).
+    /// Gaps between reads too long to unwrap the 8-bit counters with the predicted delta (its
+    /// uncertainty above [`MAX_PREDICTION_UNCERTAINTY_TICKS`]); the decoders are resynchronised
+    /// (that gap's motion is lost from odometry) and the speed is unknown until re-measured.
     pub encoder_gaps: u64,
+    /// Gaps the signed 8-bit difference could not have decoded (more than ±127 ticks, or a
+    /// wrapped counter) that the predicted delta bridged without losing motion.
+    pub gaps_bridged: u64,
+    /// Reads rejected because they implied a wheel speed above `max_plausible_speed_rad_s`
+    /// (mis-stamped or corrupt reads); the decoders are resynchronised.
+    pub implausible_reads: u64,
+    /// Reads ignored because their time was not after the previous read's.
+    pub stale_reads: u64,
+    /// Times the loop lost its measured speed while driving and held the voltages (then 0 V)
+    /// instead of running the PI on a stale speed.
+    pub speed_holds: u64,
+}
+
+/// The newest full-window speed of a wheel, to predict the ticks of the next read.
+#[derive(Clone, Copy, Debug)]
+struct SpeedRef {
+    /// Speed, rad/s.
+    w: f64,
+    /// Its quantization error bound, rad/s (one tick at each end of the window).
+    sigma: f64,
+    /// Centre of its window, ns.
+    t_ns: u64,
 }
 
 /// Wheel speed differenced over a sliding window of decoded angles.
@@ -150,9 +191,14 @@ impl SpeedWindow {
 
     /// True once the samples span a whole window.
     fn full(&self) -> bool {
+        self.span_ns() >= self.window_ns.max(1)
+    }
+
+    /// Time between the oldest and the newest sample, ns.
+    fn span_ns(&self) -> u64 {
         match (self.samples.front(), self.samples.back()) {
-            (Some(a), Some(b)) => b.0.saturating_sub(a.0) >= self.window_ns,
-            _ => false,
+            (Some(a), Some(b)) => b.0.saturating_sub(a.0),
+            _ => 0,
         }
     }
 }
@@ -187,6 +233,11 @@ pub struct WheelLoop {
     speed: [SpeedWindow; 2],
     last_read_ns: Option<u64>,
     rad_per_tick: f64,
+    speed_ref: [Option<SpeedRef>; 2],
+    /// Both wheels' speeds measured over a full window since the last resync.
+    speed_known: bool,
+    /// When the loop started holding for want of a measured speed.
+    unknown_since_ns: Option<u64>,
     odom: OdometryState,
     volts: [f64; 2],
     setpoint: [f64; 2],
@@ -221,6 +272,9 @@ impl WheelLoop {
             ],
             last_read_ns: None,
             rad_per_tick,
+            speed_ref: [None; 2],
+            speed_known: false,
+            unknown_since_ns: None,
             odom: OdometryState::default(),
             volts: [0.0; 2],
             setpoint: [0.0; 2],
@@ -241,39 +295,134 @@ impl WheelLoop {
 
     /// Takes the boards' counters `[left, right]` read at `now_ns`: updates wheel angles, speeds
     /// and the odometry (midpoint integration of `q̇ = S(q)·η`, eq. 6.10, over the read interval).
+    ///
+    /// The 8-bit counters are unwrapped with the predicted tick delta ([`TickDecoder::delta_near`]:
+    /// the newest full-window speed, within its quantization and `max_wheel_accel_rad_s2` times
+    /// its age, clamped to ±`max_plausible_speed_rad_s`, times the read interval), so a gap keeps
+    /// its motion while that prediction is certain to ±[`MAX_PREDICTION_UNCERTAINTY_TICKS`];
+    /// beyond, the decoders resync. A read implying a speed above the plausible maximum is
+    /// rejected (resync) and a window speed above it is never stored. After a resync the speed
+    /// is unknown (and the last measured one is reported) until the window is full again.
     pub fn on_encoders(&mut self, counters: [u8; 2], now_ns: u64) {
         self.counters.encoder_reads += 1;
-        if let Some(t) = self.last_read_ns {
-            // The signed 8-bit difference is unambiguous below 128 ticks between reads; allow 100
-            // at 1.5x the current speed plus 1 rad/s of margin for a wheel that accelerates.
-            let w = self.odom.wheel_speed[0]
-                .abs()
-                .max(self.odom.wheel_speed[1].abs());
-            let max_gap_ns = ((100.0 * self.rad_per_tick / (1.5 * w + 1.0)) * 1e9) as u64;
-            if now_ns.saturating_sub(t) > max_gap_ns {
-                self.counters.encoder_gaps += 1;
-                for d in &mut self.decoders {
-                    d.resync();
-                }
-                for s in &mut self.speed {
-                    s.clear();
-                }
-            }
+        let Some(t) = self.last_read_ns else {
+            self.resync_at(counters, now_ns);
+            return;
+        };
+        if now_ns <= t {
+            self.counters.stale_reads += 1;
+            return;
         }
-        let dt = self
-            .last_read_ns
-            .map_or(0.0, |t| now_ns.saturating_sub(t) as f64 * 1e-9);
+        let dt = (now_ns - t) as f64 * 1e-9;
+        let rpt = self.rad_per_tick;
+        let w_max = self.cfg.max_plausible_speed_rad_s;
+        let mut delta = [0i64; 2];
+        let (mut gap, mut implausible, mut bridged) = (false, false, false);
+        for k in 0..2 {
+            let (lo, hi) = self.speed_interval(k, now_ns);
+            if (hi - lo) / 2.0 * dt / rpt > MAX_PREDICTION_UNCERTAINTY_TICKS {
+                gap = true;
+                continue;
+            }
+            let predicted = (lo + hi) / 2.0 * dt / rpt;
+            let Some(d) = self.decoders[k].delta_near(counters[k], predicted) else {
+                gap = true;
+                continue;
+            };
+            delta[k] = d;
+            // One tick of quantization at each end of the interval is not motion.
+            if (d.abs() as f64 - 2.0).max(0.0) * rpt / dt > w_max {
+                implausible = true;
+            }
+            let signed = self.decoders[k].delta_near(counters[k], 0.0) == Some(d);
+            bridged |= !signed;
+        }
+        if gap {
+            self.counters.encoder_gaps += 1;
+            self.resync_at(counters, now_ns);
+            return;
+        }
+        if implausible {
+            self.counters.implausible_reads += 1;
+            self.resync_at(counters, now_ns);
+            return;
+        }
+        self.counters.gaps_bridged += bridged as u64;
         self.last_read_ns = Some(now_ns);
         let mut dphi = [0.0; 2];
+        let mut window = [None; 2];
         for k in 0..2 {
-            let r = self.decoders[k].update(counters[k], dt);
-            dphi[k] = r.angle_rad - self.odom.wheel_angle[k];
-            self.odom.wheel_angle[k] = r.angle_rad;
-            // Until the window has two samples again (after a resync) the last speed stands.
-            if let Some(w) = self.speed[k].push(now_ns, r.angle_rad) {
-                self.odom.wheel_speed[k] = w;
-            }
+            let angle = self.decoders[k].advance(counters[k], delta[k]);
+            dphi[k] = angle - self.odom.wheel_angle[k];
+            self.odom.wheel_angle[k] = angle;
+            window[k] = self.speed[k].push(now_ns, angle);
         }
+        self.integrate(dphi);
+        let full = self.speed.iter().all(SpeedWindow::full);
+        let plausible = window.iter().all(|w| w.is_some_and(|w| w.abs() <= w_max));
+        if full && !plausible {
+            // Every read passed, yet the window says more than physics allows (reads stamped
+            // close together): drop the window, keep the angles.
+            self.counters.implausible_reads += 1;
+            for (s, a) in self.speed.iter_mut().zip(self.odom.wheel_angle) {
+                s.clear();
+                s.push(now_ns, a);
+            }
+            self.speed_known = false;
+            return;
+        }
+        self.speed_known = full;
+        if full {
+            for (k, w) in window.iter().enumerate() {
+                let w = w.unwrap_or(0.0);
+                let span = self.speed[k].span_ns();
+                self.odom.wheel_speed[k] = w;
+                self.speed_ref[k] = Some(SpeedRef {
+                    w,
+                    sigma: 2.0 * rpt / (span as f64 * 1e-9),
+                    t_ns: now_ns - span / 2,
+                });
+            }
+            self.update_body_speeds();
+        }
+    }
+
+    /// The interval `[lo, hi]` the wheel's mean speed over the next read interval lies in, rad/s:
+    /// the newest full-window speed ± (its quantization + `max_wheel_accel_rad_s2` × its age),
+    /// within ±`max_plausible_speed_rad_s` (all of it when no speed was measured yet).
+    fn speed_interval(&self, k: usize, now_ns: u64) -> (f64, f64) {
+        let w_max = self.cfg.max_plausible_speed_rad_s;
+        match self.speed_ref[k] {
+            Some(r) => {
+                let age = now_ns.saturating_sub(r.t_ns) as f64 * 1e-9;
+                let sigma = r.sigma + self.cfg.max_wheel_accel_rad_s2 * age;
+                let (lo, hi) = ((r.w - sigma).max(-w_max), (r.w + sigma).min(w_max));
+                if lo <= hi {
+                    (lo, hi)
+                } else {
+                    (-w_max, w_max)
+                }
+            }
+            None => (-w_max, w_max),
+        }
+    }
+
+    /// New baseline at `now_ns` from `counters` (first read, a gap too long to unwrap, an
+    /// implausible read): the accumulated angles are kept, the speed windows restart and the
+    /// speed is unknown until they are full.
+    fn resync_at(&mut self, counters: [u8; 2], now_ns: u64) {
+        self.last_read_ns = Some(now_ns);
+        for (k, &c) in counters.iter().enumerate() {
+            self.decoders[k].resync();
+            let a = self.decoders[k].advance(c, 0);
+            self.speed[k].clear();
+            self.speed[k].push(now_ns, a);
+        }
+        self.speed_known = false;
+    }
+
+    /// Midpoint integration of the wheel angle increments `dphi` (eq. 6.10).
+    fn integrate(&mut self, dphi: [f64; 2]) {
         let (r, b) = (
             self.cfg.chair.wheel_radius_m,
             self.cfg.chair.half_axle_width_m,
@@ -284,6 +433,13 @@ impl WheelLoop {
         self.odom.x += ds * mid.cos();
         self.odom.y += ds * mid.sin();
         self.odom.theta = wrap_angle(self.odom.theta + dth);
+    }
+
+    fn update_body_speeds(&mut self) {
+        let (r, b) = (
+            self.cfg.chair.wheel_radius_m,
+            self.cfg.chair.half_axle_width_m,
+        );
         let (v, w) = kinematics::body_speeds(self.odom.wheel_speed, r, b);
         self.odom.v = v;
         self.odom.omega = w;
@@ -298,8 +454,35 @@ impl WheelLoop {
     /// the default gains), and a wheel still rolling gets only braking voltage: an output that would
     /// push it the other way (the integral left over from the stop) is replaced by 0 V and the PI
     /// restarts, so a stopped chair does not back up.
+    ///
+    /// Speed unknown (the window refilling after a resync: [`WheelLoop::speed_known`], or no
+    /// read for longer than `speed_hold_s`): the PI
+    /// neither runs nor integrates on the stale speed. The last voltages are held for at most
+    /// `speed_hold_s`, then 0 V (the boards' dynamic brake) until the speed is measured again;
+    /// while the deadman or a stop holds, 0 V at once. Then the PIs continue bumplessly from the
+    /// voltage applied. Each such episode counts in [`LoopCounters::speed_holds`].
     pub fn control(&mut self, now_ns: u64) -> [f64; 2] {
         self.setpoint = self.deadman.setpoint(now_ns);
+        let hold_ns = (self.cfg.speed_hold_s * 1e9) as u64;
+        let stale = self
+            .last_read_ns
+            .is_none_or(|t| now_ns.saturating_sub(t) > hold_ns);
+        if !self.speed_known || stale {
+            let since = *self.unknown_since_ns.get_or_insert_with(|| {
+                self.counters.speed_holds += 1;
+                now_ns
+            });
+            let held_s = now_ns.saturating_sub(since) as f64 * 1e-9;
+            if held_s >= self.cfg.speed_hold_s || self.deadman.hold_reason().is_some() {
+                self.volts = [0.0; 2];
+            }
+            return self.volts;
+        }
+        if self.unknown_since_ns.take().is_some() {
+            for k in 0..2 {
+                self.pis[k].preload(self.volts[k], self.setpoint[k], self.odom.wheel_speed[k]);
+            }
+        }
         let holding = self.deadman.hold_reason().is_some() && self.deadman.at_rest();
         let quantum = std::f64::consts::TAU
             / self.cfg.chair.encoder_ticks_per_rev as f64
@@ -334,6 +517,7 @@ impl WheelLoop {
             pi.preload(volts[k], self.setpoint[k], self.odom.wheel_speed[k]);
         }
         self.volts = volts;
+        self.unknown_since_ns = None;
     }
 
     /// After the boards were lost and found again (they hold 0 V after their `Stop`): the PIs
@@ -350,12 +534,20 @@ impl WheelLoop {
             s.clear();
         }
         self.last_read_ns = None;
+        self.speed_known = false;
+        self.speed_ref = [None; 2];
         self.odom.wheel_speed = [0.0; 2];
     }
 
     /// True once both wheels' speeds are measured over a full speed window (a take-over needs it).
     pub fn speed_ready(&self) -> bool {
-        self.speed.iter().all(SpeedWindow::full)
+        self.speed_known
+    }
+
+    /// True while both wheel speeds are measured over a full window since the last resync: the
+    /// PI runs only then (see [`WheelLoop::control`]).
+    pub fn speed_known(&self) -> bool {
+        self.speed_known
     }
 
     /// Starts the final ramp to zero (SIGTERM).
@@ -436,6 +628,9 @@ mod tests {
             gains: loaded_gains(&chair, 10.0, period).unwrap(),
             deadman: DeadmanConfig::default(),
             speed_window_s: 0.02,
+            max_plausible_speed_rad_s: 1.5 * chair.no_load_wheel_speed_rad_s(12.0),
+            max_wheel_accel_rad_s2: 30.0,
+            speed_hold_s: 0.01,
         }
     }
 
@@ -572,12 +767,15 @@ mod tests {
     fn take_over_continues_from_the_given_voltage() {
         let c = cfg();
         let mut lp = WheelLoop::new(c);
-        // The chair is rolling at 20 ticks per 2 ms (7.7 rad/s) under the previous actuator's 3 V.
-        lp.on_encoders([0, 0], 0);
-        lp.on_encoders([20, 20], 2 * MS);
-        lp.take_over([3.0, 3.0], 2 * MS);
-        lp.on_encoders([40, 40], 4 * MS);
-        let u = lp.control(4 * MS);
+        // The chair is rolling at 20 ticks per 2 ms (7.7 rad/s) under the previous actuator's 3 V;
+        // one speed window (20 ms) of reads, then the take-over.
+        for k in 0..=10u64 {
+            lp.on_encoders([(20 * k % 256) as u8; 2], 2 * k * MS);
+        }
+        assert!(lp.speed_ready());
+        lp.take_over([3.0, 3.0], 20 * MS);
+        lp.on_encoders([220; 2], 22 * MS);
+        let u = lp.control(22 * MS);
         // The set-point starts at the measured speed, so the error is zero and the output stays
         // at the voltage taken over: no step, no kick.
         assert!(
@@ -585,6 +783,267 @@ mod tests {
             "{u:?}"
         );
         assert!((lp.setpoint()[0] - lp.odometry().wheel_speed[0]).abs() < 1e-9);
+    }
+
+    /// One period of the closed loop with a chosen encoder read: `read` is `None` (no report this
+    /// period) or `Some((true read time, stamp))`: the counter is sampled at the plant's state of
+    /// the true read time (the plant is stepped in 0.5 ms pieces so reads can fall between
+    /// periods), the loop sees `stamp`.
+    struct Rig {
+        lp: WheelLoop,
+        plant: Plant,
+        enc: [Encoder; 2],
+        t: u64,
+        cmd: f64,
+        /// Every period's voltages after the disturbance.
+        volts: Vec<[f64; 2]>,
+    }
+
+    impl Rig {
+        /// A chair cruising straight at `w` rad/s (commands at every period, 6 s to settle: the
+        /// 12 V limit, not the 5 rad/s² slew, bounds the acceleration near 8 rad/s).
+        fn cruising(w: f64) -> Self {
+            let c = cfg();
+            let mut r = Rig {
+                lp: WheelLoop::new(c),
+                plant: Plant::new(c.chair, SlipParams::default(), 3).unwrap(),
+                enc: [Encoder::new(8192, 0.0, 1), Encoder::new(8192, 0.0, 2)],
+                t: 0,
+                cmd: w,
+                volts: Vec::new(),
+            };
+            for _ in 0..3000 {
+                r.period(true);
+            }
+            let s = r.plant.wheel_speeds();
+            assert!((s[0] - w).abs() < 0.05 && (s[1] - w).abs() < 0.05, "{s:?}");
+            r.volts.clear();
+            r
+        }
+
+        fn period_ns(&self) -> u64 {
+            (self.lp.config().gains.period_s * 1e9) as u64
+        }
+
+        /// One period: command, optionally a read stamped `stamp_offset_ns` after its true time,
+        /// control, physics.
+        fn period_with(&mut self, read: Option<i64>) {
+            let now = self.t;
+            self.lp.on_command(&cmd(self.cmd, self.cmd), now);
+            if let Some(off) = read {
+                let a = self.plant.wheel_angles();
+                let c = [self.enc[0].read(a[0]), self.enc[1].read(a[1])];
+                self.lp.on_encoders(c, (now as i64 + off) as u64);
+            }
+            let u = self.lp.control(now);
+            self.volts.push(u);
+            let p = self.period_ns();
+            self.plant.step(p as f64 * 1e-9, u);
+            self.t += p;
+        }
+
+        fn period(&mut self, read: bool) {
+            self.period_with(read.then_some(0));
+        }
+    }
+
+    /// The recorded runaway (services/localizer/README.md, runs b2 and c4) reproduced on the
+    /// virtual clock: a chair cruising at 5 rad/s (0.8 m/s), the host stalls for 30 ms (no encoder
+    /// reads: 196 ticks, beyond the ±127 of the signed 8-bit difference), then a loaded host delivers one read whose
+    /// stamp is 8 ms later than the counter (the old sim backend stamped a stale report with
+    /// its receive time) and the next one on time. Before the fix: the two reads after the
+    /// resync were differenced over the 0.5 ms between their stamps (55 ticks: ~85 rad/s), that
+    /// speed shrank the gap limit below the read period, every later read resynced, odometry
+    /// froze and the PI drove the wheels backwards on the frozen 85 rad/s.
+    #[test]
+    fn a_stall_and_a_mis_stamped_read_do_not_freeze_odometry_or_run_the_chair_away() {
+        let mut r = Rig::cruising(5.0);
+        let p = r.period_ns() as i64;
+        let a_start = r.plant.wheel_angles();
+        let o_start = r.lp.odometry().wheel_angle;
+        // 30 ms without reads (the loop keeps running on its last speed).
+        for _ in 0..15 {
+            r.period(false);
+        }
+        // The stale report: counter of now, stamp 8 ms later. Then one 0.5 ms after that stamp.
+        r.period_with(Some(8_000_000));
+        r.period_with(Some(8_500_000 - p));
+        // Normal reads again for 1 s.
+        let a0 = r.plant.wheel_angles();
+        let o0 = r.lp.odometry().wheel_angle;
+        let mut worst_after_settle: f64 = 0.0;
+        let (mut a_late, mut o_late) = (a0, o0);
+        for k in 0..500 {
+            r.period(true);
+            let truth = r.plant.wheel_speeds();
+            let est = r.lp.odometry().wheel_speed;
+            // Implausible speeds never stand, not even for a period.
+            assert!(
+                est[0].abs() < 25.0 && est[1].abs() < 25.0,
+                "period {k}: speed estimate {est:?} (truth {truth:?})"
+            );
+            if k == 14 {
+                a_late = r.plant.wheel_angles();
+                o_late = r.lp.odometry().wheel_angle;
+            }
+            // Within a speed window plus a few periods the estimate is back on the truth.
+            if k >= 15 {
+                let e = (est[0] - truth[0]).abs().max((est[1] - truth[1]).abs());
+                worst_after_settle = worst_after_settle.max(e);
+            }
+        }
+        assert!(
+            worst_after_settle < 0.2,
+            "speed estimate off the truth by {worst_after_settle} rad/s after it settled"
+        );
+        // Odometry follows the wheels: over the whole episode it lost at most the motion of the
+        // mis-stamped 8 ms (the read that contradicts the stamps is rejected with its delta:
+        // 5 rad/s × 8 ms = 0.04 rad), and over the last 0.97 s (4.8 rad) it is within 2 ticks.
+        let a1 = r.plant.wheel_angles();
+        let o1 = r.lp.odometry().wheel_angle;
+        let tick = std::f64::consts::TAU / 8192.0;
+        for k in 0..2 {
+            let (truth, est) = (a1[k] - a_start[k], o1[k] - o_start[k]);
+            assert!(
+                est <= truth + 2.0 * tick && est > truth - 5.0 * 0.008 - 2.0 * tick,
+                "wheel {k}: odometry moved {est} rad over the episode, the wheel {truth} rad"
+            );
+        }
+        let (a1, o1) = (a1, o1);
+        let _ = (a0, o0);
+        for k in 0..2 {
+            let (truth, est) = (a1[k] - a_late[k], o1[k] - o_late[k]);
+            assert!(
+                (truth - est).abs() < 2.0 * tick && truth > 4.5,
+                "wheel {k}: odometry moved {est} rad, the wheel {truth} rad"
+            );
+        }
+        // The chair kept cruising: no wheel ran away, no voltage reversed it.
+        let w = r.plant.wheel_speeds();
+        assert!(
+            (w[0] - 5.0).abs() < 0.5 && (w[1] - 5.0).abs() < 0.5,
+            "wheels {w:?}"
+        );
+        let vmin = r.volts.iter().flatten().copied().fold(f64::MAX, f64::min);
+        assert!(vmin > -1.0, "a cruising chair got {vmin} V");
+        // The contradicting read was rejected and the loop held while it re-measured the speed.
+        let c = r.lp.counters;
+        assert!(c.implausible_reads >= 1 && c.speed_holds >= 1, "{c:?}");
+        eprintln!(
+            "counters {c:?}, worst speed error after settling {worst_after_settle}, vmin {vmin}"
+        );
+    }
+
+    /// Speed unknown after a resync: the last voltage is held for `speed_hold_s`, then 0 V until
+    /// the window is full again; the PI then continues from 0 V without a kick. Under the
+    /// deadman it is 0 V at once.
+    #[test]
+    fn unknown_speed_holds_then_zeroes_the_drive_and_resumes_bumplessly() {
+        let mut r = Rig::cruising(5.0);
+        let p = r.period_ns();
+        let hold_periods = (r.lp.config().speed_hold_s / (p as f64 * 1e-9)).ceil() as usize;
+        let holds0 = r.lp.counters.speed_holds;
+        // No reads for 200 ms: the speed goes stale after `speed_hold_s`, the voltage is held
+        // for `speed_hold_s` more, then 0 V. Then the gap cannot be unwrapped: resync.
+        for _ in 0..100 {
+            r.period(false);
+        }
+        let gap: Vec<[f64; 2]> = std::mem::take(&mut r.volts);
+        let held = gap[hold_periods + 1];
+        assert!(held[0] > 2.0, "{held:?}");
+        let first_zero = gap.iter().position(|v| *v == [0.0; 2]).unwrap();
+        assert!(
+            first_zero <= 2 * hold_periods + 2,
+            "0 V only from gap period {first_zero}"
+        );
+        for (i, v) in gap.iter().enumerate().skip(hold_periods + 1) {
+            let want = if i < first_zero { held } else { [0.0; 2] };
+            assert_eq!(*v, want, "gap period {i}");
+        }
+        let mut volts = Vec::new();
+        for _ in 0..30 {
+            r.period(true);
+            volts.push((r.lp.speed_known(), r.lp.volts()));
+        }
+        assert_eq!(r.lp.counters.speed_holds, holds0 + 1, "one episode");
+        assert_eq!(r.lp.counters.encoder_gaps, 1);
+        let unknown = volts.iter().take_while(|(k, _)| !k).count();
+        // The window (20 ms) refills in 10-11 periods, at 0 V.
+        assert!(
+            (10..=12).contains(&unknown),
+            "unknown for {unknown} periods"
+        );
+        for (i, (_, v)) in volts.iter().take(unknown).enumerate() {
+            assert_eq!(*v, [0.0; 2], "period {i}");
+        }
+        // Resumed: from 0 V, the first outputs stay within the PI's integral steps (no jump to the
+        // limit on an old error).
+        let first = volts[unknown].1;
+        assert!(
+            first[0].abs() < 4.0,
+            "first output after the hold {first:?}"
+        );
+        // The deadman with an unknown speed: 0 V at once.
+        let mut lp = WheelLoop::new(cfg());
+        lp.on_encoders([0, 0], 0);
+        assert!(!lp.speed_known());
+        assert_eq!(lp.control(MS), [0.0; 2]);
+    }
+
+    /// A read stamped right after the previous one but carrying many ticks (a stale report
+    /// re-stamped late, a corrupt counter) implies more than the plausible speed: it is rejected,
+    /// never stored, and does not shrink any gap limit.
+    #[test]
+    fn an_implausible_read_is_rejected_not_stored() {
+        let mut lp = WheelLoop::new(cfg());
+        for k in 0..=10u64 {
+            lp.on_encoders([(10 * k) as u8; 2], 2 * k * MS);
+        }
+        let w = lp.odometry().wheel_speed[0];
+        assert!((w - 3.83).abs() < 0.05, "{w}");
+        // 60 ticks in 0.3 ms = 153 rad/s.
+        lp.on_encoders([160, 160], 20 * MS + 300_000);
+        assert_eq!(lp.counters.implausible_reads, 1);
+        assert_eq!(lp.odometry().wheel_speed[0], w);
+        assert!(!lp.speed_known());
+        // Normal reads continue (no gap storm) and the speed is measured again after a window.
+        for k in 1..=11u64 {
+            lp.on_encoders([(160 + 10 * k) as u8; 2], 20 * MS + 300_000 + 2 * k * MS);
+        }
+        assert_eq!(lp.counters.encoder_gaps, 0);
+        assert!(lp.speed_known());
+        let w = lp.odometry().wheel_speed[0];
+        assert!((w - 3.83).abs() < 0.05, "{w}");
+    }
+
+    /// A 30 ms gap at 8 rad/s (313 ticks: the 8-bit counter wraps once and a bit) is bridged by
+    /// the predicted tick delta: no motion is lost from odometry and no resync happens.
+    #[test]
+    fn a_gap_that_aliases_the_counter_is_unwrapped_with_the_predicted_delta() {
+        let mut r = Rig::cruising(8.0);
+        let a0 = r.plant.wheel_angles();
+        let o0 = r.lp.odometry().wheel_angle;
+        let gaps0 = r.lp.counters.encoder_gaps;
+        for _ in 0..15 {
+            r.period(false);
+        }
+        for _ in 0..20 {
+            r.period(true);
+        }
+        let a1 = r.plant.wheel_angles();
+        let o1 = r.lp.odometry().wheel_angle;
+        let tick = std::f64::consts::TAU / 8192.0;
+        for k in 0..2 {
+            let (truth, est) = (a1[k] - a0[k], o1[k] - o0[k]);
+            assert!(
+                (truth - est).abs() < 2.0 * tick,
+                "wheel {k}: odometry moved {est} rad, the wheel {truth} rad"
+            );
+        }
+        assert_eq!(r.lp.counters.encoder_gaps, gaps0, "no resync needed");
+        let est = r.lp.odometry().wheel_speed;
+        let truth = r.plant.wheel_speeds();
+        assert!((est[0] - truth[0]).abs() < 0.1, "{est:?} vs {truth:?}");
     }
 
     #[test]

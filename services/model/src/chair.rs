@@ -141,6 +141,14 @@ impl ChairParams {
         (self.wheel_inertia_kgm2 + 0.5 * self.mass_kg * r * r) / (self.gear_ratio * self.gear_ratio)
     }
 
+    /// Steady no-load wheel speed at `volts` on the armature, rad/s: the motor's DC gain
+    /// `Km/(bm·Rm + Km²)` (eq. 8.5-8.7 at s = 0) times `volts`, through the gear (15.2 rad/s at
+    /// 12 V with the seed's motor and gear 1). Nothing but an external push (a slope, a collision)
+    /// turns a wheel faster, so it bounds what an encoder can plausibly report.
+    pub fn no_load_wheel_speed_rad_s(&self, volts: f64) -> f64 {
+        volts.abs() * self.motor.dc_gain() / self.gear_ratio
+    }
+
     /// The motor with the chair's straight-driving load added to Jm: the plant the wheel-speed
     /// loop really controls on the ground (use it to design a loaded loop with [`crate::pi::design`]).
     pub fn loaded_motor_params(&self) -> MotorParams {

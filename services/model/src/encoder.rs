@@ -109,6 +109,35 @@ impl TickDecoder {
         }
     }
 
+    /// The tick delta since the previous read that is congruent to `counter − previous` modulo
+    /// 256 and nearest `predicted_ticks` (the caller's expectation, e.g. speed × interval / rad
+    /// per tick): unwraps the 8-bit counter across a read gap as long as the true motion is within
+    /// ±128 ticks of the prediction. With a prediction of 0 it is the signed 8-bit difference of
+    /// [`TickDecoder::update`]. `None` before the first read (or after [`TickDecoder::resync`]).
+    /// Does not change the decoder: commit the chosen delta with [`TickDecoder::advance`].
+    pub fn delta_near(&self, counter: u8, predicted_ticks: f64) -> Option<i64> {
+        let prev = self.last?;
+        let base = counter.wrapping_sub(prev) as i64; // 0..=255
+        let p = if predicted_ticks.is_finite() {
+            predicted_ticks.clamp(-1e12, 1e12)
+        } else {
+            0.0
+        };
+        let k = ((p - base as f64) / 256.0).round() as i64;
+        Some(base + 256 * k)
+    }
+
+    /// Commits a read: `counter` becomes the baseline and `delta_ticks` (from
+    /// [`TickDecoder::delta_near`]; ignored on the first read, which sets the zero) is added to
+    /// the accumulated angle. Returns the accumulated angle, rad.
+    pub fn advance(&mut self, counter: u8, delta_ticks: i64) -> f64 {
+        if self.last.is_some() {
+            self.total_ticks += delta_ticks;
+        }
+        self.last = Some(counter);
+        self.angle_rad()
+    }
+
     /// Forgets the previous counter (after a gap too long to difference safely): the next read
     /// sets a new baseline and reports speed 0; the accumulated angle is kept.
     pub fn resync(&mut self) {
@@ -153,6 +182,26 @@ mod tests {
                 r.speed_rad_s
             );
         }
+    }
+
+    #[test]
+    fn delta_near_the_prediction_unwraps_a_gap_of_several_wraps() {
+        // 700 ticks between two reads (2.7 wraps): the signed difference says -68, the
+        // prediction 690 (1.4 % off) picks the true 700; a prediction 130 ticks off picks a wrong
+        // congruent delta (the limit the caller's uncertainty must respect).
+        let mut enc = Encoder::new(8192, 0.0, 0);
+        let mut dec = TickDecoder::new(8192);
+        let tick = TAU / 8192.0;
+        dec.advance(enc.read(0.5 * tick), 0);
+        let c = enc.read(700.5 * tick);
+        assert_eq!(dec.delta_near(c, 0.0), Some(-68));
+        assert_eq!(dec.delta_near(c, 690.0), Some(700));
+        assert_eq!(dec.delta_near(c, 700.0 - 127.0), Some(700));
+        assert_eq!(dec.delta_near(c, 700.0 - 130.0), Some(444));
+        assert_eq!(dec.delta_near(c, -600.0), Some(-580));
+        assert!((dec.advance(c, 700) - 700.0 * tick).abs() < 1e-12);
+        dec.resync();
+        assert_eq!(dec.delta_near(c, 5.0), None);
     }
 
     #[test]
