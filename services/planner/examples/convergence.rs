@@ -12,13 +12,13 @@ fn main() {
         .filter_map(|a| a.parse().ok())
         .collect();
     let (w, h) = (*args.first().unwrap_or(&400), *args.get(1).unwrap_or(&400));
-    let gamma = *args.get(2).unwrap_or(&2);
-    let fine_sweeps = *args.get(3).unwrap_or(&4);
+    let d = SolverConfig::default();
+    let gamma = *args.get(2).unwrap_or(&d.gamma);
+    let fine_sweeps = *args.get(3).unwrap_or(&d.fine_sweeps);
     let fargs: Vec<f64> = std::env::args()
         .skip(5)
         .filter_map(|a| a.parse().ok())
         .collect();
-    let d = SolverConfig::default();
     let fold_every = fargs.first().map_or(d.fold_every, |&v| v as u32);
     let over_correction = *fargs.get(1).unwrap_or(&d.over_correction);
     let aggregate_nats = *fargs.get(2).unwrap_or(&d.aggregate_nats);

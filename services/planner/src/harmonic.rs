@@ -39,6 +39,9 @@ use crate::cspace::ConfigSpace;
 use crate::multigrid::{CycleConfig, Hierarchy};
 use std::time::{Duration, Instant};
 
+/// Fold-ins stop once the relative residual is below this (the guess is then right to 1e-4).
+const FOLD_ABOVE: f64 = 1e-4;
+
 /// Settings of the harmonic solver.
 #[derive(Clone, Debug)]
 pub struct SolverConfig {
@@ -185,7 +188,9 @@ pub fn solve(
             break;
         }
         cycles += 1;
-        if fold_every > 0 && cycles.is_multiple_of(fold_every) {
+        // Fold only in the Newton phase: each refresh rounds the weights to f32 anew, which
+        // would put a floor of ~1e-7 under the relative residual.
+        if fold_every > 0 && cycles.is_multiple_of(fold_every) && residual > FOLD_ABOVE {
             for k in 0..n {
                 if unknown[k] && psi[k] > 0.0 {
                     g[k] -= psi[k].ln();
