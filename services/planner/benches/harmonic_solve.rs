@@ -7,12 +7,12 @@
 //! Ours: the multigrid solve of `harmonic::solve` with the default settings (relative
 //! residual of eq. 5.5 <= 1e-5), setup (guess, hierarchy) included.
 //!
-//! The plain iteration cannot finish at these sizes inside a benchmark, so it runs for a capped
-//! number of sweeps; its per-sweep time is measured and the sweeps it would need to reach an
-//! absolute change below 1e-9 are extrapolated from the contraction of its largest change over
-//! its last 20 sweeps (`PlainSolution::sweeps_to`). That contraction only creeps closer to 1
-//! as the slow modes take over, so the extrapolation is a lower bound on the plain time and the
-//! speed-up ratio printed is a lower bound too. (And the plain result would still be useless
+//! The plain iteration runs until its largest change is below 1e-9 or for 10 s. At 400 x 400
+//! it finishes (measured time); at 1200 x 1000 it does not, and the sweeps it would need are
+//! extrapolated from the contraction of its largest change over its last 20 sweeps
+//! (`PlainSolution::sweeps_to`). That contraction only creeps closer to 1 as the slow modes
+//! take over, so the extrapolation is a lower bound on the plain time and the speed-up ratio
+//! printed is a lower bound too. Its criterion line is the time of one plain sweep. (And the plain result would still be useless
 //! far from the goal: in f64, φ rounds to 1 about a hundred cells down a corridor.)
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -25,7 +25,9 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("harmonic_solve");
     group.sample_size(10);
     group.measurement_time(Duration::from_secs(10));
-    for (w, h, plain_cap) in [(400u32, 400u32, 300u32), (1200, 1000, 60)] {
+    // Plain iteration caps: at 400 x 400 it is run to convergence (|Δφ| < 1e-9, a few thousand
+    // sweeps, measured, not extrapolated); at 1200 x 1000 for 10 s, then extrapolated.
+    for (w, h, plain_cap) in [(400u32, 400u32, 100_000u32), (1200, 1000, 100_000)] {
         let cs = ConfigSpace::build(&synthetic::office(w, h, 3), 0.20, true);
         let goal = synthetic::office_goal(&cs);
         let cfg = SolverConfig::default();
@@ -48,19 +50,20 @@ fn bench(c: &mut Criterion) {
             .collect();
         runs.sort_by(|a, b| a.0.total_cmp(&b.0));
         let (ours_ms, cycles, sweeps, levels, residual, converged, setup_ms) = runs[2];
-        let plain = solve_plain(&cs, goal, 1e-9, plain_cap, Duration::from_secs(60), None);
+        let plain = solve_plain(&cs, goal, 1e-9, plain_cap, Duration::from_secs(10), None);
         let per_sweep = plain.elapsed.as_secs_f64() / plain.sweeps.max(1) as f64;
         let need = plain.sweeps_to(1e-9);
         let plain_total = need * per_sweep;
         println!(
             "{w}x{h}: multigrid {ours_ms:.0} ms median of 5 (setup {setup_ms:.0} ms; {cycles} cycles, \
              {sweeps} fine sweeps, {levels} levels, residual {residual:.1e}, converged {converged}); \
-             plain seed iteration {} sweeps in {:.0} ms ({:.2} ms/sweep, contraction {:.6}) -> \
-             needs >= {:.0} sweeps = {:.1} s; speed-up >= {:.0}x",
+             plain seed iteration {} sweeps in {:.0} ms ({:.2} ms/sweep, contraction {:.6}, \
+             converged {}) -> needs >= {:.0} sweeps = {:.1} s; speed-up >= {:.0}x",
             plain.sweeps,
             plain.elapsed.as_secs_f64() * 1e3,
             per_sweep * 1e3,
             plain.contraction,
+            plain.converged,
             need,
             plain_total,
             plain_total / (ours_ms * 1e-3)
