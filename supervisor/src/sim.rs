@@ -218,11 +218,6 @@ fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::R
     );
     set(
         &mut cfg,
-        &["planner", "max_sweeps"],
-        toml::Value::Integer(3000),
-    );
-    set(
-        &mut cfg,
         &["controller", "chair_half_width_m"],
         toml::Value::Float(0.25),
     );
