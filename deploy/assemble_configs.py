@@ -136,6 +136,7 @@ ROBOT = {
     ("actuator.serial", "input_port"): '"/dev/wheelchair-motor-in"',
     # The unit's StateDirectory (writable; /etc is read-only to the service).
     ("mapper", "save_path"): '"/var/lib/wheelchair/live_map.yaml"',
+    ("localizer", "state_file"): '"/var/lib/wheelchair/localizer-pose.json"',
 }
 SIM = {
     ("world", "map"): WORLD_MAP,
@@ -170,12 +171,18 @@ def fragment(svc, overrides, target, missing):
         if m:
             section = m.group(1)
         m = re.match(r"(\s*)([A-Za-z0-9_]+)(\s*=\s*)(.*?)(\s*#.*)?$", line.rstrip("\n"))
+        # An optional key, documented commented out ("# key = example"), can be set too.
+        c = re.match(r"(\s*)# ([A-Za-z0-9_]+)(\s*=\s*)(.*?)$", line.rstrip("\n"))
+        optional = False
+        if not m and c and (section, c.group(2)) in overrides:
+            m, optional = c, True
         if m and (section, m.group(2)) in overrides:
             key = (section, m.group(2))
             used.add(key)
+            default = "unset" if optional else m.group(4)
             line = (
                 f"{m.group(1)}{m.group(2)}{m.group(3)}{overrides[key]}"
-                f"  # set for the {target} (fragment default: {m.group(4)})\n"
+                f"  # set for the {target} (fragment default: {default})\n"
             )
         out.append(line)
     for key in overrides:

@@ -191,6 +191,13 @@ fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::R
     );
     set(&mut cfg, &["localizer", "map"], toml::Value::String(world));
     set(&mut cfg, &["localizer", "initial_pose"], start);
+    // This run's own state file: a restarted localizer continues from its last pose carried
+    // forward by the odometry, never from another run's.
+    set(
+        &mut cfg,
+        &["localizer", "state_file"],
+        toml::Value::String(run_dir.join("localizer-pose.json").display().to_string()),
+    );
     let mount = cfg
         .get("sensor")
         .and_then(|s| s.get("sim"))

@@ -115,6 +115,10 @@ pub struct LocalizerConfig {
     pub state_file: Option<String>,
     /// A restored pose older than this is ignored, s. Default 600.
     pub restore_max_age_s: f64,
+    /// Write the state file at most this often while tracking, s. Default 0.2: a restart
+    /// carries the saved pose forward by the odometry since, so a fresh record matters little,
+    /// but when the actuator restarted too (a new odom frame) the record is used as it is.
+    pub state_save_period_s: f64,
     /// Rebuild the likelihood field from the mapper's grid at most this often, s. Default 5.
     pub grid_rebuild_s: f64,
     /// Input silence after which the service reports degraded, s. Default 0.5.
@@ -176,6 +180,7 @@ impl Default for LocalizerConfig {
             lost_fit_min: 0.5,
             state_file: None,
             restore_max_age_s: 600.0,
+            state_save_period_s: 0.2,
             grid_rebuild_s: 5.0,
             input_timeout_s: 0.5,
             seed: 1,

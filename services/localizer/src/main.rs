@@ -219,6 +219,8 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
         .map(|p| config_key_path(config, p));
     let (sxy, st) = (cfg.initial_std[0], cfg.initial_std[1]);
     // Restore, first from the state file (the topic's history, if any, is newer and wins below).
+    // A record with odometry waits for the first odometry reading and is carried forward by it.
+    let mut pending_restore: Option<SavedPose> = None;
     if let Some(p) = &state_path {
         match SavedPose::load(p) {
             Ok(Some(s)) if s.age_s() <= cfg.restore_max_age_s => {
@@ -229,6 +231,9 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                     "pose restored from the state file"
                 );
                 loc.set_pose(s.pose(), sxy, st);
+                if s.odom.is_some() {
+                    pending_restore = Some(s);
+                }
             }
             Ok(_) => {}
             Err(e) => tracing::warn!("{e}; not restoring"),
@@ -249,8 +254,11 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
     let mut scans_dropped = 0u64;
     let mut last_rebuild_ns = 0u64;
     let mut last_save_ns = 0u64;
+    // The newest odometry reading: (sequence, x, y, theta) in the odom frame.
+    let mut last_odom: Option<(u64, [f64; 3])> = None;
     let mut last_update_us = 0u64;
     let restore_max_age_ns = (cfg.restore_max_age_s * 1e9) as u64;
+    let save_period_ns = (cfg.state_save_period_s * 1e9) as u64;
     rt.set_state(ServiceState::Starting);
     rt.set_text(if cfg.map.is_some() {
         "static map"
@@ -284,7 +292,19 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                     // Odometry first: a reading that arrived with the scan is usually the one
                     // just before its stamp, which the interpolation needs.
                     while let Some(o) = odom.take()? {
+                        last_odom = Some((o.header().seq, [o.x, o.y, o.theta]));
                         loc.on_odometry_msg(&o);
+                    }
+                    if let (Some(saved), Some((seq, o))) = (pending_restore, last_odom) {
+                        let p = saved.carried_to(seq, o);
+                        tracing::info!(
+                            x = p.x,
+                            y = p.y,
+                            theta = p.theta,
+                            "restored pose carried forward by the odometry since the save"
+                        );
+                        loc.set_pose(p, sxy, st);
+                        pending_restore = None;
                     }
                     // Only the newest of several queued scans: when an update fell behind
                     // (a global update under load), working through the backlog would block
@@ -313,9 +333,13 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                             })?;
                             if out.status == PoseStatus::Tracking {
                                 if let Some(p) = &state_path {
-                                    if now.saturating_sub(last_save_ns) >= 1_000_000_000 {
+                                    if now.saturating_sub(last_save_ns) >= save_period_ns {
                                         last_save_ns = now;
-                                        if let Err(e) = SavedPose::now(out.pose).save(p) {
+                                        let mut rec = SavedPose::now(out.pose);
+                                        if let Some((seq, o)) = last_odom {
+                                            rec = rec.with_odom(seq, o);
+                                        }
+                                        if let Err(e) = rec.save(p) {
                                             map_errors += 1;
                                             tracing::warn!("{e}");
                                         }
@@ -328,6 +352,7 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                 Wake::Input(1) => {
                     silent[1] = false;
                     while let Some(o) = odom.take()? {
+                        last_odom = Some((o.header().seq, [o.x, o.y, o.theta]));
                         loc.on_odometry_msg(&o);
                     }
                 }

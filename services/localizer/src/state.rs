@@ -14,6 +14,14 @@ pub struct SavedPose {
     /// Wall-clock time of the save, s since the Unix epoch (the monotonic clock does not survive
     /// a reboot).
     pub saved_unix_s: f64,
+    /// The wheel odometry (x, y, theta in the odom frame) the pose was estimated with, and that
+    /// reading's header sequence: a restarted localizer carries the pose forward by the
+    /// odometry since then ([`SavedPose::carried_to`]), so the motion while it was down is not
+    /// lost. Absent in files written before it existed.
+    #[serde(default)]
+    pub odom: Option<[f64; 3]>,
+    #[serde(default)]
+    pub odom_seq: u64,
 }
 
 /// Errors reading or writing the state file, naming it.
@@ -42,6 +50,37 @@ impl SavedPose {
             y: pose.y,
             theta: pose.theta,
             saved_unix_s: now_unix_s(),
+            odom: None,
+            odom_seq: 0,
+        }
+    }
+
+    /// The same record with the odometry reading (`seq`, odom-frame x, y, theta) it goes with.
+    pub fn with_odom(mut self, seq: u64, odom: [f64; 3]) -> Self {
+        self.odom = Some(odom);
+        self.odom_seq = seq;
+        self
+    }
+
+    /// The saved pose moved by the odometry from the saved reading to `odom` (sequence `seq`):
+    /// pose ⊕ (saved_odom⁻¹ ⊕ odom). When the odometry is another publisher's (its sequence
+    /// restarted below the saved one: the actuator restarted, a new odom frame) or the record
+    /// has none, the saved pose as it is.
+    pub fn carried_to(&self, seq: u64, odom: [f64; 3]) -> Pose {
+        match self.odom {
+            Some(o) if seq >= self.odom_seq => {
+                let (dx, dy) = (odom[0] - o[0], odom[1] - o[1]);
+                let (c, s) = (o[2].cos(), o[2].sin());
+                // The increment in the saved reading's frame, then applied at the saved pose.
+                let (fx, fy) = (c * dx + s * dy, -s * dx + c * dy);
+                let (pc, ps) = (self.theta.cos(), self.theta.sin());
+                Pose::new(
+                    self.x + pc * fx - ps * fy,
+                    self.y + ps * fx + pc * fy,
+                    self.theta + (odom[2] - o[2]),
+                )
+            }
+            _ => self.pose(),
         }
     }
 
@@ -79,6 +118,27 @@ impl SavedPose {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_restored_pose_is_carried_forward_by_the_odometry_since_the_save() {
+        // Saved at map (2, 1) facing +y, when odometry read (10, 0) facing +x. Since then the
+        // odometry moved 1 m straight ahead and turned 90 degrees left.
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        let s = SavedPose::now(Pose::new(2.0, 1.0, half_pi)).with_odom(50, [10.0, 0.0, 0.0]);
+        let p = s.carried_to(80, [11.0, 0.0, half_pi]);
+        assert!(
+            (p.x - 2.0).abs() < 1e-12 && (p.y - 2.0).abs() < 1e-12,
+            "{p:?}"
+        );
+        assert!((p.theta - std::f64::consts::PI).abs() < 1e-12, "{p:?}");
+        // A new odometry publisher (sequence restarted): the saved pose as it was.
+        let q = s.carried_to(3, [0.1, 0.0, 0.0]);
+        assert_eq!((q.x, q.y, q.theta), (2.0, 1.0, half_pi));
+        // A file without odometry still loads (older format).
+        let old: SavedPose =
+            serde_json::from_str(r#"{"x":1.0,"y":2.0,"theta":0.5,"saved_unix_s":3.0}"#).unwrap();
+        assert_eq!(old.odom, None);
+    }
 
     #[test]
     fn round_trips_through_the_file() {
