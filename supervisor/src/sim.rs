@@ -33,10 +33,10 @@ pub struct SimArgs {
     #[arg(long, value_name = "MAP.yaml")]
     pub world: Option<PathBuf>,
     /// Start pose X,Y,THETA (metres, radians) in the world's map frame.
-    #[arg(long, value_name = "X,Y,THETA")]
+    #[arg(long, value_name = "X,Y,THETA", allow_hyphen_values = true)]
     pub start: Option<String>,
     /// Goal X,Y (metres).
-    #[arg(long, value_name = "X,Y")]
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
     pub goal: Option<String>,
     /// Legs to drive: 1 goes to the goal; 2 goes there and back to the start; and so on
     /// (a longer mission for the pipeline benchmark).
@@ -191,6 +191,18 @@ fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::R
     );
     set(&mut cfg, &["localizer", "map"], toml::Value::String(world));
     set(&mut cfg, &["localizer", "initial_pose"], start);
+    // Replayed logs recorded from this simulation (CARMEN FLASER lines of its URG-04LX scans)
+    // come back with the same geometry: 682 beams over 682 steps of 0.3515625 degrees, 5.6 m.
+    set(
+        &mut cfg,
+        &["sensor", "replay", "carmen_fov_deg"],
+        toml::Value::Float(682.0 * 360.0 / 1024.0),
+    );
+    set(
+        &mut cfg,
+        &["sensor", "replay", "carmen_range_max_m"],
+        toml::Value::Float(5.6),
+    );
     // This run's own state file: a restarted localizer continues from its last pose carried
     // forward by the odometry, never from another run's.
     set(
@@ -500,6 +512,9 @@ fn monitor(
                         // A first answer that is not ok is final (the goal is bad); after a
                         // path was found, a failed replan is waited out: the controller holds
                         // the chair while the planner tries again.
+                        // The first grids may still be settling (live obstacles, the prior
+                        // being merged): ask again for a while before giving up.
+                        _ if !answered_ok && !interactive && now.saturating_sub(goal_sent) < 10_000_000_000 => path_status = "-".into(),
                         _ if !answered_ok && !interactive => failure = Some(format!("the planner answered {path_status} for the goal")),
                         _ => {}
                     }

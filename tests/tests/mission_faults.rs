@@ -6,11 +6,17 @@
 //!
 //! The same mission also has `wheelchair trace` run against it: every service reports a cycle
 //! rate and the controller's wheel commands an end-to-end age.
+//!
+//! A second mission swaps the sensor's backend while running: the rider stops the chair, the
+//! laser is swapped to a replay of a log just recorded from it (`wheelchair restart sensor
+//! --backend replay:LOG`) and back to the simulated laser, the rider resumes, and the goal is
+//! reached with no other service restarted. The two missions run one after the other.
 
-use shared_types::msg::{read_str, TruthPose};
+use shared_types::msg::{read_str, LaserScan, StopRequest, TruthPose};
 use shared_types::supervisor::{self as sv, SupervisedState, SupervisorStatus};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 use wheelchair_runtime::Subscriber;
 use wheelchair_tests::TestEnv;
@@ -18,6 +24,9 @@ use wheelchair_tests::TestEnv;
 /// Below this the chair is standing still, m/s and rad/s (the plant's creep under a held
 /// brake is far smaller; a moving chair is at 0.1 m/s or more).
 const STILL: f64 = 0.01;
+
+/// One mission at a time: two at once would share the 2-core host's time with each other.
+static MISSION: Mutex<()> = Mutex::new(());
 
 /// A small deterministic generator for kill order and moments (xorshift64*).
 struct Rng(u64);
@@ -88,6 +97,7 @@ fn moving(p: &Probe) -> bool {
 
 #[test]
 fn every_service_killed_once_and_the_goal_is_still_reached() {
+    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
     let mut env = TestEnv::new("faults");
     let report = env.dir.path().join("report.json");
     let run_dir = env.dir.path().join("run");
@@ -265,4 +275,154 @@ fn every_service_killed_once_and_the_goal_is_still_reached() {
     assert_eq!(r["reached"], true, "{r}\nsupervisor log tail:\n{}", log());
     assert!(r["restarts"].as_u64().is_some_and(|n| n >= 6), "{r}");
     assert!(status.success(), "sim exit {status:?}");
+}
+
+/// Waits (bounded) for `wheelchair sim` to end and returns its report.
+fn mission_report(env: &mut TestEnv, report: &std::path::Path) -> serde_json::Value {
+    let deadline = Instant::now() + Duration::from_secs(240);
+    let status = loop {
+        if let Some(s) = env.child("sim").try_wait().expect("try_wait") {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "the mission did not end within 240 s");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let text = std::fs::read_to_string(report)
+        .unwrap_or_else(|e| panic!("no report ({e}); sim stderr: {}", env.stderr("sim")));
+    let r: serde_json::Value = serde_json::from_str(&text).expect("report JSON");
+    assert!(status.success() || r["reached"] == false, "sim exit {status:?}");
+    r
+}
+
+/// One CARMEN `FLASER` line for a scan (ranges in m; pose fields zero: the replay ignores them).
+fn flaser(s: &LaserScan) -> String {
+    let n = s.count as usize;
+    let ranges: Vec<String> = s.ranges_mm[..n]
+        .iter()
+        .map(|&r| format!("{:.3}", r as f64 * 1e-3))
+        .collect();
+    let t = s.header.stamp_ns as f64 * 1e-9;
+    format!("FLASER {n} {} 0 0 0 0 0 0 {t:.6} sim {t:.6}\n", ranges.join(" "))
+}
+
+#[test]
+fn the_laser_is_swapped_to_a_replay_and_back_while_the_mission_runs() {
+    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
+    let mut env = TestEnv::new("swap");
+    let report = env.dir.path().join("report.json");
+    let run_dir = env.dir.path().join("run");
+    env.spawn(
+        "sim",
+        "wheelchair",
+        &[
+            "sim",
+            "--timeout",
+            "240",
+            "--report",
+            report.to_str().unwrap(),
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+        ],
+    );
+    let rt = env.runtime("swap-probe");
+    let mut p = Probe {
+        truth: rt.subscriber(&topics::TRUTH_POSE).unwrap(),
+        status: rt.subscriber(&sv::STATUS).unwrap(),
+        last_truth: None,
+        last_status: None,
+    };
+    let scans = rt.subscriber(&topics::SCAN).unwrap();
+    let stop = rt.publisher(&topics::STOP).unwrap();
+    assert!(
+        p.wait(Duration::from_secs(90), moving).is_some(),
+        "the chair never started moving: {}",
+        env.stderr("sim")
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    p.poll();
+    let restarts_before: Vec<_> = ["mapper", "localizer", "planner", "controller", "actuator"]
+        .iter()
+        .map(|s| p.row(s).expect("status row").2)
+        .collect();
+
+    // The rider stops the chair; the test records 3 s of the standing chair's scans.
+    let send_stop = |on: bool| {
+        let now = monotonic_ns();
+        stop.send_copy(
+            None,
+            now,
+            &StopRequest {
+                stop: on as u8,
+                ..bytemuck::Zeroable::zeroed()
+            },
+        )
+        .unwrap();
+    };
+    send_stop(true);
+    assert!(
+        p.wait(Duration::from_secs(2), still).is_some(),
+        "the chair did not stop for the rider's stop request"
+    );
+    while let Ok(Some(_)) = scans.take() {}
+    let mut log = String::from("# recorded by the swap test from the simulated URG-04LX\n");
+    let t0 = Instant::now();
+    let mut n = 0;
+    while t0.elapsed() < Duration::from_secs(3) {
+        while let Ok(Some(s)) = scans.take() {
+            log += &flaser(&s);
+            n += 1;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(n >= 20, "only {n} scans in 3 s");
+    let log_path = env.dir.path().join("standing.log");
+    std::fs::write(&log_path, log).unwrap();
+
+    let restart = |backend: &str| {
+        let out = env
+            .command("wheelchair")
+            .args(["restart", "sensor", "--backend", backend])
+            .output()
+            .expect("run wheelchair restart");
+        assert!(
+            out.status.success(),
+            "restart sensor --backend {backend}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).to_string()
+    };
+    let said = restart(&format!("replay:{}", log_path.display()));
+    assert!(said.contains("replay"), "{said}");
+    // The replayed scans arrive and the localizer keeps tracking on them.
+    let t_swap = Instant::now();
+    let mut replayed = 0;
+    while t_swap.elapsed() < Duration::from_secs(4) {
+        while let Ok(Some(_)) = scans.take() {
+            replayed += 1;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(replayed >= 20, "only {replayed} replayed scans in 4 s");
+    p.poll();
+    assert!(still(&p), "the chair moved while stopped");
+    let said = restart("sim");
+    assert!(said.contains("sim"), "{said}");
+    send_stop(false);
+
+    let r = mission_report(&mut env, &report);
+    eprintln!("mission report after the swap: {r}");
+    assert_eq!(r["collisions"], 0, "{r}");
+    assert_eq!(r["reached"], true, "{r}");
+    // Only the sensor was restarted (twice); the rest kept running.
+    p.poll();
+    let after: Vec<_> = ["mapper", "localizer", "planner", "controller", "actuator"]
+        .iter()
+        .map(|s| p.row(s).map(|r| r.2))
+        .collect();
+    if after.iter().all(|a| a.is_some()) {
+        let after: Vec<_> = after.into_iter().map(|a| a.unwrap()).collect();
+        assert_eq!(after, restarts_before, "another service restarted");
+    }
+    assert_eq!(r["restarts"], 2, "{r}");
 }
