@@ -141,6 +141,10 @@ pub struct LoopCounters {
     pub implausible_reads: u64,
     /// Reads ignored because their time was not after the previous read's.
     pub stale_reads: u64,
+    /// Longest interval between two accepted reads, ns (how gappy the boards are).
+    pub max_read_interval_ns: u64,
+    /// Intervals between accepted reads longer than `speed_hold_s`.
+    pub long_read_intervals: u64,
     /// Times the loop lost its measured speed while driving and held the voltages (then 0 V)
     /// instead of running the PI on a stale speed.
     pub speed_holds: u64,
@@ -314,6 +318,8 @@ impl WheelLoop {
             return;
         }
         let dt = (now_ns - t) as f64 * 1e-9;
+        self.counters.max_read_interval_ns = self.counters.max_read_interval_ns.max(now_ns - t);
+        self.counters.long_read_intervals += (dt > self.cfg.speed_hold_s) as u64;
         let rpt = self.rad_per_tick;
         let w_max = self.cfg.max_plausible_speed_rad_s;
         let mut delta = [0i64; 2];
