@@ -36,7 +36,7 @@
 //!   changes nothing measurable.
 
 use crate::cspace::ConfigSpace;
-use crate::multigrid::{CycleConfig, Hierarchy};
+use crate::multigrid::{CycleConfig, Hierarchy, PhaseTimes};
 use std::time::{Duration, Instant};
 
 /// Fold-ins stop once the relative residual is below this (the guess is then right to 1e-4).
@@ -109,6 +109,8 @@ pub struct Potential {
     pub warm_started: bool,
     /// Time spent on the guess and the hierarchy (part of the solve), milliseconds.
     pub setup_ms: f64,
+    /// Wall time of each phase of the solve.
+    pub phases: PhaseTimes,
 }
 
 impl Potential {
@@ -174,6 +176,7 @@ pub fn solve(
         gamma: cfg.gamma.max(1),
         over_correction: cfg.over_correction,
     };
+    let guess_ms = t0.elapsed().as_secs_f64() * 1e3;
     let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, cfg.aggregate_nats);
     let setup_ms = t0.elapsed().as_secs_f64() * 1e3;
     let mut psi: Vec<f64> = (0..n).map(|k| g[k].is_finite() as u8 as f64).collect();
@@ -181,6 +184,7 @@ pub fn solve(
     let mut cycles = 0u32;
     let mut residual = f64::INFINITY;
     let fold_every = cfg.fold_every;
+    let mut fold_ms = 0.0;
     while sweeps < cfg.max_sweeps {
         residual = mg.step(&mut psi, &cycle, cfg.tolerance);
         sweeps += cycle.fine_sweeps;
@@ -191,15 +195,30 @@ pub fn solve(
         // Fold only in the Newton phase: each refresh rounds the weights to f32 anew, which
         // would put a floor of ~1e-7 under the relative residual.
         if fold_every > 0 && cycles.is_multiple_of(fold_every) && residual > FOLD_ABOVE {
+            let tf = Instant::now();
             for k in 0..n {
                 if unknown[k] && psi[k] > 0.0 {
-                    g[k] -= psi[k].ln();
+                    // f32 ln: the fine weights are folded by the exact ratio Ψ_j / Ψ_i (see
+                    // `Hierarchy::fold`), g only scales the output and the restriction, so an
+                    // error of ~1e-7 nat per fold is all this costs.
+                    let p = psi[k];
+                    g[k] -= if (1e-30..1e30).contains(&p) {
+                        (p as f32).ln() as f64
+                    } else {
+                        p.ln()
+                    };
+                }
+            }
+            fold_ms += tf.elapsed().as_secs_f64() * 1e3;
+            mg.fold(&psi, &g);
+            for k in 0..n {
+                if unknown[k] && psi[k] > 0.0 {
                     psi[k] = 1.0;
                 }
             }
-            mg.refresh(&g);
         }
     }
+    let t_out = Instant::now();
     let mut log_psi = vec![f64::NEG_INFINITY; w * h];
     for j in 0..h {
         for i in 0..w {
@@ -213,6 +232,13 @@ pub fn solve(
         }
     }
     log_psi[goal.1 as usize * w + goal.0 as usize] = 0.0;
+    let phases = PhaseTimes {
+        guess_ms,
+        build_ms: setup_ms - guess_ms,
+        fold_ms,
+        output_ms: t_out.elapsed().as_secs_f64() * 1e3,
+        ..mg.times
+    };
     Potential {
         width: cs.width(),
         height: cs.height(),
@@ -226,6 +252,7 @@ pub fn solve(
         omega,
         warm_started: warm.is_some(),
         setup_ms,
+        phases,
     }
 }
 

@@ -30,12 +30,15 @@
 /// Whether a level is small enough to be the coarsest and solved exactly: banded LU costs
 /// about n b² to factor (once per refresh) and 4 n b per solve, b the half bandwidth in
 /// reverse Cuthill-McKee order.
-fn direct_is_cheap(g: &Graph) -> bool {
+/// Returns the reverse Cuthill-McKee numbering when it is (computed once per hierarchy: the
+/// structure does not change on a refresh).
+fn direct_perm(g: &Graph) -> Option<Vec<u32>> {
+    let perm = rcm(g);
     if g.n() <= DENSE_MAX {
-        return true;
+        return Some(perm);
     }
-    let b = Banded::bandwidth(g, &rcm(g));
-    (g.n() * b * b) as f64 <= BAND_WORK
+    let b = Banded::bandwidth(g, &perm);
+    ((g.n() * b * b) as f64 <= BAND_WORK).then_some(perm)
 }
 
 /// Largest n b² (multiply-adds) of a banded LU coarsest solve.
@@ -182,6 +185,8 @@ struct Banded {
     lu: Vec<f64>,
     /// New index -> node.
     perm: Vec<u32>,
+    /// Scratch of the solve (no allocation per coarsest visit).
+    y: Vec<f64>,
 }
 
 impl Banded {
@@ -234,13 +239,21 @@ impl Banded {
                 }
             }
         }
-        Self { n, b, lu, perm }
+        Self {
+            n,
+            b,
+            lu,
+            perm,
+            y: Vec::with_capacity(n),
+        }
     }
 
-    fn solve(&self, f: &[f64], x: &mut [f64]) {
+    fn solve(&mut self, f: &[f64], x: &mut [f64]) {
         let (n, b) = (self.n, self.b);
         let wdt = 2 * b + 1;
-        let mut y: Vec<f64> = self.perm.iter().map(|&o| f[o as usize]).collect();
+        let mut y = std::mem::take(&mut self.y);
+        y.clear();
+        y.extend(self.perm.iter().map(|&o| f[o as usize]));
         for i in 0..n {
             let mut s = y[i];
             for k in i.saturating_sub(b)..i {
@@ -259,6 +272,7 @@ impl Banded {
         for (new, &old) in self.perm.iter().enumerate() {
             x[old as usize] = y[new];
         }
+        self.y = y;
     }
 }
 
@@ -280,11 +294,44 @@ struct Fine {
     res: Vec<f64>,
 }
 
+/// Wall time per phase of one solve, milliseconds (measured with `Instant`, a few tens of ns
+/// per phase boundary), so the cost of each part can be reported and attacked.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PhaseTimes {
+    /// Decay rates and the Dial/Dijkstra geodesic guess (and the warm start's ln ψ copy).
+    pub guess_ms: f64,
+    /// Aggregation, sparsity patterns and the first numbers of the hierarchy.
+    pub build_ms: f64,
+    /// Recomputing the hierarchy's numbers after a fold-in (weights, Galerkin, coarsest LU).
+    pub refresh_ms: f64,
+    /// Folding Ψ into the guess (g -= ln Ψ).
+    pub fold_ms: f64,
+    /// Fine-level red-black sweeps.
+    pub smooth_ms: f64,
+    /// Fine-level residual and its convergence check.
+    pub residual_ms: f64,
+    /// Restriction, the coarse levels (cycles, coarsest solve) and the prolongation.
+    pub coarse_ms: f64,
+    /// Converting Ψ back to ln ψ on the map grid.
+    pub output_ms: f64,
+}
+
+fn ms_since(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
 /// A multigrid hierarchy for one field.
 pub struct Hierarchy {
     fine: Fine,
     graphs: Vec<Graph>,
     dense: Option<Banded>,
+    /// Reverse Cuthill-McKee numbering of the coarsest level when it is solved by banded LU.
+    dense_perm: Option<Vec<u32>>,
+    /// Scratch of the level-1 refresh (sums and member counts per node).
+    scratch_sum: Vec<f64>,
+    scratch_cnt: Vec<u32>,
+    /// Time spent in this hierarchy's phases so far.
+    pub times: PhaseTimes,
 }
 
 /// Aggregation of one level: parent of each node, the number of coarse nodes, and each coarse
@@ -515,7 +562,7 @@ impl Hierarchy {
             }
             let mut graph = empty_graph(ptr, col);
             coarse_g(&parent, |i| gf[i], &mut graph.g);
-            while !direct_is_cheap(&graph) {
+            while direct_perm(&graph).is_none() {
                 let gr = &graph;
                 let links = |i: usize, out: &mut Vec<u32>| {
                     out.extend_from_slice(&gr.col[gr.ptr[i] as usize..gr.ptr[i + 1] as usize]);
@@ -541,18 +588,36 @@ impl Hierarchy {
             }
             graphs.push(graph);
         }
+        let dense_perm = graphs.last().and_then(direct_perm);
         let mut h = Self {
             fine,
             graphs,
             dense: None,
+            dense_perm,
+            scratch_sum: Vec::new(),
+            scratch_cnt: Vec::new(),
+            times: PhaseTimes::default(),
         };
         h.refresh(g);
+        h.times.refresh_ms = 0.0;
         h
     }
 
     /// Recomputes every number of the hierarchy (fine weights, restriction weights, Galerkin
     /// operators, the coarsest LU) for a new guess `g` on the same domain.
     pub fn refresh(&mut self, g: &[f64]) {
+        let t0 = std::time::Instant::now();
+        self.refresh_numbers(g);
+        self.times.refresh_ms += ms_since(t0);
+    }
+
+    fn refresh_numbers(&mut self, g: &[f64]) {
+        self.fine_weights_from_g(g);
+        self.refresh_coarse(g);
+    }
+
+    /// Fine weights from g: one exp per link pair, w_ji = 1 / (16 w_ij).
+    fn fine_weights_from_g(&mut self, g: &[f64]) {
         let f = &mut self.fine;
         let pw = f.pw;
         let n = g.len();
@@ -572,15 +637,64 @@ impl Hierarchy {
             }
         }
         f.weights[f.goal_k] = [0.0; 4];
+    }
+
+    /// Folds the solution into the guess on the fine level without an exp per link: with
+    /// g'_i = g_i - ln Ψ_i, w'_ij = ¼ e^(g'_i - g'_j) = w_ij Ψ_j / Ψ_i (cells with Ψ <= 0 are
+    /// not folded, i.e. count as Ψ = 1, and so does the goal). Then the coarse numbers are
+    /// recomputed for `g_new` (the caller's folded g). The weights are rounded to f32 again,
+    /// as a refresh from g would.
+    pub fn fold(&mut self, psi: &[f64], g_new: &[f64]) {
+        let t0 = std::time::Instant::now();
+        {
+            let f = &mut self.fine;
+            let pw = f.pw;
+            let parent = &f.parent;
+            let s = |k: usize| {
+                let p = psi[k];
+                if parent[k] != NONE && p > 0.0 {
+                    p
+                } else {
+                    1.0
+                }
+            };
+            for &(j, a, b) in &f.spans {
+                let (j, a, b) = (j as usize, a as usize, b as usize);
+                for k in j * pw + a..=j * pw + b {
+                    if parent[k] == NONE {
+                        continue;
+                    }
+                    let inv = 1.0 / s(k);
+                    let w = &mut f.weights[k];
+                    for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
+                        if w[d] != 0.0 {
+                            w[d] = ((w[d] as f64 * s(nb) * inv) as f32).clamp(1e-35, 1e35);
+                        }
+                    }
+                }
+            }
+        }
+        self.refresh_coarse(g_new);
+        self.times.refresh_ms += ms_since(t0);
+    }
+
+    /// Every coarse number (restriction weights, Galerkin operators, coarsest LU) for guess g.
+    fn refresh_coarse(&mut self, g: &[f64]) {
         if self.graphs.is_empty() {
             return;
         }
+        let f = &mut self.fine;
+        let pw = f.pw;
         // Level 1 from the fine level.
         {
             let c = &mut self.graphs[0];
             let parent = &f.parent;
-            let mut sum = vec![0.0; c.n()];
-            let mut cnt = vec![0u32; c.n()];
+            let sum = &mut self.scratch_sum;
+            let cnt = &mut self.scratch_cnt;
+            sum.clear();
+            sum.resize(c.n(), 0.0);
+            cnt.clear();
+            cnt.resize(c.n(), 0);
             for (k, &p) in parent.iter().enumerate() {
                 if p != NONE {
                     sum[p as usize] += g[k];
@@ -648,7 +762,10 @@ impl Hierarchy {
             }
         }
         let last = self.graphs.last().expect("non-empty");
-        self.dense = direct_is_cheap(last).then(|| Banded::factor(last, rcm(last)));
+        self.dense = self
+            .dense_perm
+            .as_ref()
+            .map(|p| Banded::factor(last, p.clone()));
     }
 
     /// Unknowns per coarse level (finest first).
@@ -742,11 +859,16 @@ impl Hierarchy {
     /// Returns the largest relative residual measured after the smoothing, i.e. of the state
     /// the caller gets back when it is at or below the tolerance.
     pub fn step(&mut self, psi: &mut [f64], cfg: &CycleConfig, tolerance: f64) -> f64 {
+        let t0 = std::time::Instant::now();
         self.smooth(psi, cfg.fine_sweeps, cfg.omega);
+        let t1 = std::time::Instant::now();
+        self.times.smooth_ms += (t1 - t0).as_secs_f64() * 1e3;
         let res = self.residual(psi);
+        self.times.residual_ms += ms_since(t1);
         if res <= tolerance || self.graphs.is_empty() {
             return res;
         }
+        let t2 = std::time::Instant::now();
         {
             let f = &self.fine;
             let c = &mut self.graphs[0];
@@ -777,6 +899,7 @@ impl Hierarchy {
                 }
             }
         }
+        self.times.coarse_ms += ms_since(t2);
         res
     }
 
@@ -785,7 +908,7 @@ impl Hierarchy {
         let last = self.graphs.len() - 1;
         if l == last {
             let g = &mut self.graphs[l];
-            match &self.dense {
+            match &mut self.dense {
                 Some(d) => d.solve(&g.f, &mut g.x),
                 None => {
                     for _ in 0..COARSEST_SWEEPS {
