@@ -150,7 +150,8 @@ pub struct LoopCounters {
     pub speed_holds: u64,
 }
 
-/// The newest full-window speed of a wheel, to predict the ticks of the next read.
+/// The newest window speed of a wheel (a full window, or a refilling one while it is the tighter
+/// bound), to predict the ticks of the next read.
 #[derive(Clone, Copy, Debug)]
 struct SpeedRef {
     /// Speed, rad/s.
@@ -301,7 +302,7 @@ impl WheelLoop {
     /// and the odometry (midpoint integration of `q̇ = S(q)·η`, eq. 6.10, over the read interval).
     ///
     /// The 8-bit counters are unwrapped with the predicted tick delta ([`TickDecoder::delta_near`]:
-    /// the newest full-window speed, within its quantization and `max_wheel_accel_rad_s2` times
+    /// the newest window speed, within its quantization and `max_wheel_accel_rad_s2` times
     /// its age, clamped to ±`max_plausible_speed_rad_s`, times the read interval), so a gap keeps
     /// its motion while that prediction is certain to ±[`MAX_PREDICTION_UNCERTAINTY_TICKS`];
     /// beyond, the decoders resync. A read implying a speed above the plausible maximum is
@@ -378,24 +379,37 @@ impl WheelLoop {
             return;
         }
         self.speed_known = full;
-        if full {
-            for (k, w) in window.iter().enumerate() {
-                let w = w.unwrap_or(0.0);
-                let span = self.speed[k].span_ns();
-                self.odom.wheel_speed[k] = w;
-                self.speed_ref[k] = Some(SpeedRef {
-                    w,
-                    sigma: 2.0 * rpt / (span as f64 * 1e-9),
-                    t_ns: now_ns - span / 2,
-                });
+        let a_max = self.cfg.max_wheel_accel_rad_s2;
+        for (k, w) in window.iter().enumerate() {
+            let span = self.speed[k].span_ns();
+            let Some(w) = *w else { continue };
+            if span == 0 || w.abs() > w_max {
+                continue;
             }
+            let r = SpeedRef {
+                w,
+                sigma: 2.0 * rpt / (span as f64 * 1e-9),
+                t_ns: now_ns - span / 2,
+            };
+            // A refilling window refines the prediction once it is tighter than the aged one
+            // (e.g. after boards_restarted, when there is none).
+            let aged =
+                |o: SpeedRef| o.sigma + a_max * (now_ns.saturating_sub(o.t_ns) as f64 * 1e-9);
+            if full || self.speed_ref[k].is_none_or(|o| aged(o) > r.sigma) {
+                self.speed_ref[k] = Some(r);
+            }
+            if full {
+                self.odom.wheel_speed[k] = w;
+            }
+        }
+        if full {
             self.update_body_speeds();
         }
     }
 
     /// The interval `[lo, hi]` the wheel's mean speed over the next read interval lies in, rad/s:
-    /// the newest full-window speed ± (its quantization + `max_wheel_accel_rad_s2` × its age),
-    /// within ±`max_plausible_speed_rad_s` (all of it when no speed was measured yet).
+    /// the newest window speed ± (its quantization + `max_wheel_accel_rad_s2` × its age), within
+    /// ±`max_plausible_speed_rad_s` (all of it when no speed was measured yet).
     fn speed_interval(&self, k: usize, now_ns: u64) -> (f64, f64) {
         let w_max = self.cfg.max_plausible_speed_rad_s;
         match self.speed_ref[k] {
@@ -1050,6 +1064,37 @@ mod tests {
         let est = r.lp.odometry().wheel_speed;
         let truth = r.plant.wheel_speeds();
         assert!((est[0] - truth[0]).abs() < 0.1, "{est:?} vs {truth:?}");
+    }
+
+    /// With no speed measured yet (after `boards_restarted`) the prediction spans ±22.8 rad/s,
+    /// too wide to unwrap a 4 ms interval; the refilling window must narrow it, or a loaded host
+    /// reading every 4 ms would resync forever (0 V forever).
+    #[test]
+    fn a_restart_on_a_host_that_reads_every_4_ms_measures_the_speed_again() {
+        let mut lp = WheelLoop::new(cfg());
+        lp.boards_restarted();
+        // 5.1 rad/s: 26.6 ticks per 4 ms; reads at 2, then every 4 ms.
+        let ticks = |t_ms: f64| (t_ms * 26.6 / 4.0).floor() as i64;
+        lp.on_encoders([0, 0], 0);
+        let mut t = 2.0;
+        let mut known_at = None;
+        while t < 60.0 {
+            let c = ticks(t).rem_euclid(256) as u8;
+            lp.on_encoders([c, c], (t * 1e6) as u64);
+            if known_at.is_none() && lp.speed_known() {
+                known_at = Some(t);
+            }
+            t += 4.0;
+        }
+        assert_eq!(lp.counters.encoder_gaps, 0, "{:?}", lp.counters);
+        let known_at = known_at.expect("speed never known");
+        assert!(known_at <= 26.0, "speed known only at {known_at} ms");
+        let w = lp.odometry().wheel_speed[0];
+        let truth = 26.6 / 4.0 * std::f64::consts::TAU / 8192.0 * 1e3;
+        assert!((w - truth).abs() < 0.1, "{w} vs {truth}");
+        let a = lp.odometry().wheel_angle[0];
+        let want = ticks(58.0) as f64 * std::f64::consts::TAU / 8192.0;
+        assert!((a - want).abs() < 1e-9, "{a} vs {want}");
     }
 
     #[test]
