@@ -199,7 +199,8 @@ impl Boards {
                     };
                     ex.sample = Some(EncoderSample {
                         counters: t.counter,
-                        received_ns: at,
+                        received_ns: t.received_ns,
+                        read_ns: at,
                     });
                     counters.reports += 1;
                     *last_ns = now_ns;
@@ -306,8 +307,8 @@ impl Service {
             self.lp.boards_restarted();
         }
         if let Some(s) = ex.sample {
-            self.lp.on_encoders(s.counters, s.received_ns);
-            self.last_read_ns = s.received_ns;
+            self.lp.on_encoders(s.counters, s.read_ns);
+            self.last_read_ns = s.read_ns;
         }
         if !self.started {
             // Take-over window: read the encoders (and the previous actuator's last MotorState)

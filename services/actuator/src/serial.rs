@@ -127,6 +127,11 @@ pub struct EncoderSample {
     pub counters: [u8; 2],
     /// When it was received, ns.
     pub received_ns: u64,
+    /// When the counters were sampled, ns, on the loop's clock: the time the request was sent
+    /// (the board samples on its arrival, a near-constant transfer later), so consecutive reads
+    /// are differenced over the right interval. Using the receive time instead would add the
+    /// 0-`reply_timeout_s` jitter of when the reply is processed to every interval.
+    pub read_ns: u64,
 }
 
 /// What [`SerialBoards::exchange`] has to tell the loop.
@@ -341,6 +346,7 @@ impl<O: PortOpener> SerialBoards<O> {
             };
             match self.outstanding.iter().position(|&(s, _)| s == r.seq) {
                 Some(i) if now_ns.saturating_sub(self.outstanding[i].1) <= timeout_ns => {
+                    let requested_ns = self.outstanding[i].1;
                     // Older requests than the one answered will not be answered any more.
                     self.counters.timeouts += i as u64;
                     self.outstanding.drain(..=i);
@@ -351,6 +357,7 @@ impl<O: PortOpener> SerialBoards<O> {
                     out.sample = Some(EncoderSample {
                         counters: r.counters,
                         received_ns: now_ns,
+                        read_ns: requested_ns,
                     });
                     if let Link::Up { last_report_ns, .. } = &mut self.link {
                         *last_report_ns = now_ns;
