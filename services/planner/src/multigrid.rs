@@ -276,6 +276,41 @@ impl Banded {
     }
 }
 
+/// One colour of a red-black sweep over `rows` (padded row, first, last column).
+///
+/// # Safety
+/// `psi` must point to the padded grid (same length as `weights`) and `rows` must hold
+/// interior cells only, so k ± 1 and k ± pw stay in bounds.
+unsafe fn sweep_rows(
+    rows: &[(u32, u32, u32)],
+    weights: &[[f32; 4]],
+    psi: *mut f64,
+    pw: usize,
+    color: usize,
+    omega: f64,
+) {
+    for &(j, a, b) in rows {
+        let (j, a, b) = (j as usize, a as usize, b as usize);
+        let mut k = j * pw + a + ((a + j + color) & 1);
+        let end = j * pw + b;
+        while k <= end {
+            // SAFETY: the caller's contract.
+            unsafe {
+                let w = *weights.get_unchecked(k);
+                let s = w[0] as f64 * *psi.add(k + 1)
+                    + w[1] as f64 * *psi.add(k - 1)
+                    + w[2] as f64 * *psi.add(k + pw)
+                    + w[3] as f64 * *psi.add(k - pw);
+                let p = psi.add(k);
+                // Non-unknown cells inside a span have zero weights and stay at 0; the goal
+                // is put back to 1 by the caller.
+                *p += omega * (s - *p);
+            }
+            k += 2;
+        }
+    }
+}
+
 /// The fine level on the padded grid.
 struct Fine {
     pw: usize,
@@ -290,8 +325,6 @@ struct Fine {
     rw: Vec<f64>,
     /// Coarse entry each of the four links of a cell adds to (DIAG, or NONE: no link).
     tgt: Vec<[u32; 4]>,
-    /// Residual after smoothing (scratch).
-    res: Vec<f64>,
 }
 
 /// Wall time per phase of one solve, milliseconds (measured with `Instant`, a few tens of ns
@@ -308,9 +341,9 @@ pub struct PhaseTimes {
     pub fold_ms: f64,
     /// Fine-level red-black sweeps.
     pub smooth_ms: f64,
-    /// Fine-level residual and its convergence check.
+    /// Fine-level residual, its convergence check and its restriction to level 1.
     pub residual_ms: f64,
-    /// Restriction, the coarse levels (cycles, coarsest solve) and the prolongation.
+    /// The coarse levels (cycles, coarsest solve) and the prolongation to the fine level.
     pub coarse_ms: f64,
     /// Converting Ψ back to ln ψ on the map grid.
     pub output_ms: f64,
@@ -528,7 +561,6 @@ impl Hierarchy {
             parent: vec![NONE; n_pad],
             rw: vec![0.0; n_pad],
             tgt: vec![[NONE; 4]; n_pad],
-            res: vec![0.0; n_pad],
         };
         let mut graphs: Vec<Graph> = Vec::new();
         if !cells.is_empty() {
@@ -782,48 +814,39 @@ impl Hierarchy {
     /// level, Ψ held at 1 on the goal.
     pub fn smooth(&self, psi: &mut [f64], sweeps: u32, omega: f64) {
         let f = &self.fine;
-        let pw = f.pw;
         assert!(psi.len() == f.weights.len());
         for _ in 0..sweeps {
-            for color in 0..2u32 {
-                for &(j, a, b) in &f.spans {
-                    let (j, a, b) = (j as usize, a as usize, b as usize);
-                    let mut k = j * pw + a + ((a + j + color as usize) & 1);
-                    let end = j * pw + b;
-                    while k <= end {
-                        // SAFETY: spans hold interior cells of the padded grid only (rows
-                        // 1..ph-1, columns 1..pw-1), so k ± 1 and k ± pw are in bounds of both
-                        // slices (same padded length, asserted above).
-                        unsafe {
-                            let w = *f.weights.get_unchecked(k);
-                            let s = w[0] as f64 * *psi.get_unchecked(k + 1)
-                                + w[1] as f64 * *psi.get_unchecked(k - 1)
-                                + w[2] as f64 * *psi.get_unchecked(k + pw)
-                                + w[3] as f64 * *psi.get_unchecked(k - pw);
-                            let p = psi.get_unchecked_mut(k);
-                            // Non-unknown cells inside a span have zero weights and stay at
-                            // 0; the goal is put back to 1 below.
-                            *p += omega * (s - *p);
-                        }
-                        k += 2;
-                    }
-                }
+            for color in 0..2 {
+                // SAFETY: spans hold interior cells of the padded grid only (rows 1..ph-1,
+                // columns 1..pw-1) and `psi` has the weights' length (asserted above).
+                unsafe { sweep_rows(&f.spans, &f.weights, psi.as_mut_ptr(), f.pw, color, omega) };
                 psi[f.goal_k] = 1.0;
             }
         }
     }
 
-    /// Residual `Σ w Ψ - Ψ` of every unknown into the scratch buffer; returns the largest
-    /// relative residual |r_i| / Ψ_i (the relative residual of eq. 5.5 in ψ; infinite if some
-    /// Ψ_i <= 0).
-    fn residual(&mut self, psi: &[f64]) -> f64 {
-        let f = &mut self.fine;
+    /// Residual `r = Σ w Ψ - Ψ` of every unknown; returns the largest relative residual
+    /// |r_i| / Ψ_i (the relative residual of eq. 5.5 in ψ; infinite if some Ψ_i <= 0). With
+    /// `restrict` the residual goes straight into level 1's right-hand side (`f_I = Σ rw_i
+    /// r_i`, level 1's x zeroed) in the same pass, so it is never stored.
+    fn residual(&mut self, psi: &[f64], restrict: bool) -> f64 {
+        let f = &self.fine;
         let pw = f.pw;
+        let mut coarse = if restrict {
+            self.graphs.first_mut()
+        } else {
+            None
+        };
+        if let Some(c) = coarse.as_deref_mut() {
+            c.f.iter_mut().for_each(|v| *v = 0.0);
+            c.x.iter_mut().for_each(|v| *v = 0.0);
+        }
         let mut worst = 0.0f64;
         for &(j, a, b) in &f.spans {
             let (j, a, b) = (j as usize, a as usize, b as usize);
             for k in j * pw + a..=j * pw + b {
-                if f.parent[k] == NONE {
+                let p = f.parent[k];
+                if p == NONE {
                     continue;
                 }
                 let w = f.weights[k];
@@ -832,7 +855,9 @@ impl Hierarchy {
                     + w[2] as f64 * psi[k + pw]
                     + w[3] as f64 * psi[k - pw]
                     - psi[k];
-                f.res[k] = r;
+                if let Some(c) = coarse.as_deref_mut() {
+                    c.f[p as usize] += f.rw[k] * r;
+                }
                 // Ψ <= 0 (or NaN) is as far from converged as it gets.
                 let rel = if psi[k] > 0.0 {
                     r.abs() / psi[k]
@@ -851,7 +876,7 @@ impl Hierarchy {
 
     /// Largest relative residual of `psi`.
     pub fn relative_residual(&mut self, psi: &[f64]) -> f64 {
-        self.residual(psi)
+        self.residual(psi, false)
     }
 
     /// One multigrid step on `psi`: `cfg.fine_sweeps` smoothing sweeps, the residual check,
@@ -863,28 +888,12 @@ impl Hierarchy {
         self.smooth(psi, cfg.fine_sweeps, cfg.omega);
         let t1 = std::time::Instant::now();
         self.times.smooth_ms += (t1 - t0).as_secs_f64() * 1e3;
-        let res = self.residual(psi);
+        let res = self.residual(psi, true);
         self.times.residual_ms += ms_since(t1);
         if res <= tolerance || self.graphs.is_empty() {
             return res;
         }
         let t2 = std::time::Instant::now();
-        {
-            let f = &self.fine;
-            let c = &mut self.graphs[0];
-            c.f.iter_mut().for_each(|v| *v = 0.0);
-            c.x.iter_mut().for_each(|v| *v = 0.0);
-            let pw = f.pw;
-            for &(j, a, b) in &f.spans {
-                let (j, a, b) = (j as usize, a as usize, b as usize);
-                for k in j * pw + a..=j * pw + b {
-                    let p = f.parent[k];
-                    if p != NONE {
-                        c.f[p as usize] += f.rw[k] * f.res[k];
-                    }
-                }
-            }
-        }
         self.cycle(0, cfg.gamma.max(1), cfg.over_correction);
         let x = &self.graphs[0].x;
         let f = &self.fine;
