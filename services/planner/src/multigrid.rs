@@ -101,13 +101,26 @@ impl Graph {
 
     fn gauss_seidel(&mut self, forward: bool) {
         let n = self.n();
+        assert!(self.ptr.len() == n + 1 && self.col.len() == self.val.len());
+        assert!(self.x.len() == n && self.f.len() == n && self.inv_diag.len() == n);
+        assert!(self.ptr[n] as usize == self.col.len());
+        debug_assert!(self.col.iter().all(|&c| (c as usize) < n));
         let mut step = |i: usize| {
-            let (a, b) = (self.ptr[i] as usize, self.ptr[i + 1] as usize);
-            let mut s = self.f[i];
-            for e in a..b {
-                s += self.val[e] * self.x[self.col[e] as usize];
+            // SAFETY: i < n; the row pointers are non-decreasing up to ptr[n] = nnz
+            // (galerkin_pattern builds them so) and every column is a node of this level (< n),
+            // lengths asserted above.
+            unsafe {
+                let (a, b) = (
+                    *self.ptr.get_unchecked(i) as usize,
+                    *self.ptr.get_unchecked(i + 1) as usize,
+                );
+                let mut s = *self.f.get_unchecked(i);
+                for e in a..b {
+                    s += self.val.get_unchecked(e)
+                        * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
+                }
+                *self.x.get_unchecked_mut(i) = s * self.inv_diag.get_unchecked(i);
             }
-            self.x[i] = s * self.inv_diag[i];
         };
         if forward {
             (0..n).for_each(&mut step);
