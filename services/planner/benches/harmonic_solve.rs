@@ -5,7 +5,7 @@
 //! at 1) in the same run.
 //!
 //! Ours: the multigrid solve of `harmonic::solve` with the default settings (relative
-//! residual of eq. 5.5 <= 1e-5), setup (guess, hierarchy) included.
+//! residual of eq. 5.5 <= 1e-3), setup (guess, hierarchy) included.
 //!
 //! The plain iteration runs until its largest change is below 1e-9 or for 10 s. At 400 x 400
 //! it finishes (measured time); at 1200 x 1000 it does not, and the sweeps it would need are
@@ -19,6 +19,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use std::time::{Duration, Instant};
 use wheelchair_planner::cspace::ConfigSpace;
 use wheelchair_planner::harmonic::{solve, solve_plain, SolverConfig};
+use wheelchair_planner::multigrid::PhaseTimes;
 use wheelchair_planner::synthetic;
 
 fn bench(c: &mut Criterion) {
@@ -32,7 +33,7 @@ fn bench(c: &mut Criterion) {
         let goal = synthetic::office_goal(&cs);
         let cfg = SolverConfig::default();
         // One-shot figures (median of 5 runs, to resist the shared machine's load spikes).
-        let mut runs: Vec<(f64, u32, u32, u32, f64, bool, f64)> = (0..5)
+        let mut runs: Vec<(f64, u32, u32, u32, f64, bool, f64, PhaseTimes)> = (0..5)
             .map(|_| {
                 let t0 = Instant::now();
                 let p = solve(&cs, goal, &cfg, None);
@@ -45,11 +46,24 @@ fn bench(c: &mut Criterion) {
                     p.residual,
                     p.converged,
                     p.setup_ms,
+                    p.phases,
                 )
             })
             .collect();
         runs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let (ours_ms, cycles, sweeps, levels, residual, converged, setup_ms) = runs[2];
+        let (ours_ms, cycles, sweeps, levels, residual, converged, setup_ms, t) = runs[2];
+        println!(
+            "{w}x{h}: phases of the median run (ms): guess {:.1}, build {:.1}, refresh {:.1}, \
+             fold {:.1}, smooth {:.1}, residual+restriction {:.1}, coarse {:.1}, output {:.1}",
+            t.guess_ms,
+            t.build_ms,
+            t.refresh_ms,
+            t.fold_ms,
+            t.smooth_ms,
+            t.residual_ms,
+            t.coarse_ms,
+            t.output_ms
+        );
         let plain = solve_plain(&cs, goal, 1e-9, plain_cap, Duration::from_secs(10), None);
         let per_sweep = plain.elapsed.as_secs_f64() / plain.sweeps.max(1) as f64;
         let need = plain.sweeps_to(1e-9);
