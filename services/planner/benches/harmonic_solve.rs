@@ -18,8 +18,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::time::{Duration, Instant};
 use wheelchair_planner::cspace::ConfigSpace;
-use wheelchair_planner::harmonic::{solve, solve_plain, SolverConfig};
-use wheelchair_planner::multigrid::PhaseTimes;
+use wheelchair_planner::harmonic::{solve, solve_plain, Potential, SolverConfig};
 use wheelchair_planner::synthetic;
 
 fn bench(c: &mut Criterion) {
@@ -33,25 +32,25 @@ fn bench(c: &mut Criterion) {
         let goal = synthetic::office_goal(&cs);
         let cfg = SolverConfig::default();
         // One-shot figures (median of 5 runs, to resist the shared machine's load spikes).
-        let mut runs: Vec<(f64, u32, u32, u32, f64, bool, f64, PhaseTimes)> = (0..5)
+        let mut runs: Vec<(f64, Potential)> = (0..5)
             .map(|_| {
                 let t0 = Instant::now();
                 let p = solve(&cs, goal, &cfg, None);
-                let ms = t0.elapsed().as_secs_f64() * 1e3;
-                (
-                    ms,
-                    p.cycles,
-                    p.sweeps,
-                    p.levels,
-                    p.residual,
-                    p.converged,
-                    p.setup_ms,
-                    p.phases,
-                )
+                (t0.elapsed().as_secs_f64() * 1e3, p)
             })
             .collect();
         runs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let (ours_ms, cycles, sweeps, levels, residual, converged, setup_ms, t) = runs[2];
+        let (ours_ms, p) = &runs[2];
+        let ours_ms = *ours_ms;
+        let (cycles, sweeps, levels, residual, converged, setup_ms, t) = (
+            p.cycles,
+            p.sweeps,
+            p.levels,
+            p.residual,
+            p.converged,
+            p.setup_ms,
+            p.phases,
+        );
         println!(
             "{w}x{h}: phases of the median run (ms): guess {:.1}, build {:.1}, refresh {:.1}, \
              fold {:.1}, smooth {:.1}, residual+restriction {:.1}, coarse {:.1}, output {:.1}",
