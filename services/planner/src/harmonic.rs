@@ -200,7 +200,7 @@ pub fn solve(
                 if unknown[k] && psi[k] > 0.0 {
                     // f32 ln: the fine weights are folded by the exact ratio Ψ_j / Ψ_i (see
                     // `Hierarchy::fold`), g only scales the output and the restriction, so an
-                    // error of ~1e-7 nat per fold is all this costs.
+                    // error of ~1e-6 nat per fold is all this costs.
                     let p = psi[k];
                     g[k] -= if (1e-30..1e30).contains(&p) {
                         (p as f32).ln() as f64

@@ -17,8 +17,10 @@
 //! (positive diagonal) whatever the dynamic range of ψ, and its entries are local ratios.
 //!
 //! The aggregation (which node goes where, the sparsity of every level) is computed once per
-//! solve; [`Hierarchy::refresh`] recomputes only the numbers for a new g, so folding the
-//! solution into the guess (a Newton step in log space) costs a few passes, not a rebuild.
+//! solve; [`Hierarchy::refresh`] recomputes only the numbers for a new g, and
+//! [`Hierarchy::fold`] folds the solution into the guess (a Newton step in log space) with the
+//! fine weights updated by Ψ ratios (no exp per link) and the coarse numbers recomputed: a few
+//! passes, not a rebuild.
 //! Coarsening stops as soon as a level is cheap to solve exactly by banded LU (about
 //! [`BAND_WORK`] multiply-adds to factor; exact coarse solves also converge better than more
 //! levels of piecewise-constant aggregation) or when it stalls (then the coarsest level gets
