@@ -22,7 +22,7 @@
 //! fine weights updated by Ψ ratios (no exp per link) and the coarse numbers recomputed: a few
 //! passes, not a rebuild.
 //! Coarsening stops as soon as a level is cheap to solve exactly by banded LU (about
-//! [`BAND_WORK`] multiply-adds to factor; exact coarse solves also converge better than more
+//! `BAND_WORK` multiply-adds to factor; exact coarse solves also converge better than more
 //! levels of piecewise-constant aggregation) or when it stalls (then the coarsest level gets
 //! Gauss-Seidel sweeps).
 
