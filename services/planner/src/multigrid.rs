@@ -17,10 +17,12 @@
 //! (positive diagonal) whatever the dynamic range of ψ, and its entries are local ratios.
 //!
 //! The aggregation (which node goes where, the sparsity of every level) is computed once per
-//! solve; [`Hierarchy::refresh`] recomputes only the numbers for a new g, so folding the
-//! solution into the guess (a Newton step in log space) costs a few passes, not a rebuild.
+//! solve; [`Hierarchy::refresh`] recomputes only the numbers for a new g, and
+//! [`Hierarchy::fold`] folds the solution into the guess (a Newton step in log space) with the
+//! fine weights updated by Ψ ratios (no exp per link) and the coarse numbers recomputed: a few
+//! passes, not a rebuild.
 //! Coarsening stops as soon as a level is cheap to solve exactly by banded LU (about
-//! [`BAND_WORK`] multiply-adds to factor; exact coarse solves also converge better than more
+//! `BAND_WORK` multiply-adds to factor; exact coarse solves also converge better than more
 //! levels of piecewise-constant aggregation) or when it stalls (then the coarsest level gets
 //! Gauss-Seidel sweeps).
 
@@ -30,12 +32,15 @@
 /// Whether a level is small enough to be the coarsest and solved exactly: banded LU costs
 /// about n b² to factor (once per refresh) and 4 n b per solve, b the half bandwidth in
 /// reverse Cuthill-McKee order.
-fn direct_is_cheap(g: &Graph) -> bool {
+/// Returns the reverse Cuthill-McKee numbering when it is (computed once per hierarchy: the
+/// structure does not change on a refresh).
+fn direct_perm(g: &Graph) -> Option<Vec<u32>> {
+    let perm = rcm(g);
     if g.n() <= DENSE_MAX {
-        return true;
+        return Some(perm);
     }
-    let b = Banded::bandwidth(g, &rcm(g));
-    (g.n() * b * b) as f64 <= BAND_WORK
+    let b = Banded::bandwidth(g, &perm);
+    ((g.n() * b * b) as f64 <= BAND_WORK).then_some(perm)
 }
 
 /// Largest n b² (multiply-adds) of a banded LU coarsest solve.
@@ -98,13 +103,26 @@ impl Graph {
 
     fn gauss_seidel(&mut self, forward: bool) {
         let n = self.n();
+        assert!(self.ptr.len() == n + 1 && self.col.len() == self.val.len());
+        assert!(self.x.len() == n && self.f.len() == n && self.inv_diag.len() == n);
+        assert!(self.ptr[n] as usize == self.col.len());
+        debug_assert!(self.col.iter().all(|&c| (c as usize) < n));
         let mut step = |i: usize| {
-            let (a, b) = (self.ptr[i] as usize, self.ptr[i + 1] as usize);
-            let mut s = self.f[i];
-            for e in a..b {
-                s += self.val[e] * self.x[self.col[e] as usize];
+            // SAFETY: i < n; the row pointers are non-decreasing up to ptr[n] = nnz
+            // (galerkin_pattern builds them so) and every column is a node of this level (< n),
+            // lengths asserted above.
+            unsafe {
+                let (a, b) = (
+                    *self.ptr.get_unchecked(i) as usize,
+                    *self.ptr.get_unchecked(i + 1) as usize,
+                );
+                let mut s = *self.f.get_unchecked(i);
+                for e in a..b {
+                    s += self.val.get_unchecked(e)
+                        * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
+                }
+                *self.x.get_unchecked_mut(i) = s * self.inv_diag.get_unchecked(i);
             }
-            self.x[i] = s * self.inv_diag[i];
         };
         if forward {
             (0..n).for_each(&mut step);
@@ -182,6 +200,8 @@ struct Banded {
     lu: Vec<f64>,
     /// New index -> node.
     perm: Vec<u32>,
+    /// Scratch of the solve (no allocation per coarsest visit).
+    y: Vec<f64>,
 }
 
 impl Banded {
@@ -234,13 +254,21 @@ impl Banded {
                 }
             }
         }
-        Self { n, b, lu, perm }
+        Self {
+            n,
+            b,
+            lu,
+            perm,
+            y: Vec::with_capacity(n),
+        }
     }
 
-    fn solve(&self, f: &[f64], x: &mut [f64]) {
+    fn solve(&mut self, f: &[f64], x: &mut [f64]) {
         let (n, b) = (self.n, self.b);
         let wdt = 2 * b + 1;
-        let mut y: Vec<f64> = self.perm.iter().map(|&o| f[o as usize]).collect();
+        let mut y = std::mem::take(&mut self.y);
+        y.clear();
+        y.extend(self.perm.iter().map(|&o| f[o as usize]));
         for i in 0..n {
             let mut s = y[i];
             for k in i.saturating_sub(b)..i {
@@ -259,6 +287,42 @@ impl Banded {
         for (new, &old) in self.perm.iter().enumerate() {
             x[old as usize] = y[new];
         }
+        self.y = y;
+    }
+}
+
+/// One colour of a red-black sweep over `rows` (padded row, first, last column).
+///
+/// # Safety
+/// `psi` must point to the padded grid (same length as `weights`) and `rows` must hold
+/// interior cells only, so k ± 1 and k ± pw stay in bounds.
+unsafe fn sweep_rows(
+    rows: &[(u32, u32, u32)],
+    weights: &[[f32; 4]],
+    psi: *mut f64,
+    pw: usize,
+    color: usize,
+    omega: f64,
+) {
+    for &(j, a, b) in rows {
+        let (j, a, b) = (j as usize, a as usize, b as usize);
+        let mut k = j * pw + a + ((a + j + color) & 1);
+        let end = j * pw + b;
+        while k <= end {
+            // SAFETY: the caller's contract.
+            unsafe {
+                let w = *weights.get_unchecked(k);
+                let s = w[0] as f64 * *psi.add(k + 1)
+                    + w[1] as f64 * *psi.add(k - 1)
+                    + w[2] as f64 * *psi.add(k + pw)
+                    + w[3] as f64 * *psi.add(k - pw);
+                let p = psi.add(k);
+                // Non-unknown cells inside a span have zero weights and stay at 0; the goal
+                // is put back to 1 by the caller.
+                *p += omega * (s - *p);
+            }
+            k += 2;
+        }
     }
 }
 
@@ -276,8 +340,32 @@ struct Fine {
     rw: Vec<f64>,
     /// Coarse entry each of the four links of a cell adds to (DIAG, or NONE: no link).
     tgt: Vec<[u32; 4]>,
-    /// Residual after smoothing (scratch).
-    res: Vec<f64>,
+}
+
+/// Wall time per phase of one solve, milliseconds (measured with `Instant`, a few tens of ns
+/// per phase boundary), so the cost of each part can be reported and attacked.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PhaseTimes {
+    /// Decay rates and the Dial/Dijkstra geodesic guess (and the warm start's ln ψ copy).
+    pub guess_ms: f64,
+    /// Aggregation, sparsity patterns and the first numbers of the hierarchy.
+    pub build_ms: f64,
+    /// Recomputing the hierarchy's numbers after a fold-in (weights, Galerkin, coarsest LU).
+    pub refresh_ms: f64,
+    /// Folding Ψ into the guess (g -= ln Ψ).
+    pub fold_ms: f64,
+    /// Fine-level red-black sweeps.
+    pub smooth_ms: f64,
+    /// Fine-level residual, its convergence check and its restriction to level 1.
+    pub residual_ms: f64,
+    /// The coarse levels (cycles, coarsest solve) and the prolongation to the fine level.
+    pub coarse_ms: f64,
+    /// Converting Ψ back to ln ψ on the map grid.
+    pub output_ms: f64,
+}
+
+fn ms_since(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }
 
 /// A multigrid hierarchy for one field.
@@ -285,6 +373,13 @@ pub struct Hierarchy {
     fine: Fine,
     graphs: Vec<Graph>,
     dense: Option<Banded>,
+    /// Reverse Cuthill-McKee numbering of the coarsest level when it is solved by banded LU.
+    dense_perm: Option<Vec<u32>>,
+    /// Scratch of the level-1 refresh (sums and member counts per node).
+    scratch_sum: Vec<f64>,
+    scratch_cnt: Vec<u32>,
+    /// Time spent in this hierarchy's phases so far.
+    pub times: PhaseTimes,
 }
 
 /// Aggregation of one level: parent of each node, the number of coarse nodes, and each coarse
@@ -481,7 +576,6 @@ impl Hierarchy {
             parent: vec![NONE; n_pad],
             rw: vec![0.0; n_pad],
             tgt: vec![[NONE; 4]; n_pad],
-            res: vec![0.0; n_pad],
         };
         let mut graphs: Vec<Graph> = Vec::new();
         if !cells.is_empty() {
@@ -515,7 +609,7 @@ impl Hierarchy {
             }
             let mut graph = empty_graph(ptr, col);
             coarse_g(&parent, |i| gf[i], &mut graph.g);
-            while !direct_is_cheap(&graph) {
+            while direct_perm(&graph).is_none() {
                 let gr = &graph;
                 let links = |i: usize, out: &mut Vec<u32>| {
                     out.extend_from_slice(&gr.col[gr.ptr[i] as usize..gr.ptr[i + 1] as usize]);
@@ -541,18 +635,36 @@ impl Hierarchy {
             }
             graphs.push(graph);
         }
+        let dense_perm = graphs.last().and_then(direct_perm);
         let mut h = Self {
             fine,
             graphs,
             dense: None,
+            dense_perm,
+            scratch_sum: Vec::new(),
+            scratch_cnt: Vec::new(),
+            times: PhaseTimes::default(),
         };
         h.refresh(g);
+        h.times.refresh_ms = 0.0;
         h
     }
 
     /// Recomputes every number of the hierarchy (fine weights, restriction weights, Galerkin
     /// operators, the coarsest LU) for a new guess `g` on the same domain.
     pub fn refresh(&mut self, g: &[f64]) {
+        let t0 = std::time::Instant::now();
+        self.refresh_numbers(g);
+        self.times.refresh_ms += ms_since(t0);
+    }
+
+    fn refresh_numbers(&mut self, g: &[f64]) {
+        self.fine_weights_from_g(g);
+        self.refresh_coarse(g);
+    }
+
+    /// Fine weights from g: one exp per link pair, w_ji = 1 / (16 w_ij).
+    fn fine_weights_from_g(&mut self, g: &[f64]) {
         let f = &mut self.fine;
         let pw = f.pw;
         let n = g.len();
@@ -572,15 +684,64 @@ impl Hierarchy {
             }
         }
         f.weights[f.goal_k] = [0.0; 4];
+    }
+
+    /// Folds the solution into the guess on the fine level without an exp per link: with
+    /// g'_i = g_i - ln Ψ_i, w'_ij = ¼ e^(g'_i - g'_j) = w_ij Ψ_j / Ψ_i (cells with Ψ <= 0 are
+    /// not folded, i.e. count as Ψ = 1, and so does the goal). Then the coarse numbers are
+    /// recomputed for `g_new` (the caller's folded g). The weights are rounded to f32 again,
+    /// as a refresh from g would.
+    pub fn fold(&mut self, psi: &[f64], g_new: &[f64]) {
+        let t0 = std::time::Instant::now();
+        {
+            let f = &mut self.fine;
+            let pw = f.pw;
+            let parent = &f.parent;
+            let s = |k: usize| {
+                let p = psi[k];
+                if parent[k] != NONE && p > 0.0 {
+                    p
+                } else {
+                    1.0
+                }
+            };
+            for &(j, a, b) in &f.spans {
+                let (j, a, b) = (j as usize, a as usize, b as usize);
+                for k in j * pw + a..=j * pw + b {
+                    if parent[k] == NONE {
+                        continue;
+                    }
+                    let inv = 1.0 / s(k);
+                    let w = &mut f.weights[k];
+                    for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
+                        if w[d] != 0.0 {
+                            w[d] = ((w[d] as f64 * s(nb) * inv) as f32).clamp(1e-35, 1e35);
+                        }
+                    }
+                }
+            }
+        }
+        self.refresh_coarse(g_new);
+        self.times.refresh_ms += ms_since(t0);
+    }
+
+    /// Every coarse number (restriction weights, Galerkin operators, coarsest LU) for guess g.
+    fn refresh_coarse(&mut self, g: &[f64]) {
         if self.graphs.is_empty() {
             return;
         }
+        let f = &mut self.fine;
+        let pw = f.pw;
         // Level 1 from the fine level.
         {
             let c = &mut self.graphs[0];
             let parent = &f.parent;
-            let mut sum = vec![0.0; c.n()];
-            let mut cnt = vec![0u32; c.n()];
+            let sum = &mut self.scratch_sum;
+            let cnt = &mut self.scratch_cnt;
+            sum.clear();
+            sum.resize(c.n(), 0.0);
+            cnt.clear();
+            cnt.resize(c.n(), 0);
             for (k, &p) in parent.iter().enumerate() {
                 if p != NONE {
                     sum[p as usize] += g[k];
@@ -648,7 +809,10 @@ impl Hierarchy {
             }
         }
         let last = self.graphs.last().expect("non-empty");
-        self.dense = direct_is_cheap(last).then(|| Banded::factor(last, rcm(last)));
+        self.dense = self
+            .dense_perm
+            .as_ref()
+            .map(|p| Banded::factor(last, p.clone()));
     }
 
     /// Unknowns per coarse level (finest first).
@@ -665,48 +829,39 @@ impl Hierarchy {
     /// level, Ψ held at 1 on the goal.
     pub fn smooth(&self, psi: &mut [f64], sweeps: u32, omega: f64) {
         let f = &self.fine;
-        let pw = f.pw;
         assert!(psi.len() == f.weights.len());
         for _ in 0..sweeps {
-            for color in 0..2u32 {
-                for &(j, a, b) in &f.spans {
-                    let (j, a, b) = (j as usize, a as usize, b as usize);
-                    let mut k = j * pw + a + ((a + j + color as usize) & 1);
-                    let end = j * pw + b;
-                    while k <= end {
-                        // SAFETY: spans hold interior cells of the padded grid only (rows
-                        // 1..ph-1, columns 1..pw-1), so k ± 1 and k ± pw are in bounds of both
-                        // slices (same padded length, asserted above).
-                        unsafe {
-                            let w = *f.weights.get_unchecked(k);
-                            let s = w[0] as f64 * *psi.get_unchecked(k + 1)
-                                + w[1] as f64 * *psi.get_unchecked(k - 1)
-                                + w[2] as f64 * *psi.get_unchecked(k + pw)
-                                + w[3] as f64 * *psi.get_unchecked(k - pw);
-                            let p = psi.get_unchecked_mut(k);
-                            // Non-unknown cells inside a span have zero weights and stay at
-                            // 0; the goal is put back to 1 below.
-                            *p += omega * (s - *p);
-                        }
-                        k += 2;
-                    }
-                }
+            for color in 0..2 {
+                // SAFETY: spans hold interior cells of the padded grid only (rows 1..ph-1,
+                // columns 1..pw-1) and `psi` has the weights' length (asserted above).
+                unsafe { sweep_rows(&f.spans, &f.weights, psi.as_mut_ptr(), f.pw, color, omega) };
                 psi[f.goal_k] = 1.0;
             }
         }
     }
 
-    /// Residual `Σ w Ψ - Ψ` of every unknown into the scratch buffer; returns the largest
-    /// relative residual |r_i| / Ψ_i (the relative residual of eq. 5.5 in ψ; infinite if some
-    /// Ψ_i <= 0).
-    fn residual(&mut self, psi: &[f64]) -> f64 {
-        let f = &mut self.fine;
+    /// Residual `r = Σ w Ψ - Ψ` of every unknown; returns the largest relative residual
+    /// |r_i| / Ψ_i (the relative residual of eq. 5.5 in ψ; infinite if some Ψ_i <= 0). With
+    /// `restrict` the residual goes straight into level 1's right-hand side (`f_I = Σ rw_i
+    /// r_i`, level 1's x zeroed) in the same pass, so it is never stored.
+    fn residual(&mut self, psi: &[f64], restrict: bool) -> f64 {
+        let f = &self.fine;
         let pw = f.pw;
+        let mut coarse = if restrict {
+            self.graphs.first_mut()
+        } else {
+            None
+        };
+        if let Some(c) = coarse.as_deref_mut() {
+            c.f.iter_mut().for_each(|v| *v = 0.0);
+            c.x.iter_mut().for_each(|v| *v = 0.0);
+        }
         let mut worst = 0.0f64;
         for &(j, a, b) in &f.spans {
             let (j, a, b) = (j as usize, a as usize, b as usize);
             for k in j * pw + a..=j * pw + b {
-                if f.parent[k] == NONE {
+                let p = f.parent[k];
+                if p == NONE {
                     continue;
                 }
                 let w = f.weights[k];
@@ -715,7 +870,9 @@ impl Hierarchy {
                     + w[2] as f64 * psi[k + pw]
                     + w[3] as f64 * psi[k - pw]
                     - psi[k];
-                f.res[k] = r;
+                if let Some(c) = coarse.as_deref_mut() {
+                    c.f[p as usize] += f.rw[k] * r;
+                }
                 // Ψ <= 0 (or NaN) is as far from converged as it gets.
                 let rel = if psi[k] > 0.0 {
                     r.abs() / psi[k]
@@ -734,7 +891,7 @@ impl Hierarchy {
 
     /// Largest relative residual of `psi`.
     pub fn relative_residual(&mut self, psi: &[f64]) -> f64 {
-        self.residual(psi)
+        self.residual(psi, false)
     }
 
     /// One multigrid step on `psi`: `cfg.fine_sweeps` smoothing sweeps, the residual check,
@@ -742,27 +899,16 @@ impl Hierarchy {
     /// Returns the largest relative residual measured after the smoothing, i.e. of the state
     /// the caller gets back when it is at or below the tolerance.
     pub fn step(&mut self, psi: &mut [f64], cfg: &CycleConfig, tolerance: f64) -> f64 {
+        let t0 = std::time::Instant::now();
         self.smooth(psi, cfg.fine_sweeps, cfg.omega);
-        let res = self.residual(psi);
+        let t1 = std::time::Instant::now();
+        self.times.smooth_ms += (t1 - t0).as_secs_f64() * 1e3;
+        let res = self.residual(psi, true);
+        self.times.residual_ms += ms_since(t1);
         if res <= tolerance || self.graphs.is_empty() {
             return res;
         }
-        {
-            let f = &self.fine;
-            let c = &mut self.graphs[0];
-            c.f.iter_mut().for_each(|v| *v = 0.0);
-            c.x.iter_mut().for_each(|v| *v = 0.0);
-            let pw = f.pw;
-            for &(j, a, b) in &f.spans {
-                let (j, a, b) = (j as usize, a as usize, b as usize);
-                for k in j * pw + a..=j * pw + b {
-                    let p = f.parent[k];
-                    if p != NONE {
-                        c.f[p as usize] += f.rw[k] * f.res[k];
-                    }
-                }
-            }
-        }
+        let t2 = std::time::Instant::now();
         self.cycle(0, cfg.gamma.max(1), cfg.over_correction);
         let x = &self.graphs[0].x;
         let f = &self.fine;
@@ -777,6 +923,7 @@ impl Hierarchy {
                 }
             }
         }
+        self.times.coarse_ms += ms_since(t2);
         res
     }
 
@@ -785,7 +932,7 @@ impl Hierarchy {
         let last = self.graphs.len() - 1;
         if l == last {
             let g = &mut self.graphs[l];
-            match &self.dense {
+            match &mut self.dense {
                 Some(d) => d.solve(&g.f, &mut g.x),
                 None => {
                     for _ in 0..COARSEST_SWEEPS {
