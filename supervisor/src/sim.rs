@@ -247,6 +247,13 @@ fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::R
         &["mapper", "max_hit_range_m"],
         toml::Value::Float(3.0),
     );
+    // Hits scattered around the known walls by the laser's 3 % range noise are the walls, not
+    // new obstacles: painted in they thicken every wall and pillar and close doorways.
+    set(
+        &mut cfg,
+        &["mapper", "prior_explains_m"],
+        toml::Value::Float(0.15),
+    );
     // Passers-by and the laser's noise lower the scan fit in a lived-in flat; only a poor fit
     // for a sustained stretch should count as lost.
     set(

@@ -58,6 +58,9 @@ pub struct MapperConfig {
     /// Hits farther than this only clear free space up to `max_range_clear_m`, metres.
     /// Default 30 (beyond the URG's 5.6 m: every hit counts).
     pub max_hit_range_m: f32,
+    /// Navigation mode: hits within this distance of a prior obstacle are that obstacle (range
+    /// noise), not a new one, and are not painted in, metres. Default 0 (off).
+    pub prior_explains_m: f64,
     /// Laser position in the base frame (x forward), metres. Default 0.
     pub laser_x_m: f64,
     /// Laser position in the base frame (y left), metres. Default 0.
@@ -99,6 +102,7 @@ impl Default for MapperConfig {
             lobe_sigmas: 2.0,
             max_range_clear_m: 3.0,
             max_hit_range_m: 30.0,
+            prior_explains_m: 0.0,
             laser_x_m: 0.0,
             laser_y_m: 0.0,
             laser_yaw_rad: 0.0,
@@ -150,6 +154,12 @@ impl MapperConfig {
         pos("publish_hz", self.publish_hz)?;
         pos("pose_tolerance_s", self.pose_tolerance_s)?;
         pos("max_hit_range_m", self.max_hit_range_m as f64)?;
+        if !(self.prior_explains_m.is_finite() && (0.0..=1.0).contains(&self.prior_explains_m)) {
+            return Err(format!(
+                "prior_explains_m = {} must be 0 to 1 m",
+                self.prior_explains_m
+            ));
+        }
         let nonneg = |k: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())

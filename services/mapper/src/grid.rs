@@ -29,6 +29,10 @@ pub struct OccupancyMap {
     pub(crate) growths: u64,
     /// Cells observed at least once (kept up to date by every update).
     known: usize,
+    /// Navigation mode: free cells next to a prior obstacle, where a hit is the known
+    /// obstacle seen through the laser's range noise, not a new one (see
+    /// [`OccupancyMap::explain_near_prior`]). Empty: off.
+    explained: Vec<bool>,
 }
 
 impl OccupancyMap {
@@ -85,6 +89,7 @@ impl OccupancyMap {
             max_height: GRID_MAX_HEIGHT,
             growth_margin: 100,
             growths: 0,
+            explained: Vec::new(),
         }
     }
 
@@ -150,6 +155,9 @@ impl OccupancyMap {
     /// scan (eq. 3.2). Returns whether the cell was updated.
     #[inline]
     pub(crate) fn update(&mut self, k: usize, delta: i32) -> bool {
+        if delta > 0 && self.explained.get(k) == Some(&true) {
+            return false;
+        }
         if self.stamp[k] == self.scan_id {
             return false;
         }
@@ -160,6 +168,24 @@ impl OccupancyMap {
         self.logodds[k] = q;
         self.view.cells[k] = self.clamp.cell_value(q);
         true
+    }
+
+    /// Navigation mode on a prior map: hits on free cells within `radius_m` of an occupied cell
+    /// of the current map (the prior) no longer raise their occupancy. With a noisy laser
+    /// (3 % of the range) the hits on a known wall or pillar scatter a few centimetres around
+    /// it; painted in, they thicken every known obstacle by the noise and close narrow passages
+    /// the prior leaves open. Obstacles farther than `radius_m` from known ones (a person, a
+    /// moved chair) are still mapped. 0 turns it off.
+    pub fn explain_near_prior(&mut self, radius_m: f64) {
+        if radius_m <= 0.0 {
+            self.explained.clear();
+            return;
+        }
+        let d = shared_types::geometry::obstacle_distance_m(&self.view);
+        self.explained = d
+            .iter()
+            .map(|&d| d > 0.0 && (d as f64) <= radius_m)
+            .collect();
     }
 
     /// Marks the grid as changed (bumps the version once per changed scan).
@@ -299,6 +325,8 @@ impl OccupancyMap {
         self.stamp = vec![0; nw * nh];
         self.scan_id = 0;
         self.growths += 1;
+        // The explained band was computed for the old geometry.
+        self.explained.clear();
     }
 }
 
@@ -309,6 +337,41 @@ mod tests {
 
     fn clamp() -> Clamp {
         Clamp::new(0.12, 0.97)
+    }
+
+    #[test]
+    fn hits_next_to_a_prior_wall_are_the_wall_but_a_new_obstacle_is_mapped() {
+        // A 4 m x 2 m free prior with a wall along x = 1.0 m (one cell wide).
+        let mut prior = GridMap::unknown(80, 40, 0.05, 0.0, 0.0);
+        prior.cells.iter_mut().for_each(|c| *c = 0);
+        for j in 0..40 {
+            prior.cells[j * 80 + 20] = 254;
+        }
+        let mut m = OccupancyMap::from_prior(prior, clamp());
+        m.explain_near_prior(0.15);
+        let cell = |m: &OccupancyMap, x: f64, y: f64| {
+            let (i, j) = m.view.cell_of(x, y).unwrap();
+            m.view.index(i, j)
+        };
+        let near = cell(&m, 1.10, 1.0); // 0.1 m beside the wall: range noise
+        let far = cell(&m, 2.5, 1.0); // 1.5 m away: a new obstacle
+        let before = m.logodds[near];
+        for _ in 0..10 {
+            m.begin_scan();
+            m.update(near, quantize(1.0) as i32);
+            m.update(far, quantize(1.0) as i32);
+        }
+        assert_eq!(
+            m.logodds[near], before,
+            "a hit beside the wall thickened it"
+        );
+        assert!(GridMap::is_occupied_value(m.view.cells[far]));
+        // Free-space evidence is still taken beside the wall, and off means off.
+        m.begin_scan();
+        assert!(m.update(near, -(quantize(1.0) as i32)));
+        m.explain_near_prior(0.0);
+        m.begin_scan();
+        assert!(m.update(near, quantize(1.0) as i32));
     }
 
     #[test]

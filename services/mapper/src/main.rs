@@ -170,7 +170,9 @@ fn initial_map(
             .prior_map
             .as_deref()
             .expect("validated: navigation has a prior map");
-        return prior(p);
+        let mut map = prior(p)?;
+        map.explain_near_prior(cfg.prior_explains_m);
+        return Ok(map);
     }
     match persist::load(save_path, &clamp) {
         Ok(Some(m)) => {
