@@ -284,13 +284,19 @@ fn mission_report(env: &mut TestEnv, report: &std::path::Path) -> serde_json::Va
         if let Some(s) = env.child("sim").try_wait().expect("try_wait") {
             break s;
         }
-        assert!(Instant::now() < deadline, "the mission did not end within 240 s");
+        assert!(
+            Instant::now() < deadline,
+            "the mission did not end within 240 s"
+        );
         std::thread::sleep(Duration::from_millis(100));
     };
     let text = std::fs::read_to_string(report)
         .unwrap_or_else(|e| panic!("no report ({e}); sim stderr: {}", env.stderr("sim")));
     let r: serde_json::Value = serde_json::from_str(&text).expect("report JSON");
-    assert!(status.success() || r["reached"] == false, "sim exit {status:?}");
+    assert!(
+        status.success() || r["reached"] == false,
+        "sim exit {status:?}"
+    );
     r
 }
 
@@ -302,7 +308,10 @@ fn flaser(s: &LaserScan) -> String {
         .map(|&r| format!("{:.3}", r as f64 * 1e-3))
         .collect();
     let t = s.header.stamp_ns as f64 * 1e-9;
-    format!("FLASER {n} {} 0 0 0 0 0 0 {t:.6} sim {t:.6}\n", ranges.join(" "))
+    format!(
+        "FLASER {n} {} 0 0 0 0 0 0 {t:.6} sim {t:.6}\n",
+        ranges.join(" ")
+    )
 }
 
 #[test]
