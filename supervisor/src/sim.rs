@@ -248,11 +248,13 @@ fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::R
         toml::Value::Float(3.0),
     );
     // Hits scattered around the known walls by the laser's 3 % range noise are the walls, not
-    // new obstacles: painted in they thicken every wall and pillar and close doorways.
+    // new obstacles: painted in (with the occupied lobe of two standard deviations before each
+    // hit, 0.24 m at 2 m) they thicken every wall and pillar and close doorways. The
+    // controller's obstacle stop still sees every raw hit.
     set(
         &mut cfg,
         &["mapper", "prior_explains_m"],
-        toml::Value::Float(0.15),
+        toml::Value::Float(0.3),
     );
     // Passers-by and the laser's noise lower the scan fit in a lived-in flat; only a poor fit
     // for a sustained stretch should count as lost.
