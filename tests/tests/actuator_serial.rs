@@ -173,11 +173,14 @@ fn serial_backend_connects_drives_and_stops_on_sigterm() {
     );
     // No command was ever sent: the take-over starts at the measured speed (5 ticks per request),
     // and 100 ms later the deadman ramps the set-point to zero, so the loop brakes the (emulated,
-    // ever-turning) wheel: after 300 periods every drive is negative.
+    // ever-turning) wheel: after 300 periods no drive pushes it on, and nearly all brake. (A
+    // late encoder read on a loaded host makes the speed unknown for a moment; the loop then
+    // holds, and past `speed_hold_s` sends 0 V rather than act on a stale speed.)
     let tail = &board.drive_mv[board.drive_mv.len() - 50..];
+    let braking = tail.iter().filter(|v| v[0] < 0 && v[1] < 0).count();
     assert!(
-        tail.iter().all(|v| v[0] < 0 && v[1] < 0),
-        "not braking: {tail:?}"
+        tail.iter().all(|v| v[0] <= 0 && v[1] <= 0) && braking >= 40,
+        "not braking ({braking} of 50 negative): {tail:?}"
     );
 
     env.signal("actuator", libc::SIGTERM);
