@@ -123,12 +123,24 @@ fn sim_scans_match_an_independent_ray_cast_and_stop_without_a_true_pose() {
             s.header.sent_ns
         );
     }
-    // 10 Hz: the header sequence of the last 10 scans spans about 1 s of stamps.
-    let n = got.len();
-    let span = (got[n - 1].header.stamp_ns - got[n - 11].header.stamp_ns) as f64 * 1e-9;
-    let seqs = got[n - 1].header.seq - got[n - 11].header.seq;
-    let rate = seqs as f64 / span;
-    assert!((rate - 10.0).abs() < 1.5, "{rate} Hz");
+    // 10 Hz: the median stamp period of consecutive scans (sequence +1) is 100 ms. The median,
+    // because a loaded host sometimes delays one tick, which says nothing about the rate.
+    let mut periods: Vec<f64> = got
+        .windows(2)
+        .filter(|w| w[1].header.seq == w[0].header.seq + 1)
+        .map(|w| (w[1].header.stamp_ns - w[0].header.stamp_ns) as f64 * 1e-6)
+        .collect();
+    assert!(
+        periods.len() >= 10,
+        "only {} consecutive pairs",
+        periods.len()
+    );
+    periods.sort_by(f64::total_cmp);
+    let median = periods[periods.len() / 2];
+    assert!(
+        (median - 100.0).abs() < 15.0,
+        "median period {median} ms: {periods:?}"
+    );
 
     // Stop the true pose: within 1 s the scans stop and health says degraded.
     let stop_at = Instant::now();
