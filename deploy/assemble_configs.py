@@ -125,8 +125,22 @@ enabled = false
 
 WORLD_MAP = '"../worlds/flat.yaml"'
 
+# Where the prototype's URG-04LX sits in the base frame: 0.145 m ahead of the axle centre, on
+# the centre line, facing forward. Every service that turns ranges into points must use the same
+# mounting (a mapper that put the laser on the axle painted every hit 0.145 m short: phantom
+# obstacles between the pillars of the TurtleBot3 arena that closed its passages). The sim's
+# laser mounts the same way. tests/tests/deploy_configs.rs checks that both configs agree.
+LASER_X_M = "0.145"
+MOUNT = {
+    ("mapper", "laser_x_m"): LASER_X_M,
+    ("localizer", "laser_offset"): f"[{LASER_X_M}, 0.0, 0.0]",
+    ("controller", "laser_x_m"): LASER_X_M,
+    ("console", "laser_offset_x"): LASER_X_M,
+}
+
 # (section, key) -> value for each target; everything else is the fragment's default.
 ROBOT = {
+    **MOUNT,
     ("sensor", "backend"): '"urg"',
     ("sensor.urg", "device"): '"/dev/urg04lx"',
     # The udev name hides the ttyACM* that "auto" recognises as USB.
@@ -139,6 +153,8 @@ ROBOT = {
     ("localizer", "state_file"): '"/var/lib/wheelchair/localizer-pose.json"',
 }
 SIM = {
+    **MOUNT,
+    ("sensor.sim", "mount_x_m"): LASER_X_M,
     ("world", "map"): WORLD_MAP,
     # In the living room, facing the hall door's wall (x east, y north).
     ("world", "start"): "[3.0, 2.5, 0.0]",

@@ -23,6 +23,8 @@ const FLAT_YAML: &str = include_str!("../../deploy/worlds/flat.yaml");
 /// Start (x, y, theta) and goal (x, y) in the default world: living room to study.
 const FLAT_START: [f64; 3] = [1.5, 2.3, 0.0];
 const FLAT_GOAL: [f64; 2] = [10.3, 6.0];
+/// The localizer's state file in the run dir (a restarted localizer continues from it).
+const LOCALIZER_STATE_FILE: &str = "localizer-pose.json";
 /// The simulation config, embedded so `wheelchair sim` works from any directory.
 const SIM_TOML: &str = include_str!("../../deploy/config/sim.toml");
 
@@ -61,6 +63,47 @@ pub struct SimArgs {
     /// Also serve the rider's console on this address (e.g. 127.0.0.1:8080).
     #[arg(long, value_name = "ADDR")]
     pub console: Option<String>,
+    /// Override one key of the simulation config, e.g. `--set sensor.sim.noise_fraction=0.01`
+    /// (the value is TOML: a number, `true`, `"text"`, `[1.0, 2.0]`; a bare word is a string).
+    /// Repeatable; applied last, so it wins over the embedded config and the options above.
+    /// Every service checks its section as usual: an unknown key or a bad value stops the run.
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    pub overrides: Vec<String>,
+}
+
+/// Parses one `--set SECTION.KEY=VALUE` into its key path and TOML value.
+pub fn parse_override(text: &str) -> Result<(Vec<String>, toml::Value), UsageError> {
+    let bad = |why: &str| UsageError(format!("--set {text}: {why} (expected SECTION.KEY=VALUE)"));
+    let (key, value) = text.split_once('=').ok_or_else(|| bad("no '='"))?;
+    let path: Vec<String> = key
+        .trim()
+        .split('.')
+        .map(|k| k.trim().to_string())
+        .collect();
+    if path.len() < 2 || path.iter().any(|k| k.is_empty()) {
+        return Err(bad("the key needs a section and a name"));
+    }
+    let value = value.trim();
+    if value.is_empty() {
+        return Err(bad("empty value"));
+    }
+    // A TOML value parses as the right side of an assignment; anything else is a bare string.
+    let parsed = format!("v = {value}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"));
+    let value = match parsed {
+        Some(toml::Value::Float(f)) if !f.is_finite() => return Err(bad("not a finite number")),
+        Some(v) => v,
+        None if value
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_-./:".contains(c)) =>
+        {
+            toml::Value::String(value.to_string())
+        }
+        None => return Err(bad("the value is not valid TOML")),
+    };
+    Ok((path, value))
 }
 
 /// Parses `X,Y[,THETA]` with finite numbers.
@@ -151,7 +194,12 @@ fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
 }
 
 /// Writes the run's config: the embedded simulation config with the world and start filled in.
-fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::Result<PathBuf> {
+fn write_config(
+    plan: &Plan,
+    run_dir: &Path,
+    console: Option<&str>,
+    overrides: &[(Vec<String>, toml::Value)],
+) -> anyhow::Result<PathBuf> {
     let mut cfg: toml::Table = SIM_TOML.parse().context("embedded sim.toml")?;
     let world = plan.world.to_string_lossy().to_string();
     let start = toml::Value::Array(plan.start.iter().map(|&v| toml::Value::Float(v)).collect());
@@ -208,20 +256,8 @@ fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::R
     set(
         &mut cfg,
         &["localizer", "state_file"],
-        toml::Value::String(run_dir.join("localizer-pose.json").display().to_string()),
+        toml::Value::String(run_dir.join(LOCALIZER_STATE_FILE).display().to_string()),
     );
-    let mount = cfg
-        .get("sensor")
-        .and_then(|s| s.get("sim"))
-        .and_then(|s| s.get("mount_x_m"))
-        .and_then(|v| v.as_float())
-        .unwrap_or(0.145);
-    let offset = toml::Value::Array(vec![
-        toml::Value::Float(mount),
-        toml::Value::Float(0.0),
-        toml::Value::Float(0.0),
-    ]);
-    set(&mut cfg, &["localizer", "laser_offset"], offset);
     // The chair's body is judged as a 0.25 m disc around the axle; the planner keeps 0.30 m
     // (plus its half-cell safety margin) from walls and the controller's obstacle corridor is
     // the body's width, so normal tracking errors of a few centimetres never touch a wall.
@@ -275,6 +311,26 @@ fn write_config(plan: &Plan, run_dir: &Path, console: Option<&str>) -> anyhow::R
             toml::Value::Boolean(true),
         );
     }
+    for (key, value) in overrides {
+        // A key below a plain value (`world.map.x`) has no table to go in: say so.
+        let mut t = &cfg;
+        for (depth, k) in key[..key.len() - 1].iter().enumerate() {
+            match t.get(k.as_str()) {
+                Some(toml::Value::Table(inner)) => t = inner,
+                Some(_) => {
+                    return Err(UsageError(format!(
+                        "--set {}: {} is a value, not a section",
+                        key.join("."),
+                        key[..=depth].join(".")
+                    ))
+                    .into())
+                }
+                None => break,
+            }
+        }
+        let key: Vec<&str> = key.iter().map(String::as_str).collect();
+        set(&mut cfg, &key, value.clone());
+    }
     let path = run_dir.join("sim.toml");
     std::fs::write(&path, toml::to_string_pretty(&cfg)?)?;
     Ok(path)
@@ -292,6 +348,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
     if args.laps == 0 {
         return Err(UsageError("--laps 0: at least one leg is needed".into()).into());
     }
+    let overrides = args
+        .overrides
+        .iter()
+        .map(|o| parse_override(o))
+        .collect::<Result<Vec<_>, _>>()?;
     let ns = std::env::var(topics::NAMESPACE_ENV)
         .unwrap_or_else(|_| format!("sim{}", std::process::id()));
     topics::validate_namespace(&ns).map_err(UsageError)?;
@@ -300,8 +361,16 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
         None => std::env::temp_dir().join(format!("wheelchair-sim-{}", std::process::id())),
     };
     std::fs::create_dir_all(&run_dir).with_context(|| format!("run dir {}", run_dir.display()))?;
+    // A run dir used before keeps the last run's localizer state file; this run starts from
+    // its own start pose, not from where the previous one ended.
+    let state_file = run_dir.join(LOCALIZER_STATE_FILE);
+    match std::fs::remove_file(&state_file) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("removing {}", state_file.display())),
+    }
     let plan = plan(&args, &run_dir)?;
-    let config = write_config(&plan, &run_dir, args.console.as_deref())?;
+    let config = write_config(&plan, &run_dir, args.console.as_deref(), &overrides)?;
     let world_map = GridMap::load_yaml(&plan.world)?;
 
     let exe = std::env::current_exe()?;
@@ -635,4 +704,37 @@ fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> anyhow::Result<()> {
     enc.set_depth(png::BitDepth::Eight);
     enc.write_header()?.write_image_data(rgb)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_parse_toml_values_and_bare_words() {
+        let (k, v) = parse_override("sensor.sim.noise_fraction=0.01").unwrap();
+        assert_eq!(k, ["sensor", "sim", "noise_fraction"]);
+        assert_eq!(v, toml::Value::Float(0.01));
+        let (_, v) = parse_override("mapper.mode = navigation").unwrap();
+        assert_eq!(v, toml::Value::String("navigation".into()));
+        let (_, v) = parse_override("world.start=[1.0, -2.0, 0.5]").unwrap();
+        assert_eq!(v.as_array().map(|a| a.len()), Some(3));
+        let (_, v) = parse_override("launch.console.enabled=true").unwrap();
+        assert_eq!(v, toml::Value::Boolean(true));
+    }
+
+    #[test]
+    fn malformed_overrides_name_what_is_wrong() {
+        for (text, why) in [
+            ("noise_fraction=0.01", "section"),
+            ("sensor.sim.noise_fraction", "no '='"),
+            ("sensor..x=1", "section"),
+            ("sensor.x=", "empty"),
+            ("sensor.x=nan", "finite"),
+            ("sensor.x=[1,", "not valid TOML"),
+        ] {
+            let e = parse_override(text).unwrap_err().to_string();
+            assert!(e.contains(why) && e.contains(text), "{text}: {e}");
+        }
+    }
 }

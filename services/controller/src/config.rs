@@ -88,6 +88,13 @@ pub struct ControllerConfig {
     pub chair_half_width_m: f64,
     /// Extra lateral clearance of the swept corridor, m (default 0.05).
     pub side_margin_m: f64,
+    /// Largest yaw rate of a turn on the spot when the corridor ahead is blocked but the
+    /// chair's turning circle is clear and the path leaves to the side, rad/s (default 0.4;
+    /// 0 = never turn, stop).
+    pub pivot_rate_rad_s: f64,
+    /// Turn on the spot only when the path ahead is more than this off the heading, rad
+    /// (default 0.2); facing the path and blocked is a stop.
+    pub pivot_heading_error_rad: f64,
     /// Laser position ahead of the axle centre in the base frame, m (default 0.145, the
     /// sensor's default mounting).
     pub laser_x_m: f64,
@@ -130,6 +137,8 @@ impl Default for ControllerConfig {
             chair_front_m: 0.35,
             chair_half_width_m: 0.20,
             side_margin_m: 0.05,
+            pivot_rate_rad_s: 0.4,
+            pivot_heading_error_rad: 0.2,
             laser_x_m: 0.145,
             laser_y_m: 0.0,
             laser_yaw_rad: 0.0,
@@ -151,7 +160,7 @@ impl ControllerConfig {
 
     /// Checks ranges that serde cannot: positive rates and limits, stable poles.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let positive: [(&'static str, f64); 13] = [
+        let positive: [(&'static str, f64); 14] = [
             ("rate_hz", self.rate_hz),
             ("max_speed_m_s", self.max_speed_m_s),
             ("max_accel_m_s2", self.max_accel_m_s2),
@@ -165,6 +174,7 @@ impl ControllerConfig {
             ("goal_tolerance_m", self.goal_tolerance_m),
             ("braking_decel_m_s2", self.braking_decel_m_s2),
             ("chair_half_width_m", self.chair_half_width_m),
+            ("pivot_heading_error_rad", self.pivot_heading_error_rad),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -174,7 +184,7 @@ impl ControllerConfig {
                 });
             }
         }
-        let non_negative: [(&'static str, f64); 7] = [
+        let non_negative: [(&'static str, f64); 8] = [
             ("actuator_lag_s", self.actuator_lag_s),
             ("creep_speed_m_s", self.creep_speed_m_s),
             ("lookahead_l_m", self.lookahead_l_m),
@@ -182,6 +192,7 @@ impl ControllerConfig {
             ("stop_margin_m", self.stop_margin_m),
             ("chair_front_m", self.chair_front_m),
             ("side_margin_m", self.side_margin_m),
+            ("pivot_rate_rad_s", self.pivot_rate_rad_s),
         ];
         for (key, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {

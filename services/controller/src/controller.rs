@@ -159,6 +159,8 @@ pub struct Controller {
     last_tick_ns: Option<u64>,
     moving: bool,
     obstacle_latched: bool,
+    /// Turning on the spot because the way ahead is blocked (see [`pivot_rate`]).
+    pivoting: bool,
     last_reason: Option<StopReason>,
     counters: [u64; 8],
 }
@@ -206,6 +208,7 @@ impl Controller {
             last_tick_ns: None,
             moving: false,
             obstacle_latched: false,
+            pivoting: false,
             last_reason: None,
             counters: [0; 8],
         })
@@ -459,6 +462,12 @@ impl Controller {
             .advance(dt, lag > self.cfg.max_tracking_error_m);
         let r = active.reference.sample();
         let err = (r.y[0] - y[0]).hypot(r.y[1] - y[1]);
+        // Where the path goes next: the heading a turn on the spot would face.
+        let ahead = active
+            .reference
+            .curve()
+            .at(active.reference.s() + PIVOT_LOOK_AHEAD_M)
+            .p;
 
         // Goal: the reference has come to rest at the end of the path and P_l is close to
         // the goal.
@@ -510,10 +519,28 @@ impl Controller {
             let corridor = Corridor::for_speed(&self.cfg, speed);
             if first_blocking(&scan.points, forward, kappa, corridor).is_some() {
                 self.obstacle_latched = true;
-                return Err(StopReason::Obstacle);
+                // Blocked ahead: turn on the spot towards the path if the chair faces away
+                // from it and nothing is inside its turning circle; else stop.
+                let Some(omega) = pivot_rate(&self.cfg, &pose, ahead, &scan.points) else {
+                    self.pivoting = false;
+                    return Err(StopReason::Obstacle);
+                };
+                if !self.pivoting {
+                    tracing::info!("blocked ahead: turning on the spot towards the path");
+                }
+                self.pivoting = true;
+                self.eta = [0.0, omega];
+                let wheels = wheel_speeds(
+                    0.0,
+                    omega,
+                    self.chair.wheel_radius_m,
+                    self.chair.half_axle_width_m,
+                );
+                return Ok((wheels, err));
             }
         }
         self.obstacle_latched = false;
+        self.pivoting = false;
         Ok((wheels, err))
     }
 
@@ -553,6 +580,7 @@ impl Controller {
     /// One line for the Health text: moving with speed and error, or the stop reason.
     pub fn status_text(&self) -> String {
         match self.last_reason {
+            None if self.pivoting => format!("turning on the spot, ω={:.2} rad/s", self.eta[1]),
             None if self.moving => format!(
                 "tracking v={:.2} m/s err={} mm",
                 self.eta[0],
@@ -576,6 +604,48 @@ impl Controller {
             _ => None,
         }
     }
+}
+
+/// How far along the path, from the reference, a turn on the spot aims, m.
+const PIVOT_LOOK_AHEAD_M: f64 = 0.5;
+/// Yaw rate per radian of heading error of a turn on the spot, 1/s.
+const PIVOT_GAIN: f64 = 1.5;
+
+/// The yaw rate of a turn on the spot when the swept corridor ahead is blocked, or `None`
+/// (stop).
+///
+/// A chair stopped facing a pillar or a wall beside a bend cannot move along any arc, yet the
+/// path leaves the other way; without this it waits there for ever. Turning on the spot has no
+/// direction of travel: the body only sweeps its own turning circle (radius `chair_front_m`,
+/// the farthest point of the body from the axle, plus `side_margin_m`). So the turn is allowed
+/// only while the newest scan has no point inside that circle, and only when the path ahead
+/// (`ahead`, [`PIVOT_LOOK_AHEAD_M`] along it) lies more than `pivot_heading_error_rad` off the
+/// heading: facing the path and still blocked means the obstacle is in the way, and the chair
+/// stops. The part of the circle behind the chair is outside the laser's 240 degrees; it is
+/// where the chair has just been. The rate is `PIVOT_GAIN` times the heading error, at most
+/// `pivot_rate_rad_s` (0 disables turning on the spot).
+pub fn pivot_rate(
+    cfg: &ControllerConfig,
+    pose: &Pose2,
+    ahead: [f64; 2],
+    points: &[[f64; 2]],
+) -> Option<f64> {
+    if cfg.pivot_rate_rad_s <= 0.0 {
+        return None;
+    }
+    let (dx, dy) = (ahead[0] - pose.x, ahead[1] - pose.y);
+    if dx.hypot(dy) < 1e-6 {
+        return None;
+    }
+    let error = crate::dead_reckoning::wrap_angle(dy.atan2(dx) - pose.theta);
+    if error.abs() < cfg.pivot_heading_error_rad {
+        return None;
+    }
+    let radius = cfg.chair_front_m + cfg.side_margin_m;
+    if points.iter().any(|p| p[0].hypot(p[1]) <= radius) {
+        return None;
+    }
+    Some((PIVOT_GAIN * error).clamp(-cfg.pivot_rate_rad_s, cfg.pivot_rate_rad_s))
 }
 
 #[cfg(test)]
@@ -780,6 +850,75 @@ mod tests {
         assert_eq!(c.tick(t + 60 * MS).reason, Some(StopReason::Obstacle));
         c.on_scan(&scan(t + 80 * MS, Some((0.0, 0.90 - laser_x))));
         assert_eq!(c.tick(t + 80 * MS).reason, None);
+    }
+
+    #[test]
+    fn blocked_facing_away_from_the_path_turns_on_the_spot_if_the_turning_circle_is_clear() {
+        // The chair at the origin, heading `theta`; the path leaves along +y; one object
+        // straight ahead of the axle at `ahead_m`.
+        let start = |theta: f64, ahead_m: f64| {
+            let mut c = controller();
+            let t = 1_000 * MS;
+            let laser_x = c.config().laser_x_m;
+            c.on_path(&path(PathStatus::Ok, 1, &[[0.0, 0.0], [0.0, 5.0]]));
+            c.on_pose(&pose(t, 0.0, 0.0, theta, PoseStatus::Tracking));
+            c.on_scan(&scan(t, Some((0.0, ahead_m - laser_x))));
+            let out = c.tick(t);
+            (c, out)
+        };
+        // Facing +x, 90 degrees off the path, a wall 0.50 m ahead: inside the corridor
+        // (0.55 m at rest), outside the turning circle (chair_front 0.35 + side margin 0.05).
+        let (c, out) = start(0.0, 0.50);
+        assert_eq!(out.reason, None, "{}", c.status_text());
+        // Pure rotation to the left at the configured limit: v = 0, ω = +0.4 rad/s, so the
+        // wheels turn at ∓ ω b / r.
+        let b = c.chair.half_axle_width_m;
+        let r = c.chair.wheel_radius_m;
+        assert!(
+            out.eta[0].abs() < 1e-12 && (out.eta[1] - 0.4).abs() < 1e-12,
+            "{:?}",
+            out.eta
+        );
+        assert!((out.omega[0] + 0.4 * b / r).abs() < 1e-9, "{:?}", out.omega);
+        assert!((out.omega[1] - 0.4 * b / r).abs() < 1e-9, "{:?}", out.omega);
+        assert!(c.status_text().starts_with("turning on the spot"));
+        // Something inside the turning circle (0.35 m from the axle): stop.
+        let (_, out) = start(0.0, 0.35);
+        assert_eq!(out.reason, Some(StopReason::Obstacle));
+        assert_eq!(out.omega, [0.0; 2]);
+        // Facing the path with the wall in the way: stop, never turn.
+        let (_, out) = start(std::f64::consts::FRAC_PI_2, 0.50);
+        assert_eq!(out.reason, Some(StopReason::Obstacle));
+        assert_eq!(out.omega, [0.0; 2]);
+    }
+
+    #[test]
+    fn a_turn_on_the_spot_needs_a_clear_circle_a_heading_error_and_a_nonzero_rate() {
+        let cfg = ControllerConfig::default();
+        let at = Pose2 {
+            x: 1.0,
+            y: 2.0,
+            theta: 0.0,
+        };
+        // Path ahead 45 degrees to the right: turn right at 1.5 x 0.785 = 1.18, capped at 0.4.
+        assert_eq!(pivot_rate(&cfg, &at, [1.5, 1.5], &[[0.6, 0.0]]), Some(-0.4));
+        // Small error: 0.15 rad x 1.5 = 0.225 rad/s (below the cap) when above the threshold.
+        let wide = ControllerConfig {
+            pivot_heading_error_rad: 0.1,
+            ..cfg.clone()
+        };
+        let w = pivot_rate(&wide, &at, [1.0 + 0.15f64.cos(), 2.0 + 0.15f64.sin()], &[]).unwrap();
+        assert!((w - 0.225).abs() < 1e-9, "{w}");
+        // Below the threshold (0.2 rad): stop.
+        assert_eq!(pivot_rate(&cfg, &at, [2.0, 2.1], &[]), None);
+        // A point 0.39 m from the axle, behind the front: inside the 0.40 m circle.
+        assert_eq!(pivot_rate(&cfg, &at, [1.0, 3.0], &[[0.0, -0.39]]), None);
+        // Disabled.
+        let off = ControllerConfig {
+            pivot_rate_rad_s: 0.0,
+            ..cfg
+        };
+        assert_eq!(pivot_rate(&off, &at, [1.0, 3.0], &[]), None);
     }
 
     #[test]
