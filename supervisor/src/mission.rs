@@ -29,8 +29,10 @@ pub struct MissionReport {
     pub e2e_latency_p99_us: f64,
     /// Service restarts the supervisor made during the run.
     pub restarts: u32,
-    /// Legs driven (`--laps`).
+    /// Legs asked for (`--laps`).
     pub laps: u32,
+    /// Legs that ended at their goal (all of them when `reached`; fewer after a timeout).
+    pub legs_reached: u32,
     /// CPU time per second of wall time of each of the six services while navigating, percent
     /// of one core (from `/proc/<pid>/stat`, restarts included).
     pub cpu_percent: std::collections::BTreeMap<String, f64>,
@@ -147,6 +149,7 @@ impl MissionLog {
             e2e_latency_p99_us: self.e2e_percentile_us(0.99),
             restarts,
             laps: 1,
+            legs_reached: 0,
             cpu_percent: Default::default(),
             cpu_percent_six_services: f64::NAN,
         }

@@ -424,11 +424,13 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
         restarts,
         grid,
         cpu_percent,
+        legs_reached,
     } = outcome?;
     let mut report: MissionReport = log.report(&verdict, reached, time_s, restarts);
     report.cpu_percent_six_services = (cpu_percent.values().sum::<f64>() * 100.0).round() / 100.0;
     report.cpu_percent = cpu_percent;
     report.laps = args.laps;
+    report.legs_reached = legs_reached;
     let json = serde_json::to_string_pretty(&report)?;
     println!("{json}");
     if let Some(p) = &args.report {
@@ -469,6 +471,7 @@ struct Outcome {
     restarts: u32,
     grid: Option<GridMap>,
     cpu_percent: std::collections::BTreeMap<String, f64>,
+    legs_reached: u32,
 }
 
 #[derive(PartialEq, Clone, Copy, Debug)]
@@ -694,6 +697,7 @@ fn monitor(
         restarts,
         grid,
         cpu_percent,
+        legs_reached: leg + u32::from(reached && !interactive),
     })
 }
 

@@ -279,17 +279,7 @@ fn every_service_killed_once_and_the_goal_is_still_reached() {
 
 /// Waits (bounded) for `wheelchair sim` to end and returns its report.
 fn mission_report(env: &mut TestEnv, report: &std::path::Path) -> serde_json::Value {
-    let deadline = Instant::now() + Duration::from_secs(240);
-    let status = loop {
-        if let Some(s) = env.child("sim").try_wait().expect("try_wait") {
-            break s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "the mission did not end within 240 s"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = env.wait_exit("sim", Duration::from_secs(240));
     let text = std::fs::read_to_string(report)
         .unwrap_or_else(|e| panic!("no report ({e}); sim stderr: {}", env.stderr("sim")));
     let r: serde_json::Value = serde_json::from_str(&text).expect("report JSON");

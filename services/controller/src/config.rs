@@ -95,6 +95,10 @@ pub struct ControllerConfig {
     /// Turn on the spot only when the path ahead is more than this off the heading, rad
     /// (default 0.2); facing the path and blocked is a stop.
     pub pivot_heading_error_rad: f64,
+    /// Moving off from rest with the path ahead more than this off the heading, the chair
+    /// first turns on the spot to face it (when its turning circle is clear), rad (default
+    /// 0.785 = 45 degrees; 3.15 or more = never, move off along an arc).
+    pub align_first_rad: f64,
     /// Laser position ahead of the axle centre in the base frame, m (default 0.145, the
     /// sensor's default mounting).
     pub laser_x_m: f64,
@@ -139,6 +143,7 @@ impl Default for ControllerConfig {
             side_margin_m: 0.05,
             pivot_rate_rad_s: 0.4,
             pivot_heading_error_rad: 0.2,
+            align_first_rad: 0.785,
             laser_x_m: 0.145,
             laser_y_m: 0.0,
             laser_yaw_rad: 0.0,
@@ -160,7 +165,7 @@ impl ControllerConfig {
 
     /// Checks ranges that serde cannot: positive rates and limits, stable poles.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let positive: [(&'static str, f64); 14] = [
+        let positive: [(&'static str, f64); 15] = [
             ("rate_hz", self.rate_hz),
             ("max_speed_m_s", self.max_speed_m_s),
             ("max_accel_m_s2", self.max_accel_m_s2),
@@ -175,6 +180,7 @@ impl ControllerConfig {
             ("braking_decel_m_s2", self.braking_decel_m_s2),
             ("chair_half_width_m", self.chair_half_width_m),
             ("pivot_heading_error_rad", self.pivot_heading_error_rad),
+            ("align_first_rad", self.align_first_rad),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {

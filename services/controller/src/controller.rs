@@ -12,7 +12,7 @@ use crate::config::ControllerConfig;
 use crate::curve::Curve;
 use crate::dead_reckoning::{DeadReckoning, Pose2};
 use crate::linearization::Linearization;
-use crate::obstacle::{first_blocking, Corridor, ScanPoints};
+use crate::obstacle::{swept_blocking_point, Corridor, ScanPoints};
 use crate::reference::Reference;
 use shared_types::msg::{
     Header, LaserScan, Odometry, Path, PathStatus, PoseEstimate, PoseStatus, StopRequest,
@@ -161,6 +161,8 @@ pub struct Controller {
     obstacle_latched: bool,
     /// Turning on the spot because the way ahead is blocked (see [`pivot_rate`]).
     pivoting: bool,
+    /// Turning on the spot to face the path before moving off.
+    aligning: bool,
     last_reason: Option<StopReason>,
     counters: [u64; 8],
 }
@@ -209,6 +211,7 @@ impl Controller {
             moving: false,
             obstacle_latched: false,
             pivoting: false,
+            aligning: false,
             last_reason: None,
             counters: [0; 8],
         })
@@ -454,20 +457,45 @@ impl Controller {
             self.eta = [0.0; 2];
         }
 
-        // Tracking error before advancing: the reference waits while the chair lags.
-        let before = active.reference.sample();
-        let lag = (before.y[0] - y[0]).hypot(before.y[1] - y[1]);
-        active
-            .reference
-            .advance(dt, lag > self.cfg.max_tracking_error_m);
-        let r = active.reference.sample();
-        let err = (r.y[0] - y[0]).hypot(r.y[1] - y[1]);
         // Where the path goes next: the heading a turn on the spot would face.
         let ahead = active
             .reference
             .curve()
             .at(active.reference.s() + PIVOT_LOOK_AHEAD_M)
             .p;
+        // Moving off with the path far to the side or behind (a new leg that turns back):
+        // face it on the spot first rather than reverse or sweep a wide arc past the walls.
+        if !was_moving {
+            self.aligning = heading_error(&pose, ahead).abs() > self.cfg.align_first_rad;
+        }
+        let align = if self.aligning {
+            self.scan
+                .as_ref()
+                .and_then(|scan| pivot_rate(&self.cfg, &pose, ahead, &scan.points))
+        } else {
+            None
+        };
+        if self.aligning && align.is_none() {
+            // Facing the path now: move off from rest at the chair's projection on it.
+            let s = active.reference.s();
+            let s_here = active.reference.curve().project(y, s - 0.5, s + 2.0);
+            active.reference.restart_at(s_here);
+            self.eta = [0.0; 2];
+        }
+        self.aligning = align.is_some();
+
+        // Tracking error before advancing: the reference waits while the chair lags (and
+        // while it turns to face the path).
+        let before = active.reference.sample();
+        let lag = (before.y[0] - y[0]).hypot(before.y[1] - y[1]);
+        active
+            .reference
+            .advance(dt, align.is_some() || lag > self.cfg.max_tracking_error_m);
+        let r = active.reference.sample();
+        let err = (r.y[0] - y[0]).hypot(r.y[1] - y[1]);
+        if let Some(omega) = align {
+            return Ok((self.turn_on_the_spot(omega), err));
+        }
 
         // Goal: the reference has come to rest at the end of the path and P_l is close to
         // the goal.
@@ -517,7 +545,21 @@ impl Controller {
                 0.0
             };
             let corridor = Corridor::for_speed(&self.cfg, speed);
-            if first_blocking(&scan.points, forward, kappa, corridor).is_some() {
+            let turn_radius = self.cfg.chair_front_m + self.cfg.side_margin_m;
+            if let Some((along, point)) =
+                swept_blocking_point(&scan.points, forward, kappa, corridor, turn_radius)
+            {
+                if !self.obstacle_latched {
+                    tracing::info!(
+                        "obstacle at ({:.2}, {:.2}) m in the base frame, {along:.2} m along the \
+                         {} arc (curvature {kappa:.2} /m, corridor {:.2} m long, {:.2} m half width)",
+                        point[0],
+                        point[1],
+                        if forward { "forward" } else { "backward" },
+                        corridor.reach_m,
+                        corridor.half_width_m
+                    );
+                }
                 self.obstacle_latched = true;
                 // Blocked ahead: turn on the spot towards the path if the chair faces away
                 // from it and nothing is inside its turning circle; else stop.
@@ -528,20 +570,24 @@ impl Controller {
                 if !self.pivoting {
                     tracing::info!("blocked ahead: turning on the spot towards the path");
                 }
-                self.pivoting = true;
-                self.eta = [0.0, omega];
-                let wheels = wheel_speeds(
-                    0.0,
-                    omega,
-                    self.chair.wheel_radius_m,
-                    self.chair.half_axle_width_m,
-                );
-                return Ok((wheels, err));
+                return Ok((self.turn_on_the_spot(omega), err));
             }
         }
         self.obstacle_latched = false;
         self.pivoting = false;
         Ok((wheels, err))
+    }
+
+    /// The set-point and wheel speeds of a turn on the spot at yaw rate `omega` (v = 0).
+    fn turn_on_the_spot(&mut self, omega: f64) -> [f64; 2] {
+        self.pivoting = true;
+        self.eta = [0.0, omega];
+        wheel_speeds(
+            0.0,
+            omega,
+            self.chair.wheel_radius_m,
+            self.chair.half_axle_width_m,
+        )
     }
 
     /// Limits a body-speed set-point: no faster backwards than `max_reverse_speed_m_s`, and
@@ -611,6 +657,12 @@ const PIVOT_LOOK_AHEAD_M: f64 = 0.5;
 /// Yaw rate per radian of heading error of a turn on the spot, 1/s.
 const PIVOT_GAIN: f64 = 1.5;
 
+/// Signed angle from the heading of `pose` to the direction of `target`, rad.
+fn heading_error(pose: &Pose2, target: [f64; 2]) -> f64 {
+    let (dx, dy) = (target[0] - pose.x, target[1] - pose.y);
+    crate::dead_reckoning::wrap_angle(dy.atan2(dx) - pose.theta)
+}
+
 /// The yaw rate of a turn on the spot when the swept corridor ahead is blocked, or `None`
 /// (stop).
 ///
@@ -633,11 +685,10 @@ pub fn pivot_rate(
     if cfg.pivot_rate_rad_s <= 0.0 {
         return None;
     }
-    let (dx, dy) = (ahead[0] - pose.x, ahead[1] - pose.y);
-    if dx.hypot(dy) < 1e-6 {
+    if (ahead[0] - pose.x).hypot(ahead[1] - pose.y) < 1e-6 {
         return None;
     }
-    let error = crate::dead_reckoning::wrap_angle(dy.atan2(dx) - pose.theta);
+    let error = heading_error(pose, ahead);
     if error.abs() < cfg.pivot_heading_error_rad {
         return None;
     }
@@ -890,6 +941,49 @@ mod tests {
         let (_, out) = start(std::f64::consts::FRAC_PI_2, 0.50);
         assert_eq!(out.reason, Some(StopReason::Obstacle));
         assert_eq!(out.omega, [0.0; 2]);
+    }
+
+    #[test]
+    fn moving_off_with_the_path_behind_turns_to_face_it_first() {
+        let mut c = controller();
+        let t = 1_000 * MS;
+        // Facing +x at the start of a path that leads back along -x, nothing in the way.
+        c.on_path(&path(PathStatus::Ok, 1, &[[0.0, 0.0], [-5.0, 0.0]]));
+        c.on_pose(&pose(t, 0.0, 0.0, 0.0, PoseStatus::Tracking));
+        c.on_scan(&scan(t, None));
+        let out = c.tick(t);
+        assert_eq!(out.reason, None);
+        // On the spot (no reversing, no wide arc), at the rate limit.
+        assert!(
+            out.eta[0].abs() < 1e-12 && (out.eta[1].abs() - 0.4).abs() < 1e-12,
+            "{:?}",
+            out.eta
+        );
+        // Still well off the path's direction (1 rad): keeps turning.
+        c.on_pose(&pose(
+            t + 20 * MS,
+            0.0,
+            0.0,
+            std::f64::consts::PI - 1.0,
+            PoseStatus::Tracking,
+        ));
+        let out = c.tick(t + 20 * MS);
+        assert!(
+            out.eta[0].abs() < 1e-12 && out.eta[1] > 0.0,
+            "{:?}",
+            out.eta
+        );
+        // Facing the path: drives off forwards.
+        c.on_pose(&pose(
+            t + 40 * MS,
+            0.0,
+            0.0,
+            std::f64::consts::PI,
+            PoseStatus::Tracking,
+        ));
+        let out = drive(&mut c, t + 40 * MS, 10);
+        assert_eq!(out.reason, None);
+        assert!(out.eta[0] > 0.0, "{:?}", out.eta);
     }
 
     #[test]

@@ -64,16 +64,60 @@ impl Corridor {
 /// `forward` is the sign of travel; `kappa` the signed curvature of the arc, 1/m. Returns the
 /// arc length of the first blocking point from the axle centre.
 pub fn first_blocking(points: &[[f64; 2]], forward: bool, kappa: f64, c: Corridor) -> Option<f64> {
-    let mut best: Option<f64> = None;
-    for &[px, py] in points {
+    first_blocking_point(points, forward, kappa, c).map(|(along, _)| along)
+}
+
+/// Like [`first_blocking`], with the blocking point itself (base frame), for the log.
+pub fn first_blocking_point(
+    points: &[[f64; 2]],
+    forward: bool,
+    kappa: f64,
+    c: Corridor,
+) -> Option<(f64, [f64; 2])> {
+    let mut best: Option<(f64, [f64; 2])> = None;
+    for &[x, y] in points {
         // Backward travel mirrors x; the arc's curvature is unchanged (see module doc).
-        let px = if forward { px } else { -px };
-        let (along, lateral) = arc_coordinates(px, py, kappa);
-        if (0.0..=c.reach_m).contains(&along) && lateral <= c.half_width_m {
-            best = Some(best.map_or(along, |b: f64| b.min(along)));
+        let px = if forward { x } else { -x };
+        let (along, lateral) = arc_coordinates(px, y, kappa);
+        if (0.0..=c.reach_m).contains(&along)
+            && lateral <= c.half_width_m
+            && best.is_none_or(|(b, _)| along < b)
+        {
+            best = Some((along, [x, y]));
         }
     }
     best
+}
+
+/// Curvature above which an arc counts as a turn on the spot, 1/m (radius 0.5 m).
+pub const TIGHT_KAPPA: f64 = 2.0;
+
+/// The swept-region check the controller uses: [`first_blocking_point`] along the arc, with an
+/// arc tighter than [`TIGHT_KAPPA`] checked as a turn on the spot plus a little travel.
+///
+/// Arc tightness comes from the linearizing law at a crawl (ω large against a v of a few cm/s:
+/// the yaw-rate limit keeps faster arcs gentler). Followed for the whole corridor length, such an
+/// arc would wrap the corridor round the turn centre and take in pillars beside the chair that
+/// the body never reaches before it could stop: the chair stopped and started for ever between
+/// the TurtleBot3 arena's pillars. At a crawl the body sweeps its turning circle
+/// (`turn_radius_m`, the body's reach plus the side margin) and a stopping distance of
+/// millimetres; so a tight arc is checked as the turning circle plus the corridor along an arc
+/// of curvature `TIGHT_KAPPA` (which still covers what lies ahead on the turning side).
+pub fn swept_blocking_point(
+    points: &[[f64; 2]],
+    forward: bool,
+    kappa: f64,
+    c: Corridor,
+    turn_radius_m: f64,
+) -> Option<(f64, [f64; 2])> {
+    if kappa.abs() <= TIGHT_KAPPA {
+        return first_blocking_point(points, forward, kappa, c);
+    }
+    points
+        .iter()
+        .find(|p| p[0].hypot(p[1]) <= turn_radius_m)
+        .map(|&p| (0.0, p))
+        .or_else(|| first_blocking_point(points, forward, TIGHT_KAPPA.copysign(kappa), c))
 }
 
 /// Arc length along, and distance from, the arc of curvature `kappa` leaving the origin
@@ -132,6 +176,35 @@ mod tests {
         // 0.61 m off the right arc (clear).
         assert_eq!(first_blocking(&[[0.7, 0.45]], true, -1.0, c), None);
         assert!(first_blocking(&[[0.7, 0.45]], true, 1.0, c).is_some());
+    }
+
+    #[test]
+    fn a_tight_arc_is_a_turn_on_the_spot_plus_a_little_travel() {
+        let c = Corridor {
+            reach_m: 0.55,
+            half_width_m: 0.30,
+        };
+        // A pillar front-left, 0.51 m from the axle. Along an arc of curvature 8 /m (radius
+        // 0.125 m) followed for 0.55 m the corridor wraps round the turn and takes it in...
+        let pillar = [0.20, 0.47];
+        assert!(first_blocking(&[pillar], true, 8.0, c).is_some());
+        // ...but at a crawl the body only sweeps its 0.40 m turning circle: clear.
+        assert_eq!(swept_blocking_point(&[pillar], true, 8.0, c, 0.40), None);
+        // Inside the turning circle: blocked, whatever the arc.
+        let close = [0.10, -0.30];
+        assert_eq!(
+            swept_blocking_point(&[close], true, 8.0, c, 0.40),
+            Some((0.0, close))
+        );
+        // Straight ahead at 0.5 m is still in the way of the tight arc (checked at 2 /m).
+        assert!(swept_blocking_point(&[[0.5, 0.0]], true, 8.0, c, 0.40).is_some());
+        // Gentle arcs are checked exactly as before.
+        for kappa in [-1.5, 0.0, 1.0] {
+            assert_eq!(
+                swept_blocking_point(&[pillar, [0.5, 0.1]], true, kappa, c, 0.40),
+                first_blocking_point(&[pillar, [0.5, 0.1]], true, kappa, c)
+            );
+        }
     }
 
     #[test]
