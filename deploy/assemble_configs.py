@@ -80,12 +80,16 @@ enabled = true
 
 [launch.mapper]
 enabled = true
+# Background work (grid copies at 2 Hz): below the scan -> wheel command chain.
+nice = 5
 
 [launch.localizer]
 enabled = true
 
 [launch.planner]
 enabled = true
+# Background work (harmonic solves of tens of ms): below the scan -> wheel command chain.
+nice = 5
 
 [launch.controller]
 enabled = true
@@ -108,12 +112,16 @@ enabled = true
 
 [launch.mapper]
 enabled = true
+# Background work (grid copies at 2 Hz): below the scan -> wheel command chain.
+nice = 5
 
 [launch.localizer]
 enabled = true
 
 [launch.planner]
 enabled = true
+# Background work (harmonic solves of tens of ms): below the scan -> wheel command chain.
+nice = 5
 
 [launch.controller]
 enabled = true

@@ -20,6 +20,7 @@
 //!                               # default: the service's own [sensor] backend
 //! args = []                     # extra arguments after `run --config FILE [--backend B]`
 //! restart = "always"            # always | on-failure | never
+//! nice = 0                      # default 0: CPU niceness, -20..19 (negative needs CAP_SYS_NICE)
 //! # restart_max, restart_window_s: per-service overrides of the [launch] values
 //! # binary = "wheelchair-probe" # stand-in program; then `args` is its whole argument list
 //! ```
@@ -62,6 +63,11 @@ pub struct ServiceLaunch {
     /// Stand-in program (name next to `wheelchair`, or a path relative to the config file).
     pub binary: Option<String>,
     pub policy: RestartPolicy,
+    /// CPU niceness the service runs at (`[launch.<svc>] nice`, -20..19, default 0). The
+    /// planner's solves and the mapper's grid copies are background work; at a higher nice
+    /// value they wait while the sensor -> localizer -> controller -> actuator chain runs, so a
+    /// solve never sits between a scan and the wheel command it causes.
+    pub nice: i32,
 }
 
 impl ServiceLaunch {
@@ -147,6 +153,7 @@ struct ServiceTable {
     restart: Option<RestartMode>,
     restart_max: Option<u32>,
     restart_window_s: Option<f64>,
+    nice: Option<i32>,
 }
 
 const GLOBAL_KEYS: [&str; 8] = [
@@ -308,6 +315,12 @@ pub fn parse(text: &str, path: &Path) -> Result<LaunchConfig, String> {
             policy.window = seconds("restart_window_s", w, 0.1)
                 .map_err(|e| format!("[launch.{service}]: {e}"))?;
         }
+        let nice = t.nice.unwrap_or(0);
+        if !(-20..=19).contains(&nice) {
+            return Err(format!(
+                "[launch.{service}] nice = {nice}: must be -20 (most CPU) to 19 (least)"
+            ));
+        }
         services.push(ServiceLaunch {
             service,
             enabled: t.enabled.unwrap_or(service.enabled_by_default()),
@@ -315,6 +328,7 @@ pub fn parse(text: &str, path: &Path) -> Result<LaunchConfig, String> {
             args: t.args,
             binary: t.binary,
             policy,
+            nice,
         });
     }
     if !services.iter().any(|s| s.enabled) {
@@ -545,6 +559,16 @@ mod tests {
                 assert!(c.service(s).enabled, "{s}");
             }
         }
+    }
+
+    #[test]
+    fn niceness_is_per_service_and_bounded() {
+        let c = cfg("[launch.planner]\nnice = 5\n").unwrap();
+        assert_eq!(c.service(Service::Planner).nice, 5);
+        assert_eq!(c.service(Service::Controller).nice, 0);
+        let e = cfg("[launch.planner]\nnice = 20\n").unwrap_err();
+        assert!(e.contains("[launch.planner] nice = 20"), "{e}");
+        assert!(cfg("[launch.mapper]\nnice = -21\n").is_err());
     }
 
     #[test]

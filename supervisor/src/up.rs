@@ -162,9 +162,16 @@ impl Spawner {
             // which then stops the services in order.
             .process_group(0);
         let parent = std::process::id() as i32;
-        // SAFETY: only async-signal-safe calls (prctl, getppid, _exit) between fork and exec.
+        let nice = launch.nice;
+        // SAFETY: only async-signal-safe calls (prctl, getppid, setpriority, _exit) between
+        // fork and exec.
         unsafe {
             cmd.pre_exec(move || {
+                // Niceness first: a value the supervisor may not set (a negative one without
+                // CAP_SYS_NICE) leaves the default and the service still starts.
+                if nice != 0 {
+                    libc::setpriority(libc::PRIO_PROCESS, 0, nice);
+                }
                 // If the supervisor dies (even by SIGKILL) the services get SIGTERM, so the
                 // actuator stops the wheels instead of running on without supervision.
                 if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {

@@ -3,6 +3,9 @@
 //! random order (seeded). The supervisor must bring every one back within 1 s, the chair's true
 //! speed (from `wheelchair-world`) must be zero within 300 ms whenever the controller or the
 //! actuator is down, the chair must never touch a wall, and the goal must still be reached.
+//! A killed service is back in about 0.2 s, before a chair at 0.46 m/s can be at rest, so the
+//! 300 ms rule is also checked where it bites: the controller and then the actuator are each
+//! frozen (SIGSTOP) for 0.6 s while the chair drives, and the chair must be still within 0.3 s.
 //!
 //! The same mission also has `wheelchair trace` run against it: every service reports a cycle
 //! rate and the controller's wheel commands an end-to-end age.
@@ -168,6 +171,39 @@ fn every_service_killed_once_and_the_goal_is_still_reached() {
             "{svc}: {row}"
         );
     }
+
+    // The wheel side down for longer than a restart takes: the controller, then the actuator,
+    // frozen (SIGSTOP) for 0.6 s while the chair drives: no wheel commands, or no motor drive,
+    // and no restart either (the supervisor's hung limit is 1 s). The true speed must reach
+    // zero within 300 ms: the actuator's 100 ms deadman, or the motor boards' own 100 ms
+    // watchdog, then braking.
+    let mut frozen = Vec::new();
+    for svc in ["controller", "actuator"] {
+        assert!(
+            p.wait(Duration::from_secs(20), moving).is_some(),
+            "the chair did not move again before freezing the {svc}; supervisor log tail:\n{}",
+            log()
+        );
+        let v_freeze = p.speed().map_or(0.0, |(v, _)| v.abs());
+        let (pid, _, _) = p.row(svc).expect("status row");
+        // SAFETY: kill(2) on a service pid the supervisor reported.
+        unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
+        let t_freeze = Instant::now();
+        let stopped = p.wait(Duration::from_millis(600), still);
+        std::thread::sleep(Duration::from_millis(600).saturating_sub(t_freeze.elapsed()));
+        // SAFETY: as above.
+        unsafe { libc::kill(pid as i32, libc::SIGCONT) };
+        let stop_s = stopped.map(|t| (t - t_freeze).as_secs_f64());
+        assert!(
+            stop_s.is_some_and(|s| s <= 0.3),
+            "{svc} frozen at {v_freeze:.2} m/s: true speed zero after {stop_s:?} s (want <= 0.3 s)"
+        );
+        frozen.push(format!(
+            "{svc} frozen at {v_freeze:.2} m/s: still after {:.3} s",
+            stop_s.unwrap()
+        ));
+    }
+    eprintln!("wheel side down: {}", frozen.join("; "));
 
     let mut rng = Rng(0x005e_ed0f_fa17);
     let mut order = [

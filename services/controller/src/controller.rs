@@ -547,7 +547,7 @@ impl Controller {
             let corridor = Corridor::for_speed(&self.cfg, speed);
             let turn_radius = self.cfg.chair_front_m + self.cfg.side_margin_m;
             if let Some((along, point)) =
-                swept_blocking_point(&scan.points, forward, kappa, corridor, turn_radius)
+                swept_blocking_point(&scan.points, forward, kappa, eta[0], corridor, turn_radius)
             {
                 if !self.obstacle_latched {
                     tracing::info!(

@@ -89,11 +89,14 @@ pub fn first_blocking_point(
     best
 }
 
-/// Curvature above which an arc counts as a turn on the spot, 1/m (radius 0.5 m).
+/// Curvature above which an arc at a crawl counts as a turn on the spot, 1/m (radius 0.5 m).
 pub const TIGHT_KAPPA: f64 = 2.0;
+/// Speeds up to this are a crawl, m/s: the stopping distance v² / (2 a) is at most 1 cm.
+pub const CRAWL_M_S: f64 = 0.1;
 
 /// The swept-region check the controller uses: [`first_blocking_point`] along the arc, with an
-/// arc tighter than [`TIGHT_KAPPA`] checked as a turn on the spot plus a little travel.
+/// arc tighter than [`TIGHT_KAPPA`] at a crawl (`speed` at most [`CRAWL_M_S`]) checked as a
+/// turn on the spot plus a little travel. Faster arcs are always checked exactly.
 ///
 /// Arc tightness comes from the linearizing law at a crawl (ω large against a v of a few cm/s:
 /// the yaw-rate limit keeps faster arcs gentler). Followed for the whole corridor length, such an
@@ -107,10 +110,11 @@ pub fn swept_blocking_point(
     points: &[[f64; 2]],
     forward: bool,
     kappa: f64,
+    speed: f64,
     c: Corridor,
     turn_radius_m: f64,
 ) -> Option<(f64, [f64; 2])> {
-    if kappa.abs() <= TIGHT_KAPPA {
+    if kappa.abs() <= TIGHT_KAPPA || speed.abs() > CRAWL_M_S {
         return first_blocking_point(points, forward, kappa, c);
     }
     points
@@ -189,19 +193,24 @@ mod tests {
         let pillar = [0.20, 0.47];
         assert!(first_blocking(&[pillar], true, 8.0, c).is_some());
         // ...but at a crawl the body only sweeps its 0.40 m turning circle: clear.
-        assert_eq!(swept_blocking_point(&[pillar], true, 8.0, c, 0.40), None);
+        assert_eq!(
+            swept_blocking_point(&[pillar], true, 8.0, 0.05, c, 0.40),
+            None
+        );
+        // Faster than a crawl the arc is checked as it is.
+        assert!(swept_blocking_point(&[pillar], true, 8.0, 0.2, c, 0.40).is_some());
         // Inside the turning circle: blocked, whatever the arc.
         let close = [0.10, -0.30];
         assert_eq!(
-            swept_blocking_point(&[close], true, 8.0, c, 0.40),
+            swept_blocking_point(&[close], true, 8.0, 0.05, c, 0.40),
             Some((0.0, close))
         );
         // Straight ahead at 0.5 m is still in the way of the tight arc (checked at 2 /m).
-        assert!(swept_blocking_point(&[[0.5, 0.0]], true, 8.0, c, 0.40).is_some());
+        assert!(swept_blocking_point(&[[0.5, 0.0]], true, 8.0, 0.05, c, 0.40).is_some());
         // Gentle arcs are checked exactly as before.
         for kappa in [-1.5, 0.0, 1.0] {
             assert_eq!(
-                swept_blocking_point(&[pillar, [0.5, 0.1]], true, kappa, c, 0.40),
+                swept_blocking_point(&[pillar, [0.5, 0.1]], true, kappa, 0.05, c, 0.40),
                 first_blocking_point(&[pillar, [0.5, 0.1]], true, kappa, c)
             );
         }

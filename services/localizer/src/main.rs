@@ -217,6 +217,7 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
         .state_file
         .as_deref()
         .map(|p| config_key_path(config, p));
+    let saver = state_path.clone().map(StateSaver::spawn);
     let (sxy, st) = (cfg.initial_std[0], cfg.initial_std[1]);
     // Restore, first from the state file (the topic's history, if any, is newer and wins below).
     // A record with odometry waits for the first odometry reading and is carried forward by it.
@@ -332,17 +333,14 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                                 m.particles = out.particles as u32;
                             })?;
                             if out.status == PoseStatus::Tracking {
-                                if let Some(p) = &state_path {
+                                if let Some(saver) = &saver {
                                     if now.saturating_sub(last_save_ns) >= save_period_ns {
                                         last_save_ns = now;
                                         let mut rec = SavedPose::now(out.pose);
                                         if let Some((seq, o)) = last_odom {
                                             rec = rec.with_odom(seq, o);
                                         }
-                                        if let Err(e) = rec.save(p) {
-                                            map_errors += 1;
-                                            tracing::warn!("{e}");
-                                        }
+                                        saver.offer(rec);
                                     }
                                 }
                             }
@@ -415,6 +413,7 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                     + c.scans_without_odometry
                     + c.odometry_implausible
                     + map_errors
+                    + saver.as_ref().map_or(0, StateSaver::errors)
                     + scans.errors()
                     + odom.errors(),
             );
@@ -440,4 +439,44 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
     )
     .context("localizer loop")?;
     Ok(())
+}
+
+/// Writes the state file on its own thread. The write is atomic and synced (a crash never
+/// leaves a torn file), and a sync can take tens of milliseconds on a busy disk: done in the
+/// loop it held up the next scan (80 ms stalls measured by `wheelchair trace`). A record
+/// offered while the previous one is still being written is dropped; the next comes one save
+/// period later.
+struct StateSaver {
+    tx: std::sync::mpsc::SyncSender<SavedPose>,
+    errors: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl StateSaver {
+    fn spawn(path: PathBuf) -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<SavedPose>(1);
+        let errors = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let counted = errors.clone();
+        std::thread::Builder::new()
+            .name("state-save".into())
+            .spawn(move || {
+                for rec in rx {
+                    if let Err(e) = rec.save(&path) {
+                        counted.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        tracing::warn!("{e}");
+                    }
+                }
+            })
+            .expect("cannot start the state file thread");
+        Self { tx, errors }
+    }
+
+    /// Queues `rec` unless a write is in progress.
+    fn offer(&self, rec: SavedPose) {
+        let _ = self.tx.try_send(rec);
+    }
+
+    /// Failed writes so far.
+    fn errors(&self) -> u64 {
+        self.errors.load(std::sync::atomic::Ordering::Relaxed)
+    }
 }
