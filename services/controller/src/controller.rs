@@ -671,10 +671,10 @@ fn heading_error(pose: &Pose2, target: [f64; 2]) -> f64 {
 /// direction of travel: the body only sweeps its own turning circle (radius `chair_front_m`,
 /// the farthest point of the body from the axle, plus `side_margin_m`). So the turn is allowed
 /// only while the newest scan has no point inside that circle, and only when the path ahead
-/// (`ahead`, [`PIVOT_LOOK_AHEAD_M`] along it) lies more than `pivot_heading_error_rad` off the
+/// (`ahead`, `PIVOT_LOOK_AHEAD_M` = 0.5 m along it) lies more than `pivot_heading_error_rad` off the
 /// heading: facing the path and still blocked means the obstacle is in the way, and the chair
 /// stops. The part of the circle behind the chair is outside the laser's 240 degrees; it is
-/// where the chair has just been. The rate is `PIVOT_GAIN` times the heading error, at most
+/// where the chair has just been. The rate is `PIVOT_GAIN` (1.5 /s) times the heading error, at most
 /// `pivot_rate_rad_s` (0 disables turning on the spot).
 pub fn pivot_rate(
     cfg: &ControllerConfig,

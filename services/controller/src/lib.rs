@@ -33,6 +33,10 @@
 //!    `stop = 1` with zero speeds, zeroes η and freezes the reference; on resume the reference
 //!    restarts from rest at the chair's projection on the path. After an obstacle stop the
 //!    chair resumes only when the corridor for full speed is clear (no stop-and-go creep).
+//!    Blocked ahead with the path leaving to the side, or moving off with the path more than
+//!    `align_first_rad` off the heading, it turns on the spot towards the path instead
+//!    ([`controller::pivot_rate`]: only while the turning circle is clear); at a crawl a
+//!    tight arc is checked as such a turn ([`obstacle::swept_blocking_point`]).
 //!
 //! # The dynamic level (eq. 7.29-7.31) on speed-controlled motors
 //!
