@@ -20,8 +20,10 @@
 //!   distance (the field of a 600-cell corridor spans e^-170; a building floor e^-500).
 //! * **Initial guess.** `g` comes from a Dijkstra pass from the goal over the free cells (which
 //!   also gives the goal's connected component, i.e. reachability) with the local decay rate of
-//!   the fundamental mode of a channel, π / (2 c) per cell where c is the distance to the
-//!   nearest blocked cell; integer bucket queue (Dial), so it is linear in the cells. A warm
+//!   the fundamental mode of a channel, (π / 2H) / sin(π c / 2H) per cell where c is the
+//!   distance to the nearest blocked cell and H the half-width of the channel or room the cell
+//!   is in (exact -ln ψ for a straight channel, see `decay_rates`); integer bucket queue
+//!   (Dial), so it is linear in the cells. A warm
 //!   start uses `g = -ln ψ` of the previous solution instead wherever it has one.
 //! * **Multigrid** ([`crate::multigrid`]): red-black Gauss-Seidel on the fine grid, coarse
 //!   levels by aggregating connected 2 x 2 blocks with Galerkin operators that stay local ratios
@@ -111,6 +113,9 @@ pub struct Potential {
     pub setup_ms: f64,
     /// Wall time of each phase of the solve.
     pub phases: PhaseTimes,
+    /// The geodesic guess g (≈ -ln ψ) per map cell, +inf outside the goal's component: a warm
+    /// start corrects the previous solution by how much it changed with the map.
+    pub guess: Vec<f32>,
 }
 
 impl Potential {
@@ -143,27 +148,30 @@ pub fn solve(
     let n = pw * (h + 2);
     let pad = |i: usize, j: usize| (j + 1) * pw + (i + 1);
     let goal_k = pad(goal.0 as usize, goal.1 as usize);
-    // Decay rate of the channel mode, π / (2 c), c = distance to the nearest blocked cell
-    // (obstacle distance minus the dilation); 0 marks cells that are not free.
-    let mut rate = vec![0f32; n];
+    let rate = decay_rates(cs, pw);
+    let mut g = geodesic_guess(&rate, pw, goal_k);
+    let mut guess = vec![f32::INFINITY; w * h];
     for j in 0..h {
-        let row = &cs.grid.cells[j * w..(j + 1) * w];
-        let clear = &cs.clearance_cells[j * w..(j + 1) * w];
         for i in 0..w {
-            if row[i] == crate::cspace::FREE {
-                let c = (clear[i] as f64 - cs.dilation_cells + 1.0).max(1.0);
-                rate[pad(i, j)] = (std::f64::consts::FRAC_PI_2 / c) as f32;
-            }
+            guess[j * w + i] = g[pad(i, j)] as f32;
         }
     }
-    let mut g = geodesic_guess(&rate, pw, goal_k);
-    let warm = warm.filter(|p| p.width == cs.width() && p.height == cs.height() && p.goal == goal);
+    let warm = warm.filter(|p| {
+        p.width == cs.width()
+            && p.height == cs.height()
+            && p.goal == goal
+            && p.guess.len() == guess.len()
+    });
     if let Some(prev) = warm {
+        // The previous solution, corrected by how much the geodesic guess changed with the map
+        // (a new obstacle lengthens the geodesics behind it and lowers ψ there, far beyond the
+        // cells it touches).
         for j in 0..h {
             for i in 0..w {
-                let (k, u) = (pad(i, j), prev.log_psi[j * w + i]);
-                if g[k].is_finite() && u.is_finite() {
-                    g[k] = -u;
+                let (k, c) = (pad(i, j), j * w + i);
+                let (u, old) = (prev.log_psi[c], prev.guess[c]);
+                if g[k].is_finite() && u.is_finite() && old.is_finite() {
+                    g[k] = -u + (guess[c] - old) as f64;
                 }
             }
         }
@@ -253,7 +261,80 @@ pub fn solve(
         warm_started: warm.is_some(),
         setup_ms,
         phases,
+        guess,
     }
+}
+
+/// Local decay rate |∇ ln ψ| of the guess per padded cell, 0 on cells that are not free.
+///
+/// In a straight channel of half-width H (cells from a wall to the centre line) the slowest
+/// harmonic mode is ψ = sin(π c / 2H) e^(-π x / 2H), c the distance to the nearer wall and x
+/// the distance along the channel, so |∇ ln ψ| = (π / 2H) / sin(π c / 2H): π / 2H on the centre
+/// line and 1 / c next to a wall. That is the rate used here, with c the distance to the
+/// nearest blocked cell (obstacle distance minus the dilation, at least one cell) and H the
+/// clearance reached by climbing the clearance from the cell (cells in decreasing order of c,
+/// each takes the largest H of its neighbours with a larger c): the half-width of the channel
+/// or room the cell belongs to. With this metric the eikonal distance of [`geodesic_guess`] is
+/// the exact -ln ψ of a straight channel; the former rate π / 2c (right on the centre line,
+/// π/2 too steep at a wall) left the guess several nats off across the office floors and cost
+/// 12 instead of 7 cycles at 400 x 400 and 21 instead of 11 at 1200 x 1000 (README).
+fn decay_rates(cs: &ConfigSpace, pw: usize) -> Vec<f32> {
+    let (w, h) = (cs.width() as usize, cs.height() as usize);
+    let n = pw * (h + 2);
+    let pad = |i: usize, j: usize| (j + 1) * pw + (i + 1);
+    let mut c = vec![0f32; n];
+    for j in 0..h {
+        let row = &cs.grid.cells[j * w..(j + 1) * w];
+        let clear = &cs.clearance_cells[j * w..(j + 1) * w];
+        for i in 0..w {
+            if row[i] == crate::cspace::FREE {
+                c[pad(i, j)] = (clear[i] as f64 - cs.dilation_cells + 1.0).max(1.0) as f32;
+            }
+        }
+    }
+    // Counting sort of the free cells by c (1/8 cell buckets), then the climb from the top.
+    const PER_CELL: f32 = 8.0;
+    let bucket = |v: f32| (v * PER_CELL) as usize;
+    let nb = c.iter().map(|&v| bucket(v)).max().unwrap_or(0) + 1;
+    let mut start = vec![0u32; nb + 1];
+    for &v in &c {
+        if v > 0.0 {
+            start[bucket(v) + 1] += 1;
+        }
+    }
+    for b in 0..nb {
+        start[b + 1] += start[b];
+    }
+    let mut order = vec![0u32; start[nb] as usize];
+    for (k, &v) in c.iter().enumerate() {
+        if v > 0.0 {
+            let b = bucket(v);
+            order[start[b] as usize] = k as u32;
+            start[b] += 1;
+        }
+    }
+    let mut half = c.clone();
+    for &k in order.iter().rev() {
+        let k = k as usize;
+        let mut m = c[k];
+        for j in [k + 1, k - 1, k + pw, k - pw] {
+            if c[j] > c[k] {
+                m = m.max(half[j]);
+            }
+        }
+        half[k] = m;
+    }
+    c.iter()
+        .zip(&half)
+        .map(|(&ck, &hk)| {
+            if ck > 0.0 {
+                let a = std::f32::consts::FRAC_PI_2 / hk;
+                a / (a * ck).sin().max(1e-3)
+            } else {
+                0.0
+            }
+        })
+        .collect()
 }
 
 /// Dijkstra from the goal over 4-connected free cells (`rate > 0`) with edge cost = mean decay
@@ -261,7 +342,7 @@ pub fn solve(
 /// guess). Returns g (0 at the goal, +inf outside the goal's component).
 fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
     const Q: f32 = 256.0;
-    const B: usize = 1024; // > the largest edge cost, π/2 * 256
+    const B: usize = 1024; // > the largest edge cost, π/2 * 256 (rates are at most π/2)
     let n = rate.len();
     let mut dist = vec![u32::MAX; n];
     let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); B];

@@ -297,7 +297,8 @@ fn warm_start_after_a_small_map_change_needs_fewer_sweeps() {
     );
     // Multigrid cycles are set by the residual reduction, not by how far the error reaches,
     // and a new box puts an O(1) relative residual next to it either way; what the warm start
-    // saves is the Newton phase that corrects the geodesic guess (measured: 27 vs 39 sweeps).
+    // saves is the Newton phase that corrects the geodesic guess (measured: 15 vs 27 sweeps, with
+    // the previous field corrected by the change of the geodesic guess).
     assert!(
         warm.sweeps < fresh.sweeps,
         "warm {} vs fresh {}",
