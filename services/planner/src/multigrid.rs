@@ -455,6 +455,123 @@ fn aggregate(
     (parent, coarse_pos)
 }
 
+/// Level 1 straight from the fine grid: the same aggregation as [`aggregate`] (connected
+/// pieces of 2 x 2 blocks of padded cells, links within `tau` nats; blocks in row-major order,
+/// pieces in the order of their first cell) and the same sparsity as [`galerkin_pattern`]
+/// (members in cell order, links east, west, north, south), without the generic node lists:
+/// sets `fine.parent` and `fine.tgt` and returns level 1's row pointers, columns, block
+/// positions and mean g per node.
+#[allow(clippy::type_complexity)]
+fn level_one(
+    fine: &mut Fine,
+    unknown: &[bool],
+    g: &[f64],
+    tau: f64,
+) -> (Vec<u32>, Vec<u32>, Vec<(u32, u32)>, Vec<f64>) {
+    let pw = fine.pw;
+    let ph = unknown.len() / pw;
+    let mut cpos: Vec<(u32, u32)> = Vec::new();
+    let mut gc: Vec<f64> = Vec::new();
+    // Pass 1: pieces of every block.
+    for by in 0..ph.div_ceil(2) {
+        for bx in 0..pw.div_ceil(2) {
+            let (x, y) = (2 * bx, 2 * by);
+            let mut ks = [usize::MAX; 4];
+            let mut any = false;
+            for (m, (dx, dy)) in [(0, 0), (1, 0), (0, 1), (1, 1)].into_iter().enumerate() {
+                if x + dx < pw && y + dy < ph {
+                    let k = (y + dy) * pw + x + dx;
+                    if unknown[k] {
+                        ks[m] = k;
+                        any = true;
+                    }
+                }
+            }
+            if !any {
+                continue;
+            }
+            // Union-find over the four corners (0 1 / 2 3), links within tau.
+            let mut uf = [0usize, 1, 2, 3];
+            fn root(uf: &mut [usize; 4], mut a: usize) -> usize {
+                while uf[a] != a {
+                    a = uf[a];
+                }
+                a
+            }
+            for (a, b) in [(0, 1), (2, 3), (0, 2), (1, 3)] {
+                if ks[a] != usize::MAX && ks[b] != usize::MAX && (g[ks[a]] - g[ks[b]]).abs() <= tau
+                {
+                    let (ra, rb) = (root(&mut uf, a), root(&mut uf, b));
+                    if ra != rb {
+                        uf[ra.max(rb)] = ra.min(rb);
+                    }
+                }
+            }
+            let mut label = [NONE; 4];
+            for m in 0..4 {
+                if ks[m] == usize::MAX {
+                    continue;
+                }
+                let r = root(&mut uf, m);
+                if label[r] == NONE {
+                    label[r] = cpos.len() as u32;
+                    cpos.push((bx as u32, by as u32));
+                    gc.push(0.0);
+                }
+                fine.parent[ks[m]] = label[r];
+            }
+            // Mean g of each piece, summed in cell order.
+            for r in 0..4 {
+                if label[r] == NONE {
+                    continue;
+                }
+                let (mut sum, mut cnt) = (0.0, 0u32);
+                for m in 0..4 {
+                    if ks[m] != usize::MAX && fine.parent[ks[m]] == label[r] {
+                        sum += g[ks[m]];
+                        cnt += 1;
+                    }
+                }
+                gc[label[r] as usize] = sum / cnt as f64;
+            }
+        }
+    }
+    // Pass 2: the sparsity, node by node (a node's cells all lie in its block).
+    let nc = cpos.len();
+    let mut ptr = Vec::with_capacity(nc + 1);
+    ptr.push(0u32);
+    let mut col: Vec<u32> = Vec::with_capacity(nc * 5);
+    for c in 0..nc {
+        let (bx, by) = (cpos[c].0 as usize, cpos[c].1 as usize);
+        let row0 = col.len();
+        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+            let (x, y) = (2 * bx + dx, 2 * by + dy);
+            if x >= pw || y >= ph {
+                continue;
+            }
+            let k = y * pw + x;
+            if fine.parent[k] as usize != c {
+                continue;
+            }
+            for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
+                let pj = fine.parent[nb];
+                fine.tgt[k][d] = if pj == NONE {
+                    NONE
+                } else if pj as usize == c {
+                    DIAG
+                } else if let Some(e) = col[row0..].iter().position(|&x| x == pj) {
+                    (row0 + e) as u32
+                } else {
+                    col.push(pj);
+                    (col.len() - 1) as u32
+                };
+            }
+        }
+        ptr.push(col.len() as u32);
+    }
+    (ptr, col, cpos, gc)
+}
+
 /// The sparsity of a coarse level from its members' links: row pointers and columns, and for
 /// every link (`links(i, out)` gives node i's neighbour list in entry order) its target entry.
 fn galerkin_pattern(
@@ -560,14 +677,6 @@ impl Hierarchy {
                 spans.push((j as u32, a as u32, b as u32));
             }
         }
-        let mut id = vec![NONE; n_pad];
-        let mut cells = Vec::new();
-        for (k, &u) in unknown.iter().enumerate() {
-            if u {
-                id[k] = cells.len() as u32;
-                cells.push(k as u32);
-            }
-        }
         let mut fine = Fine {
             pw,
             weights: vec![[0.0; 4]; n_pad],
@@ -578,37 +687,10 @@ impl Hierarchy {
             tgt: vec![[NONE; 4]; n_pad],
         };
         let mut graphs: Vec<Graph> = Vec::new();
-        if !cells.is_empty() {
-            let pos: Vec<(u32, u32)> = cells
-                .iter()
-                .map(|&k| ((k as usize % pw) as u32, (k as usize / pw) as u32))
-                .collect();
-            let gf: Vec<f64> = cells.iter().map(|&k| g[k as usize]).collect();
-            let fine_links = |i: usize, out: &mut Vec<u32>| {
-                let k = cells[i] as usize;
-                for nb in [k + 1, k - 1, k + pw, k - pw] {
-                    out.push(id[nb]);
-                }
-            };
-            let fine_nbs = |i: usize, out: &mut Vec<u32>| {
-                fine_links(i, out);
-                out.retain(|&j| j != NONE);
-            };
-            let (parent, mut cpos) = aggregate(&pos, &gf, tau, &fine_nbs);
-            let (ptr, col, tgt) = galerkin_pattern(
-                &parent,
-                cpos.len(),
-                &fine_links,
-                &|i| 4 * i,
-                4 * cells.len(),
-            );
-            for (i, &k) in cells.iter().enumerate() {
-                let k = k as usize;
-                fine.parent[k] = parent[i];
-                fine.tgt[k] = [tgt[4 * i], tgt[4 * i + 1], tgt[4 * i + 2], tgt[4 * i + 3]];
-            }
+        if unknown.iter().any(|&u| u) {
+            let (ptr, col, mut cpos, gc) = level_one(&mut fine, unknown, g, tau);
             let mut graph = empty_graph(ptr, col);
-            coarse_g(&parent, |i| gf[i], &mut graph.g);
+            graph.g = gc;
             while direct_perm(&graph).is_none() {
                 let gr = &graph;
                 let links = |i: usize, out: &mut Vec<u32>| {
@@ -960,11 +1042,15 @@ impl Hierarchy {
         // W-cycle only where the next level is much smaller: where coarsening has stalled
         // (aggregates may not span more than tau nats, so a long path keeps many nodes) a
         // second visit would multiply the cost of every level below without shrinking it.
-        let visits = if self.graphs[l + 1].n() * STALL_DEN < self.graphs[l].n() * STALL_NUM {
-            gamma
-        } else {
-            1
-        };
+        // And once where the next level is the exactly solved coarsest: a second solve of the
+        // same right-hand side would give the same x.
+        let exact_next = l + 1 == last && self.dense.is_some();
+        let visits =
+            if !exact_next && self.graphs[l + 1].n() * STALL_DEN < self.graphs[l].n() * STALL_NUM {
+                gamma
+            } else {
+                1
+            };
         for _ in 0..visits {
             self.cycle(l + 1, gamma, over_correction);
         }
@@ -976,5 +1062,90 @@ impl Hierarchy {
             }
         }
         self.graphs[l].gauss_seidel(false);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `level_one` must build exactly the level 1 of the generic `aggregate` +
+    /// `galerkin_pattern` (same nodes in the same order, same sparsity and link targets).
+    #[test]
+    fn level_one_matches_the_generic_aggregation() {
+        let cs =
+            crate::cspace::ConfigSpace::build(&crate::synthetic::office(200, 160, 5), 0.2, true);
+        let (w, h) = (cs.width() as usize, cs.height() as usize);
+        let pw = w + 2;
+        let n = pw * (h + 2);
+        let mut unknown = vec![false; n];
+        let mut g = vec![f64::INFINITY; n];
+        for j in 0..h {
+            for i in 0..w {
+                if cs.is_free(i as i64, j as i64) {
+                    let k = (j + 1) * pw + i + 1;
+                    unknown[k] = true;
+                    // Steep enough in places that tau = 1 cuts links inside blocks.
+                    g[k] = 0.7 * i as f64 + 3.0 * (0.05 * (i * j) as f64).sin();
+                }
+            }
+        }
+        for tau in [1.0, 4.0] {
+            let mut fine = Fine {
+                pw,
+                weights: vec![[0.0; 4]; n],
+                spans: Vec::new(),
+                goal_k: 0,
+                parent: vec![NONE; n],
+                rw: vec![0.0; n],
+                tgt: vec![[NONE; 4]; n],
+            };
+            let (ptr, col, cpos, gc) = level_one(&mut fine, &unknown, &g, tau);
+            let cells: Vec<usize> = (0..n).filter(|&k| unknown[k]).collect();
+            let mut id = vec![NONE; n];
+            for (i, &k) in cells.iter().enumerate() {
+                id[k] = i as u32;
+            }
+            let pos: Vec<(u32, u32)> = cells
+                .iter()
+                .map(|&k| ((k % pw) as u32, (k / pw) as u32))
+                .collect();
+            let gf: Vec<f64> = cells.iter().map(|&k| g[k]).collect();
+            let links = |i: usize, out: &mut Vec<u32>| {
+                let k = cells[i];
+                for nb in [k + 1, k - 1, k + pw, k - pw] {
+                    out.push(id[nb]);
+                }
+            };
+            let nbs = |i: usize, out: &mut Vec<u32>| {
+                links(i, out);
+                out.retain(|&j| j != NONE);
+            };
+            let (parent, cpos2) = aggregate(&pos, &gf, tau, &nbs);
+            let (ptr2, col2, tgt2) =
+                galerkin_pattern(&parent, cpos2.len(), &links, &|i| 4 * i, 4 * cells.len());
+            let mut gc2 = vec![0.0; cpos2.len()];
+            coarse_g(&parent, |i| gf[i], &mut gc2);
+            assert_eq!(cpos, cpos2);
+            assert_eq!((ptr, col), (ptr2, col2));
+            assert_eq!(gc, gc2);
+            for (i, &k) in cells.iter().enumerate() {
+                assert_eq!(fine.parent[k], parent[i]);
+                assert_eq!(
+                    fine.tgt[k],
+                    [
+                        tgt2[4 * i],
+                        tgt2[4 * i + 1],
+                        tgt2[4 * i + 2],
+                        tgt2[4 * i + 3]
+                    ]
+                );
+            }
+            // Some blocks must have been cut by tau = 1 for the test to mean anything.
+            if tau < 2.0 {
+                let blocks: std::collections::HashSet<_> = cpos.iter().collect();
+                assert!(blocks.len() < cpos.len(), "no block split into pieces");
+            }
+        }
     }
 }
