@@ -339,11 +339,17 @@ fn decay_rates(cs: &ConfigSpace, pw: usize) -> Vec<f32> {
 
 /// Dijkstra from the goal over 4-connected free cells (`rate > 0`) with edge cost = mean decay
 /// rate of its ends, in an integer bucket queue (costs in 1/256 nat, exact enough for a
-/// guess). Returns g (0 at the goal, +inf outside the goal's component).
+/// guess; the rates are rounded to 1/512 nat once, so the edge cost is integer arithmetic).
+/// Returns g (0 at the goal, +inf outside the goal's component).
 fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
-    const Q: f32 = 256.0;
-    const B: usize = 1024; // > the largest edge cost, π/2 * 256 (rates are at most π/2)
+    const Q: f64 = 256.0;
+    const B: usize = 1024; // a power of two > the largest edge cost, π/2 * 256
     let n = rate.len();
+    // 2 Q × rate, rounded: the edge cost (r_k + r_j) / 4 is then Q × the mean rate.
+    let r: Vec<u16> = rate
+        .iter()
+        .map(|&v| (v as f64 * 2.0 * Q).round() as u16)
+        .collect();
     let mut dist = vec![u32::MAX; n];
     let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); B];
     dist[goal_k] = 0;
@@ -351,20 +357,21 @@ fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
     let mut pending = 1usize;
     let mut cur = 0u32;
     while pending > 0 {
-        let b = cur as usize % B;
+        let b = cur as usize & (B - 1);
         while let Some(k) = buckets[b].pop() {
             pending -= 1;
             let k = k as usize;
             if dist[k] != cur {
                 continue;
             }
+            let rk = r[k] as u32;
             for nb in [k + 1, k - 1, k + pw, k - pw] {
-                if rate[nb] > 0.0 {
-                    let c = ((0.5 * (rate[k] + rate[nb]) * Q).round() as u32).max(1);
-                    let d = cur + c;
+                let rn = r[nb] as u32;
+                if rn > 0 {
+                    let d = cur + ((rk + rn + 2) >> 2).max(1);
                     if d < dist[nb] {
                         dist[nb] = d;
-                        buckets[d as usize % B].push(nb as u32);
+                        buckets[d as usize & (B - 1)].push(nb as u32);
                         pending += 1;
                     }
                 }
@@ -377,7 +384,7 @@ fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
             if d == u32::MAX {
                 f64::INFINITY
             } else {
-                d as f64 / Q as f64
+                d as f64 / Q
             }
         })
         .collect()

@@ -925,8 +925,12 @@ impl Hierarchy {
     /// Residual `r = Σ w Ψ - Ψ` of every unknown; returns the largest relative residual
     /// |r_i| / Ψ_i (the relative residual of eq. 5.5 in ψ; infinite if some Ψ_i <= 0). With
     /// `restrict` the residual goes straight into level 1's right-hand side (`f_I = Σ rw_i
-    /// r_i`, level 1's x zeroed) in the same pass, so it is never stored.
-    fn residual(&mut self, psi: &[f64], restrict: bool) -> f64 {
+    /// r_i`, level 1's x zeroed) in the same pass, so it is never stored. With `only` =
+    /// Some(colour) only the cells of that red-black colour are visited: right after a
+    /// Gauss-Seidel (ω = 1) half-sweep of the other colour, every cell of that other colour
+    /// satisfies its equation up to rounding (its neighbours are all of the visited colour
+    /// and have not changed since), so its residual is zero and the pass costs half.
+    fn residual(&mut self, psi: &[f64], restrict: bool, only: Option<usize>) -> f64 {
         let f = &self.fine;
         let pw = f.pw;
         let mut coarse = if restrict {
@@ -941,7 +945,11 @@ impl Hierarchy {
         let mut worst = 0.0f64;
         for &(j, a, b) in &f.spans {
             let (j, a, b) = (j as usize, a as usize, b as usize);
-            for k in j * pw + a..=j * pw + b {
+            let (first, step) = match only {
+                Some(color) => (j * pw + a + ((a + j + color) & 1), 2),
+                None => (j * pw + a, 1),
+            };
+            for k in (first..=j * pw + b).step_by(step) {
                 let p = f.parent[k];
                 if p == NONE {
                     continue;
@@ -954,6 +962,10 @@ impl Hierarchy {
                     - psi[k];
                 if let Some(c) = coarse.as_deref_mut() {
                     c.f[p as usize] += f.rw[k] * r;
+                }
+                // No division unless the cell may be the new worst (worst only grows).
+                if psi[k] > 0.0 && r.abs() <= worst * psi[k] {
+                    continue;
                 }
                 // Ψ <= 0 (or NaN) is as far from converged as it gets.
                 let rel = if psi[k] > 0.0 {
@@ -973,7 +985,7 @@ impl Hierarchy {
 
     /// Largest relative residual of `psi`.
     pub fn relative_residual(&mut self, psi: &[f64]) -> f64 {
-        self.residual(psi, false)
+        self.residual(psi, false, None)
     }
 
     /// One multigrid step on `psi`: `cfg.fine_sweeps` smoothing sweeps, the residual check,
@@ -985,7 +997,9 @@ impl Hierarchy {
         self.smooth(psi, cfg.fine_sweeps, cfg.omega);
         let t1 = std::time::Instant::now();
         self.times.smooth_ms += (t1 - t0).as_secs_f64() * 1e3;
-        let res = self.residual(psi, true);
+        // After red-black Gauss-Seidel (ω = 1) the black cells' residual is zero.
+        let only = (cfg.omega == 1.0 && cfg.fine_sweeps > 0).then_some(0);
+        let res = self.residual(psi, true, only);
         self.times.residual_ms += ms_since(t1);
         if res <= tolerance || self.graphs.is_empty() {
             return res;
