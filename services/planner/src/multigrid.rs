@@ -191,6 +191,26 @@ fn rcm(g: &Graph) -> Vec<u32> {
     order
 }
 
+/// Dot product with four partial sums (so it vectorises; the order of the additions is not
+/// the sequential one, which only changes rounding).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        s += x * y;
+    }
+    s
+}
+
 /// Banded LU factors (no pivoting) of the coarsest level in reverse Cuthill-McKee order. Its
 /// operator is similar to a symmetric positive definite one (module doc), so elimination
 /// without pivoting is stable.
@@ -220,15 +240,22 @@ impl Banded {
         b
     }
 
-    fn factor(g: &Graph, perm: Vec<u32>) -> Self {
+    /// Factors level `g` in the numbering `perm`, reusing the buffers of `old` (a previous
+    /// factorisation of the same level) when given: a refresh then touches no new memory.
+    fn factor(g: &Graph, perm: &[u32], old: Option<Self>) -> Self {
         let n = g.n();
-        let b = Self::bandwidth(g, &perm);
+        let (b, mut lu, y) = match old {
+            Some(o) if o.n == n => (o.b, o.lu, o.y),
+            _ => (Self::bandwidth(g, perm), Vec::new(), Vec::with_capacity(n)),
+        };
+        let perm = perm.to_vec();
         let mut inv = vec![0usize; n];
         for (new, &old) in perm.iter().enumerate() {
             inv[old as usize] = new;
         }
         let wdt = 2 * b + 1;
-        let mut lu = vec![0.0; n * wdt];
+        lu.clear();
+        lu.resize(n * wdt, 0.0);
         for old in 0..n {
             let i = inv[old];
             lu[i * wdt + b] = g.diag[old];
@@ -237,6 +264,7 @@ impl Banded {
                 lu[i * wdt + j + b - i] -= g.val[e];
             }
         }
+        // Row i holds columns i - b ..= i + b at offsets 0 ..= 2b (column j at j + b - i).
         for k in 0..n {
             let d = lu[k * wdt + b];
             if d == 0.0 {
@@ -244,23 +272,21 @@ impl Banded {
             }
             let end = (k + b + 1).min(n);
             for i in k + 1..end {
-                let m = lu[i * wdt + k + b - i] / d;
+                let (head, tail) = lu.split_at_mut(i * wdt);
+                let m = tail[k + b - i] / d;
                 if m == 0.0 {
                     continue;
                 }
-                lu[i * wdt + k + b - i] = m;
-                for j in k + 1..end {
-                    lu[i * wdt + j + b - i] -= m * lu[k * wdt + j + b - k];
+                tail[k + b - i] = m;
+                // Columns k + 1 .. end of rows k and i, as slices (vectorised).
+                let row_k = &head[k * wdt + b + 1..k * wdt + b + end - k];
+                let row_i = &mut tail[k + b + 1 - i..end + b - i];
+                for (a, &c) in row_i.iter_mut().zip(row_k) {
+                    *a -= m * c;
                 }
             }
         }
-        Self {
-            n,
-            b,
-            lu,
-            perm,
-            y: Vec::with_capacity(n),
-        }
+        Self { n, b, lu, perm, y }
     }
 
     fn solve(&mut self, f: &[f64], x: &mut [f64]) {
@@ -270,17 +296,14 @@ impl Banded {
         y.clear();
         y.extend(self.perm.iter().map(|&o| f[o as usize]));
         for i in 0..n {
-            let mut s = y[i];
-            for k in i.saturating_sub(b)..i {
-                s -= self.lu[i * wdt + k + b - i] * y[k];
-            }
-            y[i] = s;
+            let lo = i.saturating_sub(b);
+            let row = &self.lu[i * wdt + lo + b - i..i * wdt + b];
+            y[i] -= dot(row, &y[lo..i]);
         }
         for i in (0..n).rev() {
-            let mut s = y[i];
-            for j in i + 1..(i + b + 1).min(n) {
-                s -= self.lu[i * wdt + j + b - i] * y[j];
-            }
+            let hi = (i + b + 1).min(n);
+            let row = &self.lu[i * wdt + b + 1..i * wdt + hi + b - i];
+            let s = y[i] - dot(row, &y[i + 1..hi]);
             let d = self.lu[i * wdt + b];
             y[i] = if d != 0.0 { s / d } else { 0.0 };
         }
@@ -891,10 +914,11 @@ impl Hierarchy {
             }
         }
         let last = self.graphs.last().expect("non-empty");
+        let old = self.dense.take();
         self.dense = self
             .dense_perm
             .as_ref()
-            .map(|p| Banded::factor(last, p.clone()));
+            .map(|p| Banded::factor(last, p, old));
     }
 
     /// Unknowns per coarse level (finest first).
