@@ -349,6 +349,54 @@ unsafe fn sweep_rows(
     }
 }
 
+/// The residual of one span row (see [`Hierarchy::residual`]): adds `rw_k r_k` to level 1's
+/// right-hand side when `coarse` is given and raises `worst` to the largest relative residual.
+fn residual_span(
+    f: &Fine,
+    psi: &[f64],
+    (j, a, b): (u32, u32, u32),
+    only: Option<usize>,
+    mut coarse: Option<&mut Graph>,
+    worst: &mut f64,
+) {
+    let pw = f.pw;
+    let (j, a, b) = (j as usize, a as usize, b as usize);
+    let (first, step) = match only {
+        Some(color) => (j * pw + a + ((a + j + color) & 1), 2),
+        None => (j * pw + a, 1),
+    };
+    for k in (first..=j * pw + b).step_by(step) {
+        let p = f.parent[k];
+        if p == NONE {
+            continue;
+        }
+        let w = f.weights[k];
+        let r = w[0] as f64 * psi[k + 1]
+            + w[1] as f64 * psi[k - 1]
+            + w[2] as f64 * psi[k + pw]
+            + w[3] as f64 * psi[k - pw]
+            - psi[k];
+        if let Some(c) = coarse.as_deref_mut() {
+            c.f[p as usize] += f.rw[k] * r;
+        }
+        // No division unless the cell may be the new worst (worst only grows).
+        if psi[k] > 0.0 && r.abs() <= *worst * psi[k] {
+            continue;
+        }
+        // Ψ <= 0 (or NaN) is as far from converged as it gets.
+        let rel = if psi[k] > 0.0 {
+            r.abs() / psi[k]
+        } else {
+            f64::INFINITY
+        };
+        *worst = if rel.is_nan() {
+            f64::INFINITY
+        } else {
+            worst.max(rel)
+        };
+    }
+}
+
 /// The fine level on the padded grid.
 struct Fine {
     pw: usize,
@@ -377,9 +425,11 @@ pub struct PhaseTimes {
     pub refresh_ms: f64,
     /// Folding Ψ into the guess (g -= ln Ψ).
     pub fold_ms: f64,
-    /// Fine-level red-black sweeps.
+    /// Fine-level red-black sweeps, and (fused with them in one wavefront pass, see
+    /// `Hierarchy::smooth_and_residual`) the fine residual, its convergence check and its
+    /// restriction to level 1.
     pub smooth_ms: f64,
-    /// Fine-level residual, its convergence check and its restriction to level 1.
+    /// Fine-level residual computed on its own (not fused with the sweeps; 0 in a solve).
     pub residual_ms: f64,
     /// The coarse levels (cycles, coarsest solve) and the prolongation to the fine level.
     pub coarse_ms: f64,
@@ -956,7 +1006,6 @@ impl Hierarchy {
     /// and have not changed since), so its residual is zero and the pass costs half.
     fn residual(&mut self, psi: &[f64], restrict: bool, only: Option<usize>) -> f64 {
         let f = &self.fine;
-        let pw = f.pw;
         let mut coarse = if restrict {
             self.graphs.first_mut()
         } else {
@@ -967,41 +1016,68 @@ impl Hierarchy {
             c.x.iter_mut().for_each(|v| *v = 0.0);
         }
         let mut worst = 0.0f64;
-        for &(j, a, b) in &f.spans {
-            let (j, a, b) = (j as usize, a as usize, b as usize);
-            let (first, step) = match only {
-                Some(color) => (j * pw + a + ((a + j + color) & 1), 2),
-                None => (j * pw + a, 1),
-            };
-            for k in (first..=j * pw + b).step_by(step) {
-                let p = f.parent[k];
-                if p == NONE {
+        for &span in &f.spans {
+            residual_span(f, psi, span, only, coarse.as_deref_mut(), &mut worst);
+        }
+        worst
+    }
+
+    /// [`Self::smooth`] and then [`Self::residual`] (restricted to level 1, `only` colour 0
+    /// when the smoother is Gauss-Seidel) in one pass over the grid: a wavefront that runs
+    /// half-sweep s (colour s mod 2) on padded row r at step r + s, and the residual of row r
+    /// at step r + 2 `sweeps`. Each half-sweep of a row then sees exactly the values the
+    /// sweep-by-sweep order gives it (its neighbour rows have had the previous half-sweep and
+    /// not the next), so the result is the same to the bit, but the rows are read from cache
+    /// instead of streaming the whole grid 2 `sweeps` + 1 times.
+    fn smooth_and_residual(&mut self, psi: &mut [f64], sweeps: u32, omega: f64) -> f64 {
+        let only = (omega == 1.0 && sweeps > 0).then_some(0);
+        let f = &self.fine;
+        assert!(psi.len() == f.weights.len());
+        let mut coarse = self.graphs.first_mut();
+        if let Some(c) = coarse.as_deref_mut() {
+            c.f.iter_mut().for_each(|v| *v = 0.0);
+            c.x.iter_mut().for_each(|v| *v = 0.0);
+        }
+        let mut worst = 0.0f64;
+        let (Some(first), Some(last)) = (f.spans.first(), f.spans.last()) else {
+            return worst;
+        };
+        let (j0, rows) = (first.0 as usize, (last.0 - first.0) as usize + 1);
+        let mut row_span = vec![NONE; rows];
+        for (i, sp) in f.spans.iter().enumerate() {
+            row_span[sp.0 as usize - j0] = i as u32;
+        }
+        let goal_row = f.goal_k / f.pw;
+        let halves = 2 * sweeps as usize;
+        for step in 0..rows + halves {
+            for s in 0..halves.min(step + 1) {
+                let r = step - s;
+                if r >= rows || row_span[r] == NONE {
                     continue;
                 }
-                let w = f.weights[k];
-                let r = w[0] as f64 * psi[k + 1]
-                    + w[1] as f64 * psi[k - 1]
-                    + w[2] as f64 * psi[k + pw]
-                    + w[3] as f64 * psi[k - pw]
-                    - psi[k];
-                if let Some(c) = coarse.as_deref_mut() {
-                    c.f[p as usize] += f.rw[k] * r;
-                }
-                // No division unless the cell may be the new worst (worst only grows).
-                if psi[k] > 0.0 && r.abs() <= worst * psi[k] {
-                    continue;
-                }
-                // Ψ <= 0 (or NaN) is as far from converged as it gets.
-                let rel = if psi[k] > 0.0 {
-                    r.abs() / psi[k]
-                } else {
-                    f64::INFINITY
+                let i = row_span[r] as usize;
+                // SAFETY: spans hold interior cells of the padded grid only and `psi` has
+                // the weights' length (asserted above).
+                unsafe {
+                    sweep_rows(
+                        &f.spans[i..i + 1],
+                        &f.weights,
+                        psi.as_mut_ptr(),
+                        f.pw,
+                        s & 1,
+                        omega,
+                    )
                 };
-                worst = if rel.is_nan() {
-                    f64::INFINITY
-                } else {
-                    worst.max(rel)
-                };
+                if j0 + r == goal_row {
+                    psi[f.goal_k] = 1.0;
+                }
+            }
+            if step >= halves {
+                let r = step - halves;
+                if r < rows && row_span[r] != NONE {
+                    let span = f.spans[row_span[r] as usize];
+                    residual_span(f, psi, span, only, coarse.as_deref_mut(), &mut worst);
+                }
             }
         }
         worst
@@ -1018,13 +1094,8 @@ impl Hierarchy {
     /// the caller gets back when it is at or below the tolerance.
     pub fn step(&mut self, psi: &mut [f64], cfg: &CycleConfig, tolerance: f64) -> f64 {
         let t0 = std::time::Instant::now();
-        self.smooth(psi, cfg.fine_sweeps, cfg.omega);
-        let t1 = std::time::Instant::now();
-        self.times.smooth_ms += (t1 - t0).as_secs_f64() * 1e3;
-        // After red-black Gauss-Seidel (ω = 1) the black cells' residual is zero.
-        let only = (cfg.omega == 1.0 && cfg.fine_sweeps > 0).then_some(0);
-        let res = self.residual(psi, true, only);
-        self.times.residual_ms += ms_since(t1);
+        let res = self.smooth_and_residual(psi, cfg.fine_sweeps, cfg.omega);
+        self.times.smooth_ms += ms_since(t0);
         if res <= tolerance || self.graphs.is_empty() {
             return res;
         }
@@ -1184,6 +1255,52 @@ mod tests {
                 let blocks: std::collections::HashSet<_> = cpos.iter().collect();
                 assert!(blocks.len() < cpos.len(), "no block split into pieces");
             }
+        }
+    }
+
+    /// The wavefront `smooth_and_residual` gives the same Ψ, residual and level-1 right-hand
+    /// side, to the bit, as `smooth` followed by `residual`.
+    #[test]
+    fn fused_smoothing_matches_sweep_by_sweep() {
+        let cs =
+            crate::cspace::ConfigSpace::build(&crate::synthetic::office(200, 160, 5), 0.2, true);
+        let (w, h) = (cs.width() as usize, cs.height() as usize);
+        let pw = w + 2;
+        let n = pw * (h + 2);
+        let mut g = vec![f64::INFINITY; n];
+        let mut goal_k = 0;
+        for j in 0..h {
+            for i in 0..w {
+                if cs.is_free(i as i64, j as i64) {
+                    let k = (j + 1) * pw + i + 1;
+                    g[k] = 0.1 * (i + j) as f64;
+                    goal_k = k;
+                }
+            }
+        }
+        let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
+        let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, 4.0);
+        let psi0: Vec<f64> = (0..n)
+            .map(|k| {
+                if g[k].is_finite() {
+                    1.0 + 0.3 * (k as f64 * 0.37).sin()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        for (sweeps, omega) in [(3, 1.0), (2, 1.3)] {
+            let mut a = psi0.clone();
+            mg.smooth(&mut a, sweeps, omega);
+            let only = (omega == 1.0).then_some(0);
+            let ra = mg.residual(&a, true, only);
+            let fa = mg.graphs[0].f.clone();
+            let mut b = psi0.clone();
+            let rb = mg.smooth_and_residual(&mut b, sweeps, omega);
+            assert!(a == b, "psi differs");
+            assert_eq!(ra.to_bits(), rb.to_bits());
+            assert!(fa == mg.graphs[0].f, "restricted residual differs");
+            assert!(ra > 0.0, "a trivial residual would not test anything");
         }
     }
 }
