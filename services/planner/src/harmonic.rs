@@ -192,7 +192,6 @@ pub fn solve(
     let mut cycles = 0u32;
     let mut residual = f64::INFINITY;
     let fold_every = cfg.fold_every;
-    let mut fold_ms = 0.0;
     while sweeps < cfg.max_sweeps {
         residual = mg.step(&mut psi, &cycle, cfg.tolerance);
         sweeps += cycle.fine_sweeps;
@@ -203,27 +202,7 @@ pub fn solve(
         // Fold only in the Newton phase: each refresh rounds the weights to f32 anew, which
         // would put a floor of ~1e-7 under the relative residual.
         if fold_every > 0 && cycles.is_multiple_of(fold_every) && residual > FOLD_ABOVE {
-            let tf = Instant::now();
-            for k in 0..n {
-                if unknown[k] && psi[k] > 0.0 {
-                    // f32 ln: the fine weights are folded by the exact ratio Ψ_j / Ψ_i (see
-                    // `Hierarchy::fold`), g only scales the output and the restriction, so an
-                    // error of ~1e-6 nat per fold is all this costs.
-                    let p = psi[k];
-                    g[k] -= if (1e-30..1e30).contains(&p) {
-                        (p as f32).ln() as f64
-                    } else {
-                        p.ln()
-                    };
-                }
-            }
-            fold_ms += tf.elapsed().as_secs_f64() * 1e3;
-            mg.fold(&psi, &g);
-            for k in 0..n {
-                if unknown[k] && psi[k] > 0.0 {
-                    psi[k] = 1.0;
-                }
-            }
+            mg.fold(&mut psi, &mut g);
         }
     }
     let t_out = Instant::now();
@@ -243,7 +222,6 @@ pub fn solve(
     let phases = PhaseTimes {
         guess_ms,
         build_ms: setup_ms - guess_ms,
-        fold_ms,
         output_ms: t_out.elapsed().as_secs_f64() * 1e3,
         ..mg.times
     };

@@ -421,9 +421,9 @@ pub struct PhaseTimes {
     pub guess_ms: f64,
     /// Aggregation, sparsity patterns and the first numbers of the hierarchy.
     pub build_ms: f64,
-    /// Recomputing the hierarchy's numbers after a fold-in (weights, Galerkin, coarsest LU).
+    /// Recomputing the coarse numbers after a fold-in (Galerkin operators, coarsest LU).
     pub refresh_ms: f64,
-    /// Folding Ψ into the guess (g -= ln Ψ).
+    /// Folding Ψ into the guess and the fine weights (g -= ln Ψ, w_ij *= Ψ_j / Ψ_i, Ψ = 1).
     pub fold_ms: f64,
     /// Fine-level red-black sweeps, and (fused with them in one wavefront pass, see
     /// `Hierarchy::smooth_and_residual`) the fine residual, its convergence check and its
@@ -841,30 +841,47 @@ impl Hierarchy {
         f.weights[f.goal_k] = [0.0; 4];
     }
 
-    /// Folds the solution into the guess on the fine level without an exp per link: with
-    /// g'_i = g_i - ln Ψ_i, w'_ij = ¼ e^(g'_i - g'_j) = w_ij Ψ_j / Ψ_i (cells with Ψ <= 0 are
-    /// not folded, i.e. count as Ψ = 1, and so does the goal). Then the coarse numbers are
-    /// recomputed for `g_new` (the caller's folded g). The weights are rounded to f32 again,
-    /// as a refresh from g would.
-    pub fn fold(&mut self, psi: &[f64], g_new: &[f64]) {
+    /// Folds the solution into the guess, a Newton step in log space, in one pass over the
+    /// fine grid: g_i -= ln Ψ_i, the fine weights without an exp per link (with g'_i = g_i -
+    /// ln Ψ_i, w'_ij = ¼ e^(g'_i - g'_j) = w_ij Ψ_j / Ψ_i, rounded to f32 again as a refresh
+    /// from g would) and Ψ_i = 1; cells with Ψ <= 0 are not folded (they count as Ψ = 1 and
+    /// keep their Ψ), nor is the goal. A row's Ψ is reset once the next row has used it. Then
+    /// the coarse numbers are recomputed for the new g.
+    ///
+    /// g is folded with an f32 `ln`: the fine weights are folded by the exact ratio, g only
+    /// scales the output and the restriction, so an error of ~1e-6 nat per fold is all this
+    /// costs.
+    pub fn fold(&mut self, psi: &mut [f64], g: &mut [f64]) {
         let t0 = std::time::Instant::now();
         {
             let f = &mut self.fine;
             let pw = f.pw;
+            assert!(psi.len() == f.weights.len() && g.len() == psi.len());
             let parent = &f.parent;
-            let s = |k: usize| {
-                let p = psi[k];
-                if parent[k] != NONE && p > 0.0 {
-                    p
-                } else {
-                    1.0
+            let reset = |psi: &mut [f64], (j, a, b): (u32, u32, u32)| {
+                let (j, a, b) = (j as usize, a as usize, b as usize);
+                for k in j * pw + a..=j * pw + b {
+                    if parent[k] != NONE && psi[k] > 0.0 {
+                        psi[k] = 1.0;
+                    }
                 }
             };
-            for &(j, a, b) in &f.spans {
+            for (i, &(j, a, b)) in f.spans.iter().enumerate() {
                 let (j, a, b) = (j as usize, a as usize, b as usize);
+                // Ψ of a cell, 1 where it is not folded. Only cells with a nonzero weight are
+                // asked for: unknowns, and the goal (whose Ψ is 1).
+                let s = |k: usize| if psi[k] > 0.0 { psi[k] } else { 1.0 };
                 for k in j * pw + a..=j * pw + b {
                     if parent[k] == NONE {
                         continue;
+                    }
+                    let p = psi[k];
+                    if p > 0.0 {
+                        g[k] -= if (1e-30..1e30).contains(&p) {
+                            (p as f32).ln() as f64
+                        } else {
+                            p.ln()
+                        };
                     }
                     let inv = 1.0 / s(k);
                     let w = &mut f.weights[k];
@@ -874,10 +891,19 @@ impl Hierarchy {
                         }
                     }
                 }
+                // The previous span's row is above this one: no later row reads it.
+                if i > 0 {
+                    reset(psi, f.spans[i - 1]);
+                }
+            }
+            if let Some(&last) = f.spans.last() {
+                reset(psi, last);
             }
         }
-        self.refresh_coarse(g_new);
-        self.times.refresh_ms += ms_since(t0);
+        let t1 = std::time::Instant::now();
+        self.times.fold_ms += (t1 - t0).as_secs_f64() * 1e3;
+        self.refresh_coarse(g);
+        self.times.refresh_ms += ms_since(t1);
     }
 
     /// Every coarse number (restriction weights, Galerkin operators, coarsest LU) for guess g.
