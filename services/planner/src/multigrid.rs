@@ -35,6 +35,16 @@
 /// Returns the reverse Cuthill-McKee numbering when it is (computed once per hierarchy: the
 /// structure does not change on a refresh).
 fn direct_perm(g: &Graph) -> Option<Vec<u32>> {
+    if g.n() > DENSE_MAX {
+        // Cheap refusal first: in any numbering, the first and last node of node 0's
+        // component (m nodes, eccentricity e of node 0, so diameter <= 2e) are joined by a
+        // path of at most 2e links, each spanning at most b numbers, so b >= (m - 1) / 2e.
+        let (m, e) = bfs_extent(g, 0);
+        let b_min = (m - 1) / (2 * e).max(1);
+        if (g.n() * b_min * b_min) as f64 > BAND_WORK {
+            return None;
+        }
+    }
     let perm = rcm(g);
     if g.n() <= DENSE_MAX {
         return Some(perm);
@@ -130,6 +140,31 @@ impl Graph {
             (0..n).rev().for_each(&mut step);
         }
     }
+}
+
+/// Breadth-first search of a level from `start`: (nodes reached, eccentricity of `start`).
+fn bfs_extent(g: &Graph, start: usize) -> (usize, usize) {
+    let n = g.n();
+    let mut depth = vec![u32::MAX; n];
+    let mut queue = Vec::with_capacity(n);
+    depth[start] = 0;
+    queue.push(start as u32);
+    let mut head = 0;
+    let mut ecc = 0;
+    while head < queue.len() {
+        let i = queue[head] as usize;
+        head += 1;
+        let d = depth[i];
+        ecc = ecc.max(d as usize);
+        for e in g.ptr[i] as usize..g.ptr[i + 1] as usize {
+            let j = g.col[e] as usize;
+            if depth[j] == u32::MAX {
+                depth[j] = d + 1;
+                queue.push(j as u32);
+            }
+        }
+    }
+    (queue.len(), ecc)
 }
 
 /// Reverse Cuthill-McKee numbering of a level (new index -> node): breadth-first from a
