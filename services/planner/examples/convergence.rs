@@ -51,11 +51,7 @@ fn main() {
             },
             None,
         );
-        let lo = p
-            .log_psi
-            .iter()
-            .filter(|u| u.is_finite())
-            .fold(0.0f64, |a, &b| a.min(b));
+        let lo = p.lowest_log_psi();
         println!(
             "tol {tol:.0e}: {} cycles, {} sweeps, {} levels, residual {:.2e}, converged {}, setup {:.1} ms, total {:.1} ms, min ln psi {lo:.1}",
             p.cycles,

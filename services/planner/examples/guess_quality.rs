@@ -27,11 +27,7 @@ fn report(name: &str, cs: &ConfigSpace, goal: (u32, u32)) {
     errs.sort_by(|a, b| a.0.abs().total_cmp(&b.0.abs()));
     let pct = |f: f64| errs[((errs.len() - 1) as f64 * f) as usize].0.abs();
     let (worst, k) = errs[errs.len() - 1];
-    let lo = p
-        .log_psi
-        .iter()
-        .filter(|v| v.is_finite())
-        .fold(0.0f64, |a, &b| a.min(b));
+    let lo = p.lowest_log_psi();
     println!(
         "{name}: {} cells, min ln psi {lo:.1}; g + ln psi: mean {mean:.2}, |.| median {:.2}, \
          90 % {:.2}, max {worst:.2} at ({}, {}); default solve {} cycles",

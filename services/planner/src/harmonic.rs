@@ -131,6 +131,14 @@ impl Potential {
     pub fn reaches(&self, i: i64, j: i64) -> bool {
         self.log_psi_at(i, j).is_finite()
     }
+
+    /// The lowest ln ψ of the goal's component (how many nats the field spans).
+    pub fn lowest_log_psi(&self) -> f64 {
+        self.log_psi
+            .iter()
+            .filter(|u| u.is_finite())
+            .fold(0.0f64, |a, &b| a.min(b))
+    }
 }
 
 /// Solves the harmonic field of `goal` on `cs`. `goal` must be a free cell (the caller checks).

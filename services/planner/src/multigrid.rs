@@ -665,19 +665,27 @@ fn level_one(
                 let pj = fine.parent[nb];
                 fine.tgt[k][d] = if pj == NONE {
                     NONE
-                } else if pj as usize == c {
-                    DIAG
-                } else if let Some(e) = col[row0..].iter().position(|&x| x == pj) {
-                    (row0 + e) as u32
                 } else {
-                    col.push(pj);
-                    (col.len() - 1) as u32
+                    link_target(pj, c, &mut col, row0)
                 };
             }
         }
         ptr.push(col.len() as u32);
     }
     (ptr, col, cpos, gc)
+}
+
+/// Where a link from coarse node `c` to a member of coarse node `pj` adds: [`DIAG`] inside
+/// `c`, else the entry of `pj` in `c`'s row (which starts at `row0` of `col`), appended if new.
+fn link_target(pj: u32, c: usize, col: &mut Vec<u32>, row0: usize) -> u32 {
+    if pj as usize == c {
+        DIAG
+    } else if let Some(e) = col[row0..].iter().position(|&x| x == pj) {
+        (row0 + e) as u32
+    } else {
+        col.push(pj);
+        (col.len() - 1) as u32
+    }
 }
 
 /// The sparsity of a coarse level from its members' links: row pointers and columns, and for
@@ -720,15 +728,7 @@ fn galerkin_pattern(
                 tgt[o + d] = if j == NONE {
                     NONE
                 } else {
-                    let pj = parent[j as usize];
-                    if pj as usize == c {
-                        DIAG
-                    } else if let Some(e) = col[row0..].iter().position(|&x| x == pj) {
-                        (row0 + e) as u32
-                    } else {
-                        col.push(pj);
-                        (col.len() - 1) as u32
-                    }
+                    link_target(parent[j as usize], c, &mut col, row0)
                 };
             }
         }
@@ -1239,26 +1239,32 @@ impl Hierarchy {
 mod tests {
     use super::*;
 
-    /// `level_one` must build exactly the level 1 of the generic `aggregate` +
-    /// `galerkin_pattern` (same nodes in the same order, same sparsity and link targets).
-    #[test]
-    fn level_one_matches_the_generic_aggregation() {
+    /// A small office floor's padded grid: (padded width, padded cells, free cells as
+    /// (column, row, padded index)).
+    fn office_grid() -> (usize, usize, Vec<(usize, usize, usize)>) {
         let cs =
             crate::cspace::ConfigSpace::build(&crate::synthetic::office(200, 160, 5), 0.2, true);
         let (w, h) = (cs.width() as usize, cs.height() as usize);
         let pw = w + 2;
-        let n = pw * (h + 2);
+        let free = (0..h)
+            .flat_map(|j| (0..w).map(move |i| (i, j)))
+            .filter(|&(i, j)| cs.is_free(i as i64, j as i64))
+            .map(|(i, j)| (i, j, (j + 1) * pw + i + 1))
+            .collect();
+        (pw, pw * (h + 2), free)
+    }
+
+    /// `level_one` must build exactly the level 1 of the generic `aggregate` +
+    /// `galerkin_pattern` (same nodes in the same order, same sparsity and link targets).
+    #[test]
+    fn level_one_matches_the_generic_aggregation() {
+        let (pw, n, free) = office_grid();
         let mut unknown = vec![false; n];
         let mut g = vec![f64::INFINITY; n];
-        for j in 0..h {
-            for i in 0..w {
-                if cs.is_free(i as i64, j as i64) {
-                    let k = (j + 1) * pw + i + 1;
-                    unknown[k] = true;
-                    // Steep enough in places that tau = 1 cuts links inside blocks.
-                    g[k] = 0.7 * i as f64 + 3.0 * (0.05 * (i * j) as f64).sin();
-                }
-            }
+        for &(i, j, k) in &free {
+            unknown[k] = true;
+            // Steep enough in places that tau = 1 cuts links inside blocks.
+            g[k] = 0.7 * i as f64 + 3.0 * (0.05 * (i * j) as f64).sin();
         }
         for tau in [1.0, 4.0] {
             let mut fine = Fine {
@@ -1323,22 +1329,12 @@ mod tests {
     /// side, to the bit, as `smooth` followed by `residual`.
     #[test]
     fn fused_smoothing_matches_sweep_by_sweep() {
-        let cs =
-            crate::cspace::ConfigSpace::build(&crate::synthetic::office(200, 160, 5), 0.2, true);
-        let (w, h) = (cs.width() as usize, cs.height() as usize);
-        let pw = w + 2;
-        let n = pw * (h + 2);
+        let (pw, n, free) = office_grid();
         let mut g = vec![f64::INFINITY; n];
-        let mut goal_k = 0;
-        for j in 0..h {
-            for i in 0..w {
-                if cs.is_free(i as i64, j as i64) {
-                    let k = (j + 1) * pw + i + 1;
-                    g[k] = 0.1 * (i + j) as f64;
-                    goal_k = k;
-                }
-            }
+        for &(i, j, k) in &free {
+            g[k] = 0.1 * (i + j) as f64;
         }
+        let goal_k = free.last().expect("free cells").2;
         let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
         let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, 4.0);
         let psi0: Vec<f64> = (0..n)
