@@ -33,8 +33,8 @@
 //!   over every unknown cell, is at most the tolerance. It is relative, so the far end of the
 //!   building counts as much as the goal's room. The default 1e-3 is chosen from the measured
 //!   path quality (`examples/tolerance_quality.rs`, README): at 1e-3 the published paths lie
-//!   within 1 mm of those of a 1e-9 solve on the TurtleBot3 map and the office floors; at 1e-2
-//!   they move by up to a quarter cell; each decade below 1e-3 costs a few more cycles and
+//!   within 4 mm of those of a 1e-9 solve on the TurtleBot3 map and the office floors; at 1e-2
+//!   they move by up to half a cell; each decade below 1e-3 costs a few more cycles and
 //!   changes nothing measurable.
 
 use crate::cspace::ConfigSpace;

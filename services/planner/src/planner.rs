@@ -25,8 +25,8 @@ pub struct PlannerConfig {
     /// keeps its old name, from when the solver was SOR, so existing configs stay valid.)
     pub sor_omega: f64,
     /// Largest relative residual of eq. 5.5, max |¼Σψ_j - ψ_i| / ψ_i over all free cells,
-    /// accepted as converged (default 1e-3: paths agree with the 1e-9 field's to within 1 mm
-    /// on every measured case; 1e-2 moves them by up to a quarter cell; README).
+    /// accepted as converged (default 1e-3: paths agree with the 1e-9 field's to within 4 mm
+    /// on every measured case; 1e-2 moves them by up to half a cell; README).
     pub tolerance: f64,
     /// Cap on fine-level sweeps per solve, 3 per multigrid cycle (default 400, ~130 cycles;
     /// a 60 m x 50 m floor converges in about 100 sweeps). A solve that hits it publishes
