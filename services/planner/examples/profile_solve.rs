@@ -30,6 +30,9 @@ fn main() {
     if let Some(v) = env("OVER") {
         cfg.over_correction = v;
     }
+    if let Some(v) = env("OMEGA") {
+        cfg.omega = v;
+    }
     if let Some(v) = env("TAU") {
         cfg.aggregate_nats = v;
     }
