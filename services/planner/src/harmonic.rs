@@ -195,7 +195,8 @@ pub fn solve(
     let guess_ms = t0.elapsed().as_secs_f64() * 1e3;
     let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, cfg.aggregate_nats);
     let setup_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let mut psi: Vec<f64> = (0..n).map(|k| g[k].is_finite() as u8 as f64).collect();
+    let ones: Vec<f64> = (0..n).map(|k| g[k].is_finite() as u8 as f64).collect();
+    let mut psi = mg.field(&ones);
     let mut sweeps = 0u32;
     let mut cycles = 0u32;
     let mut residual = f64::INFINITY;
@@ -221,7 +222,8 @@ pub fn solve(
             if g[k].is_finite() {
                 // An unconverged solve may leave a cell at Ψ <= 0: keep it in the domain
                 // (finite) at the guess's value so extraction still sees it as reachable.
-                let p = if psi[k] > 0.0 { psi[k] } else { 1e-300 };
+                let p = psi.get(k);
+                let p = if p > 0.0 { p } else { 1e-300 };
                 log_psi[j * w + i] = -g[k] + p.ln();
             }
         }

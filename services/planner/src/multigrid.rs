@@ -349,103 +349,183 @@ impl Banded {
     }
 }
 
-/// One colour of a red-black sweep over `rows` (padded row, first, last column).
-///
-/// # Safety
-/// `psi` must point to the padded grid (same length as `weights`) and `rows` must hold
-/// interior cells only, so k ± 1 and k ± pw stay in bounds.
-unsafe fn sweep_rows(
-    rows: &[(u32, u32, u32)],
-    weights: &[[f32; 4]],
-    psi: *mut f64,
+/// Ψ on the fine level, in f32 and split by red-black colour: padded cell k = j pw + i has
+/// colour c = (i + j) mod 2 and lives at `c[c][j hw + i / 2]` (hw = ⌈pw / 2⌉). All the
+/// neighbours of a cell have the other colour, and along a row the cells of one colour are
+/// contiguous, so a colour's half-sweep of a row is a unit-stride loop over five arrays that
+/// the compiler vectorises. f32 is ample: Ψ is of order one (the guess carries the dynamic
+/// range) and its rounding, 6e-8 relative, is far below the 1e-3 tolerance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Field {
+    c: [Vec<f32>; 2],
     pw: usize,
-    color: usize,
-    omega: f64,
-) {
-    for &(j, a, b) in rows {
-        let (j, a, b) = (j as usize, a as usize, b as usize);
-        let mut k = j * pw + a + ((a + j + color) & 1);
-        let end = j * pw + b;
-        while k <= end {
-            // SAFETY: the caller's contract.
-            unsafe {
-                let w = *weights.get_unchecked(k);
-                let s = w[0] as f64 * *psi.add(k + 1)
-                    + w[1] as f64 * *psi.add(k - 1)
-                    + w[2] as f64 * *psi.add(k + pw)
-                    + w[3] as f64 * *psi.add(k - pw);
-                let p = psi.add(k);
-                // Non-unknown cells inside a span have zero weights and stay at 0; the goal
-                // is put back to 1 by the caller.
-                *p += omega * (s - *p);
-            }
-            k += 2;
+    hw: usize,
+}
+
+impl Field {
+    /// (colour, index) of padded cell `k`.
+    fn at(&self, k: usize) -> (usize, usize) {
+        let (j, i) = (k / self.pw, k % self.pw);
+        ((i + j) & 1, j * self.hw + i / 2)
+    }
+
+    /// Ψ of padded cell `k`.
+    pub fn get(&self, k: usize) -> f64 {
+        let (c, m) = self.at(k);
+        self.c[c][m] as f64
+    }
+
+    /// The padded-grid values (as f64).
+    pub fn to_padded(&self, n: usize) -> Vec<f64> {
+        (0..n).map(|k| self.get(k)).collect()
+    }
+}
+
+/// The run of colour `c` in span row (j, a, b): (first split index, length, parity e of its
+/// columns); its east neighbours are at m + e, west at m + e - 1, north/south at m ± hw.
+fn colour_run(hw: usize, (j, a, b): (u32, u32, u32), c: usize) -> Option<(usize, usize, usize)> {
+    let (j, a, b) = (j as usize, a as usize, b as usize);
+    let i0 = a + ((a + j + c) & 1);
+    if i0 > b {
+        return None;
+    }
+    let i1 = b - ((b + j + c) & 1);
+    Some((j * hw + i0 / 2, (i1 - i0) / 2 + 1, i0 & 1))
+}
+
+/// Colour `c` of one span row of a red-black half-sweep: every cell of that colour becomes
+/// Σ_d w_d Ψ_d of its four neighbours (ω = 1, Gauss-Seidel), or moves ω of the way there.
+/// Non-unknown cells inside a span have zero weights and stay at 0; the goal is put back to
+/// 1 by the caller.
+fn sweep_split(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
+    let Some((m0, len, e)) = colour_run(f.hw, span, c) else {
+        return;
+    };
+    let hw = f.hw;
+    let [c0, c1] = &mut psi.c;
+    let (p, q) = if c == 0 { (c0, &*c1) } else { (c1, &*c0) };
+    let w = &f.w[c];
+    let (we, ww) = (&w[0][m0..m0 + len], &w[1][m0..m0 + len]);
+    let (wn, ws) = (&w[2][m0..m0 + len], &w[3][m0..m0 + len]);
+    let qe = &q[m0 + e..m0 + e + len];
+    let qw = &q[m0 + e - 1..m0 + e - 1 + len];
+    let qn = &q[m0 + hw..m0 + hw + len];
+    let qs = &q[m0 - hw..m0 - hw + len];
+    let out = &mut p[m0..m0 + len];
+    if omega == 1.0 {
+        for t in 0..len {
+            out[t] = we[t] * qe[t] + ww[t] * qw[t] + wn[t] * qn[t] + ws[t] * qs[t];
+        }
+    } else {
+        for t in 0..len {
+            let s = we[t] * qe[t] + ww[t] * qw[t] + wn[t] * qn[t] + ws[t] * qs[t];
+            out[t] += omega * (s - out[t]);
         }
     }
 }
 
-/// The residual of one span row (see [`Hierarchy::residual`]): adds `rw_k r_k` to level 1's
+/// The residual of colour `c` (or both, `only` = None) of one span row (see
+/// [`Hierarchy::residual`]), in f64 from the f32 values: adds `rw_k r_k` to level 1's
 /// right-hand side when `coarse` is given and raises `worst` to the largest relative residual.
 fn residual_span(
     f: &Fine,
-    psi: &[f64],
-    (j, a, b): (u32, u32, u32),
+    psi: &Field,
+    span: (u32, u32, u32),
     only: Option<usize>,
     mut coarse: Option<&mut Graph>,
     worst: &mut f64,
 ) {
-    let pw = f.pw;
-    let (j, a, b) = (j as usize, a as usize, b as usize);
-    let (first, step) = match only {
-        Some(color) => (j * pw + a + ((a + j + color) & 1), 2),
-        None => (j * pw + a, 1),
-    };
-    for k in (first..=j * pw + b).step_by(step) {
-        let p = f.parent[k];
-        if p == NONE {
+    let hw = f.hw;
+    for c in 0..2 {
+        if only.is_some_and(|o| o != c) {
             continue;
         }
-        let w = f.weights[k];
-        let r = w[0] as f64 * psi[k + 1]
-            + w[1] as f64 * psi[k - 1]
-            + w[2] as f64 * psi[k + pw]
-            + w[3] as f64 * psi[k - pw]
-            - psi[k];
-        if let Some(c) = coarse.as_deref_mut() {
-            c.f[p as usize] += f.rw[k] * r;
-        }
-        // No division unless the cell may be the new worst (worst only grows).
-        if psi[k] > 0.0 && r.abs() <= *worst * psi[k] {
+        let Some((m0, len, e)) = colour_run(hw, span, c) else {
             continue;
+        };
+        let (p, q, w) = (&psi.c[c], &psi.c[1 - c], &f.w[c]);
+        for m in m0..m0 + len {
+            let par = f.parent_split[c][m];
+            if par == NONE {
+                continue;
+            }
+            let pm = p[m] as f64;
+            let r = w[0][m] as f64 * q[m + e] as f64
+                + w[1][m] as f64 * q[m + e - 1] as f64
+                + w[2][m] as f64 * q[m + hw] as f64
+                + w[3][m] as f64 * q[m - hw] as f64
+                - pm;
+            if let Some(cg) = coarse.as_deref_mut() {
+                cg.f[par as usize] += f.rw[c][m] * r;
+            }
+            // No division unless the cell may be the new worst (worst only grows).
+            if pm > 0.0 && r.abs() <= *worst * pm {
+                continue;
+            }
+            // Ψ <= 0 (or NaN) is as far from converged as it gets.
+            let rel = if pm > 0.0 { r.abs() / pm } else { f64::INFINITY };
+            *worst = if rel.is_nan() {
+                f64::INFINITY
+            } else {
+                worst.max(rel)
+            };
         }
-        // Ψ <= 0 (or NaN) is as far from converged as it gets.
-        let rel = if psi[k] > 0.0 {
-            r.abs() / psi[k]
-        } else {
-            f64::INFINITY
-        };
-        *worst = if rel.is_nan() {
-            f64::INFINITY
-        } else {
-            worst.max(rel)
-        };
     }
 }
 
-/// The fine level on the padded grid.
+/// The fine level: numbers in the red-black split layout of [`Field`], structure (spans,
+/// parents, link targets) on the padded grid.
 struct Fine {
     pw: usize,
-    /// `[east, west, north, south]` weights w_ij; zero towards non-domain cells.
-    weights: Vec<[f32; 4]>,
+    /// Split row length, ⌈pw / 2⌉.
+    hw: usize,
+    /// `[east, west, north, south]` weights w_ij per colour, split layout; zero towards
+    /// non-domain cells.
+    w: [[Vec<f32>; 4]; 2],
     /// Rows holding unknowns: (padded row, first, last padded column).
     spans: Vec<(u32, u32, u32)>,
     goal_k: usize,
     /// Coarse node of each padded cell, [`NONE`] where the cell is not an unknown.
     parent: Vec<u32>,
-    /// Restriction weight of each padded cell to its parent.
-    rw: Vec<f64>,
+    /// The same per colour in the split layout.
+    parent_split: [Vec<u32>; 2],
+    /// Restriction weight of each cell to its parent, split layout.
+    rw: [Vec<f64>; 2],
     /// Coarse entry each of the four links of a cell adds to (DIAG, or NONE: no link).
     tgt: Vec<[u32; 4]>,
+}
+
+impl Fine {
+    fn new(pw: usize, n_pad: usize, spans: Vec<(u32, u32, u32)>, goal_k: usize) -> Self {
+        let hw = pw.div_ceil(2);
+        let ns = hw * (n_pad / pw);
+        let z = || vec![0f32; ns];
+        Self {
+            pw,
+            hw,
+            w: [[z(), z(), z(), z()], [z(), z(), z(), z()]],
+            spans,
+            goal_k,
+            parent: vec![NONE; n_pad],
+            parent_split: [vec![NONE; ns], vec![NONE; ns]],
+            rw: [vec![0.0; ns], vec![0.0; ns]],
+            tgt: vec![[NONE; 4]; n_pad],
+        }
+    }
+
+    /// (colour, split index) of padded cell `k`.
+    fn at(&self, k: usize) -> (usize, usize) {
+        let (j, i) = (k / self.pw, k % self.pw);
+        ((i + j) & 1, j * self.hw + i / 2)
+    }
+
+    /// `parent_split` from `parent`.
+    fn split_parents(&mut self) {
+        for (k, &p) in self.parent.iter().enumerate() {
+            let (c, m) = self.at(k);
+            self.parent_split[c][m] = p;
+        }
+    }
 }
 
 /// Wall time per phase of one solve, milliseconds (measured with `Instant`, a few tens of ns
@@ -785,18 +865,11 @@ impl Hierarchy {
                 spans.push((j as u32, a as u32, b as u32));
             }
         }
-        let mut fine = Fine {
-            pw,
-            weights: vec![[0.0; 4]; n_pad],
-            spans,
-            goal_k,
-            parent: vec![NONE; n_pad],
-            rw: vec![0.0; n_pad],
-            tgt: vec![[NONE; 4]; n_pad],
-        };
+        let mut fine = Fine::new(pw, n_pad, spans, goal_k);
         let mut graphs: Vec<Graph> = Vec::new();
         if unknown.iter().any(|&u| u) {
             let (ptr, col, mut cpos, gc) = level_one(&mut fine, unknown, g, tau);
+            fine.split_parents();
             let mut graph = empty_graph(ptr, col);
             graph.g = gc;
             while direct_perm(&graph).is_none() {
@@ -856,24 +929,34 @@ impl Hierarchy {
     /// Fine weights from g: one exp per link pair, w_ji = 1 / (16 w_ij).
     fn fine_weights_from_g(&mut self, g: &[f64]) {
         let f = &mut self.fine;
-        let pw = f.pw;
-        let n = g.len();
-        // Fine weights: one exp per link pair, w_ji = 1 / (16 w_ij).
-        f.weights.iter_mut().for_each(|w| *w = [0.0; 4]);
-        for k in pw..n - pw {
-            if !g[k].is_finite() {
-                continue;
-            }
-            for (d, nb) in [(0usize, k + 1), (2, k + pw)] {
-                if g[nb].is_finite() {
-                    // f32 exp: the weight is stored in f32 anyway.
-                    let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
-                    f.weights[k][d] = e;
-                    f.weights[nb][d + 1] = 0.0625 / e;
+        let (pw, hw) = (f.pw, f.hw);
+        let ph = g.len() / pw;
+        f.w.iter_mut()
+            .flatten()
+            .for_each(|v| v.iter_mut().for_each(|x| *x = 0.0));
+        for j in 1..ph - 1 {
+            for i in 1..pw - 1 {
+                let k = j * pw + i;
+                if !g[k].is_finite() {
+                    continue;
+                }
+                let (c, m) = ((i + j) & 1, j * hw + i / 2);
+                // East link: the east cell (other colour) gets the reverse weight as west.
+                // North link likewise as south.
+                for (d, nb, mn) in [(0usize, k + 1, j * hw + (i + 1) / 2), (2, k + pw, m + hw)] {
+                    if g[nb].is_finite() {
+                        // f32 exp: the weight is stored in f32 anyway.
+                        let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
+                        f.w[c][d][m] = e;
+                        f.w[1 - c][d + 1][mn] = 0.0625 / e;
+                    }
                 }
             }
         }
-        f.weights[f.goal_k] = [0.0; 4];
+        let (c, m) = f.at(f.goal_k);
+        for d in 0..4 {
+            f.w[c][d][m] = 0.0;
+        }
     }
 
     /// Folds the solution into the guess, a Newton step in log space, in one pass over the
@@ -886,49 +969,56 @@ impl Hierarchy {
     /// g is folded with an f32 `ln`: the fine weights are folded by the exact ratio, g only
     /// scales the output and the restriction, so an error of ~1e-6 nat per fold is all this
     /// costs.
-    pub fn fold(&mut self, psi: &mut [f64], g: &mut [f64]) {
+    pub fn fold(&mut self, psi: &mut Field, g: &mut [f64]) {
         let t0 = std::time::Instant::now();
         {
             let f = &mut self.fine;
-            let pw = f.pw;
-            assert!(psi.len() == f.weights.len() && g.len() == psi.len());
+            let (pw, hw) = (f.pw, f.hw);
+            assert!(g.len() == f.parent.len() && psi.c[0].len() == f.w[0][0].len());
             let parent = &f.parent;
-            let reset = |psi: &mut [f64], (j, a, b): (u32, u32, u32)| {
+            let reset = |psi: &mut Field, (j, a, b): (u32, u32, u32)| {
                 let (j, a, b) = (j as usize, a as usize, b as usize);
-                for k in j * pw + a..=j * pw + b {
-                    if parent[k] != NONE && psi[k] > 0.0 {
-                        psi[k] = 1.0;
+                for i in a..=b {
+                    let (c, m) = ((i + j) & 1, j * hw + i / 2);
+                    if parent[j * pw + i] != NONE && psi.c[c][m] > 0.0 {
+                        psi.c[c][m] = 1.0;
                     }
                 }
             };
-            for (i, &(j, a, b)) in f.spans.iter().enumerate() {
+            for (si, &(j, a, b)) in f.spans.iter().enumerate() {
                 let (j, a, b) = (j as usize, a as usize, b as usize);
-                // Ψ of a cell, 1 where it is not folded. Only cells with a nonzero weight are
-                // asked for: unknowns, and the goal (whose Ψ is 1).
-                let s = |k: usize| if psi[k] > 0.0 { psi[k] } else { 1.0 };
-                for k in j * pw + a..=j * pw + b {
+                for i in a..=b {
+                    let k = j * pw + i;
                     if parent[k] == NONE {
                         continue;
                     }
-                    let p = psi[k];
-                    if p > 0.0 {
-                        g[k] -= if (1e-30..1e30).contains(&p) {
-                            (p as f32).ln() as f64
+                    let (c, m, e) = ((i + j) & 1, j * hw + i / 2, i & 1);
+                    // Ψ of a cell, 1 where it is not folded. Only cells with a nonzero
+                    // weight are asked for: unknowns, and the goal (whose Ψ is 1).
+                    let s = |c: usize, m: usize| {
+                        let v = psi.c[c][m];
+                        if v > 0.0 {
+                            v as f64
                         } else {
-                            p.ln()
-                        };
+                            1.0
+                        }
+                    };
+                    let p = psi.c[c][m];
+                    if p > 0.0 {
+                        g[k] -= p.ln() as f64;
                     }
-                    let inv = 1.0 / s(k);
-                    let w = &mut f.weights[k];
-                    for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
-                        if w[d] != 0.0 {
-                            w[d] = ((w[d] as f64 * s(nb) * inv) as f32).clamp(1e-35, 1e35);
+                    let inv = 1.0 / s(c, m);
+                    let o = 1 - c;
+                    for (d, mn) in [m + e, m + e - 1, m + hw, m - hw].into_iter().enumerate() {
+                        let w = &mut f.w[c][d][m];
+                        if *w != 0.0 {
+                            *w = ((*w as f64 * s(o, mn) * inv) as f32).clamp(1e-35, 1e35);
                         }
                     }
                 }
                 // The previous span's row is above this one: no later row reads it.
-                if i > 0 {
-                    reset(psi, f.spans[i - 1]);
+                if si > 0 {
+                    reset(psi, f.spans[si - 1]);
                 }
             }
             if let Some(&last) = f.spans.last() {
@@ -969,26 +1059,29 @@ impl Hierarchy {
             }
             c.val.iter_mut().for_each(|v| *v = 0.0);
             c.diag.iter_mut().for_each(|v| *v = 0.0);
+            let hw = f.hw;
             for &(j, a, b) in &f.spans {
                 let (j, a, b) = (j as usize, a as usize, b as usize);
-                for k in j * pw + a..=j * pw + b {
+                for i in a..=b {
+                    let k = j * pw + i;
                     let p = f.parent[k];
                     if p == NONE {
                         continue;
                     }
+                    let (cc, m) = ((i + j) & 1, j * hw + i / 2);
                     // Members of a level-1 node are at most two cells apart, so the exponent
                     // is a few nats and f32 is exact enough and faster.
                     let r = (2.0 * (c.g[p as usize] - g[k]) as f32)
                         .clamp(-80.0, 80.0)
                         .exp() as f64;
-                    f.rw[k] = r;
+                    f.rw[cc][m] = r;
                     c.diag[p as usize] += r;
-                    let w = f.weights[k];
                     for d in 0..4 {
+                        let w = f.w[cc][d][m] as f64;
                         match f.tgt[k][d] {
                             NONE => {}
-                            DIAG => c.diag[p as usize] -= r * w[d] as f64,
-                            e => c.val[e as usize] += r * w[d] as f64,
+                            DIAG => c.diag[p as usize] -= r * w,
+                            e => c.val[e as usize] += r * w,
                         }
                     }
                 }
@@ -1042,17 +1135,40 @@ impl Hierarchy {
         1 + self.graphs.len()
     }
 
+    /// Ψ in the fine level's split layout from padded-grid values.
+    pub fn field(&self, padded: &[f64]) -> Field {
+        let f = &self.fine;
+        assert!(padded.len() == f.parent.len());
+        let ns = f.w[0][0].len();
+        let mut out = Field {
+            c: [vec![0.0; ns], vec![0.0; ns]],
+            pw: f.pw,
+            hw: f.hw,
+        };
+        for (k, &v) in padded.iter().enumerate() {
+            let (c, m) = f.at(k);
+            out.c[c][m] = v as f32;
+        }
+        out
+    }
+
+    /// Puts the goal back to Ψ = 1 after a half-sweep of its row.
+    fn pin_goal(&self, psi: &mut Field) {
+        let (c, m) = self.fine.at(self.fine.goal_k);
+        psi.c[c][m] = 1.0;
+    }
+
     /// `sweeps` red-black Gauss-Seidel sweeps (relaxation `omega`) of eq. 5.5 in Ψ on the fine
     /// level, Ψ held at 1 on the goal.
-    pub fn smooth(&self, psi: &mut [f64], sweeps: u32, omega: f64) {
+    pub fn smooth(&self, psi: &mut Field, sweeps: u32, omega: f64) {
         let f = &self.fine;
-        assert!(psi.len() == f.weights.len());
+        assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
         for _ in 0..sweeps {
             for color in 0..2 {
-                // SAFETY: spans hold interior cells of the padded grid only (rows 1..ph-1,
-                // columns 1..pw-1) and `psi` has the weights' length (asserted above).
-                unsafe { sweep_rows(&f.spans, &f.weights, psi.as_mut_ptr(), f.pw, color, omega) };
-                psi[f.goal_k] = 1.0;
+                for &span in &f.spans {
+                    sweep_split(f, psi, span, color, omega as f32);
+                }
+                self.pin_goal(psi);
             }
         }
     }
@@ -1065,7 +1181,7 @@ impl Hierarchy {
     /// Gauss-Seidel (ω = 1) half-sweep of the other colour, every cell of that other colour
     /// satisfies its equation up to rounding (its neighbours are all of the visited colour
     /// and have not changed since), so its residual is zero and the pass costs half.
-    fn residual(&mut self, psi: &[f64], restrict: bool, only: Option<usize>) -> f64 {
+    fn residual(&mut self, psi: &Field, restrict: bool, only: Option<usize>) -> f64 {
         let f = &self.fine;
         let mut coarse = if restrict {
             self.graphs.first_mut()
@@ -1090,10 +1206,10 @@ impl Hierarchy {
     /// sweep-by-sweep order gives it (its neighbour rows have had the previous half-sweep and
     /// not the next), so the result is the same to the bit, but the rows are read from cache
     /// instead of streaming the whole grid 2 `sweeps` + 1 times.
-    fn smooth_and_residual(&mut self, psi: &mut [f64], sweeps: u32, omega: f64) -> f64 {
+    fn smooth_and_residual(&mut self, psi: &mut Field, sweeps: u32, omega: f64) -> f64 {
         let only = (omega == 1.0 && sweeps > 0).then_some(0);
         let f = &self.fine;
-        assert!(psi.len() == f.weights.len());
+        assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
         let mut coarse = self.graphs.first_mut();
         if let Some(c) = coarse.as_deref_mut() {
             c.f.iter_mut().for_each(|v| *v = 0.0);
@@ -1109,6 +1225,7 @@ impl Hierarchy {
             row_span[sp.0 as usize - j0] = i as u32;
         }
         let goal_row = f.goal_k / f.pw;
+        let (gc, gm) = f.at(f.goal_k);
         let halves = 2 * sweeps as usize;
         for step in 0..rows + halves {
             for s in 0..halves.min(step + 1) {
@@ -1116,21 +1233,9 @@ impl Hierarchy {
                 if r >= rows || row_span[r] == NONE {
                     continue;
                 }
-                let i = row_span[r] as usize;
-                // SAFETY: spans hold interior cells of the padded grid only and `psi` has
-                // the weights' length (asserted above).
-                unsafe {
-                    sweep_rows(
-                        &f.spans[i..i + 1],
-                        &f.weights,
-                        psi.as_mut_ptr(),
-                        f.pw,
-                        s & 1,
-                        omega,
-                    )
-                };
+                sweep_split(f, psi, f.spans[row_span[r] as usize], s & 1, omega as f32);
                 if j0 + r == goal_row {
-                    psi[f.goal_k] = 1.0;
+                    psi.c[gc][gm] = 1.0;
                 }
             }
             if step >= halves {
@@ -1145,7 +1250,7 @@ impl Hierarchy {
     }
 
     /// Largest relative residual of `psi`.
-    pub fn relative_residual(&mut self, psi: &[f64]) -> f64 {
+    pub fn relative_residual(&mut self, psi: &Field) -> f64 {
         self.residual(psi, false, None)
     }
 
@@ -1153,7 +1258,7 @@ impl Hierarchy {
     /// and (unless the residual is already at or below `tolerance`) one coarse correction.
     /// Returns the largest relative residual measured after the smoothing, i.e. of the state
     /// the caller gets back when it is at or below the tolerance.
-    pub fn step(&mut self, psi: &mut [f64], cfg: &CycleConfig, tolerance: f64) -> f64 {
+    pub fn step(&mut self, psi: &mut Field, cfg: &CycleConfig, tolerance: f64) -> f64 {
         let t0 = std::time::Instant::now();
         let res = self.smooth_and_residual(psi, cfg.fine_sweeps, cfg.omega);
         self.times.smooth_ms += ms_since(t0);
@@ -1164,14 +1269,11 @@ impl Hierarchy {
         self.cycle(0, cfg.gamma.max(1), cfg.over_correction);
         let x = &self.graphs[0].x;
         let f = &self.fine;
-        let pw = f.pw;
         let alpha = cfg.over_correction;
-        for &(j, a, b) in &f.spans {
-            let (j, a, b) = (j as usize, a as usize, b as usize);
-            for k in j * pw + a..=j * pw + b {
-                let p = f.parent[k];
-                if p != NONE {
-                    psi[k] += alpha * x[p as usize];
+        for c in 0..2 {
+            for (p, &par) in psi.c[c].iter_mut().zip(&f.parent_split[c]) {
+                if par != NONE {
+                    *p += (alpha * x[par as usize]) as f32;
                 }
             }
         }
@@ -1267,15 +1369,7 @@ mod tests {
             g[k] = 0.7 * i as f64 + 3.0 * (0.05 * (i * j) as f64).sin();
         }
         for tau in [1.0, 4.0] {
-            let mut fine = Fine {
-                pw,
-                weights: vec![[0.0; 4]; n],
-                spans: Vec::new(),
-                goal_k: 0,
-                parent: vec![NONE; n],
-                rw: vec![0.0; n],
-                tgt: vec![[NONE; 4]; n],
-            };
+            let mut fine = Fine::new(pw, n, Vec::new(), 0);
             let (ptr, col, cpos, gc) = level_one(&mut fine, &unknown, &g, tau);
             let cells: Vec<usize> = (0..n).filter(|&k| unknown[k]).collect();
             let mut id = vec![NONE; n];
@@ -1347,6 +1441,7 @@ mod tests {
             })
             .collect();
         for (sweeps, omega) in [(3, 1.0), (2, 1.3)] {
+            let psi0 = mg.field(&psi0);
             let mut a = psi0.clone();
             mg.smooth(&mut a, sweeps, omega);
             let only = (omega == 1.0).then_some(0);
