@@ -332,15 +332,15 @@ fn decay_rates(cs: &ConfigSpace, pw: usize) -> Vec<f32> {
 fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
     const Q: f64 = 256.0;
     const B: usize = 1024; // a power of two > the largest edge cost, π/2 * 256
-    let n = rate.len();
-    // 2 Q × rate, rounded: the edge cost (r_k + r_j) / 4 is then Q × the mean rate.
-    let r: Vec<u16> = rate
+    // Per cell (tentative distance, 2 Q × rate rounded) side by side, so a relaxation touches
+    // one cache line per neighbour instead of two (the grid outgrows the caches at
+    // 1200 x 1000). The edge cost (r_k + r_j) / 4 is then Q × the mean rate.
+    let mut cell: Vec<(u32, u32)> = rate
         .iter()
-        .map(|&v| (v as f64 * 2.0 * Q).round() as u16)
+        .map(|&v| (u32::MAX, (v as f64 * 2.0 * Q).round() as u16 as u32))
         .collect();
-    let mut dist = vec![u32::MAX; n];
     let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); B];
-    dist[goal_k] = 0;
+    cell[goal_k].0 = 0;
     buckets[0].push(goal_k as u32);
     let mut pending = 1usize;
     let mut cur = 0u32;
@@ -349,16 +349,16 @@ fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
         while let Some(k) = buckets[b].pop() {
             pending -= 1;
             let k = k as usize;
-            if dist[k] != cur {
+            let (dk, rk) = cell[k];
+            if dk != cur {
                 continue;
             }
-            let rk = r[k] as u32;
             for nb in [k + 1, k - 1, k + pw, k - pw] {
-                let rn = r[nb] as u32;
+                let (dn, rn) = cell[nb];
                 if rn > 0 {
                     let d = cur + ((rk + rn + 2) >> 2).max(1);
-                    if d < dist[nb] {
-                        dist[nb] = d;
+                    if d < dn {
+                        cell[nb].0 = d;
                         buckets[d as usize & (B - 1)].push(nb as u32);
                         pending += 1;
                     }
@@ -367,8 +367,8 @@ fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
         }
         cur += 1;
     }
-    dist.iter()
-        .map(|&d| {
+    cell.iter()
+        .map(|&(d, _)| {
             if d == u32::MAX {
                 f64::INFINITY
             } else {
