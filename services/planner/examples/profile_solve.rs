@@ -33,6 +33,9 @@ fn main() {
     if let Some(v) = env("OMEGA") {
         cfg.omega = v;
     }
+    if let Some(v) = env("THREADS") {
+        cfg.threads = v as u32;
+    }
     if let Some(v) = env("TAU") {
         cfg.aggregate_nats = v;
     }
@@ -42,8 +45,10 @@ fn main() {
         let p = solve(&cs, goal, &cfg, None);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         times.push(ms);
+        // A checksum of ln ψ, to see that two builds or thread counts give the same field.
+        let sum: f64 = p.log_psi.iter().filter(|v| v.is_finite()).sum();
         println!(
-            "{w}x{h}: {ms:.1} ms, setup {:.1} ms, {} cycles, {} sweeps, {} levels, residual {:.1e}",
+            "{w}x{h}: {ms:.1} ms, setup {:.1} ms, {} cycles, {} sweeps, {} levels, residual {:.1e}, sum ln psi {sum:.9e}",
             p.setup_ms, p.cycles, p.sweeps, p.levels, p.residual
         );
         let t = p.phases;

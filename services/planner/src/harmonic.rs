@@ -67,6 +67,9 @@ pub struct SolverConfig {
     pub fold_every: u32,
     /// Largest g difference (nats) inside one coarse aggregate.
     pub aggregate_nats: f64,
+    /// Threads (1 or 2) for the fine-level passes of the hierarchy's refreshes and fold-ins;
+    /// the result is the same to the bit either way.
+    pub threads: u32,
 }
 
 impl Default for SolverConfig {
@@ -80,6 +83,7 @@ impl Default for SolverConfig {
             over_correction: 1.8,
             fold_every: 2,
             aggregate_nats: 4.0,
+            threads: 1,
         }
     }
 }
@@ -193,7 +197,8 @@ pub fn solve(
         over_correction: cfg.over_correction,
     };
     let guess_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, cfg.aggregate_nats);
+    let threads = cfg.threads as usize;
+    let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, cfg.aggregate_nats, threads);
     let setup_ms = t0.elapsed().as_secs_f64() * 1e3;
     let ones: Vec<f64> = (0..n).map(|k| g[k].is_finite() as u8 as f64).collect();
     let mut psi = mg.field(&ones);
@@ -332,9 +337,9 @@ fn decay_rates(cs: &ConfigSpace, pw: usize) -> Vec<f32> {
 fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
     const Q: f64 = 256.0;
     const B: usize = 1024; // a power of two > the largest edge cost, π/2 * 256
-    // Per cell (tentative distance, 2 Q × rate rounded) side by side, so a relaxation touches
-    // one cache line per neighbour instead of two (the grid outgrows the caches at
-    // 1200 x 1000). The edge cost (r_k + r_j) / 4 is then Q × the mean rate.
+                           // Per cell (tentative distance, 2 Q × rate rounded) side by side, so a relaxation touches
+                           // one cache line per neighbour instead of two (the grid outgrows the caches at
+                           // 1200 x 1000). The edge cost (r_k + r_j) / 4 is then Q × the mean rate.
     let mut cell: Vec<(u32, u32)> = rate
         .iter()
         .map(|&v| (u32::MAX, (v as f64 * 2.0 * Q).round() as u16 as u32))

@@ -463,7 +463,11 @@ fn residual_span(
                 continue;
             }
             // Ψ <= 0 (or NaN) is as far from converged as it gets.
-            let rel = if pm > 0.0 { r.abs() / pm } else { f64::INFINITY };
+            let rel = if pm > 0.0 {
+                r.abs() / pm
+            } else {
+                f64::INFINITY
+            };
             *worst = if rel.is_nan() {
                 f64::INFINITY
             } else {
@@ -493,6 +497,10 @@ struct Fine {
     rw: [Vec<f64>; 2],
     /// Coarse entry each of the four links of a cell adds to (DIAG, or NONE: no link).
     tgt: Vec<[u32; 4]>,
+    /// First level-1 node of each block row (pair of padded rows), plus the node count: level-1
+    /// nodes are numbered block row by block row, so a range of block rows owns a contiguous
+    /// range of nodes and of their entries.
+    block_start: Vec<u32>,
 }
 
 impl Fine {
@@ -510,6 +518,7 @@ impl Fine {
             parent_split: [vec![NONE; ns], vec![NONE; ns]],
             rw: [vec![0.0; ns], vec![0.0; ns]],
             tgt: vec![[NONE; 4]; n_pad],
+            block_start: Vec::new(),
         }
     }
 
@@ -563,9 +572,10 @@ pub struct Hierarchy {
     dense: Option<Banded>,
     /// Reverse Cuthill-McKee numbering of the coarsest level when it is solved by banded LU.
     dense_perm: Option<Vec<u32>>,
-    /// Scratch of the level-1 refresh (sums and member counts per node).
-    scratch_sum: Vec<f64>,
+    /// Scratch of the level-1 refresh (member counts per node).
     scratch_cnt: Vec<u32>,
+    /// Threads for the fine-level passes of a refresh and a fold (1 or 2).
+    threads: usize,
     /// Time spent in this hierarchy's phases so far.
     pub times: PhaseTimes,
 }
@@ -850,11 +860,154 @@ fn coarse_g(parent: &[u32], g_fine: impl Fn(usize) -> f64, gc: &mut [f64]) {
     }
 }
 
+/// The rows of a fold owned by one thread: its spans, and g and the fine weights (colour-major,
+/// `w[4 c + d]`) from padded row `row0` on.
+struct FoldPart<'a, 'b> {
+    spans: &'a [(u32, u32, u32)],
+    row0: usize,
+    g: &'b mut [f64],
+    w: Vec<&'b mut [f32]>,
+}
+
+/// The fold of [`Hierarchy::fold`] on the rows of `part`: g_i -= ln Ψ_i and w_ij *= Ψ_j / Ψ_i
+/// (Ψ read only; cells with Ψ <= 0 count as Ψ = 1).
+fn fold_rows(parent: &[u32], pw: usize, hw: usize, psi: &Field, part: FoldPart) {
+    let FoldPart {
+        spans,
+        row0,
+        g,
+        mut w,
+    } = part;
+    let (k_off, m_off) = (row0 * pw, row0 * hw);
+    // Ψ of a cell, 1 where it is not folded. Only cells with a nonzero weight are asked for:
+    // unknowns, and the goal (whose Ψ is 1).
+    let s = |c: usize, m: usize| {
+        let v = psi.c[c][m];
+        if v > 0.0 {
+            v as f64
+        } else {
+            1.0
+        }
+    };
+    for &(j, a, b) in spans {
+        let (j, a, b) = (j as usize, a as usize, b as usize);
+        for i in a..=b {
+            let k = j * pw + i;
+            if parent[k] == NONE {
+                continue;
+            }
+            let (c, m, e) = ((i + j) & 1, j * hw + i / 2, i & 1);
+            let p = psi.c[c][m];
+            if p > 0.0 {
+                g[k - k_off] -= p.ln() as f64;
+            }
+            let inv = 1.0 / s(c, m);
+            let o = 1 - c;
+            for (d, mn) in [m + e, m + e - 1, m + hw, m - hw].into_iter().enumerate() {
+                let wv = &mut w[4 * c + d][m - m_off];
+                if *wv != 0.0 {
+                    *wv = ((*wv as f64 * s(o, mn) * inv) as f32).clamp(1e-35, 1e35);
+                }
+            }
+        }
+    }
+}
+
+/// The level-1 numbers owned by a range of block rows: slices of level 1's g, diagonal and
+/// entries starting at node `node0` / entry `entry0`, and of the fine restriction weights
+/// starting at the range's first padded row.
+struct L1Part<'a> {
+    by: (usize, usize),
+    node0: usize,
+    entry0: usize,
+    g: &'a mut [f64],
+    diag: &'a mut [f64],
+    val: &'a mut [f64],
+    rw: [&'a mut [f64]; 2],
+    cnt: &'a mut [u32],
+}
+
+/// Level 1's mean g, diagonal and entries and the fine restriction weights for the block rows
+/// of `part` (the Galerkin product of the module doc, `M_c[I,J] = Σ e^(2(g_I - g_i)) M_ij`).
+fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
+    let L1Part {
+        by,
+        node0,
+        entry0,
+        g: cg,
+        diag,
+        val,
+        rw,
+        cnt,
+    } = part;
+    let (pw, hw) = (f.pw, f.hw);
+    let ph = f.parent.len() / pw;
+    let rows = 2 * by.0..(2 * by.1).min(ph);
+    let (n0, n1) = (f.block_start[by.0] as usize, f.block_start[by.1] as usize);
+    debug_assert!(n0 == node0 && n1 - n0 == cg.len());
+    cg.iter_mut().for_each(|v| *v = 0.0);
+    cnt.iter_mut().for_each(|v| *v = 0);
+    for j in rows.clone() {
+        for k in j * pw..(j + 1) * pw {
+            let p = f.parent[k];
+            if p != NONE {
+                cg[p as usize - node0] += g[k];
+                cnt[p as usize - node0] += 1;
+            }
+        }
+    }
+    for (v, &c) in cg.iter_mut().zip(cnt.iter()) {
+        *v /= c.max(1) as f64;
+    }
+    debug_assert!(ptr[n1] as usize - entry0 == val.len());
+    val.iter_mut().for_each(|v| *v = 0.0);
+    diag.iter_mut().for_each(|v| *v = 0.0);
+    let [rw0, rw1] = rw;
+    let m_off = rows.start * hw;
+    for j in rows {
+        for i in 1..pw - 1 {
+            let k = j * pw + i;
+            let p = f.parent[k];
+            if p == NONE {
+                continue;
+            }
+            let pl = p as usize - node0;
+            let (cc, m) = ((i + j) & 1, j * hw + i / 2);
+            // Members of a level-1 node are at most two cells apart, so the exponent is a few
+            // nats and f32 is exact enough and faster.
+            let r = (2.0 * (cg[pl] - g[k]) as f32).clamp(-80.0, 80.0).exp() as f64;
+            if cc == 0 {
+                rw0[m - m_off] = r;
+            } else {
+                rw1[m - m_off] = r;
+            }
+            diag[pl] += r;
+            for d in 0..4 {
+                let w = f.w[cc][d][m] as f64;
+                match f.tgt[k][d] {
+                    NONE => {}
+                    DIAG => diag[pl] -= r * w,
+                    e => val[e as usize - entry0] += r * w,
+                }
+            }
+        }
+    }
+}
+
 impl Hierarchy {
     /// Builds the hierarchy on the padded grid (`pw` wide) whose unknowns are the cells with
     /// `unknown[k]` (the goal `goal_k` and non-domain cells are not; domain cells have a finite
-    /// `g`), aggregating across at most `tau` nats, with the numbers for guess `g`.
-    pub fn new(pw: usize, unknown: &[bool], goal_k: usize, g: &[f64], tau: f64) -> Self {
+    /// `g`), aggregating across at most `tau` nats, with the numbers for guess `g`. With
+    /// `threads` = 2 the fine-level passes of every refresh and fold run on two threads (same
+    /// numbers to the bit as one).
+    pub fn new(
+        pw: usize,
+        unknown: &[bool],
+        goal_k: usize,
+        g: &[f64],
+        tau: f64,
+        threads: usize,
+    ) -> Self {
         let n_pad = unknown.len();
         let ph = n_pad / pw;
         let mut spans = Vec::new();
@@ -870,6 +1023,14 @@ impl Hierarchy {
         if unknown.iter().any(|&u| u) {
             let (ptr, col, mut cpos, gc) = level_one(&mut fine, unknown, g, tau);
             fine.split_parents();
+            let nbr = (n_pad / pw).div_ceil(2);
+            fine.block_start = vec![0; nbr + 1];
+            for &(_, by) in &cpos {
+                fine.block_start[by as usize + 1] += 1;
+            }
+            for b in 0..nbr {
+                fine.block_start[b + 1] += fine.block_start[b];
+            }
             let mut graph = empty_graph(ptr, col);
             graph.g = gc;
             while direct_perm(&graph).is_none() {
@@ -904,8 +1065,8 @@ impl Hierarchy {
             graphs,
             dense: None,
             dense_perm,
-            scratch_sum: Vec::new(),
             scratch_cnt: Vec::new(),
+            threads: threads.clamp(1, 2),
             times: PhaseTimes::default(),
         };
         h.refresh(g);
@@ -943,7 +1104,7 @@ impl Hierarchy {
                 let (c, m) = ((i + j) & 1, j * hw + i / 2);
                 // East link: the east cell (other colour) gets the reverse weight as west.
                 // North link likewise as south.
-                for (d, nb, mn) in [(0usize, k + 1, j * hw + (i + 1) / 2), (2, k + pw, m + hw)] {
+                for (d, nb, mn) in [(0usize, k + 1, j * hw + i.div_ceil(2)), (2, k + pw, m + hw)] {
                     if g[nb].is_finite() {
                         // f32 exp: the weight is stored in f32 anyway.
                         let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
@@ -972,11 +1133,57 @@ impl Hierarchy {
     pub fn fold(&mut self, psi: &mut Field, g: &mut [f64]) {
         let t0 = std::time::Instant::now();
         {
-            let f = &mut self.fine;
-            let (pw, hw) = (f.pw, f.hw);
-            assert!(g.len() == f.parent.len() && psi.c[0].len() == f.w[0][0].len());
-            let parent = &f.parent;
-            let reset = |psi: &mut Field, (j, a, b): (u32, u32, u32)| {
+            let Fine {
+                w,
+                parent,
+                spans,
+                pw,
+                hw,
+                ..
+            } = &mut self.fine;
+            let (pw, hw) = (*pw, *hw);
+            assert!(g.len() == parent.len() && psi.c[0].len() == w[0][0].len());
+            // Two halves of the rows on two threads when asked: each owns its rows' g and
+            // weights and only reads Ψ (reset below, once every row has been read), so the
+            // numbers are the same to the bit either way.
+            let mid = if self.threads > 1 {
+                spans.len() / 2
+            } else {
+                spans.len()
+            };
+            let row_mid = spans.get(mid).map_or(parent.len() / pw, |sp| sp.0 as usize);
+            let (g0, g1) = g.split_at_mut(row_mid * pw);
+            let mut w0: Vec<&mut [f32]> = Vec::with_capacity(8);
+            let mut w1: Vec<&mut [f32]> = Vec::with_capacity(8);
+            for v in w.iter_mut().flatten() {
+                let (a, b) = v.split_at_mut(row_mid * hw);
+                w0.push(a);
+                w1.push(b);
+            }
+            let (s0, s1) = spans.split_at(mid);
+            let (parent, psi_r) = (&parent[..], &*psi);
+            let top = FoldPart {
+                spans: s0,
+                row0: 0,
+                g: g0,
+                w: w0,
+            };
+            let bottom = FoldPart {
+                spans: s1,
+                row0: row_mid,
+                g: g1,
+                w: w1,
+            };
+            if mid > 0 && mid < spans.len() {
+                std::thread::scope(|sc| {
+                    sc.spawn(|| fold_rows(parent, pw, hw, psi_r, top));
+                    fold_rows(parent, pw, hw, psi_r, bottom);
+                });
+            } else {
+                fold_rows(parent, pw, hw, psi_r, top);
+                fold_rows(parent, pw, hw, psi_r, bottom);
+            }
+            for &(j, a, b) in spans.iter() {
                 let (j, a, b) = (j as usize, a as usize, b as usize);
                 for i in a..=b {
                     let (c, m) = ((i + j) & 1, j * hw + i / 2);
@@ -984,45 +1191,6 @@ impl Hierarchy {
                         psi.c[c][m] = 1.0;
                     }
                 }
-            };
-            for (si, &(j, a, b)) in f.spans.iter().enumerate() {
-                let (j, a, b) = (j as usize, a as usize, b as usize);
-                for i in a..=b {
-                    let k = j * pw + i;
-                    if parent[k] == NONE {
-                        continue;
-                    }
-                    let (c, m, e) = ((i + j) & 1, j * hw + i / 2, i & 1);
-                    // Ψ of a cell, 1 where it is not folded. Only cells with a nonzero
-                    // weight are asked for: unknowns, and the goal (whose Ψ is 1).
-                    let s = |c: usize, m: usize| {
-                        let v = psi.c[c][m];
-                        if v > 0.0 {
-                            v as f64
-                        } else {
-                            1.0
-                        }
-                    };
-                    let p = psi.c[c][m];
-                    if p > 0.0 {
-                        g[k] -= p.ln() as f64;
-                    }
-                    let inv = 1.0 / s(c, m);
-                    let o = 1 - c;
-                    for (d, mn) in [m + e, m + e - 1, m + hw, m - hw].into_iter().enumerate() {
-                        let w = &mut f.w[c][d][m];
-                        if *w != 0.0 {
-                            *w = ((*w as f64 * s(o, mn) * inv) as f32).clamp(1e-35, 1e35);
-                        }
-                    }
-                }
-                // The previous span's row is above this one: no later row reads it.
-                if si > 0 {
-                    reset(psi, f.spans[si - 1]);
-                }
-            }
-            if let Some(&last) = f.spans.last() {
-                reset(psi, last);
             }
         }
         let t1 = std::time::Instant::now();
@@ -1037,55 +1205,62 @@ impl Hierarchy {
             return;
         }
         let f = &mut self.fine;
-        let pw = f.pw;
-        // Level 1 from the fine level.
+        // Level 1 from the fine level, in two halves of block rows on two threads when asked
+        // (each half owns its nodes, their entries and its cells' restriction weights; every
+        // sum is taken in the same order either way, so the numbers are the same to the bit).
         {
             let c = &mut self.graphs[0];
-            let parent = &f.parent;
-            let sum = &mut self.scratch_sum;
-            let cnt = &mut self.scratch_cnt;
-            sum.clear();
-            sum.resize(c.n(), 0.0);
+            let nbr = f.block_start.len() - 1;
+            let mid = if self.threads > 1 { nbr / 2 } else { nbr };
+            let (n_mid, e_mid) = {
+                let nm = f.block_start[mid] as usize;
+                (nm, c.ptr[nm] as usize)
+            };
+            let (g0, g1) = c.g.split_at_mut(n_mid);
+            let (d0, d1) = c.diag.split_at_mut(n_mid);
+            let (v0, v1) = c.val.split_at_mut(e_mid);
+            let cut = 2 * mid * f.hw;
+            // The restriction weights are written while the rest of the fine level is read.
+            let mut rw = std::mem::take(&mut f.rw);
+            let [rw_a, rw_b] = &mut rw;
+            let cut = cut.min(rw_a.len());
+            let (ra0, ra1) = rw_a.split_at_mut(cut);
+            let (rb0, rb1) = rw_b.split_at_mut(cut);
+            let fr: &Fine = &*f;
+            let (ptr, cnt) = (&c.ptr, &mut self.scratch_cnt);
             cnt.clear();
-            cnt.resize(c.n(), 0);
-            for (k, &p) in parent.iter().enumerate() {
-                if p != NONE {
-                    sum[p as usize] += g[k];
-                    cnt[p as usize] += 1;
-                }
+            cnt.resize(n_mid, 0);
+            let mut cnt1 = vec![0u32; g1.len()];
+            let top = L1Part {
+                by: (0, mid),
+                node0: 0,
+                entry0: 0,
+                g: g0,
+                diag: d0,
+                val: v0,
+                rw: [ra0, rb0],
+                cnt,
+            };
+            let bottom = L1Part {
+                by: (mid, nbr),
+                node0: n_mid,
+                entry0: e_mid,
+                g: g1,
+                diag: d1,
+                val: v1,
+                rw: [ra1, rb1],
+                cnt: &mut cnt1,
+            };
+            if mid < nbr && mid > 0 {
+                std::thread::scope(|sc| {
+                    sc.spawn(|| level_one_numbers(fr, ptr, g, top));
+                    level_one_numbers(fr, ptr, g, bottom);
+                });
+            } else {
+                level_one_numbers(fr, ptr, g, top);
+                level_one_numbers(fr, ptr, g, bottom);
             }
-            for i in 0..c.n() {
-                c.g[i] = sum[i] / cnt[i].max(1) as f64;
-            }
-            c.val.iter_mut().for_each(|v| *v = 0.0);
-            c.diag.iter_mut().for_each(|v| *v = 0.0);
-            let hw = f.hw;
-            for &(j, a, b) in &f.spans {
-                let (j, a, b) = (j as usize, a as usize, b as usize);
-                for i in a..=b {
-                    let k = j * pw + i;
-                    let p = f.parent[k];
-                    if p == NONE {
-                        continue;
-                    }
-                    let (cc, m) = ((i + j) & 1, j * hw + i / 2);
-                    // Members of a level-1 node are at most two cells apart, so the exponent
-                    // is a few nats and f32 is exact enough and faster.
-                    let r = (2.0 * (c.g[p as usize] - g[k]) as f32)
-                        .clamp(-80.0, 80.0)
-                        .exp() as f64;
-                    f.rw[cc][m] = r;
-                    c.diag[p as usize] += r;
-                    for d in 0..4 {
-                        let w = f.w[cc][d][m] as f64;
-                        match f.tgt[k][d] {
-                            NONE => {}
-                            DIAG => c.diag[p as usize] -= r * w,
-                            e => c.val[e as usize] += r * w,
-                        }
-                    }
-                }
-            }
+            f.rw = rw;
         }
         // Deeper levels.
         for l in 0..self.graphs.len() - 1 {
@@ -1419,6 +1594,49 @@ mod tests {
         }
     }
 
+    /// Two threads for the fine passes of a refresh and a fold give the same numbers, to the
+    /// bit, as one: same Ψ, g and residuals after steps with fold-ins.
+    #[test]
+    fn two_threads_match_one_to_the_bit() {
+        let (pw, n, free) = office_grid();
+        let mut g = vec![f64::INFINITY; n];
+        for &(i, j, k) in &free {
+            g[k] = 0.1 * (i + j) as f64 + 0.5 * (0.3 * i as f64).sin();
+        }
+        let goal_k = free[free.len() / 2].2;
+        let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
+        let cfg = CycleConfig {
+            fine_sweeps: 3,
+            omega: 1.0,
+            gamma: 2,
+            over_correction: 1.8,
+        };
+        let run = |threads: usize| {
+            let mut g = g.clone();
+            let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, 4.0, threads);
+            let ones: Vec<f64> = g.iter().map(|v| v.is_finite() as u8 as f64).collect();
+            let mut psi = mg.field(&ones);
+            let mut res = Vec::new();
+            for c in 0..4 {
+                res.push(mg.step(&mut psi, &cfg, 0.0).to_bits());
+                if c % 2 == 1 {
+                    mg.fold(&mut psi, &mut g);
+                }
+            }
+            let bits: Vec<u64> = g.iter().map(|v| v.to_bits()).collect();
+            (psi, bits, res)
+        };
+        let (a, b) = (run(1), run(2));
+        assert!(a.0 == b.0, "psi differs");
+        assert!(a.1 == b.1, "g differs");
+        assert_eq!(a.2, b.2);
+        assert!(
+            f64::from_bits(a.2[2]) < f64::from_bits(a.2[0]),
+            "no progress: {:?}",
+            a.2
+        );
+    }
+
     /// The wavefront `smooth_and_residual` gives the same Ψ, residual and level-1 right-hand
     /// side, to the bit, as `smooth` followed by `residual`.
     #[test]
@@ -1430,7 +1648,7 @@ mod tests {
         }
         let goal_k = free.last().expect("free cells").2;
         let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
-        let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, 4.0);
+        let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, 4.0, 1);
         let psi0: Vec<f64> = (0..n)
             .map(|k| {
                 if g[k].is_finite() {
