@@ -871,7 +871,7 @@ struct FoldPart<'a, 'b> {
 
 /// The fold of [`Hierarchy::fold`] on the rows of `part`: g_i -= ln Ψ_i and w_ij *= Ψ_j / Ψ_i
 /// (Ψ read only; cells with Ψ <= 0 count as Ψ = 1).
-fn fold_rows(parent: &[u32], pw: usize, hw: usize, psi: &Field, part: FoldPart) {
+fn fold_rows(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
     let FoldPart {
         spans,
         row0,
@@ -879,34 +879,38 @@ fn fold_rows(parent: &[u32], pw: usize, hw: usize, psi: &Field, part: FoldPart) 
         mut w,
     } = part;
     let (k_off, m_off) = (row0 * pw, row0 * hw);
-    // Ψ of a cell, 1 where it is not folded. Only cells with a nonzero weight are asked for:
-    // unknowns, and the goal (whose Ψ is 1).
-    let s = |c: usize, m: usize| {
-        let v = psi.c[c][m];
-        if v > 0.0 {
-            v as f64
-        } else {
-            1.0
-        }
-    };
-    for &(j, a, b) in spans {
-        let (j, a, b) = (j as usize, a as usize, b as usize);
-        for i in a..=b {
-            let k = j * pw + i;
-            if parent[k] == NONE {
+    for &span in spans {
+        for c in 0..2 {
+            let Some((m0, len, e)) = colour_run(hw, span, c) else {
                 continue;
+            };
+            let (p, q) = (&psi.c[c][m0..m0 + len], &psi.c[1 - c]);
+            // Only unknowns have Ψ > 0 or nonzero weights (walls stay at 0, the goal has no
+            // weights and Ψ = 1, ln 1 = 0), so the run needs no parent test.
+            let i0 = 2 * (m0 - span.0 as usize * hw) + e;
+            let k0 = span.0 as usize * pw + i0 - k_off;
+            for (t, &pv) in p.iter().enumerate() {
+                if pv > 0.0 {
+                    g[k0 + 2 * t] -= pv.ln() as f64;
+                }
             }
-            let (c, m, e) = ((i + j) & 1, j * hw + i / 2, i & 1);
-            let p = psi.c[c][m];
-            if p > 0.0 {
-                g[k - k_off] -= p.ln() as f64;
-            }
-            let inv = 1.0 / s(c, m);
-            let o = 1 - c;
-            for (d, mn) in [m + e, m + e - 1, m + hw, m - hw].into_iter().enumerate() {
-                let wv = &mut w[4 * c + d][m - m_off];
-                if *wv != 0.0 {
-                    *wv = ((*wv as f64 * s(o, mn) * inv) as f32).clamp(1e-35, 1e35);
+            let qs = [
+                &q[m0 + e..m0 + e + len],
+                &q[m0 + e - 1..m0 + e - 1 + len],
+                &q[m0 + hw..m0 + hw + len],
+                &q[m0 - hw..m0 - hw + len],
+            ];
+            let lo = m0 - m_off;
+            for d in 0..4 {
+                let wd = &mut w[4 * c + d][lo..lo + len];
+                let qd = qs[d];
+                // Ψ of a cell, 1 where it is not folded (Ψ <= 0).
+                for t in 0..len {
+                    let sk = if p[t] > 0.0 { p[t] as f64 } else { 1.0 };
+                    let sn = if qd[t] > 0.0 { qd[t] as f64 } else { 1.0 };
+                    let v = wd[t];
+                    let nv = ((v as f64 * sn * (1.0 / sk)) as f32).clamp(1e-35, 1e35);
+                    wd[t] = if v != 0.0 { nv } else { 0.0 };
                 }
             }
         }
@@ -1161,7 +1165,7 @@ impl Hierarchy {
                 w1.push(b);
             }
             let (s0, s1) = spans.split_at(mid);
-            let (parent, psi_r) = (&parent[..], &*psi);
+            let psi_r = &*psi;
             let top = FoldPart {
                 spans: s0,
                 row0: 0,
@@ -1176,12 +1180,12 @@ impl Hierarchy {
             };
             if mid > 0 && mid < spans.len() {
                 std::thread::scope(|sc| {
-                    sc.spawn(|| fold_rows(parent, pw, hw, psi_r, top));
-                    fold_rows(parent, pw, hw, psi_r, bottom);
+                    sc.spawn(|| fold_rows(pw, hw, psi_r, top));
+                    fold_rows(pw, hw, psi_r, bottom);
                 });
             } else {
-                fold_rows(parent, pw, hw, psi_r, top);
-                fold_rows(parent, pw, hw, psi_r, bottom);
+                fold_rows(pw, hw, psi_r, top);
+                fold_rows(pw, hw, psi_r, bottom);
             }
             for &(j, a, b) in spans.iter() {
                 let (j, a, b) = (j as usize, a as usize, b as usize);
