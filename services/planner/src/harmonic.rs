@@ -222,14 +222,17 @@ pub fn solve(
     let t_out = Instant::now();
     let mut log_psi = vec![f64::NEG_INFINITY; w * h];
     for j in 0..h {
+        let row = psi.row(j + 1);
         for i in 0..w {
             let k = pad(i, j);
             if g[k].is_finite() {
                 // An unconverged solve may leave a cell at Ψ <= 0: keep it in the domain
                 // (finite) at the guess's value so extraction still sees it as reachable.
-                let p = psi.get(k);
-                let p = if p > 0.0 { p } else { 1e-300 };
-                log_psi[j * w + i] = -g[k] + p.ln();
+                // ln in f32 like the fold's (Ψ is f32; 1e-7 nat is far below what the path
+                // extraction can see).
+                let p = row(i + 1);
+                let lp = if p > 0.0 { p.ln() as f64 } else { -690.8 };
+                log_psi[j * w + i] = -g[k] + lp;
             }
         }
     }

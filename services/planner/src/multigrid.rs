@@ -375,6 +375,12 @@ impl Field {
         self.c[c][m] as f64
     }
 
+    /// Ψ along padded row `j`, by padded column.
+    pub fn row(&self, j: usize) -> impl Fn(usize) -> f32 + '_ {
+        let base = j * self.hw;
+        move |i| self.c[(i + j) & 1][base + i / 2]
+    }
+
     /// The padded-grid values (as f64).
     pub fn to_padded(&self, n: usize) -> Vec<f64> {
         (0..n).map(|k| self.get(k)).collect()
@@ -901,17 +907,24 @@ fn fold_rows(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
                 &q[m0 - hw..m0 - hw + len],
             ];
             let lo = m0 - m_off;
-            for d in 0..4 {
-                let wd = &mut w[4 * c + d][lo..lo + len];
-                let qd = qs[d];
-                // Ψ of a cell, 1 where it is not folded (Ψ <= 0).
-                for t in 0..len {
-                    let sk = if p[t] > 0.0 { p[t] as f64 } else { 1.0 };
-                    let sn = if qd[t] > 0.0 { qd[t] as f64 } else { 1.0 };
-                    let v = wd[t];
-                    let nv = ((v as f64 * sn * (1.0 / sk)) as f32).clamp(1e-35, 1e35);
-                    wd[t] = if v != 0.0 { nv } else { 0.0 };
-                }
+            let [we, ww, wn, ws] = &mut w[4 * c..4 * c + 4] else {
+                unreachable!("four weights per colour")
+            };
+            let (we, ww) = (&mut we[lo..lo + len], &mut ww[lo..lo + len]);
+            let (wn, ws) = (&mut wn[lo..lo + len], &mut ws[lo..lo + len]);
+            // Ψ of a cell, 1 where it is not folded (Ψ <= 0).
+            let s = |v: f32| if v > 0.0 { v as f64 } else { 1.0 };
+            let fold = |wv: &mut f32, sn: f64, inv: f64| {
+                let v = *wv;
+                let nv = ((v as f64 * sn * inv) as f32).clamp(1e-35, 1e35);
+                *wv = if v != 0.0 { nv } else { 0.0 };
+            };
+            for t in 0..len {
+                let inv = 1.0 / s(p[t]);
+                fold(&mut we[t], s(qs[0][t]), inv);
+                fold(&mut ww[t], s(qs[1][t]), inv);
+                fold(&mut wn[t], s(qs[2][t]), inv);
+                fold(&mut ws[t], s(qs[3][t]), inv);
             }
         }
     }
