@@ -221,20 +221,31 @@ pub fn solve(
     }
     let t_out = Instant::now();
     let mut log_psi = vec![f64::NEG_INFINITY; w * h];
-    for j in 0..h {
-        let row = psi.row(j + 1);
-        for i in 0..w {
-            let k = pad(i, j);
-            if g[k].is_finite() {
-                // An unconverged solve may leave a cell at Ψ <= 0: keep it in the domain
-                // (finite) at the guess's value so extraction still sees it as reachable.
-                // ln in f32 like the fold's (Ψ is f32; 1e-7 nat is far below what the path
-                // extraction can see).
-                let p = row(i + 1);
-                let lp = if p > 0.0 { p.ln() as f64 } else { -690.8 };
-                log_psi[j * w + i] = -g[k] + lp;
+    let out_rows = |rows: &mut [f64], j0: usize| {
+        for (dj, out) in rows.chunks_mut(w).enumerate() {
+            let j = j0 + dj;
+            let row = psi.row(j + 1);
+            for i in 0..w {
+                let k = pad(i, j);
+                if g[k].is_finite() {
+                    // An unconverged solve may leave a cell at Ψ <= 0: keep it in the domain
+                    // (finite) at the guess's value so extraction still sees it as reachable.
+                    // ln in f32 like the fold's (Ψ is f32; 1e-7 nat is far below what the
+                    // path extraction can see).
+                    let p = row(i + 1);
+                    out[i] = -g[k] + if p > 0.0 { p.ln() as f64 } else { -690.8 };
+                }
             }
         }
+    };
+    if cfg.threads > 1 && h > 1 {
+        let (top, bottom) = log_psi.split_at_mut(h / 2 * w);
+        std::thread::scope(|sc| {
+            sc.spawn(|| out_rows(top, 0));
+            out_rows(bottom, h / 2);
+        });
+    } else {
+        out_rows(&mut log_psi, 0);
     }
     log_psi[goal.1 as usize * w + goal.0 as usize] = 0.0;
     let phases = PhaseTimes {

@@ -1462,12 +1462,31 @@ impl Hierarchy {
         let x = &self.graphs[0].x;
         let f = &self.fine;
         let alpha = cfg.over_correction;
-        for c in 0..2 {
-            for (p, &par) in psi.c[c].iter_mut().zip(&f.parent_split[c]) {
+        // The prolongation, per cell: halves of each colour on two threads when asked.
+        let prolong = |p: &mut [f32], parents: &[u32]| {
+            for (p, &par) in p.iter_mut().zip(parents) {
                 if par != NONE {
                     *p += (alpha * x[par as usize]) as f32;
                 }
             }
+        };
+        let [p0, p1] = &mut psi.c;
+        let [q0, q1] = &f.parent_split;
+        if self.threads > 1 {
+            let h = p0.len() / 2;
+            let (a0, b0) = p0.split_at_mut(h);
+            let (a1, b1) = p1.split_at_mut(h);
+            std::thread::scope(|sc| {
+                sc.spawn(|| {
+                    prolong(a0, &q0[..h]);
+                    prolong(a1, &q1[..h]);
+                });
+                prolong(b0, &q0[h..]);
+                prolong(b1, &q1[h..]);
+            });
+        } else {
+            prolong(p0, q0);
+            prolong(p1, q1);
         }
         self.times.coarse_ms += ms_since(t2);
         res
