@@ -225,7 +225,7 @@ pub fn solve(
         for (dj, out) in rows.chunks_mut(w).enumerate() {
             let j = j0 + dj;
             let row = psi.row(j + 1);
-            for i in 0..w {
+            for (i, o) in out.iter_mut().enumerate() {
                 let k = pad(i, j);
                 if g[k].is_finite() {
                     // An unconverged solve may leave a cell at Ψ <= 0: keep it in the domain
@@ -233,7 +233,7 @@ pub fn solve(
                     // ln in f32 like the fold's (Ψ is f32; 1e-7 nat is far below what the
                     // path extraction can see).
                     let p = row(i + 1);
-                    out[i] = -g[k] + if p > 0.0 { p.ln() as f64 } else { -690.8 };
+                    *o = -g[k] + if p > 0.0 { p.ln() as f64 } else { -690.8 };
                 }
             }
         }
