@@ -246,6 +246,52 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
+/// Banded LU elimination in place (no pivoting) of `n` rows of half bandwidth `b`: row i holds
+/// columns i - b ..= i + b at offsets 0 ..= 2b (column j at j + b - i). With AVX2 where the
+/// CPU has it (4 f64 lanes instead of SSE2's 2; no FMA, so every multiply and subtract rounds
+/// as in the SSE2 build and the factors are the same to the bit).
+fn eliminate(lu: &mut [f64], n: usize, b: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { eliminate_avx2(lu, n, b) };
+        return;
+    }
+    eliminate_generic(lu, n, b);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn eliminate_avx2(lu: &mut [f64], n: usize, b: usize) {
+    eliminate_generic(lu, n, b);
+}
+
+#[inline(always)]
+fn eliminate_generic(lu: &mut [f64], n: usize, b: usize) {
+    let wdt = 2 * b + 1;
+    for k in 0..n {
+        let d = lu[k * wdt + b];
+        if d == 0.0 {
+            continue;
+        }
+        let end = (k + b + 1).min(n);
+        for i in k + 1..end {
+            let (head, tail) = lu.split_at_mut(i * wdt);
+            let m = tail[k + b - i] / d;
+            if m == 0.0 {
+                continue;
+            }
+            tail[k + b - i] = m;
+            // Columns k + 1 .. end of rows k and i, as slices (vectorised).
+            let row_k = &head[k * wdt + b + 1..k * wdt + b + end - k];
+            let row_i = &mut tail[k + b + 1 - i..end + b - i];
+            for (a, &c) in row_i.iter_mut().zip(row_k) {
+                *a -= m * c;
+            }
+        }
+    }
+}
+
 /// Banded LU factors (no pivoting) of the coarsest level in reverse Cuthill-McKee order. Its
 /// operator is similar to a symmetric positive definite one (module doc), so elimination
 /// without pivoting is stable.
@@ -299,28 +345,7 @@ impl Banded {
                 lu[i * wdt + j + b - i] -= g.val[e];
             }
         }
-        // Row i holds columns i - b ..= i + b at offsets 0 ..= 2b (column j at j + b - i).
-        for k in 0..n {
-            let d = lu[k * wdt + b];
-            if d == 0.0 {
-                continue;
-            }
-            let end = (k + b + 1).min(n);
-            for i in k + 1..end {
-                let (head, tail) = lu.split_at_mut(i * wdt);
-                let m = tail[k + b - i] / d;
-                if m == 0.0 {
-                    continue;
-                }
-                tail[k + b - i] = m;
-                // Columns k + 1 .. end of rows k and i, as slices (vectorised).
-                let row_k = &head[k * wdt + b + 1..k * wdt + b + end - k];
-                let row_i = &mut tail[k + b + 1 - i..end + b - i];
-                for (a, &c) in row_i.iter_mut().zip(row_k) {
-                    *a -= m * c;
-                }
-            }
-        }
+        eliminate(&mut lu, n, b);
         Self { n, b, lu, perm, y }
     }
 
@@ -404,6 +429,25 @@ fn colour_run(hw: usize, (j, a, b): (u32, u32, u32), c: usize) -> Option<(usize,
 /// Non-unknown cells inside a span have zero weights and stay at 0; the goal is put back to
 /// 1 by the caller.
 fn sweep_split(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { sweep_split_avx2(f, psi, span, c, omega) };
+        return;
+    }
+    sweep_split_generic(f, psi, span, c, omega);
+}
+
+/// [`sweep_split`] with 8 f32 lanes (no FMA: every product and sum rounds as in the SSE2
+/// build, so the sweep is the same to the bit).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sweep_split_avx2(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
+    sweep_split_generic(f, psi, span, c, omega);
+}
+
+#[inline(always)]
+fn sweep_split_generic(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
     let Some((m0, len, e)) = colour_run(f.hw, span, c) else {
         return;
     };
