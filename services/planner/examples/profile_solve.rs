@@ -33,6 +33,12 @@ fn main() {
     if let Some(v) = env("OMEGA") {
         cfg.omega = v;
     }
+    if let Some(v) = env("TOL") {
+        cfg.tolerance = v;
+    }
+    if let Some(v) = env("MAX_SWEEPS") {
+        cfg.max_sweeps = v as u32;
+    }
     if let Some(v) = env("THREADS") {
         cfg.threads = v as u32;
     }

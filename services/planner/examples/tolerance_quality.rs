@@ -1,5 +1,5 @@
 //! Path quality against the solver tolerance: for start/goal pairs on the TurtleBot3 map and
-//! the synthetic office floors, the path at each tolerance against the path at 1e-9 (largest
+//! the synthetic office floors, the path at each tolerance against the path at 1e-6 (largest
 //! distance of its waypoints from the reference polyline, length difference, clearance) and
 //! the cycles it took. `cargo run -p wheelchair-planner --example tolerance_quality`.
 
@@ -61,12 +61,14 @@ fn main() {
             let out = plan_path(&cs, 1, start, goal, &cfg, &mut None);
             (out, t0.elapsed().as_secs_f64() * 1e3)
         };
-        let (reference, _) = at(1e-9);
+        // The f32 field's residual floor is ~2e-7, so the reference is a 1e-6 solve (1e-4 and
+        // 1e-5 paths already agree with it to the millimetre).
+        let (reference, _) = at(1e-6);
         println!(
             "{name} {start:?} -> {goal:?}: status {:?}, reference length {:.3} m",
             reference.status, reference.length_m
         );
-        for tol in [1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6] {
+        for tol in [1e-1, 1e-2, 1e-3, 1e-4, 1e-5] {
             let (out, ms) = at(tol);
             let clear = cs.min_clearance_along(&out.points, 5.0);
             println!(

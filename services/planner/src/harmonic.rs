@@ -33,7 +33,9 @@
 //!   over every unknown cell, is at most the tolerance. It is relative, so the far end of the
 //!   building counts as much as the goal's room. The default 1e-3 is chosen from the measured
 //!   path quality (`examples/tolerance_quality.rs`, README): at 1e-3 the published paths lie
-//!   within 4 mm of those of a 1e-9 solve on the TurtleBot3 map and the office floors; at 1e-2
+//!   within 4 mm of those of a 1e-9 solve (f64 field, before the fine level went to f32; the
+//!   f32 field's floor is ~2e-7, and paths at 1e-4 to 1e-6 agree to the millimetre) on the
+//!   TurtleBot3 map and the office floors; at 1e-2
 //!   they move by up to half a cell; each decade below 1e-3 costs a few more cycles and
 //!   changes nothing measurable.
 
@@ -50,7 +52,8 @@ pub struct SolverConfig {
     /// Relaxation factor of the fine-level smoother; 0 picks 1 (Gauss-Seidel), which is what
     /// a multigrid smoother wants (it damps the rough error, the coarse levels do the rest).
     pub omega: f64,
-    /// Largest relative residual of eq. 5.5 accepted as converged.
+    /// Largest relative residual of eq. 5.5 accepted as converged. The fine field is f32, whose
+    /// rounding puts a floor of about 2e-7 under the relative residual: use 1e-6 or more.
     pub tolerance: f64,
     /// Cap on fine-level sweeps (a cycle costs `fine_sweeps` of them plus about one more for
     /// the residual, restriction and coarse levels).

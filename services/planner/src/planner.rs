@@ -25,8 +25,9 @@ pub struct PlannerConfig {
     /// keeps its old name, from when the solver was SOR, so existing configs stay valid.)
     pub sor_omega: f64,
     /// Largest relative residual of eq. 5.5, max |¼Σψ_j - ψ_i| / ψ_i over all free cells,
-    /// accepted as converged (default 1e-3: paths agree with the 1e-9 field's to within 4 mm
-    /// on every measured case; 1e-2 moves them by up to half a cell; README).
+    /// accepted as converged (default 1e-3: paths agree with those of a converged field to
+    /// within 4 mm on every measured case; 1e-2 moves them by up to half a cell; README). The
+    /// solver's f32 field cannot go below about 2e-7: values under 1e-6 end at `max_sweeps`.
     pub tolerance: f64,
     /// Cap on fine-level sweeps per solve, 3 per multigrid cycle (default 400, ~130 cycles;
     /// a 60 m x 50 m floor converges in about 100 sweeps). A solve that hits it publishes
