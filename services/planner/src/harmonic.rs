@@ -40,7 +40,7 @@
 //!   changes nothing measurable.
 
 use crate::cspace::ConfigSpace;
-use crate::multigrid::{CycleConfig, Hierarchy, PhaseTimes};
+use crate::multigrid::{run_pair, CycleConfig, Hierarchy, PhaseTimes};
 use std::time::{Duration, Instant};
 
 /// Fold-ins stop once the relative residual is below this (the guess is then right to 1e-4).
@@ -241,15 +241,9 @@ pub fn solve(
             }
         }
     };
-    if cfg.threads > 1 && h > 1 {
-        let (top, bottom) = log_psi.split_at_mut(h / 2 * w);
-        std::thread::scope(|sc| {
-            sc.spawn(|| out_rows(top, 0));
-            out_rows(bottom, h / 2);
-        });
-    } else {
-        out_rows(&mut log_psi, 0);
-    }
+    let half = if cfg.threads > 1 { h / 2 } else { 0 };
+    let (top, bottom) = log_psi.split_at_mut(half * w);
+    run_pair(half > 0, || out_rows(top, 0), || out_rows(bottom, half));
     log_psi[goal.1 as usize * w + goal.0 as usize] = 0.0;
     let phases = PhaseTimes {
         guess_ms,

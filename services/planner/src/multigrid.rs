@@ -910,6 +910,20 @@ fn coarse_g(parent: &[u32], g_fine: impl Fn(usize) -> f64, gc: &mut [f64]) {
     }
 }
 
+/// Runs `a` and `b` (which own disjoint data), on two threads when `parallel`, else one after
+/// the other.
+pub fn run_pair(parallel: bool, a: impl FnOnce() + Send, b: impl FnOnce()) {
+    if parallel {
+        std::thread::scope(|sc| {
+            sc.spawn(a);
+            b();
+        });
+    } else {
+        a();
+        b();
+    }
+}
+
 /// The rows of a fold owned by one thread: its spans, and g and the fine weights (colour-major,
 /// `w[4 c + d]`) from padded row `row0` on.
 struct FoldPart<'a, 'b> {
@@ -1235,15 +1249,11 @@ impl Hierarchy {
                 g: g1,
                 w: w1,
             };
-            if mid > 0 && mid < spans.len() {
-                std::thread::scope(|sc| {
-                    sc.spawn(|| fold_rows(pw, hw, psi_r, top));
-                    fold_rows(pw, hw, psi_r, bottom);
-                });
-            } else {
-                fold_rows(pw, hw, psi_r, top);
-                fold_rows(pw, hw, psi_r, bottom);
-            }
+            run_pair(
+                mid > 0 && mid < spans.len(),
+                || fold_rows(pw, hw, psi_r, top),
+                || fold_rows(pw, hw, psi_r, bottom),
+            );
             for &(j, a, b) in spans.iter() {
                 let (j, a, b) = (j as usize, a as usize, b as usize);
                 for i in a..=b {
@@ -1312,15 +1322,11 @@ impl Hierarchy {
                 rw: [ra1, rb1],
                 cnt: &mut cnt1,
             };
-            if mid < nbr && mid > 0 {
-                std::thread::scope(|sc| {
-                    sc.spawn(|| level_one_numbers(fr, ptr, g, top));
-                    level_one_numbers(fr, ptr, g, bottom);
-                });
-            } else {
-                level_one_numbers(fr, ptr, g, top);
-                level_one_numbers(fr, ptr, g, bottom);
-            }
+            run_pair(
+                mid < nbr && mid > 0,
+                || level_one_numbers(fr, ptr, g, top),
+                || level_one_numbers(fr, ptr, g, bottom),
+            );
             f.rw = rw;
         }
         // Deeper levels.
@@ -1516,22 +1522,20 @@ impl Hierarchy {
         };
         let [p0, p1] = &mut psi.c;
         let [q0, q1] = &f.parent_split;
-        if self.threads > 1 {
-            let h = p0.len() / 2;
-            let (a0, b0) = p0.split_at_mut(h);
-            let (a1, b1) = p1.split_at_mut(h);
-            std::thread::scope(|sc| {
-                sc.spawn(|| {
-                    prolong(a0, &q0[..h]);
-                    prolong(a1, &q1[..h]);
-                });
+        let h = if self.threads > 1 { p0.len() / 2 } else { 0 };
+        let (a0, b0) = p0.split_at_mut(h);
+        let (a1, b1) = p1.split_at_mut(h);
+        run_pair(
+            h > 0,
+            || {
+                prolong(a0, &q0[..h]);
+                prolong(a1, &q1[..h]);
+            },
+            || {
                 prolong(b0, &q0[h..]);
                 prolong(b1, &q1[h..]);
-            });
-        } else {
-            prolong(p0, q0);
-            prolong(p1, q1);
-        }
+            },
+        );
         self.times.coarse_ms += ms_since(t2);
         res
     }
