@@ -1254,12 +1254,16 @@ impl Hierarchy {
                 || fold_rows(pw, hw, psi_r, top),
                 || fold_rows(pw, hw, psi_r, bottom),
             );
-            for &(j, a, b) in spans.iter() {
-                let (j, a, b) = (j as usize, a as usize, b as usize);
-                for i in a..=b {
-                    let (c, m) = ((i + j) & 1, j * hw + i / 2);
-                    if parent[j * pw + i] != NONE && psi.c[c][m] > 0.0 {
-                        psi.c[c][m] = 1.0;
+            // Ψ = 1 on every folded cell. Inside a span only unknowns and the goal (Ψ = 1
+            // already) have Ψ > 0, so a colour run needs no parent test (and vectorises).
+            for &span in spans.iter() {
+                for c in 0..2 {
+                    if let Some((m0, len, _)) = colour_run(hw, span, c) {
+                        for v in &mut psi.c[c][m0..m0 + len] {
+                            if *v > 0.0 {
+                                *v = 1.0;
+                            }
+                        }
                     }
                 }
             }
