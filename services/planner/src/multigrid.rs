@@ -580,9 +580,11 @@ impl Fine {
 
     /// `parent_split` from `parent`.
     fn split_parents(&mut self) {
-        for (k, &p) in self.parent.iter().enumerate() {
-            let (c, m) = self.at(k);
-            self.parent_split[c][m] = p;
+        let (pw, hw) = (self.pw, self.hw);
+        for (j, row) in self.parent.chunks_exact(pw).enumerate() {
+            for (i, &p) in row.iter().enumerate() {
+                self.parent_split[(i + j) & 1][j * hw + i / 2] = p;
+            }
         }
     }
 }
@@ -1391,9 +1393,10 @@ impl Hierarchy {
             pw: f.pw,
             hw: f.hw,
         };
-        for (k, &v) in padded.iter().enumerate() {
-            let (c, m) = f.at(k);
-            out.c[c][m] = v as f32;
+        for (j, row) in padded.chunks_exact(f.pw).enumerate() {
+            for (i, &v) in row.iter().enumerate() {
+                out.c[(i + j) & 1][j * f.hw + i / 2] = v as f32;
+            }
         }
         out
     }
