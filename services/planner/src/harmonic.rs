@@ -20,8 +20,10 @@
 //!   distance (the field of a 600-cell corridor spans e^-170; a building floor e^-500).
 //! * **Initial guess.** `g` comes from a Dijkstra pass from the goal over the free cells (which
 //!   also gives the goal's connected component, i.e. reachability) with the local decay rate of
-//!   the fundamental mode of a channel, π / (2 c) per cell where c is the distance to the
-//!   nearest blocked cell; integer bucket queue (Dial), so it is linear in the cells. A warm
+//!   the fundamental mode of a channel, (π / 2H) / sin(π c / 2H) per cell where c is the
+//!   distance to the nearest blocked cell and H the half-width of the channel or room the cell
+//!   is in (exact -ln ψ for a straight channel, see `decay_rates`); integer bucket queue
+//!   (Dial), so it is linear in the cells. A warm
 //!   start uses `g = -ln ψ` of the previous solution instead wherever it has one.
 //! * **Multigrid** ([`crate::multigrid`]): red-black Gauss-Seidel on the fine grid, coarse
 //!   levels by aggregating connected 2 x 2 blocks with Galerkin operators that stay local ratios
@@ -31,12 +33,14 @@
 //!   over every unknown cell, is at most the tolerance. It is relative, so the far end of the
 //!   building counts as much as the goal's room. The default 1e-3 is chosen from the measured
 //!   path quality (`examples/tolerance_quality.rs`, README): at 1e-3 the published paths lie
-//!   within 1 mm of those of a 1e-9 solve on the TurtleBot3 map and the office floors; at 1e-2
-//!   they move by up to a quarter cell; each decade below 1e-3 costs a few more cycles and
+//!   within 4 mm of those of a 1e-9 solve (f64 field, before the fine level went to f32; the
+//!   f32 field's floor is ~2e-7, and paths at 1e-4 to 1e-6 agree to the millimetre) on the
+//!   TurtleBot3 map and the office floors; at 1e-2
+//!   they move by up to half a cell; each decade below 1e-3 costs a few more cycles and
 //!   changes nothing measurable.
 
 use crate::cspace::ConfigSpace;
-use crate::multigrid::{CycleConfig, Hierarchy, PhaseTimes};
+use crate::multigrid::{run_pair, CycleConfig, Hierarchy, PhaseTimes};
 use std::time::{Duration, Instant};
 
 /// Fold-ins stop once the relative residual is below this (the guess is then right to 1e-4).
@@ -48,7 +52,8 @@ pub struct SolverConfig {
     /// Relaxation factor of the fine-level smoother; 0 picks 1 (Gauss-Seidel), which is what
     /// a multigrid smoother wants (it damps the rough error, the coarse levels do the rest).
     pub omega: f64,
-    /// Largest relative residual of eq. 5.5 accepted as converged.
+    /// Largest relative residual of eq. 5.5 accepted as converged. The fine field is f32, whose
+    /// rounding puts a floor of about 2e-7 under the relative residual: use 1e-6 or more.
     pub tolerance: f64,
     /// Cap on fine-level sweeps (a cycle costs `fine_sweeps` of them plus about one more for
     /// the residual, restriction and coarse levels).
@@ -65,6 +70,9 @@ pub struct SolverConfig {
     pub fold_every: u32,
     /// Largest g difference (nats) inside one coarse aggregate.
     pub aggregate_nats: f64,
+    /// Threads (1 or 2) for the fine-level passes of the hierarchy's refreshes and fold-ins;
+    /// the result is the same to the bit either way.
+    pub threads: u32,
 }
 
 impl Default for SolverConfig {
@@ -78,6 +86,7 @@ impl Default for SolverConfig {
             over_correction: 1.8,
             fold_every: 2,
             aggregate_nats: 4.0,
+            threads: 1,
         }
     }
 }
@@ -111,6 +120,9 @@ pub struct Potential {
     pub setup_ms: f64,
     /// Wall time of each phase of the solve.
     pub phases: PhaseTimes,
+    /// The geodesic guess g (≈ -ln ψ) per map cell, +inf outside the goal's component: a warm
+    /// start corrects the previous solution by how much it changed with the map.
+    pub guess: Vec<f32>,
 }
 
 impl Potential {
@@ -125,6 +137,14 @@ impl Potential {
     /// Whether cell `(i, j)` is connected to the goal.
     pub fn reaches(&self, i: i64, j: i64) -> bool {
         self.log_psi_at(i, j).is_finite()
+    }
+
+    /// The lowest ln ψ of the goal's component (how many nats the field spans).
+    pub fn lowest_log_psi(&self) -> f64 {
+        self.log_psi
+            .iter()
+            .filter(|u| u.is_finite())
+            .fold(0.0f64, |a, &b| a.min(b))
     }
 }
 
@@ -143,27 +163,30 @@ pub fn solve(
     let n = pw * (h + 2);
     let pad = |i: usize, j: usize| (j + 1) * pw + (i + 1);
     let goal_k = pad(goal.0 as usize, goal.1 as usize);
-    // Decay rate of the channel mode, π / (2 c), c = distance to the nearest blocked cell
-    // (obstacle distance minus the dilation); 0 marks cells that are not free.
-    let mut rate = vec![0f32; n];
+    let rate = decay_rates(cs, pw);
+    let mut g = geodesic_guess(&rate, pw, goal_k);
+    let mut guess = vec![f32::INFINITY; w * h];
     for j in 0..h {
-        let row = &cs.grid.cells[j * w..(j + 1) * w];
-        let clear = &cs.clearance_cells[j * w..(j + 1) * w];
         for i in 0..w {
-            if row[i] == crate::cspace::FREE {
-                let c = (clear[i] as f64 - cs.dilation_cells + 1.0).max(1.0);
-                rate[pad(i, j)] = (std::f64::consts::FRAC_PI_2 / c) as f32;
-            }
+            guess[j * w + i] = g[pad(i, j)] as f32;
         }
     }
-    let mut g = geodesic_guess(&rate, pw, goal_k);
-    let warm = warm.filter(|p| p.width == cs.width() && p.height == cs.height() && p.goal == goal);
+    let warm = warm.filter(|p| {
+        p.width == cs.width()
+            && p.height == cs.height()
+            && p.goal == goal
+            && p.guess.len() == guess.len()
+    });
     if let Some(prev) = warm {
+        // The previous solution, corrected by how much the geodesic guess changed with the map
+        // (a new obstacle lengthens the geodesics behind it and lowers ψ there, far beyond the
+        // cells it touches).
         for j in 0..h {
             for i in 0..w {
-                let (k, u) = (pad(i, j), prev.log_psi[j * w + i]);
-                if g[k].is_finite() && u.is_finite() {
-                    g[k] = -u;
+                let (k, c) = (pad(i, j), j * w + i);
+                let (u, old) = (prev.log_psi[c], prev.guess[c]);
+                if g[k].is_finite() && u.is_finite() && old.is_finite() {
+                    g[k] = -u + (guess[c] - old) as f64;
                 }
             }
         }
@@ -177,14 +200,15 @@ pub fn solve(
         over_correction: cfg.over_correction,
     };
     let guess_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, cfg.aggregate_nats);
+    let threads = cfg.threads as usize;
+    let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, cfg.aggregate_nats, threads);
     let setup_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let mut psi: Vec<f64> = (0..n).map(|k| g[k].is_finite() as u8 as f64).collect();
+    let ones: Vec<f64> = (0..n).map(|k| g[k].is_finite() as u8 as f64).collect();
+    let mut psi = mg.field(&ones);
     let mut sweeps = 0u32;
     let mut cycles = 0u32;
     let mut residual = f64::INFINITY;
     let fold_every = cfg.fold_every;
-    let mut fold_ms = 0.0;
     while sweeps < cfg.max_sweeps {
         residual = mg.step(&mut psi, &cycle, cfg.tolerance);
         sweeps += cycle.fine_sweeps;
@@ -195,47 +219,35 @@ pub fn solve(
         // Fold only in the Newton phase: each refresh rounds the weights to f32 anew, which
         // would put a floor of ~1e-7 under the relative residual.
         if fold_every > 0 && cycles.is_multiple_of(fold_every) && residual > FOLD_ABOVE {
-            let tf = Instant::now();
-            for k in 0..n {
-                if unknown[k] && psi[k] > 0.0 {
-                    // f32 ln: the fine weights are folded by the exact ratio Ψ_j / Ψ_i (see
-                    // `Hierarchy::fold`), g only scales the output and the restriction, so an
-                    // error of ~1e-6 nat per fold is all this costs.
-                    let p = psi[k];
-                    g[k] -= if (1e-30..1e30).contains(&p) {
-                        (p as f32).ln() as f64
-                    } else {
-                        p.ln()
-                    };
-                }
-            }
-            fold_ms += tf.elapsed().as_secs_f64() * 1e3;
-            mg.fold(&psi, &g);
-            for k in 0..n {
-                if unknown[k] && psi[k] > 0.0 {
-                    psi[k] = 1.0;
-                }
-            }
+            mg.fold(&mut psi, &mut g);
         }
     }
     let t_out = Instant::now();
     let mut log_psi = vec![f64::NEG_INFINITY; w * h];
-    for j in 0..h {
-        for i in 0..w {
-            let k = pad(i, j);
-            if g[k].is_finite() {
-                // An unconverged solve may leave a cell at Ψ <= 0: keep it in the domain
-                // (finite) at the guess's value so extraction still sees it as reachable.
-                let p = if psi[k] > 0.0 { psi[k] } else { 1e-300 };
-                log_psi[j * w + i] = -g[k] + p.ln();
+    let out_rows = |rows: &mut [f64], j0: usize| {
+        for (dj, out) in rows.chunks_mut(w).enumerate() {
+            let j = j0 + dj;
+            let row = psi.row(j + 1);
+            for (i, o) in out.iter_mut().enumerate() {
+                let k = pad(i, j);
+                if g[k].is_finite() {
+                    // An unconverged solve may leave a cell at Ψ <= 0: keep it in the domain
+                    // (finite) at the guess's value so extraction still sees it as reachable.
+                    // ln in f32 like the fold's (Ψ is f32; 1e-7 nat is far below what the
+                    // path extraction can see).
+                    let p = row(i + 1);
+                    *o = -g[k] + if p > 0.0 { p.ln() as f64 } else { -690.8 };
+                }
             }
         }
-    }
+    };
+    let half = if cfg.threads > 1 { h / 2 } else { 0 };
+    let (top, bottom) = log_psi.split_at_mut(half * w);
+    run_pair(half > 0, || out_rows(top, 0), || out_rows(bottom, half));
     log_psi[goal.1 as usize * w + goal.0 as usize] = 0.0;
     let phases = PhaseTimes {
         guess_ms,
         build_ms: setup_ms - guess_ms,
-        fold_ms,
         output_ms: t_out.elapsed().as_secs_f64() * 1e3,
         ..mg.times
     };
@@ -253,37 +265,117 @@ pub fn solve(
         warm_started: warm.is_some(),
         setup_ms,
         phases,
+        guess,
     }
+}
+
+/// Local decay rate |∇ ln ψ| of the guess per padded cell, 0 on cells that are not free.
+///
+/// In a straight channel of half-width H (cells from a wall to the centre line) the slowest
+/// harmonic mode is ψ = sin(π c / 2H) e^(-π x / 2H), c the distance to the nearer wall and x
+/// the distance along the channel, so |∇ ln ψ| = (π / 2H) / sin(π c / 2H): π / 2H on the centre
+/// line and 1 / c next to a wall. That is the rate used here, with c the distance to the
+/// nearest blocked cell (obstacle distance minus the dilation, at least one cell) and H the
+/// clearance reached by climbing the clearance from the cell (cells in decreasing order of c,
+/// each takes the largest H of its neighbours with a larger c): the half-width of the channel
+/// or room the cell belongs to. With this metric the eikonal distance of [`geodesic_guess`] is
+/// the exact -ln ψ of a straight channel; the former rate π / 2c (right on the centre line,
+/// π/2 too steep at a wall) left the guess several nats off across the office floors and cost
+/// 12 instead of 7 cycles at 400 x 400 and 21 instead of 11 at 1200 x 1000 (README).
+fn decay_rates(cs: &ConfigSpace, pw: usize) -> Vec<f32> {
+    let (w, h) = (cs.width() as usize, cs.height() as usize);
+    let n = pw * (h + 2);
+    let pad = |i: usize, j: usize| (j + 1) * pw + (i + 1);
+    let mut c = vec![0f32; n];
+    for j in 0..h {
+        let row = &cs.grid.cells[j * w..(j + 1) * w];
+        let clear = &cs.clearance_cells[j * w..(j + 1) * w];
+        for i in 0..w {
+            if row[i] == crate::cspace::FREE {
+                c[pad(i, j)] = (clear[i] as f64 - cs.dilation_cells + 1.0).max(1.0) as f32;
+            }
+        }
+    }
+    // Counting sort of the free cells by c (1/8 cell buckets), then the climb from the top.
+    const PER_CELL: f32 = 8.0;
+    let bucket = |v: f32| (v * PER_CELL) as usize;
+    let nb = c.iter().map(|&v| bucket(v)).max().unwrap_or(0) + 1;
+    let mut start = vec![0u32; nb + 1];
+    for &v in &c {
+        if v > 0.0 {
+            start[bucket(v) + 1] += 1;
+        }
+    }
+    for b in 0..nb {
+        start[b + 1] += start[b];
+    }
+    let mut order = vec![0u32; start[nb] as usize];
+    for (k, &v) in c.iter().enumerate() {
+        if v > 0.0 {
+            let b = bucket(v);
+            order[start[b] as usize] = k as u32;
+            start[b] += 1;
+        }
+    }
+    let mut half = c.clone();
+    for &k in order.iter().rev() {
+        let k = k as usize;
+        let mut m = c[k];
+        for j in [k + 1, k - 1, k + pw, k - pw] {
+            if c[j] > c[k] {
+                m = m.max(half[j]);
+            }
+        }
+        half[k] = m;
+    }
+    c.iter()
+        .zip(&half)
+        .map(|(&ck, &hk)| {
+            if ck > 0.0 {
+                let a = std::f32::consts::FRAC_PI_2 / hk;
+                a / (a * ck).sin().max(1e-3)
+            } else {
+                0.0
+            }
+        })
+        .collect()
 }
 
 /// Dijkstra from the goal over 4-connected free cells (`rate > 0`) with edge cost = mean decay
 /// rate of its ends, in an integer bucket queue (costs in 1/256 nat, exact enough for a
-/// guess). Returns g (0 at the goal, +inf outside the goal's component).
+/// guess; the rates are rounded to 1/512 nat once, so the edge cost is integer arithmetic).
+/// Returns g (0 at the goal, +inf outside the goal's component).
 fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
-    const Q: f32 = 256.0;
-    const B: usize = 1024; // > the largest edge cost, π/2 * 256
-    let n = rate.len();
-    let mut dist = vec![u32::MAX; n];
+    const Q: f64 = 256.0;
+    const B: usize = 1024; // a power of two > the largest edge cost, π/2 * 256
+                           // Per cell (tentative distance, 2 Q × rate rounded) side by side, so a relaxation touches
+                           // one cache line per neighbour instead of two (the grid outgrows the caches at
+                           // 1200 x 1000). The edge cost (r_k + r_j) / 4 is then Q × the mean rate.
+    let mut cell: Vec<(u32, u32)> = rate
+        .iter()
+        .map(|&v| (u32::MAX, (v as f64 * 2.0 * Q).round() as u16 as u32))
+        .collect();
     let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); B];
-    dist[goal_k] = 0;
+    cell[goal_k].0 = 0;
     buckets[0].push(goal_k as u32);
     let mut pending = 1usize;
     let mut cur = 0u32;
     while pending > 0 {
-        let b = cur as usize % B;
+        let b = cur as usize & (B - 1);
         while let Some(k) = buckets[b].pop() {
             pending -= 1;
             let k = k as usize;
-            if dist[k] != cur {
+            let (dk, rk) = cell[k];
+            if dk != cur {
                 continue;
             }
             for nb in [k + 1, k - 1, k + pw, k - pw] {
-                if rate[nb] > 0.0 {
-                    let c = ((0.5 * (rate[k] + rate[nb]) * Q).round() as u32).max(1);
-                    let d = cur + c;
-                    if d < dist[nb] {
-                        dist[nb] = d;
-                        buckets[d as usize % B].push(nb as u32);
+                let (dn, rn) = cell[nb];
+                if rn > 0 {
+                    let d = cur + ((rk + rn + 2) >> 2).max(1);
+                    if d < dn {
+                        cell[nb].0 = d;
+                        buckets[d as usize & (B - 1)].push(nb as u32);
                         pending += 1;
                     }
                 }
@@ -291,12 +383,12 @@ fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
         }
         cur += 1;
     }
-    dist.iter()
-        .map(|&d| {
+    cell.iter()
+        .map(|&(d, _)| {
             if d == u32::MAX {
                 f64::INFINITY
             } else {
-                d as f64 / Q as f64
+                d as f64 / Q
             }
         })
         .collect()

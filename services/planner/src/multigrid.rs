@@ -35,6 +35,16 @@
 /// Returns the reverse Cuthill-McKee numbering when it is (computed once per hierarchy: the
 /// structure does not change on a refresh).
 fn direct_perm(g: &Graph) -> Option<Vec<u32>> {
+    if g.n() > DENSE_MAX {
+        // Cheap refusal first: in any numbering, the first and last node of node 0's
+        // component (m nodes, eccentricity e of node 0, so diameter <= 2e) are joined by a
+        // path of at most 2e links, each spanning at most b numbers, so b >= (m - 1) / 2e.
+        let (m, e) = bfs_extent(g, 0);
+        let b_min = (m - 1) / (2 * e).max(1);
+        if (g.n() * b_min * b_min) as f64 > BAND_WORK {
+            return None;
+        }
+    }
     let perm = rcm(g);
     if g.n() <= DENSE_MAX {
         return Some(perm);
@@ -132,6 +142,31 @@ impl Graph {
     }
 }
 
+/// Breadth-first search of a level from `start`: (nodes reached, eccentricity of `start`).
+fn bfs_extent(g: &Graph, start: usize) -> (usize, usize) {
+    let n = g.n();
+    let mut depth = vec![u32::MAX; n];
+    let mut queue = Vec::with_capacity(n);
+    depth[start] = 0;
+    queue.push(start as u32);
+    let mut head = 0;
+    let mut ecc = 0;
+    while head < queue.len() {
+        let i = queue[head] as usize;
+        head += 1;
+        let d = depth[i];
+        ecc = ecc.max(d as usize);
+        for e in g.ptr[i] as usize..g.ptr[i + 1] as usize {
+            let j = g.col[e] as usize;
+            if depth[j] == u32::MAX {
+                depth[j] = d + 1;
+                queue.push(j as u32);
+            }
+        }
+    }
+    (queue.len(), ecc)
+}
+
 /// Reverse Cuthill-McKee numbering of a level (new index -> node): breadth-first from a
 /// far-out node, neighbours by increasing degree, reversed. A level whose coarsening stalled
 /// is a long chain of aggregates along the paths, and this numbering makes its band a few
@@ -191,6 +226,72 @@ fn rcm(g: &Graph) -> Vec<u32> {
     order
 }
 
+/// Dot product with four partial sums (so it vectorises; the order of the additions is not
+/// the sequential one, which only changes rounding).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        s += x * y;
+    }
+    s
+}
+
+/// Banded LU elimination in place (no pivoting) of `n` rows of half bandwidth `b`: row i holds
+/// columns i - b ..= i + b at offsets 0 ..= 2b (column j at j + b - i). With AVX2 where the
+/// CPU has it (4 f64 lanes instead of SSE2's 2; no FMA, so every multiply and subtract rounds
+/// as in the SSE2 build and the factors are the same to the bit).
+fn eliminate(lu: &mut [f64], n: usize, b: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { eliminate_avx2(lu, n, b) };
+        return;
+    }
+    eliminate_generic(lu, n, b);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn eliminate_avx2(lu: &mut [f64], n: usize, b: usize) {
+    eliminate_generic(lu, n, b);
+}
+
+#[inline(always)]
+fn eliminate_generic(lu: &mut [f64], n: usize, b: usize) {
+    let wdt = 2 * b + 1;
+    for k in 0..n {
+        let d = lu[k * wdt + b];
+        if d == 0.0 {
+            continue;
+        }
+        let end = (k + b + 1).min(n);
+        for i in k + 1..end {
+            let (head, tail) = lu.split_at_mut(i * wdt);
+            let m = tail[k + b - i] / d;
+            if m == 0.0 {
+                continue;
+            }
+            tail[k + b - i] = m;
+            // Columns k + 1 .. end of rows k and i, as slices (vectorised).
+            let row_k = &head[k * wdt + b + 1..k * wdt + b + end - k];
+            let row_i = &mut tail[k + b + 1 - i..end + b - i];
+            for (a, &c) in row_i.iter_mut().zip(row_k) {
+                *a -= m * c;
+            }
+        }
+    }
+}
+
 /// Banded LU factors (no pivoting) of the coarsest level in reverse Cuthill-McKee order. Its
 /// operator is similar to a symmetric positive definite one (module doc), so elimination
 /// without pivoting is stable.
@@ -220,15 +321,22 @@ impl Banded {
         b
     }
 
-    fn factor(g: &Graph, perm: Vec<u32>) -> Self {
+    /// Factors level `g` in the numbering `perm`, reusing the buffers of `old` (a previous
+    /// factorisation of the same level) when given: a refresh then touches no new memory.
+    fn factor(g: &Graph, perm: &[u32], old: Option<Self>) -> Self {
         let n = g.n();
-        let b = Self::bandwidth(g, &perm);
+        let (b, mut lu, y) = match old {
+            Some(o) if o.n == n => (o.b, o.lu, o.y),
+            _ => (Self::bandwidth(g, perm), Vec::new(), Vec::with_capacity(n)),
+        };
+        let perm = perm.to_vec();
         let mut inv = vec![0usize; n];
         for (new, &old) in perm.iter().enumerate() {
             inv[old as usize] = new;
         }
         let wdt = 2 * b + 1;
-        let mut lu = vec![0.0; n * wdt];
+        lu.clear();
+        lu.resize(n * wdt, 0.0);
         for old in 0..n {
             let i = inv[old];
             lu[i * wdt + b] = g.diag[old];
@@ -237,30 +345,8 @@ impl Banded {
                 lu[i * wdt + j + b - i] -= g.val[e];
             }
         }
-        for k in 0..n {
-            let d = lu[k * wdt + b];
-            if d == 0.0 {
-                continue;
-            }
-            let end = (k + b + 1).min(n);
-            for i in k + 1..end {
-                let m = lu[i * wdt + k + b - i] / d;
-                if m == 0.0 {
-                    continue;
-                }
-                lu[i * wdt + k + b - i] = m;
-                for j in k + 1..end {
-                    lu[i * wdt + j + b - i] -= m * lu[k * wdt + j + b - k];
-                }
-            }
-        }
-        Self {
-            n,
-            b,
-            lu,
-            perm,
-            y: Vec::with_capacity(n),
-        }
+        eliminate(&mut lu, n, b);
+        Self { n, b, lu, perm, y }
     }
 
     fn solve(&mut self, f: &[f64], x: &mut [f64]) {
@@ -270,17 +356,14 @@ impl Banded {
         y.clear();
         y.extend(self.perm.iter().map(|&o| f[o as usize]));
         for i in 0..n {
-            let mut s = y[i];
-            for k in i.saturating_sub(b)..i {
-                s -= self.lu[i * wdt + k + b - i] * y[k];
-            }
-            y[i] = s;
+            let lo = i.saturating_sub(b);
+            let row = &self.lu[i * wdt + lo + b - i..i * wdt + b];
+            y[i] -= dot(row, &y[lo..i]);
         }
         for i in (0..n).rev() {
-            let mut s = y[i];
-            for j in i + 1..(i + b + 1).min(n) {
-                s -= self.lu[i * wdt + j + b - i] * y[j];
-            }
+            let hi = (i + b + 1).min(n);
+            let row = &self.lu[i * wdt + b + 1..i * wdt + hi + b - i];
+            let s = y[i] - dot(row, &y[i + 1..hi]);
             let d = self.lu[i * wdt + b];
             y[i] = if d != 0.0 { s / d } else { 0.0 };
         }
@@ -291,55 +374,219 @@ impl Banded {
     }
 }
 
-/// One colour of a red-black sweep over `rows` (padded row, first, last column).
-///
-/// # Safety
-/// `psi` must point to the padded grid (same length as `weights`) and `rows` must hold
-/// interior cells only, so k ± 1 and k ± pw stay in bounds.
-unsafe fn sweep_rows(
-    rows: &[(u32, u32, u32)],
-    weights: &[[f32; 4]],
-    psi: *mut f64,
+/// Ψ on the fine level, in f32 and split by red-black colour: padded cell k = j pw + i has
+/// colour c = (i + j) mod 2 and lives at `c[c][j hw + i / 2]` (hw = ⌈pw / 2⌉). All the
+/// neighbours of a cell have the other colour, and along a row the cells of one colour are
+/// contiguous, so a colour's half-sweep of a row is a unit-stride loop over five arrays that
+/// the compiler vectorises. f32 is ample: Ψ is of order one (the guess carries the dynamic
+/// range) and its rounding, 6e-8 relative, is far below the 1e-3 tolerance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Field {
+    c: [Vec<f32>; 2],
     pw: usize,
-    color: usize,
-    omega: f64,
-) {
-    for &(j, a, b) in rows {
-        let (j, a, b) = (j as usize, a as usize, b as usize);
-        let mut k = j * pw + a + ((a + j + color) & 1);
-        let end = j * pw + b;
-        while k <= end {
-            // SAFETY: the caller's contract.
-            unsafe {
-                let w = *weights.get_unchecked(k);
-                let s = w[0] as f64 * *psi.add(k + 1)
-                    + w[1] as f64 * *psi.add(k - 1)
-                    + w[2] as f64 * *psi.add(k + pw)
-                    + w[3] as f64 * *psi.add(k - pw);
-                let p = psi.add(k);
-                // Non-unknown cells inside a span have zero weights and stay at 0; the goal
-                // is put back to 1 by the caller.
-                *p += omega * (s - *p);
-            }
-            k += 2;
+    hw: usize,
+}
+
+impl Field {
+    /// (colour, index) of padded cell `k`.
+    fn at(&self, k: usize) -> (usize, usize) {
+        let (j, i) = (k / self.pw, k % self.pw);
+        ((i + j) & 1, j * self.hw + i / 2)
+    }
+
+    /// Ψ of padded cell `k`.
+    pub fn get(&self, k: usize) -> f64 {
+        let (c, m) = self.at(k);
+        self.c[c][m] as f64
+    }
+
+    /// Ψ along padded row `j`, by padded column.
+    pub fn row(&self, j: usize) -> impl Fn(usize) -> f32 + '_ {
+        let base = j * self.hw;
+        move |i| self.c[(i + j) & 1][base + i / 2]
+    }
+
+    /// The padded-grid values (as f64).
+    pub fn to_padded(&self, n: usize) -> Vec<f64> {
+        (0..n).map(|k| self.get(k)).collect()
+    }
+}
+
+/// The run of colour `c` in span row (j, a, b): (first split index, length, parity e of its
+/// columns); its east neighbours are at m + e, west at m + e - 1, north/south at m ± hw.
+fn colour_run(hw: usize, (j, a, b): (u32, u32, u32), c: usize) -> Option<(usize, usize, usize)> {
+    let (j, a, b) = (j as usize, a as usize, b as usize);
+    let i0 = a + ((a + j + c) & 1);
+    if i0 > b {
+        return None;
+    }
+    let i1 = b - ((b + j + c) & 1);
+    Some((j * hw + i0 / 2, (i1 - i0) / 2 + 1, i0 & 1))
+}
+
+/// Colour `c` of one span row of a red-black half-sweep: every cell of that colour becomes
+/// Σ_d w_d Ψ_d of its four neighbours (ω = 1, Gauss-Seidel), or moves ω of the way there.
+/// Non-unknown cells inside a span have zero weights and stay at 0; the goal is put back to
+/// 1 by the caller.
+fn sweep_split(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { sweep_split_avx2(f, psi, span, c, omega) };
+        return;
+    }
+    sweep_split_generic(f, psi, span, c, omega);
+}
+
+/// [`sweep_split`] with 8 f32 lanes (no FMA: every product and sum rounds as in the SSE2
+/// build, so the sweep is the same to the bit).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sweep_split_avx2(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
+    sweep_split_generic(f, psi, span, c, omega);
+}
+
+#[inline(always)]
+fn sweep_split_generic(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
+    let Some((m0, len, e)) = colour_run(f.hw, span, c) else {
+        return;
+    };
+    let hw = f.hw;
+    let [c0, c1] = &mut psi.c;
+    let (p, q) = if c == 0 { (c0, &*c1) } else { (c1, &*c0) };
+    let w = &f.w[c];
+    let (we, ww) = (&w[0][m0..m0 + len], &w[1][m0..m0 + len]);
+    let (wn, ws) = (&w[2][m0..m0 + len], &w[3][m0..m0 + len]);
+    let qe = &q[m0 + e..m0 + e + len];
+    let qw = &q[m0 + e - 1..m0 + e - 1 + len];
+    let qn = &q[m0 + hw..m0 + hw + len];
+    let qs = &q[m0 - hw..m0 - hw + len];
+    let out = &mut p[m0..m0 + len];
+    if omega == 1.0 {
+        for t in 0..len {
+            out[t] = we[t] * qe[t] + ww[t] * qw[t] + wn[t] * qn[t] + ws[t] * qs[t];
+        }
+    } else {
+        for t in 0..len {
+            let s = we[t] * qe[t] + ww[t] * qw[t] + wn[t] * qn[t] + ws[t] * qs[t];
+            out[t] += omega * (s - out[t]);
         }
     }
 }
 
-/// The fine level on the padded grid.
+/// The residual of colour `c` (or both, `only` = None) of one span row (see
+/// [`Hierarchy::residual`]), in f64 from the f32 values: adds `rw_k r_k` to level 1's
+/// right-hand side when `coarse` is given and raises `worst` to the largest relative residual.
+fn residual_span(
+    f: &Fine,
+    psi: &Field,
+    span: (u32, u32, u32),
+    only: Option<usize>,
+    mut coarse: Option<&mut Graph>,
+    worst: &mut f64,
+) {
+    let hw = f.hw;
+    for c in 0..2 {
+        if only.is_some_and(|o| o != c) {
+            continue;
+        }
+        let Some((m0, len, e)) = colour_run(hw, span, c) else {
+            continue;
+        };
+        let (p, q, w) = (&psi.c[c], &psi.c[1 - c], &f.w[c]);
+        for m in m0..m0 + len {
+            let par = f.parent_split[c][m];
+            if par == NONE {
+                continue;
+            }
+            let pm = p[m] as f64;
+            let r = w[0][m] as f64 * q[m + e] as f64
+                + w[1][m] as f64 * q[m + e - 1] as f64
+                + w[2][m] as f64 * q[m + hw] as f64
+                + w[3][m] as f64 * q[m - hw] as f64
+                - pm;
+            if let Some(cg) = coarse.as_deref_mut() {
+                cg.f[par as usize] += f.rw[c][m] * r;
+            }
+            // No division unless the cell may be the new worst (worst only grows).
+            if pm > 0.0 && r.abs() <= *worst * pm {
+                continue;
+            }
+            // Ψ <= 0 (or NaN) is as far from converged as it gets.
+            let rel = if pm > 0.0 {
+                r.abs() / pm
+            } else {
+                f64::INFINITY
+            };
+            *worst = if rel.is_nan() {
+                f64::INFINITY
+            } else {
+                worst.max(rel)
+            };
+        }
+    }
+}
+
+/// The fine level: numbers in the red-black split layout of [`Field`], structure (spans,
+/// parents, link targets) on the padded grid.
 struct Fine {
     pw: usize,
-    /// `[east, west, north, south]` weights w_ij; zero towards non-domain cells.
-    weights: Vec<[f32; 4]>,
+    /// Split row length, ⌈pw / 2⌉.
+    hw: usize,
+    /// `[east, west, north, south]` weights w_ij per colour, split layout; zero towards
+    /// non-domain cells.
+    w: [[Vec<f32>; 4]; 2],
     /// Rows holding unknowns: (padded row, first, last padded column).
     spans: Vec<(u32, u32, u32)>,
     goal_k: usize,
     /// Coarse node of each padded cell, [`NONE`] where the cell is not an unknown.
     parent: Vec<u32>,
-    /// Restriction weight of each padded cell to its parent.
-    rw: Vec<f64>,
+    /// The same per colour in the split layout.
+    parent_split: [Vec<u32>; 2],
+    /// Restriction weight of each cell to its parent, split layout.
+    rw: [Vec<f64>; 2],
     /// Coarse entry each of the four links of a cell adds to (DIAG, or NONE: no link).
     tgt: Vec<[u32; 4]>,
+    /// First level-1 node of each block row (pair of padded rows), plus the node count: level-1
+    /// nodes are numbered block row by block row, so a range of block rows owns a contiguous
+    /// range of nodes and of their entries.
+    block_start: Vec<u32>,
+}
+
+impl Fine {
+    fn new(pw: usize, n_pad: usize, spans: Vec<(u32, u32, u32)>, goal_k: usize) -> Self {
+        let hw = pw.div_ceil(2);
+        let ns = hw * (n_pad / pw);
+        let z = || vec![0f32; ns];
+        Self {
+            pw,
+            hw,
+            w: [[z(), z(), z(), z()], [z(), z(), z(), z()]],
+            spans,
+            goal_k,
+            parent: vec![NONE; n_pad],
+            parent_split: [vec![NONE; ns], vec![NONE; ns]],
+            rw: [vec![0.0; ns], vec![0.0; ns]],
+            tgt: vec![[NONE; 4]; n_pad],
+            block_start: Vec::new(),
+        }
+    }
+
+    /// (colour, split index) of padded cell `k`.
+    fn at(&self, k: usize) -> (usize, usize) {
+        let (j, i) = (k / self.pw, k % self.pw);
+        ((i + j) & 1, j * self.hw + i / 2)
+    }
+
+    /// `parent_split` from `parent`.
+    fn split_parents(&mut self) {
+        let (pw, hw) = (self.pw, self.hw);
+        for (j, row) in self.parent.chunks_exact(pw).enumerate() {
+            for (i, &p) in row.iter().enumerate() {
+                self.parent_split[(i + j) & 1][j * hw + i / 2] = p;
+            }
+        }
+    }
 }
 
 /// Wall time per phase of one solve, milliseconds (measured with `Instant`, a few tens of ns
@@ -350,13 +597,15 @@ pub struct PhaseTimes {
     pub guess_ms: f64,
     /// Aggregation, sparsity patterns and the first numbers of the hierarchy.
     pub build_ms: f64,
-    /// Recomputing the hierarchy's numbers after a fold-in (weights, Galerkin, coarsest LU).
+    /// Recomputing the coarse numbers after a fold-in (Galerkin operators, coarsest LU).
     pub refresh_ms: f64,
-    /// Folding Ψ into the guess (g -= ln Ψ).
+    /// Folding Ψ into the guess and the fine weights (g -= ln Ψ, w_ij *= Ψ_j / Ψ_i, Ψ = 1).
     pub fold_ms: f64,
-    /// Fine-level red-black sweeps.
+    /// Fine-level red-black sweeps, and (fused with them in one wavefront pass, see
+    /// `Hierarchy::smooth_and_residual`) the fine residual, its convergence check and its
+    /// restriction to level 1.
     pub smooth_ms: f64,
-    /// Fine-level residual, its convergence check and its restriction to level 1.
+    /// Fine-level residual computed on its own (not fused with the sweeps; 0 in a solve).
     pub residual_ms: f64,
     /// The coarse levels (cycles, coarsest solve) and the prolongation to the fine level.
     pub coarse_ms: f64,
@@ -375,9 +624,10 @@ pub struct Hierarchy {
     dense: Option<Banded>,
     /// Reverse Cuthill-McKee numbering of the coarsest level when it is solved by banded LU.
     dense_perm: Option<Vec<u32>>,
-    /// Scratch of the level-1 refresh (sums and member counts per node).
-    scratch_sum: Vec<f64>,
+    /// Scratch of the level-1 refresh (member counts per node).
     scratch_cnt: Vec<u32>,
+    /// Threads for the fine-level passes of a refresh and a fold (1 or 2).
+    threads: usize,
     /// Time spent in this hierarchy's phases so far.
     pub times: PhaseTimes,
 }
@@ -455,6 +705,131 @@ fn aggregate(
     (parent, coarse_pos)
 }
 
+/// Level 1 straight from the fine grid: the same aggregation as [`aggregate`] (connected
+/// pieces of 2 x 2 blocks of padded cells, links within `tau` nats; blocks in row-major order,
+/// pieces in the order of their first cell) and the same sparsity as [`galerkin_pattern`]
+/// (members in cell order, links east, west, north, south), without the generic node lists:
+/// sets `fine.parent` and `fine.tgt` and returns level 1's row pointers, columns, block
+/// positions and mean g per node.
+#[allow(clippy::type_complexity)]
+fn level_one(
+    fine: &mut Fine,
+    unknown: &[bool],
+    g: &[f64],
+    tau: f64,
+) -> (Vec<u32>, Vec<u32>, Vec<(u32, u32)>, Vec<f64>) {
+    let pw = fine.pw;
+    let ph = unknown.len() / pw;
+    let mut cpos: Vec<(u32, u32)> = Vec::new();
+    let mut gc: Vec<f64> = Vec::new();
+    // Pass 1: pieces of every block.
+    for by in 0..ph.div_ceil(2) {
+        for bx in 0..pw.div_ceil(2) {
+            let (x, y) = (2 * bx, 2 * by);
+            let mut ks = [usize::MAX; 4];
+            let mut any = false;
+            for (m, (dx, dy)) in [(0, 0), (1, 0), (0, 1), (1, 1)].into_iter().enumerate() {
+                if x + dx < pw && y + dy < ph {
+                    let k = (y + dy) * pw + x + dx;
+                    if unknown[k] {
+                        ks[m] = k;
+                        any = true;
+                    }
+                }
+            }
+            if !any {
+                continue;
+            }
+            // Union-find over the four corners (0 1 / 2 3), links within tau.
+            let mut uf = [0usize, 1, 2, 3];
+            fn root(uf: &mut [usize; 4], mut a: usize) -> usize {
+                while uf[a] != a {
+                    a = uf[a];
+                }
+                a
+            }
+            for (a, b) in [(0, 1), (2, 3), (0, 2), (1, 3)] {
+                if ks[a] != usize::MAX && ks[b] != usize::MAX && (g[ks[a]] - g[ks[b]]).abs() <= tau
+                {
+                    let (ra, rb) = (root(&mut uf, a), root(&mut uf, b));
+                    if ra != rb {
+                        uf[ra.max(rb)] = ra.min(rb);
+                    }
+                }
+            }
+            let mut label = [NONE; 4];
+            for m in 0..4 {
+                if ks[m] == usize::MAX {
+                    continue;
+                }
+                let r = root(&mut uf, m);
+                if label[r] == NONE {
+                    label[r] = cpos.len() as u32;
+                    cpos.push((bx as u32, by as u32));
+                    gc.push(0.0);
+                }
+                fine.parent[ks[m]] = label[r];
+            }
+            // Mean g of each piece, summed in cell order.
+            for r in 0..4 {
+                if label[r] == NONE {
+                    continue;
+                }
+                let (mut sum, mut cnt) = (0.0, 0u32);
+                for m in 0..4 {
+                    if ks[m] != usize::MAX && fine.parent[ks[m]] == label[r] {
+                        sum += g[ks[m]];
+                        cnt += 1;
+                    }
+                }
+                gc[label[r] as usize] = sum / cnt as f64;
+            }
+        }
+    }
+    // Pass 2: the sparsity, node by node (a node's cells all lie in its block).
+    let nc = cpos.len();
+    let mut ptr = Vec::with_capacity(nc + 1);
+    ptr.push(0u32);
+    let mut col: Vec<u32> = Vec::with_capacity(nc * 5);
+    for c in 0..nc {
+        let (bx, by) = (cpos[c].0 as usize, cpos[c].1 as usize);
+        let row0 = col.len();
+        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+            let (x, y) = (2 * bx + dx, 2 * by + dy);
+            if x >= pw || y >= ph {
+                continue;
+            }
+            let k = y * pw + x;
+            if fine.parent[k] as usize != c {
+                continue;
+            }
+            for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
+                let pj = fine.parent[nb];
+                fine.tgt[k][d] = if pj == NONE {
+                    NONE
+                } else {
+                    link_target(pj, c, &mut col, row0)
+                };
+            }
+        }
+        ptr.push(col.len() as u32);
+    }
+    (ptr, col, cpos, gc)
+}
+
+/// Where a link from coarse node `c` to a member of coarse node `pj` adds: [`DIAG`] inside
+/// `c`, else the entry of `pj` in `c`'s row (which starts at `row0` of `col`), appended if new.
+fn link_target(pj: u32, c: usize, col: &mut Vec<u32>, row0: usize) -> u32 {
+    if pj as usize == c {
+        DIAG
+    } else if let Some(e) = col[row0..].iter().position(|&x| x == pj) {
+        (row0 + e) as u32
+    } else {
+        col.push(pj);
+        (col.len() - 1) as u32
+    }
+}
+
 /// The sparsity of a coarse level from its members' links: row pointers and columns, and for
 /// every link (`links(i, out)` gives node i's neighbour list in entry order) its target entry.
 fn galerkin_pattern(
@@ -495,15 +870,7 @@ fn galerkin_pattern(
                 tgt[o + d] = if j == NONE {
                     NONE
                 } else {
-                    let pj = parent[j as usize];
-                    if pj as usize == c {
-                        DIAG
-                    } else if let Some(e) = col[row0..].iter().position(|&x| x == pj) {
-                        (row0 + e) as u32
-                    } else {
-                        col.push(pj);
-                        (col.len() - 1) as u32
-                    }
+                    link_target(parent[j as usize], c, &mut col, row0)
                 };
             }
         }
@@ -545,11 +912,179 @@ fn coarse_g(parent: &[u32], g_fine: impl Fn(usize) -> f64, gc: &mut [f64]) {
     }
 }
 
+/// Runs `a` and `b` (which own disjoint data), on two threads when `parallel`, else one after
+/// the other.
+pub fn run_pair(parallel: bool, a: impl FnOnce() + Send, b: impl FnOnce()) {
+    if parallel {
+        std::thread::scope(|sc| {
+            sc.spawn(a);
+            b();
+        });
+    } else {
+        a();
+        b();
+    }
+}
+
+/// The rows of a fold owned by one thread: its spans, and g and the fine weights (colour-major,
+/// `w[4 c + d]`) from padded row `row0` on.
+struct FoldPart<'a, 'b> {
+    spans: &'a [(u32, u32, u32)],
+    row0: usize,
+    g: &'b mut [f64],
+    w: Vec<&'b mut [f32]>,
+}
+
+/// The fold of [`Hierarchy::fold`] on the rows of `part`: g_i -= ln Ψ_i and w_ij *= Ψ_j / Ψ_i
+/// (Ψ read only; cells with Ψ <= 0 count as Ψ = 1).
+fn fold_rows(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
+    let FoldPart {
+        spans,
+        row0,
+        g,
+        mut w,
+    } = part;
+    let (k_off, m_off) = (row0 * pw, row0 * hw);
+    for &span in spans {
+        for c in 0..2 {
+            let Some((m0, len, e)) = colour_run(hw, span, c) else {
+                continue;
+            };
+            let (p, q) = (&psi.c[c][m0..m0 + len], &psi.c[1 - c]);
+            // Only unknowns have Ψ > 0 or nonzero weights (walls stay at 0, the goal has no
+            // weights and Ψ = 1, ln 1 = 0), so the run needs no parent test.
+            let i0 = 2 * (m0 - span.0 as usize * hw) + e;
+            let k0 = span.0 as usize * pw + i0 - k_off;
+            for (t, &pv) in p.iter().enumerate() {
+                if pv > 0.0 {
+                    g[k0 + 2 * t] -= pv.ln() as f64;
+                }
+            }
+            let qs = [
+                &q[m0 + e..m0 + e + len],
+                &q[m0 + e - 1..m0 + e - 1 + len],
+                &q[m0 + hw..m0 + hw + len],
+                &q[m0 - hw..m0 - hw + len],
+            ];
+            let lo = m0 - m_off;
+            let [we, ww, wn, ws] = &mut w[4 * c..4 * c + 4] else {
+                unreachable!("four weights per colour")
+            };
+            let (we, ww) = (&mut we[lo..lo + len], &mut ww[lo..lo + len]);
+            let (wn, ws) = (&mut wn[lo..lo + len], &mut ws[lo..lo + len]);
+            // Ψ of a cell, 1 where it is not folded (Ψ <= 0).
+            let s = |v: f32| if v > 0.0 { v as f64 } else { 1.0 };
+            let fold = |wv: &mut f32, sn: f64, inv: f64| {
+                let v = *wv;
+                let nv = ((v as f64 * sn * inv) as f32).clamp(1e-35, 1e35);
+                *wv = if v != 0.0 { nv } else { 0.0 };
+            };
+            for t in 0..len {
+                let inv = 1.0 / s(p[t]);
+                fold(&mut we[t], s(qs[0][t]), inv);
+                fold(&mut ww[t], s(qs[1][t]), inv);
+                fold(&mut wn[t], s(qs[2][t]), inv);
+                fold(&mut ws[t], s(qs[3][t]), inv);
+            }
+        }
+    }
+}
+
+/// The level-1 numbers owned by a range of block rows: slices of level 1's g, diagonal and
+/// entries starting at node `node0` / entry `entry0`, and of the fine restriction weights
+/// starting at the range's first padded row.
+struct L1Part<'a> {
+    by: (usize, usize),
+    node0: usize,
+    entry0: usize,
+    g: &'a mut [f64],
+    diag: &'a mut [f64],
+    val: &'a mut [f64],
+    rw: [&'a mut [f64]; 2],
+    cnt: &'a mut [u32],
+}
+
+/// Level 1's mean g, diagonal and entries and the fine restriction weights for the block rows
+/// of `part` (the Galerkin product of the module doc, `M_c[I,J] = Σ e^(2(g_I - g_i)) M_ij`).
+fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
+    let L1Part {
+        by,
+        node0,
+        entry0,
+        g: cg,
+        diag,
+        val,
+        rw,
+        cnt,
+    } = part;
+    let (pw, hw) = (f.pw, f.hw);
+    let ph = f.parent.len() / pw;
+    let rows = 2 * by.0..(2 * by.1).min(ph);
+    let (n0, n1) = (f.block_start[by.0] as usize, f.block_start[by.1] as usize);
+    debug_assert!(n0 == node0 && n1 - n0 == cg.len());
+    cg.iter_mut().for_each(|v| *v = 0.0);
+    cnt.iter_mut().for_each(|v| *v = 0);
+    for j in rows.clone() {
+        for k in j * pw..(j + 1) * pw {
+            let p = f.parent[k];
+            if p != NONE {
+                cg[p as usize - node0] += g[k];
+                cnt[p as usize - node0] += 1;
+            }
+        }
+    }
+    for (v, &c) in cg.iter_mut().zip(cnt.iter()) {
+        *v /= c.max(1) as f64;
+    }
+    debug_assert!(ptr[n1] as usize - entry0 == val.len());
+    val.iter_mut().for_each(|v| *v = 0.0);
+    diag.iter_mut().for_each(|v| *v = 0.0);
+    let [rw0, rw1] = rw;
+    let m_off = rows.start * hw;
+    for j in rows {
+        for i in 1..pw - 1 {
+            let k = j * pw + i;
+            let p = f.parent[k];
+            if p == NONE {
+                continue;
+            }
+            let pl = p as usize - node0;
+            let (cc, m) = ((i + j) & 1, j * hw + i / 2);
+            // Members of a level-1 node are at most two cells apart, so the exponent is a few
+            // nats and f32 is exact enough and faster.
+            let r = (2.0 * (cg[pl] - g[k]) as f32).clamp(-80.0, 80.0).exp() as f64;
+            if cc == 0 {
+                rw0[m - m_off] = r;
+            } else {
+                rw1[m - m_off] = r;
+            }
+            diag[pl] += r;
+            for d in 0..4 {
+                let w = f.w[cc][d][m] as f64;
+                match f.tgt[k][d] {
+                    NONE => {}
+                    DIAG => diag[pl] -= r * w,
+                    e => val[e as usize - entry0] += r * w,
+                }
+            }
+        }
+    }
+}
+
 impl Hierarchy {
     /// Builds the hierarchy on the padded grid (`pw` wide) whose unknowns are the cells with
     /// `unknown[k]` (the goal `goal_k` and non-domain cells are not; domain cells have a finite
-    /// `g`), aggregating across at most `tau` nats, with the numbers for guess `g`.
-    pub fn new(pw: usize, unknown: &[bool], goal_k: usize, g: &[f64], tau: f64) -> Self {
+    /// `g`), aggregating across at most `tau` nats, with the numbers for guess `g`. With
+    /// `threads` = 2 the fine-level passes of every refresh and fold run on two threads (same
+    /// numbers to the bit as one).
+    pub fn new(
+        pw: usize,
+        unknown: &[bool],
+        goal_k: usize,
+        g: &[f64],
+        tau: f64,
+        threads: usize,
+    ) -> Self {
         let n_pad = unknown.len();
         let ph = n_pad / pw;
         let mut spans = Vec::new();
@@ -560,55 +1095,21 @@ impl Hierarchy {
                 spans.push((j as u32, a as u32, b as u32));
             }
         }
-        let mut id = vec![NONE; n_pad];
-        let mut cells = Vec::new();
-        for (k, &u) in unknown.iter().enumerate() {
-            if u {
-                id[k] = cells.len() as u32;
-                cells.push(k as u32);
-            }
-        }
-        let mut fine = Fine {
-            pw,
-            weights: vec![[0.0; 4]; n_pad],
-            spans,
-            goal_k,
-            parent: vec![NONE; n_pad],
-            rw: vec![0.0; n_pad],
-            tgt: vec![[NONE; 4]; n_pad],
-        };
+        let mut fine = Fine::new(pw, n_pad, spans, goal_k);
         let mut graphs: Vec<Graph> = Vec::new();
-        if !cells.is_empty() {
-            let pos: Vec<(u32, u32)> = cells
-                .iter()
-                .map(|&k| ((k as usize % pw) as u32, (k as usize / pw) as u32))
-                .collect();
-            let gf: Vec<f64> = cells.iter().map(|&k| g[k as usize]).collect();
-            let fine_links = |i: usize, out: &mut Vec<u32>| {
-                let k = cells[i] as usize;
-                for nb in [k + 1, k - 1, k + pw, k - pw] {
-                    out.push(id[nb]);
-                }
-            };
-            let fine_nbs = |i: usize, out: &mut Vec<u32>| {
-                fine_links(i, out);
-                out.retain(|&j| j != NONE);
-            };
-            let (parent, mut cpos) = aggregate(&pos, &gf, tau, &fine_nbs);
-            let (ptr, col, tgt) = galerkin_pattern(
-                &parent,
-                cpos.len(),
-                &fine_links,
-                &|i| 4 * i,
-                4 * cells.len(),
-            );
-            for (i, &k) in cells.iter().enumerate() {
-                let k = k as usize;
-                fine.parent[k] = parent[i];
-                fine.tgt[k] = [tgt[4 * i], tgt[4 * i + 1], tgt[4 * i + 2], tgt[4 * i + 3]];
+        if unknown.iter().any(|&u| u) {
+            let (ptr, col, mut cpos, gc) = level_one(&mut fine, unknown, g, tau);
+            fine.split_parents();
+            let nbr = (n_pad / pw).div_ceil(2);
+            fine.block_start = vec![0; nbr + 1];
+            for &(_, by) in &cpos {
+                fine.block_start[by as usize + 1] += 1;
+            }
+            for b in 0..nbr {
+                fine.block_start[b + 1] += fine.block_start[b];
             }
             let mut graph = empty_graph(ptr, col);
-            coarse_g(&parent, |i| gf[i], &mut graph.g);
+            graph.g = gc;
             while direct_perm(&graph).is_none() {
                 let gr = &graph;
                 let links = |i: usize, out: &mut Vec<u32>| {
@@ -641,8 +1142,8 @@ impl Hierarchy {
             graphs,
             dense: None,
             dense_perm,
-            scratch_sum: Vec::new(),
             scratch_cnt: Vec::new(),
+            threads: threads.clamp(1, 2),
             times: PhaseTimes::default(),
         };
         h.refresh(g);
@@ -666,63 +1167,113 @@ impl Hierarchy {
     /// Fine weights from g: one exp per link pair, w_ji = 1 / (16 w_ij).
     fn fine_weights_from_g(&mut self, g: &[f64]) {
         let f = &mut self.fine;
-        let pw = f.pw;
-        let n = g.len();
-        // Fine weights: one exp per link pair, w_ji = 1 / (16 w_ij).
-        f.weights.iter_mut().for_each(|w| *w = [0.0; 4]);
-        for k in pw..n - pw {
-            if !g[k].is_finite() {
-                continue;
-            }
-            for (d, nb) in [(0usize, k + 1), (2, k + pw)] {
-                if g[nb].is_finite() {
-                    // f32 exp: the weight is stored in f32 anyway.
-                    let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
-                    f.weights[k][d] = e;
-                    f.weights[nb][d + 1] = 0.0625 / e;
+        let (pw, hw) = (f.pw, f.hw);
+        let ph = g.len() / pw;
+        f.w.iter_mut()
+            .flatten()
+            .for_each(|v| v.iter_mut().for_each(|x| *x = 0.0));
+        for j in 1..ph - 1 {
+            for i in 1..pw - 1 {
+                let k = j * pw + i;
+                if !g[k].is_finite() {
+                    continue;
+                }
+                let (c, m) = ((i + j) & 1, j * hw + i / 2);
+                // East link: the east cell (other colour) gets the reverse weight as west.
+                // North link likewise as south.
+                for (d, nb, mn) in [(0usize, k + 1, j * hw + i.div_ceil(2)), (2, k + pw, m + hw)] {
+                    if g[nb].is_finite() {
+                        // f32 exp: the weight is stored in f32 anyway.
+                        let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
+                        f.w[c][d][m] = e;
+                        f.w[1 - c][d + 1][mn] = 0.0625 / e;
+                    }
                 }
             }
         }
-        f.weights[f.goal_k] = [0.0; 4];
+        let (c, m) = f.at(f.goal_k);
+        for d in 0..4 {
+            f.w[c][d][m] = 0.0;
+        }
     }
 
-    /// Folds the solution into the guess on the fine level without an exp per link: with
-    /// g'_i = g_i - ln Ψ_i, w'_ij = ¼ e^(g'_i - g'_j) = w_ij Ψ_j / Ψ_i (cells with Ψ <= 0 are
-    /// not folded, i.e. count as Ψ = 1, and so does the goal). Then the coarse numbers are
-    /// recomputed for `g_new` (the caller's folded g). The weights are rounded to f32 again,
-    /// as a refresh from g would.
-    pub fn fold(&mut self, psi: &[f64], g_new: &[f64]) {
+    /// Folds the solution into the guess, a Newton step in log space, in one pass over the
+    /// fine grid: g_i -= ln Ψ_i, the fine weights without an exp per link (with g'_i = g_i -
+    /// ln Ψ_i, w'_ij = ¼ e^(g'_i - g'_j) = w_ij Ψ_j / Ψ_i, rounded to f32 again as a refresh
+    /// from g would) and Ψ_i = 1; cells with Ψ <= 0 are not folded (they count as Ψ = 1 and
+    /// keep their Ψ), nor is the goal. A row's Ψ is reset once the next row has used it. Then
+    /// the coarse numbers are recomputed for the new g.
+    ///
+    /// g is folded with an f32 `ln`: the fine weights are folded by the exact ratio, g only
+    /// scales the output and the restriction, so an error of ~1e-6 nat per fold is all this
+    /// costs.
+    pub fn fold(&mut self, psi: &mut Field, g: &mut [f64]) {
         let t0 = std::time::Instant::now();
         {
-            let f = &mut self.fine;
-            let pw = f.pw;
-            let parent = &f.parent;
-            let s = |k: usize| {
-                let p = psi[k];
-                if parent[k] != NONE && p > 0.0 {
-                    p
-                } else {
-                    1.0
-                }
+            let Fine {
+                w,
+                parent,
+                spans,
+                pw,
+                hw,
+                ..
+            } = &mut self.fine;
+            let (pw, hw) = (*pw, *hw);
+            assert!(g.len() == parent.len() && psi.c[0].len() == w[0][0].len());
+            // Two halves of the rows on two threads when asked: each owns its rows' g and
+            // weights and only reads Ψ (reset below, once every row has been read), so the
+            // numbers are the same to the bit either way.
+            let mid = if self.threads > 1 {
+                spans.len() / 2
+            } else {
+                spans.len()
             };
-            for &(j, a, b) in &f.spans {
-                let (j, a, b) = (j as usize, a as usize, b as usize);
-                for k in j * pw + a..=j * pw + b {
-                    if parent[k] == NONE {
-                        continue;
-                    }
-                    let inv = 1.0 / s(k);
-                    let w = &mut f.weights[k];
-                    for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
-                        if w[d] != 0.0 {
-                            w[d] = ((w[d] as f64 * s(nb) * inv) as f32).clamp(1e-35, 1e35);
+            let row_mid = spans.get(mid).map_or(parent.len() / pw, |sp| sp.0 as usize);
+            let (g0, g1) = g.split_at_mut(row_mid * pw);
+            let mut w0: Vec<&mut [f32]> = Vec::with_capacity(8);
+            let mut w1: Vec<&mut [f32]> = Vec::with_capacity(8);
+            for v in w.iter_mut().flatten() {
+                let (a, b) = v.split_at_mut(row_mid * hw);
+                w0.push(a);
+                w1.push(b);
+            }
+            let (s0, s1) = spans.split_at(mid);
+            let psi_r = &*psi;
+            let top = FoldPart {
+                spans: s0,
+                row0: 0,
+                g: g0,
+                w: w0,
+            };
+            let bottom = FoldPart {
+                spans: s1,
+                row0: row_mid,
+                g: g1,
+                w: w1,
+            };
+            run_pair(
+                mid > 0 && mid < spans.len(),
+                || fold_rows(pw, hw, psi_r, top),
+                || fold_rows(pw, hw, psi_r, bottom),
+            );
+            // Ψ = 1 on every folded cell. Inside a span only unknowns and the goal (Ψ = 1
+            // already) have Ψ > 0, so a colour run needs no parent test (and vectorises).
+            for &span in spans.iter() {
+                for c in 0..2 {
+                    if let Some((m0, len, _)) = colour_run(hw, span, c) {
+                        for v in &mut psi.c[c][m0..m0 + len] {
+                            if *v > 0.0 {
+                                *v = 1.0;
+                            }
                         }
                     }
                 }
             }
         }
-        self.refresh_coarse(g_new);
-        self.times.refresh_ms += ms_since(t0);
+        let t1 = std::time::Instant::now();
+        self.times.fold_ms += (t1 - t0).as_secs_f64() * 1e3;
+        self.refresh_coarse(g);
+        self.times.refresh_ms += ms_since(t1);
     }
 
     /// Every coarse number (restriction weights, Galerkin operators, coarsest LU) for guess g.
@@ -731,52 +1282,58 @@ impl Hierarchy {
             return;
         }
         let f = &mut self.fine;
-        let pw = f.pw;
-        // Level 1 from the fine level.
+        // Level 1 from the fine level, in two halves of block rows on two threads when asked
+        // (each half owns its nodes, their entries and its cells' restriction weights; every
+        // sum is taken in the same order either way, so the numbers are the same to the bit).
         {
             let c = &mut self.graphs[0];
-            let parent = &f.parent;
-            let sum = &mut self.scratch_sum;
-            let cnt = &mut self.scratch_cnt;
-            sum.clear();
-            sum.resize(c.n(), 0.0);
+            let nbr = f.block_start.len() - 1;
+            let mid = if self.threads > 1 { nbr / 2 } else { nbr };
+            let (n_mid, e_mid) = {
+                let nm = f.block_start[mid] as usize;
+                (nm, c.ptr[nm] as usize)
+            };
+            let (g0, g1) = c.g.split_at_mut(n_mid);
+            let (d0, d1) = c.diag.split_at_mut(n_mid);
+            let (v0, v1) = c.val.split_at_mut(e_mid);
+            let cut = 2 * mid * f.hw;
+            // The restriction weights are written while the rest of the fine level is read.
+            let mut rw = std::mem::take(&mut f.rw);
+            let [rw_a, rw_b] = &mut rw;
+            let cut = cut.min(rw_a.len());
+            let (ra0, ra1) = rw_a.split_at_mut(cut);
+            let (rb0, rb1) = rw_b.split_at_mut(cut);
+            let fr: &Fine = &*f;
+            let (ptr, cnt) = (&c.ptr, &mut self.scratch_cnt);
             cnt.clear();
-            cnt.resize(c.n(), 0);
-            for (k, &p) in parent.iter().enumerate() {
-                if p != NONE {
-                    sum[p as usize] += g[k];
-                    cnt[p as usize] += 1;
-                }
-            }
-            for i in 0..c.n() {
-                c.g[i] = sum[i] / cnt[i].max(1) as f64;
-            }
-            c.val.iter_mut().for_each(|v| *v = 0.0);
-            c.diag.iter_mut().for_each(|v| *v = 0.0);
-            for &(j, a, b) in &f.spans {
-                let (j, a, b) = (j as usize, a as usize, b as usize);
-                for k in j * pw + a..=j * pw + b {
-                    let p = f.parent[k];
-                    if p == NONE {
-                        continue;
-                    }
-                    // Members of a level-1 node are at most two cells apart, so the exponent
-                    // is a few nats and f32 is exact enough and faster.
-                    let r = (2.0 * (c.g[p as usize] - g[k]) as f32)
-                        .clamp(-80.0, 80.0)
-                        .exp() as f64;
-                    f.rw[k] = r;
-                    c.diag[p as usize] += r;
-                    let w = f.weights[k];
-                    for d in 0..4 {
-                        match f.tgt[k][d] {
-                            NONE => {}
-                            DIAG => c.diag[p as usize] -= r * w[d] as f64,
-                            e => c.val[e as usize] += r * w[d] as f64,
-                        }
-                    }
-                }
-            }
+            cnt.resize(n_mid, 0);
+            let mut cnt1 = vec![0u32; g1.len()];
+            let top = L1Part {
+                by: (0, mid),
+                node0: 0,
+                entry0: 0,
+                g: g0,
+                diag: d0,
+                val: v0,
+                rw: [ra0, rb0],
+                cnt,
+            };
+            let bottom = L1Part {
+                by: (mid, nbr),
+                node0: n_mid,
+                entry0: e_mid,
+                g: g1,
+                diag: d1,
+                val: v1,
+                rw: [ra1, rb1],
+                cnt: &mut cnt1,
+            };
+            run_pair(
+                mid < nbr && mid > 0,
+                || level_one_numbers(fr, ptr, g, top),
+                || level_one_numbers(fr, ptr, g, bottom),
+            );
+            f.rw = rw;
         }
         // Deeper levels.
         for l in 0..self.graphs.len() - 1 {
@@ -809,10 +1366,11 @@ impl Hierarchy {
             }
         }
         let last = self.graphs.last().expect("non-empty");
+        let old = self.dense.take();
         self.dense = self
             .dense_perm
             .as_ref()
-            .map(|p| Banded::factor(last, p.clone()));
+            .map(|p| Banded::factor(last, p, old));
     }
 
     /// Unknowns per coarse level (finest first).
@@ -825,17 +1383,41 @@ impl Hierarchy {
         1 + self.graphs.len()
     }
 
+    /// Ψ in the fine level's split layout from padded-grid values.
+    pub fn field(&self, padded: &[f64]) -> Field {
+        let f = &self.fine;
+        assert!(padded.len() == f.parent.len());
+        let ns = f.w[0][0].len();
+        let mut out = Field {
+            c: [vec![0.0; ns], vec![0.0; ns]],
+            pw: f.pw,
+            hw: f.hw,
+        };
+        for (j, row) in padded.chunks_exact(f.pw).enumerate() {
+            for (i, &v) in row.iter().enumerate() {
+                out.c[(i + j) & 1][j * f.hw + i / 2] = v as f32;
+            }
+        }
+        out
+    }
+
+    /// Puts the goal back to Ψ = 1 after a half-sweep of its row.
+    fn pin_goal(&self, psi: &mut Field) {
+        let (c, m) = self.fine.at(self.fine.goal_k);
+        psi.c[c][m] = 1.0;
+    }
+
     /// `sweeps` red-black Gauss-Seidel sweeps (relaxation `omega`) of eq. 5.5 in Ψ on the fine
     /// level, Ψ held at 1 on the goal.
-    pub fn smooth(&self, psi: &mut [f64], sweeps: u32, omega: f64) {
+    pub fn smooth(&self, psi: &mut Field, sweeps: u32, omega: f64) {
         let f = &self.fine;
-        assert!(psi.len() == f.weights.len());
+        assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
         for _ in 0..sweeps {
             for color in 0..2 {
-                // SAFETY: spans hold interior cells of the padded grid only (rows 1..ph-1,
-                // columns 1..pw-1) and `psi` has the weights' length (asserted above).
-                unsafe { sweep_rows(&f.spans, &f.weights, psi.as_mut_ptr(), f.pw, color, omega) };
-                psi[f.goal_k] = 1.0;
+                for &span in &f.spans {
+                    sweep_split(f, psi, span, color, omega as f32);
+                }
+                self.pin_goal(psi);
             }
         }
     }
@@ -843,10 +1425,13 @@ impl Hierarchy {
     /// Residual `r = Σ w Ψ - Ψ` of every unknown; returns the largest relative residual
     /// |r_i| / Ψ_i (the relative residual of eq. 5.5 in ψ; infinite if some Ψ_i <= 0). With
     /// `restrict` the residual goes straight into level 1's right-hand side (`f_I = Σ rw_i
-    /// r_i`, level 1's x zeroed) in the same pass, so it is never stored.
-    fn residual(&mut self, psi: &[f64], restrict: bool) -> f64 {
+    /// r_i`, level 1's x zeroed) in the same pass, so it is never stored. With `only` =
+    /// Some(colour) only the cells of that red-black colour are visited: right after a
+    /// Gauss-Seidel (ω = 1) half-sweep of the other colour, every cell of that other colour
+    /// satisfies its equation up to rounding (its neighbours are all of the visited colour
+    /// and have not changed since), so its residual is zero and the pass costs half.
+    fn residual(&mut self, psi: &Field, restrict: bool, only: Option<usize>) -> f64 {
         let f = &self.fine;
-        let pw = f.pw;
         let mut coarse = if restrict {
             self.graphs.first_mut()
         } else {
@@ -857,54 +1442,75 @@ impl Hierarchy {
             c.x.iter_mut().for_each(|v| *v = 0.0);
         }
         let mut worst = 0.0f64;
-        for &(j, a, b) in &f.spans {
-            let (j, a, b) = (j as usize, a as usize, b as usize);
-            for k in j * pw + a..=j * pw + b {
-                let p = f.parent[k];
-                if p == NONE {
+        for &span in &f.spans {
+            residual_span(f, psi, span, only, coarse.as_deref_mut(), &mut worst);
+        }
+        worst
+    }
+
+    /// [`Self::smooth`] and then [`Self::residual`] (restricted to level 1, `only` colour 0
+    /// when the smoother is Gauss-Seidel) in one pass over the grid: a wavefront that runs
+    /// half-sweep s (colour s mod 2) on padded row r at step r + s, and the residual of row r
+    /// at step r + 2 `sweeps`. Each half-sweep of a row then sees exactly the values the
+    /// sweep-by-sweep order gives it (its neighbour rows have had the previous half-sweep and
+    /// not the next), so the result is the same to the bit, but the rows are read from cache
+    /// instead of streaming the whole grid 2 `sweeps` + 1 times.
+    fn smooth_and_residual(&mut self, psi: &mut Field, sweeps: u32, omega: f64) -> f64 {
+        let only = (omega == 1.0 && sweeps > 0).then_some(0);
+        let f = &self.fine;
+        assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
+        let mut coarse = self.graphs.first_mut();
+        if let Some(c) = coarse.as_deref_mut() {
+            c.f.iter_mut().for_each(|v| *v = 0.0);
+            c.x.iter_mut().for_each(|v| *v = 0.0);
+        }
+        let mut worst = 0.0f64;
+        let (Some(first), Some(last)) = (f.spans.first(), f.spans.last()) else {
+            return worst;
+        };
+        let (j0, rows) = (first.0 as usize, (last.0 - first.0) as usize + 1);
+        let mut row_span = vec![NONE; rows];
+        for (i, sp) in f.spans.iter().enumerate() {
+            row_span[sp.0 as usize - j0] = i as u32;
+        }
+        let goal_row = f.goal_k / f.pw;
+        let (gc, gm) = f.at(f.goal_k);
+        let halves = 2 * sweeps as usize;
+        for step in 0..rows + halves {
+            for s in 0..halves.min(step + 1) {
+                let r = step - s;
+                if r >= rows || row_span[r] == NONE {
                     continue;
                 }
-                let w = f.weights[k];
-                let r = w[0] as f64 * psi[k + 1]
-                    + w[1] as f64 * psi[k - 1]
-                    + w[2] as f64 * psi[k + pw]
-                    + w[3] as f64 * psi[k - pw]
-                    - psi[k];
-                if let Some(c) = coarse.as_deref_mut() {
-                    c.f[p as usize] += f.rw[k] * r;
+                sweep_split(f, psi, f.spans[row_span[r] as usize], s & 1, omega as f32);
+                if j0 + r == goal_row {
+                    psi.c[gc][gm] = 1.0;
                 }
-                // Ψ <= 0 (or NaN) is as far from converged as it gets.
-                let rel = if psi[k] > 0.0 {
-                    r.abs() / psi[k]
-                } else {
-                    f64::INFINITY
-                };
-                worst = if rel.is_nan() {
-                    f64::INFINITY
-                } else {
-                    worst.max(rel)
-                };
+            }
+            if step >= halves {
+                let r = step - halves;
+                if r < rows && row_span[r] != NONE {
+                    let span = f.spans[row_span[r] as usize];
+                    residual_span(f, psi, span, only, coarse.as_deref_mut(), &mut worst);
+                }
             }
         }
         worst
     }
 
     /// Largest relative residual of `psi`.
-    pub fn relative_residual(&mut self, psi: &[f64]) -> f64 {
-        self.residual(psi, false)
+    pub fn relative_residual(&mut self, psi: &Field) -> f64 {
+        self.residual(psi, false, None)
     }
 
     /// One multigrid step on `psi`: `cfg.fine_sweeps` smoothing sweeps, the residual check,
     /// and (unless the residual is already at or below `tolerance`) one coarse correction.
     /// Returns the largest relative residual measured after the smoothing, i.e. of the state
     /// the caller gets back when it is at or below the tolerance.
-    pub fn step(&mut self, psi: &mut [f64], cfg: &CycleConfig, tolerance: f64) -> f64 {
+    pub fn step(&mut self, psi: &mut Field, cfg: &CycleConfig, tolerance: f64) -> f64 {
         let t0 = std::time::Instant::now();
-        self.smooth(psi, cfg.fine_sweeps, cfg.omega);
-        let t1 = std::time::Instant::now();
-        self.times.smooth_ms += (t1 - t0).as_secs_f64() * 1e3;
-        let res = self.residual(psi, true);
-        self.times.residual_ms += ms_since(t1);
+        let res = self.smooth_and_residual(psi, cfg.fine_sweeps, cfg.omega);
+        self.times.smooth_ms += ms_since(t0);
         if res <= tolerance || self.graphs.is_empty() {
             return res;
         }
@@ -912,17 +1518,31 @@ impl Hierarchy {
         self.cycle(0, cfg.gamma.max(1), cfg.over_correction);
         let x = &self.graphs[0].x;
         let f = &self.fine;
-        let pw = f.pw;
         let alpha = cfg.over_correction;
-        for &(j, a, b) in &f.spans {
-            let (j, a, b) = (j as usize, a as usize, b as usize);
-            for k in j * pw + a..=j * pw + b {
-                let p = f.parent[k];
-                if p != NONE {
-                    psi[k] += alpha * x[p as usize];
+        // The prolongation, per cell: halves of each colour on two threads when asked.
+        let prolong = |p: &mut [f32], parents: &[u32]| {
+            for (p, &par) in p.iter_mut().zip(parents) {
+                if par != NONE {
+                    *p += (alpha * x[par as usize]) as f32;
                 }
             }
-        }
+        };
+        let [p0, p1] = &mut psi.c;
+        let [q0, q1] = &f.parent_split;
+        let h = if self.threads > 1 { p0.len() / 2 } else { 0 };
+        let (a0, b0) = p0.split_at_mut(h);
+        let (a1, b1) = p1.split_at_mut(h);
+        run_pair(
+            h > 0,
+            || {
+                prolong(a0, &q0[..h]);
+                prolong(a1, &q1[..h]);
+            },
+            || {
+                prolong(b0, &q0[h..]);
+                prolong(b1, &q1[h..]);
+            },
+        );
         self.times.coarse_ms += ms_since(t2);
         res
     }
@@ -960,11 +1580,15 @@ impl Hierarchy {
         // W-cycle only where the next level is much smaller: where coarsening has stalled
         // (aggregates may not span more than tau nats, so a long path keeps many nodes) a
         // second visit would multiply the cost of every level below without shrinking it.
-        let visits = if self.graphs[l + 1].n() * STALL_DEN < self.graphs[l].n() * STALL_NUM {
-            gamma
-        } else {
-            1
-        };
+        // And once where the next level is the exactly solved coarsest: a second solve of the
+        // same right-hand side would give the same x.
+        let exact_next = l + 1 == last && self.dense.is_some();
+        let visits =
+            if !exact_next && self.graphs[l + 1].n() * STALL_DEN < self.graphs[l].n() * STALL_NUM {
+                gamma
+            } else {
+                1
+            };
         for _ in 0..visits {
             self.cycle(l + 1, gamma, over_correction);
         }
@@ -976,5 +1600,168 @@ impl Hierarchy {
             }
         }
         self.graphs[l].gauss_seidel(false);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small office floor's padded grid: (padded width, padded cells, free cells as
+    /// (column, row, padded index)).
+    fn office_grid() -> (usize, usize, Vec<(usize, usize, usize)>) {
+        let cs =
+            crate::cspace::ConfigSpace::build(&crate::synthetic::office(200, 160, 5), 0.2, true);
+        let (w, h) = (cs.width() as usize, cs.height() as usize);
+        let pw = w + 2;
+        let free = (0..h)
+            .flat_map(|j| (0..w).map(move |i| (i, j)))
+            .filter(|&(i, j)| cs.is_free(i as i64, j as i64))
+            .map(|(i, j)| (i, j, (j + 1) * pw + i + 1))
+            .collect();
+        (pw, pw * (h + 2), free)
+    }
+
+    /// `level_one` must build exactly the level 1 of the generic `aggregate` +
+    /// `galerkin_pattern` (same nodes in the same order, same sparsity and link targets).
+    #[test]
+    fn level_one_matches_the_generic_aggregation() {
+        let (pw, n, free) = office_grid();
+        let mut unknown = vec![false; n];
+        let mut g = vec![f64::INFINITY; n];
+        for &(i, j, k) in &free {
+            unknown[k] = true;
+            // Steep enough in places that tau = 1 cuts links inside blocks.
+            g[k] = 0.7 * i as f64 + 3.0 * (0.05 * (i * j) as f64).sin();
+        }
+        for tau in [1.0, 4.0] {
+            let mut fine = Fine::new(pw, n, Vec::new(), 0);
+            let (ptr, col, cpos, gc) = level_one(&mut fine, &unknown, &g, tau);
+            let cells: Vec<usize> = (0..n).filter(|&k| unknown[k]).collect();
+            let mut id = vec![NONE; n];
+            for (i, &k) in cells.iter().enumerate() {
+                id[k] = i as u32;
+            }
+            let pos: Vec<(u32, u32)> = cells
+                .iter()
+                .map(|&k| ((k % pw) as u32, (k / pw) as u32))
+                .collect();
+            let gf: Vec<f64> = cells.iter().map(|&k| g[k]).collect();
+            let links = |i: usize, out: &mut Vec<u32>| {
+                let k = cells[i];
+                for nb in [k + 1, k - 1, k + pw, k - pw] {
+                    out.push(id[nb]);
+                }
+            };
+            let nbs = |i: usize, out: &mut Vec<u32>| {
+                links(i, out);
+                out.retain(|&j| j != NONE);
+            };
+            let (parent, cpos2) = aggregate(&pos, &gf, tau, &nbs);
+            let (ptr2, col2, tgt2) =
+                galerkin_pattern(&parent, cpos2.len(), &links, &|i| 4 * i, 4 * cells.len());
+            let mut gc2 = vec![0.0; cpos2.len()];
+            coarse_g(&parent, |i| gf[i], &mut gc2);
+            assert_eq!(cpos, cpos2);
+            assert_eq!((ptr, col), (ptr2, col2));
+            assert_eq!(gc, gc2);
+            for (i, &k) in cells.iter().enumerate() {
+                assert_eq!(fine.parent[k], parent[i]);
+                assert_eq!(
+                    fine.tgt[k],
+                    [
+                        tgt2[4 * i],
+                        tgt2[4 * i + 1],
+                        tgt2[4 * i + 2],
+                        tgt2[4 * i + 3]
+                    ]
+                );
+            }
+            // Some blocks must have been cut by tau = 1 for the test to mean anything.
+            if tau < 2.0 {
+                let blocks: std::collections::HashSet<_> = cpos.iter().collect();
+                assert!(blocks.len() < cpos.len(), "no block split into pieces");
+            }
+        }
+    }
+
+    /// Two threads for the fine passes of a refresh and a fold give the same numbers, to the
+    /// bit, as one: same Ψ, g and residuals after steps with fold-ins.
+    #[test]
+    fn two_threads_match_one_to_the_bit() {
+        let (pw, n, free) = office_grid();
+        let mut g = vec![f64::INFINITY; n];
+        for &(i, j, k) in &free {
+            g[k] = 0.1 * (i + j) as f64 + 0.5 * (0.3 * i as f64).sin();
+        }
+        let goal_k = free[free.len() / 2].2;
+        let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
+        let cfg = CycleConfig {
+            fine_sweeps: 3,
+            omega: 1.0,
+            gamma: 2,
+            over_correction: 1.8,
+        };
+        let run = |threads: usize| {
+            let mut g = g.clone();
+            let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, 4.0, threads);
+            let ones: Vec<f64> = g.iter().map(|v| v.is_finite() as u8 as f64).collect();
+            let mut psi = mg.field(&ones);
+            let mut res = Vec::new();
+            for c in 0..4 {
+                res.push(mg.step(&mut psi, &cfg, 0.0).to_bits());
+                if c % 2 == 1 {
+                    mg.fold(&mut psi, &mut g);
+                }
+            }
+            let bits: Vec<u64> = g.iter().map(|v| v.to_bits()).collect();
+            (psi, bits, res)
+        };
+        let (a, b) = (run(1), run(2));
+        assert!(a.0 == b.0, "psi differs");
+        assert!(a.1 == b.1, "g differs");
+        assert_eq!(a.2, b.2);
+        assert!(
+            f64::from_bits(a.2[2]) < f64::from_bits(a.2[0]),
+            "no progress: {:?}",
+            a.2
+        );
+    }
+
+    /// The wavefront `smooth_and_residual` gives the same Ψ, residual and level-1 right-hand
+    /// side, to the bit, as `smooth` followed by `residual`.
+    #[test]
+    fn fused_smoothing_matches_sweep_by_sweep() {
+        let (pw, n, free) = office_grid();
+        let mut g = vec![f64::INFINITY; n];
+        for &(i, j, k) in &free {
+            g[k] = 0.1 * (i + j) as f64;
+        }
+        let goal_k = free.last().expect("free cells").2;
+        let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
+        let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, 4.0, 1);
+        let psi0: Vec<f64> = (0..n)
+            .map(|k| {
+                if g[k].is_finite() {
+                    1.0 + 0.3 * (k as f64 * 0.37).sin()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        for (sweeps, omega) in [(3, 1.0), (2, 1.3)] {
+            let psi0 = mg.field(&psi0);
+            let mut a = psi0.clone();
+            mg.smooth(&mut a, sweeps, omega);
+            let only = (omega == 1.0).then_some(0);
+            let ra = mg.residual(&a, true, only);
+            let fa = mg.graphs[0].f.clone();
+            let mut b = psi0.clone();
+            let rb = mg.smooth_and_residual(&mut b, sweeps, omega);
+            assert!(a == b, "psi differs");
+            assert_eq!(ra.to_bits(), rb.to_bits());
+            assert!(fa == mg.graphs[0].f, "restricted residual differs");
+            assert!(ra > 0.0, "a trivial residual would not test anything");
+        }
     }
 }
