@@ -2,7 +2,10 @@
 //!
 //! The fine level is the scaled eq. 5.5 on the (padded) map grid: for every unknown cell i,
 //! `Ψ_i = Σ_j w_ij Ψ_j` with `w_ij = ¼ e^(g_i - g_j)` towards its four domain neighbours (the
-//! goal among them, held at Ψ = 1). It is smoothed by red-black Gauss-Seidel on flat arrays.
+//! goal among them, held at Ψ = 1). It is smoothed by red-black Gauss-Seidel in f32, each
+//! colour in its own array ([`Field`]) so that a colour's half-sweep of a row is a vectorised
+//! unit-stride loop; optionally the per-cell passes of a refresh, a fold and the prolongation
+//! run on two threads (same numbers to the bit).
 //!
 //! Coarse levels are graphs. Each coarse node is one connected piece of a 2 x 2 block of the
 //! level below (a block that straddles a wall gives two nodes, so a correction never leaks
