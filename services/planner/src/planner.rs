@@ -97,8 +97,13 @@ impl PlannerConfig {
         if !(self.sor_omega == 0.0 || (self.sor_omega > 0.0 && self.sor_omega < 2.0)) {
             return bad("sor_omega", "must be 0 (automatic) or in (0, 2)");
         }
-        if !(self.tolerance > 0.0 && self.tolerance < 1.0) {
-            return bad("tolerance", "must be in (0, 1)");
+        // The fine level is f32: its relative residual bottoms out near 2e-7, so a tolerance
+        // below 1e-6 could never be met (the solve would run to max_sweeps, unconverged).
+        if !(self.tolerance >= 1e-6 && self.tolerance < 1.0) {
+            return bad(
+                "tolerance",
+                "must be in [1e-6, 1) (the f32 field's floor is ~2e-7)",
+            );
         }
         if self.max_sweeps == 0 {
             return bad("max_sweeps", "must be at least 1");
@@ -578,6 +583,17 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(cfg.validate().unwrap_err().key, "robot_radius_m");
+        // Below the f32 field's residual floor a solve could never converge.
+        let cfg = PlannerConfig {
+            tolerance: 1e-7,
+            ..Default::default()
+        };
+        assert_eq!(cfg.validate().unwrap_err().key, "tolerance");
+        let cfg = PlannerConfig {
+            tolerance: 1e-6,
+            ..Default::default()
+        };
+        assert!(cfg.validate().is_ok());
     }
 
     fn open_room() -> GridMap {
