@@ -60,164 +60,183 @@ fn start_chair(env: &mut TestEnv, cfg: &str) {
     env.spawn("jog", "wheelchair-actuator", &["jog", "--omega", "1.0,1.0"]);
 }
 
+/// Trials of the kill test when the simulated world stalls (see the test).
+const TRIALS: u32 = 3;
+/// A TruthPose gap beyond this is a stalled world process (it publishes every 2 ms), ns.
+const STALL_NS: u64 = 20_000_000;
+
 #[test]
 fn killing_the_commander_stops_the_chair() {
-    let mut env = TestEnv::new("act_dead");
-    let cfg = world_config(&env);
-    let rt = env.runtime("act_test");
-    let truth = rt.subscriber(&topics::TRUTH_POSE).unwrap();
-    let state = rt.subscriber(&topics::MOTOR_STATE).unwrap();
-    let drive = rt.subscriber(&topics::MOTOR_DRIVE).unwrap();
-    let commands = rt.subscriber(&topics::WHEEL_COMMAND).unwrap();
-    start_chair(&mut env, &cfg);
+    for trial in 1..=TRIALS {
+        let mut env = TestEnv::new("act_dead");
+        let cfg = world_config(&env);
+        let rt = env.runtime("act_test");
+        let truth = rt.subscriber(&topics::TRUTH_POSE).unwrap();
+        let state = rt.subscriber(&topics::MOTOR_STATE).unwrap();
+        let drive = rt.subscriber(&topics::MOTOR_DRIVE).unwrap();
+        let commands = rt.subscriber(&topics::WHEEL_COMMAND).unwrap();
+        start_chair(&mut env, &cfg);
 
-    // Up to speed: both true wheel speeds within 3 % of the command (bounded wait: start-up of
-    // three processes on a loaded host, then ~1 s of acceleration at the 5 rad/s² slew limit).
-    wait_for(Duration::from_secs(20), "the chair at 1 rad/s", || {
-        truth
-            .latest()
-            .unwrap()
-            .filter(|t| t.wheel_speed.iter().all(|w| (w - OMEGA).abs() < 0.03))
-            .map(|_| ())
-    });
-    // Drain everything older than the kill.
-    while state.take().unwrap().is_some() {}
-    while drive.take().unwrap().is_some() {}
-    while truth.take().unwrap().is_some() {}
-    let mut last_cmd_ns = 0;
-    while let Some(c) = commands.take().unwrap() {
-        last_cmd_ns = c.header().sent_ns;
-    }
-
-    env.signal("jog", libc::SIGKILL);
-    let killed_ns = monotonic_ns();
-    // A command sent in the instant before the kill may still be queued.
-    while let Some(c) = commands.take().unwrap() {
-        last_cmd_ns = c.header().sent_ns;
-    }
-    let ms = |t: u64| t.saturating_sub(killed_ns) as f64 * 1e-6;
-    let silence_ms = killed_ns.saturating_sub(last_cmd_ns) as f64 * 1e-6;
-
-    // Everything after the kill is measured on the stamps of the samples themselves, each taken
-    // as it comes (the actuator's MotorDrive every 2 ms, the world's TruthPose every 2 ms), so
-    // neither the test's polling nor a late look at the topics adds to the figures.
-    let mut brake_ns = None; // first MotorDrive with the brakes on
-    let mut zero_ns = None; // first TruthPose with both wheels below one speed quantum
-    let mut prev: Option<(u64, f64)> = None;
-    let mut peak_decel = 0.0f64; // m/s² at the rim, from consecutive TruthPose samples
-    let mut truth_gap = 0u64; // largest gap between TruthPose samples (world stalls), ns
-    let mut drive_gap = 0u64; // largest gap between MotorDrive samples (actuator stalls), ns
-    let mut prev_drive: Option<u64> = None;
-    let r = 0.16;
-    let figures = |brake: Option<u64>, zero: Option<u64>, decel: f64, tg: u64, dg: u64| {
-        format!(
-            "last command {silence_ms:.1} ms before the kill; brakes on {}; true wheel speed zero \
-             {}; peak deceleration {decel:.2} m/s²; largest gaps: TruthPose {:.1} ms, MotorDrive \
-             {:.1} ms",
-            brake.map_or("never".into(), |t| format!("{:.1} ms", ms(t))),
-            zero.map_or("never".into(), |t| format!("{:.1} ms", ms(t))),
-            tg as f64 * 1e-6,
-            dg as f64 * 1e-6,
-        )
-    };
-    // Bounded wait, polled every 0.5 ms (fast enough to take every 2 ms sample before a buffer
-    // of 4 overflows).
-    let deadline = Instant::now() + Duration::from_secs(3);
-    while brake_ns.is_none() || zero_ns.is_none() {
-        while let Some(d) = drive.take().unwrap() {
-            let ds = d.header().stamp_ns;
-            if let Some(p) = prev_drive {
-                drive_gap = drive_gap.max(ds.saturating_sub(p));
-            }
-            prev_drive = Some(ds);
-            if d.brake != 0 && brake_ns.is_none() {
-                brake_ns = Some(ds);
-            }
+        // Up to speed: both true wheel speeds within 3 % of the command (bounded wait: start-up of
+        // three processes on a loaded host, then ~1 s of acceleration at the 5 rad/s² slew limit).
+        wait_for(Duration::from_secs(20), "the chair at 1 rad/s", || {
+            truth
+                .latest()
+                .unwrap()
+                .filter(|t| t.wheel_speed.iter().all(|w| (w - OMEGA).abs() < 0.03))
+                .map(|_| ())
+        });
+        // Drain everything older than the kill.
+        while state.take().unwrap().is_some() {}
+        while drive.take().unwrap().is_some() {}
+        while truth.take().unwrap().is_some() {}
+        let mut last_cmd_ns = 0;
+        while let Some(c) = commands.take().unwrap() {
+            last_cmd_ns = c.header().sent_ns;
         }
-        while let Some(t) = truth.take().unwrap() {
-            let ts = t.header().stamp_ns;
-            let w = 0.5 * (t.wheel_speed[0] + t.wheel_speed[1]);
-            if let Some((tp, wp)) = prev {
-                truth_gap = truth_gap.max(ts.saturating_sub(tp));
-                if ts > tp + 500_000 {
-                    peak_decel = peak_decel.max((wp - w) * r / ((ts - tp) as f64 * 1e-9));
+
+        env.signal("jog", libc::SIGKILL);
+        let killed_ns = monotonic_ns();
+        // A command sent in the instant before the kill may still be queued.
+        while let Some(c) = commands.take().unwrap() {
+            last_cmd_ns = c.header().sent_ns;
+        }
+        let ms = |t: u64| t.saturating_sub(killed_ns) as f64 * 1e-6;
+        let silence_ms = killed_ns.saturating_sub(last_cmd_ns) as f64 * 1e-6;
+
+        // Everything after the kill is measured on the stamps of the samples themselves, each taken
+        // as it comes (the actuator's MotorDrive every 2 ms, the world's TruthPose every 2 ms), so
+        // neither the test's polling nor a late look at the topics adds to the figures.
+        let mut brake_ns = None; // first MotorDrive with the brakes on
+        let mut zero_ns = None; // first TruthPose with both wheels below one speed quantum
+        let mut prev: Option<(u64, f64)> = None;
+        let mut peak_decel = 0.0f64; // m/s² at the rim, from consecutive TruthPose samples
+        let mut truth_gap = 0u64; // largest gap between TruthPose samples (world stalls), ns
+        let mut drive_gap = 0u64; // largest gap between MotorDrive samples (actuator stalls), ns
+        let mut prev_drive: Option<u64> = None;
+        let r = 0.16;
+        let figures = |brake: Option<u64>, zero: Option<u64>, decel: f64, tg: u64, dg: u64| {
+            format!(
+                "last command {silence_ms:.1} ms before the kill; brakes on {}; true wheel speed zero \
+                 {}; peak deceleration {decel:.2} m/s²; largest gaps: TruthPose {:.1} ms, MotorDrive \
+                 {:.1} ms",
+                brake.map_or("never".into(), |t| format!("{:.1} ms", ms(t))),
+                zero.map_or("never".into(), |t| format!("{:.1} ms", ms(t))),
+                tg as f64 * 1e-6,
+                dg as f64 * 1e-6,
+            )
+        };
+        // Bounded wait, polled every 0.5 ms (fast enough to take every 2 ms sample before a buffer
+        // of 4 overflows).
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while brake_ns.is_none() || zero_ns.is_none() {
+            while let Some(d) = drive.take().unwrap() {
+                let ds = d.header().stamp_ns;
+                if let Some(p) = prev_drive {
+                    drive_gap = drive_gap.max(ds.saturating_sub(p));
+                }
+                prev_drive = Some(ds);
+                if d.brake != 0 && brake_ns.is_none() {
+                    brake_ns = Some(ds);
                 }
             }
-            prev = Some((ts, w));
-            if zero_ns.is_none() && t.wheel_speed.iter().all(|w| w.abs() < QUANTUM_RAD_S) {
-                zero_ns = Some(ts);
-            }
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no brakes or no stop 3 s after the kill: {}",
-            figures(brake_ns, zero_ns, peak_decel, truth_gap, drive_gap)
-        );
-        std::thread::sleep(Duration::from_micros(500));
-    }
-    let text = figures(brake_ns, zero_ns, peak_decel, truth_gap, drive_gap);
-    eprintln!("kill -9 of the commander: {text}");
-    let (brake_ms, zero_ms) = (ms(brake_ns.unwrap()), ms(zero_ns.unwrap()));
-    // (a) The deadman fires 100 ms after the last valid command (which came before the kill) and
-    // engages the brakes in the same 2 ms period (measured 71-113 ms under load); 50 ms allowed
-    // for a loaded host. A 200 ms deadman would fail here.
-    assert!(
-        brake_ms <= 100.0 + 50.0,
-        "the deadman braked {brake_ms:.1} ms after the kill (limit 150: 100 ms timeout + 50 ms \
-         scheduling): {text}"
-    );
-    // (b) The issue's figure: the true wheel speed (wheelchair-world) at zero within 250 ms of the
-    // kill. From 0.16 m/s the brakes and -12 V stop the chair in about 80 ms (2 m/s²), so the
-    // nominal figure is about 180 ms and 70 ms are left for a loaded host.
-    assert!(
-        zero_ms <= 250.0,
-        "true wheel speed zero {zero_ms:.1} ms after the kill (limit 250): {text}"
-    );
-    // Not by an implausible stop: the deceleration stays what a seated rider can take (the
-    // docs state 2.0-2.3 m/s², 0.2 g); 3 m/s² allows for the sampling of the truth.
-    assert!(
-        peak_decel <= 3.0,
-        "peak deceleration {peak_decel:.2} m/s² is too harsh for a rider: {text}"
-    );
-
-    // (c) The actuator's MotorState shows the deadman with the set-point at zero.
-    let stop_ns = wait_for(
-        Duration::from_secs(3),
-        "MotorState with the deadman flag and the set-point at zero",
-        || {
-            while let Some(m) = state.take().unwrap() {
-                if m.deadman == 1 && m.wheels.iter().all(|w| w.setpoint == 0.0) {
-                    return Some(m.header().stamp_ns);
+            while let Some(t) = truth.take().unwrap() {
+                let ts = t.header().stamp_ns;
+                let w = 0.5 * (t.wheel_speed[0] + t.wheel_speed[1]);
+                if let Some((tp, wp)) = prev {
+                    truth_gap = truth_gap.max(ts.saturating_sub(tp));
+                    if ts > tp + 500_000 {
+                        peak_decel = peak_decel.max((wp - w) * r / ((ts - tp) as f64 * 1e-9));
+                    }
+                }
+                prev = Some((ts, w));
+                if zero_ns.is_none() && t.wheel_speed.iter().all(|w| w.abs() < QUANTUM_RAD_S) {
+                    zero_ns = Some(ts);
                 }
             }
-            None
-        },
-    );
-    eprintln!(
-        "MotorState set-point zero {:.0} ms after the kill",
-        ms(stop_ns)
-    );
-
-    // The actuator keeps holding zero and counts one deadman activation. (The true speed is not
-    // re-checked here: when the simulated world process is descheduled on a loaded host it
-    // integrates the stall with the last braking voltage it received and the chair backs up in
-    // the simulation; on the robot the boards apply each command as it comes.)
-    std::thread::sleep(Duration::from_millis(500));
-    while let Some(m) = state.take().unwrap() {
+            assert!(
+                Instant::now() < deadline,
+                "no brakes or no stop 3 s after the kill: {}",
+                figures(brake_ns, zero_ns, peak_decel, truth_gap, drive_gap)
+            );
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        let text = figures(brake_ns, zero_ns, peak_decel, truth_gap, drive_gap);
+        eprintln!("kill -9 of the commander (trial {trial}): {text}");
+        // A stalled world (TruthPose gap beyond STALL_NS) integrates the stall in retrospect with
+        // the commands it missed, which moves the stop in simulated time by the stall: that trial
+        // measures the host, not the chair. Repeat it (at most TRIALS times; the last one counts
+        // whatever happened, and its figures name the stall).
+        if truth_gap > STALL_NS && trial < TRIALS {
+            eprintln!(
+                "  the simulated world stalled {:.1} ms: trial repeated",
+                truth_gap as f64 * 1e-6
+            );
+            continue;
+        }
+        let (brake_ms, zero_ms) = (ms(brake_ns.unwrap()), ms(zero_ns.unwrap()));
+        // (a) The deadman fires 100 ms after the last valid command (which came before the kill) and
+        // engages the brakes in the same 2 ms period (measured 71-113 ms under load); 50 ms allowed
+        // for a loaded host. A 200 ms deadman would fail here.
         assert!(
-            m.deadman == 1 && m.wheels.iter().all(|w| w.setpoint == 0.0),
-            "not holding zero: {:?}",
-            *m
+            brake_ms <= 100.0 + 50.0,
+            "the deadman braked {brake_ms:.1} ms after the kill (limit 150: 100 ms timeout + 50 ms \
+             scheduling): {text}"
         );
+        // (b) The issue's figure: the true wheel speed (wheelchair-world) at zero within 250 ms of the
+        // kill. From 0.16 m/s the brakes and -12 V stop the chair in about 80 ms (2 m/s²), so the
+        // nominal figure is about 180 ms and 70 ms are left for a loaded host.
+        assert!(
+            zero_ms <= 250.0,
+            "true wheel speed zero {zero_ms:.1} ms after the kill (limit 250): {text}"
+        );
+        // Not by an implausible stop: the deceleration stays what a seated rider can take (the
+        // docs state 2.0-2.3 m/s², 0.2 g); 3 m/s² allows for the sampling of the truth.
+        assert!(
+            peak_decel <= 3.0,
+            "peak deceleration {peak_decel:.2} m/s² is too harsh for a rider: {text}"
+        );
+
+        // (c) The actuator's MotorState shows the deadman with the set-point at zero.
+        let stop_ns = wait_for(
+            Duration::from_secs(3),
+            "MotorState with the deadman flag and the set-point at zero",
+            || {
+                while let Some(m) = state.take().unwrap() {
+                    if m.deadman == 1 && m.wheels.iter().all(|w| w.setpoint == 0.0) {
+                        return Some(m.header().stamp_ns);
+                    }
+                }
+                None
+            },
+        );
+        eprintln!(
+            "MotorState set-point zero {:.0} ms after the kill",
+            ms(stop_ns)
+        );
+
+        // The actuator keeps holding zero and counts one deadman activation. (The true speed is not
+        // re-checked here: when the simulated world process is descheduled on a loaded host it
+        // integrates the stall with the last braking voltage it received and the chair backs up in
+        // the simulation; on the robot the boards apply each command as it comes.)
+        std::thread::sleep(Duration::from_millis(500));
+        while let Some(m) = state.take().unwrap() {
+            assert!(
+                m.deadman == 1 && m.wheels.iter().all(|w| w.setpoint == 0.0),
+                "not holding zero: {:?}",
+                *m
+            );
+        }
+        let health = rt.subscriber(&topics::health("actuator")).unwrap();
+        let h: Health = wait_for(Duration::from_secs(2), "actuator health", || {
+            health.latest().unwrap().map(|h| *h)
+        });
+        // At least the one activation after the kill (a commander descheduled for 100 ms on a loaded
+        // host also fires it, correctly).
+        assert!(h.counters[2] >= 1, "deadman activations {:?}", h.counters);
+        assert!(h.counters[0] > 10, "commands accepted {:?}", h.counters);
+        break;
     }
-    let health = rt.subscriber(&topics::health("actuator")).unwrap();
-    let h: Health = wait_for(Duration::from_secs(2), "actuator health", || {
-        health.latest().unwrap().map(|h| *h)
-    });
-    // At least the one activation after the kill (a commander descheduled for 100 ms on a loaded
-    // host also fires it, correctly).
-    assert!(h.counters[2] >= 1, "deadman activations {:?}", h.counters);
-    assert!(h.counters[0] > 10, "commands accepted {:?}", h.counters);
 }
 
 #[test]
