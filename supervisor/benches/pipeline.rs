@@ -15,6 +15,7 @@
 
 use std::path::PathBuf;
 use std::process::Command;
+use wheelchair::service::Service;
 
 fn main() {
     let mut seconds = 60.0f64;
@@ -34,16 +35,12 @@ fn main() {
     }
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_wheelchair"));
     let dir = exe.parent().expect("binary directory").to_path_buf();
-    for svc in [
-        "world",
-        "sensor",
-        "mapper",
-        "localizer",
-        "planner",
-        "controller",
-        "actuator",
-    ] {
-        let bin = dir.join(format!("wheelchair-{svc}"));
+    // What the simulation starts (the console stays off in `wheelchair sim`).
+    for svc in Service::START_ORDER
+        .into_iter()
+        .filter(|s| *s != Service::Console)
+    {
+        let bin = dir.join(svc.binary_name());
         if !bin.exists() {
             eprintln!(
                 "pipeline: {} is missing; run `cargo build --release --workspace --bins` first",

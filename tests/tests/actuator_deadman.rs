@@ -15,10 +15,11 @@
 //! from the world's TruthPose samples (500 Hz in this config), each taken as it comes, so the
 //! test's polling does not add to the figures; every figure is in the failure messages.
 
-use shared_types::msg::Health;
+use shared_types::msg::{Health, TruthPose};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
 use std::time::{Duration, Instant};
+use wheelchair_runtime::Subscriber;
 use wheelchair_tests::{wait_for, TestEnv};
 
 /// One speed quantum of the actuator's encoders: 1 tick (2π/8192 rad) over its 20 ms window.
@@ -52,6 +53,17 @@ fn physics_in_real_time(pid: u32) {
     }
 }
 
+/// Waits (bounded) until both true wheel speeds are within 3 % of the jog command.
+fn wait_at_speed(truth: &Subscriber<TruthPose>) {
+    wait_for(Duration::from_secs(20), "the chair at 1 rad/s", || {
+        truth
+            .latest()
+            .unwrap()
+            .filter(|t| t.wheel_speed.iter().all(|w| (w - OMEGA).abs() < 0.03))
+            .map(|_| ())
+    });
+}
+
 fn start_chair(env: &mut TestEnv, cfg: &str) {
     let world = env.spawn("world", "wheelchair-world", &["run", "--config", cfg]);
     physics_in_real_time(world);
@@ -79,13 +91,7 @@ fn killing_the_commander_stops_the_chair() {
 
         // Up to speed: both true wheel speeds within 3 % of the command (bounded wait: start-up of
         // three processes on a loaded host, then ~1 s of acceleration at the 5 rad/s² slew limit).
-        wait_for(Duration::from_secs(20), "the chair at 1 rad/s", || {
-            truth
-                .latest()
-                .unwrap()
-                .filter(|t| t.wheel_speed.iter().all(|w| (w - OMEGA).abs() < 0.03))
-                .map(|_| ())
-        });
+        wait_at_speed(&truth);
         // Drain everything older than the kill.
         while state.take().unwrap().is_some() {}
         while drive.take().unwrap().is_some() {}
@@ -248,13 +254,7 @@ fn a_killed_actuator_is_stopped_by_the_boards_and_a_restart_takes_over_smoothly(
     let drive = rt.subscriber(&topics::MOTOR_DRIVE).unwrap();
     let world_health = rt.subscriber(&topics::health("world")).unwrap();
     start_chair(&mut env, &cfg);
-    wait_for(Duration::from_secs(20), "the chair at 1 rad/s", || {
-        truth
-            .latest()
-            .unwrap()
-            .filter(|t| t.wheel_speed.iter().all(|w| (w - OMEGA).abs() < 0.03))
-            .map(|_| ())
-    });
+    wait_at_speed(&truth);
     let trips_before = wait_for(Duration::from_secs(2), "world health", || {
         world_health.latest().unwrap().map(|h| h.counters[2])
     });
@@ -363,13 +363,7 @@ fn sigterm_brakes_and_exits_zero() {
     let truth = rt.subscriber(&topics::TRUTH_POSE).unwrap();
     let drive = rt.subscriber(&topics::MOTOR_DRIVE).unwrap();
     start_chair(&mut env, &cfg);
-    wait_for(Duration::from_secs(20), "the chair at 1 rad/s", || {
-        truth
-            .latest()
-            .unwrap()
-            .filter(|t| t.wheel_speed.iter().all(|w| (w - OMEGA).abs() < 0.03))
-            .map(|_| ())
-    });
+    wait_at_speed(&truth);
     while drive.take().unwrap().is_some() {}
     env.signal("actuator", libc::SIGTERM);
     // Collect its drive samples while it brakes (a dead publisher's samples are gone).

@@ -366,12 +366,15 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
     driver.click_at(sx, sy);
     // The stop request the page's click made the console publish (its send time, monotonic).
     let mut request_ns = None;
-    let (stopped, still_ns) = loop {
+    let note_request = |request_ns: &mut Option<u64>| {
         while let Ok(Some(r)) = stops.take() {
             if r.stop == 1 && request_ns.is_none() {
-                request_ns = Some(r.header.sent_ns);
+                *request_ns = Some(r.header.sent_ns);
             }
         }
+    };
+    let (stopped, still_ns) = loop {
+        note_request(&mut request_ns);
         let t = latest_truth(&truth, &mut last).unwrap();
         if t.v.abs() < 0.01 && t.omega.abs() < 0.01 {
             break (t_click.elapsed(), monotonic_ns());
@@ -382,11 +385,7 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
         );
         std::thread::sleep(Duration::from_millis(2));
     };
-    while let Ok(Some(r)) = stops.take() {
-        if r.stop == 1 && request_ns.is_none() {
-            request_ns = Some(r.header.sent_ns);
-        }
-    }
+    note_request(&mut request_ns);
     let request_ns = request_ns.expect("the console published no stop request for the click");
     // From the request to rest: the chair's part (console -> controller -> actuator -> wheels),
     // measured late rather than early (the still moment is when this test saw it). The click
