@@ -146,9 +146,24 @@ MOUNT = {
     ("console", "laser_offset_x"): LASER_X_M,
 }
 
+# The stop budget (docs/DESIGN.md, safety stance): the chair must be at rest within 300 ms of
+# the wheel side going down. The slower of the two stops sets the top speed. With the actuator
+# down, the boards' own 100 ms watchdog cuts the motors and brakes (15 N m per wheel on
+# J = 0.0103 + 0.04 + 115 x 0.16^2 / 2 = 1.52 kg m^2: 9.9 rad/s^2, 1.58 m/s^2 at the rim); with the
+# controller down, the actuator's 100 ms deadman (after the last command, at most one 50 Hz
+# period earlier) brakes and drives -12 V (12.6 rad/s^2). A wheel at 1.6 rad/s (0.256 m/s) is
+# then at rest 0.102 + 0.162 = 0.264 s, or 0.120 + 0.127 = 0.247 s, after the fault: over 30 ms
+# of the 300 ms left for the host. The reference runs at 0.25 m/s, under the wheel limit. Both wheels are scaled together under the wheel limit, so arcs
+# keep their shape. tests/tests/deploy_configs.rs recomputes this from the assembled configs.
+STOP_BUDGET = {
+    ("controller", "max_speed_m_s"): "0.25",
+    ("controller", "max_wheel_speed_rad_s"): "1.6",
+}
+
 # (section, key) -> value for each target; everything else is the fragment's default.
 ROBOT = {
     **MOUNT,
+    **STOP_BUDGET,
     ("sensor", "backend"): '"urg"',
     ("sensor.urg", "device"): '"/dev/urg04lx"',
     # The udev name hides the ttyACM* that "auto" recognises as USB.
@@ -162,6 +177,7 @@ ROBOT = {
 }
 SIM = {
     **MOUNT,
+    **STOP_BUDGET,
     ("sensor.sim", "mount_x_m"): LASER_X_M,
     ("world", "map"): WORLD_MAP,
     # In the living room, facing the hall door's wall (x east, y north).

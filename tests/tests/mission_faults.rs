@@ -6,7 +6,7 @@
 //! A killed service is back in about 0.2 s, before a chair at 0.46 m/s can be at rest, so the
 //! wheel side is also taken down for longer: the controller and then the actuator are each
 //! frozen (SIGSTOP) for 0.6 s while the chair drives; the chair must not speed up and must be
-//! still before they resume, and the time to still is printed (against the 300 ms target).
+//! still within 300 ms, and the time to still is printed.
 //!
 //! The same mission also has `wheelchair trace` run against it: every service reports a cycle
 //! rate and the controller's wheel commands an end-to-end age.
@@ -177,15 +177,15 @@ fn every_service_killed_once_and_the_goal_is_still_reached() {
     // frozen (SIGSTOP) for 0.6 s while the chair drives: no wheel commands, or no motor drive,
     // and no restart either (the supervisor's hung limit is 1 s). The actuator's 100 ms
     // deadman (or the motor boards' own 100 ms watchdog) must stop the chair while it is down:
-    // it never speeds up, and it is still before the 0.6 s are over. The time to still is
-    // reported against the issue's 300 ms, which a chair at cruise speed (0.44 m/s) cannot
-    // meet after a 100 ms deadman at a deceleration a rider tolerates (README).
+    // it never speeds up, and it is still within the issue's 300 ms (the deploy configs' top
+    // speed is set by that budget: docs/DESIGN.md, tests/tests/deploy_configs.rs).
     let mut frozen = Vec::new();
     for svc in ["controller", "actuator"] {
-        let cruising = |p: &Probe| p.speed().is_some_and(|(v, _)| v.abs() > 0.3);
+        // Near the 0.25 m/s top speed, where the stop takes longest.
+        let cruising = |p: &Probe| p.speed().is_some_and(|(v, _)| v.abs() > 0.22);
         assert!(
             p.wait(Duration::from_secs(20), cruising).is_some(),
-            "the chair did not drive at 0.3 m/s again before freezing the {svc}; supervisor log \
+            "the chair did not drive at 0.22 m/s again before freezing the {svc}; supervisor log \
              tail:\n{}",
             log()
         );
@@ -222,6 +222,12 @@ fn every_service_killed_once_and_the_goal_is_still_reached() {
                 log()
             )
         });
+        assert!(
+            stop_s <= 0.3,
+            "{svc} frozen at {v_freeze:.2} m/s: still only after {stop_s:.3} s (want <= 0.3 s); \
+             log:\n{}",
+            log()
+        );
         frozen.push(format!(
             "{svc} frozen at {v_freeze:.2} m/s: still after {stop_s:.3} s"
         ));
