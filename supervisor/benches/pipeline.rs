@@ -12,9 +12,18 @@
 //! It runs the real binaries (the supervisor finds the services next to itself), so build them
 //! first. The mission report is kept in `target/pipeline-bench.json`. The load average is
 //! printed with the figures: other work on the machine moves the latency tail most.
+//!
+//! Alongside the mission a host probe (a thread of this process that sleeps 1 ms at a time,
+//! under SCHED_FIFO when allowed) records how late each wake-up is, and `/proc/stat` gives the
+//! steal time. A stall of the host itself delays whatever chain of the pipeline it falls on:
+//! when the probe, which preempts every service, is itself late by more than 5 ms a few times
+//! a second, the e2e tail measures the host, not the pipeline.
 
 use std::path::PathBuf;
 use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 use wheelchair::service::Service;
 
 fn main() {
@@ -53,6 +62,12 @@ fn main() {
     let run_dir = std::env::temp_dir().join(format!("wheelchair-pipeline-{}", std::process::id()));
     eprintln!("pipeline: {seconds} s simulated mission on the default world ...");
     let load_before = load_average();
+    let steal_before = steal_ticks();
+    let stop = Arc::new(AtomicBool::new(false));
+    let probe = {
+        let stop = stop.clone();
+        std::thread::spawn(move || host_probe(&stop))
+    };
     let status = Command::new(&exe)
         .args(["sim", "--laps", "1000", "--timeout"])
         .arg(seconds.to_string())
@@ -64,6 +79,11 @@ fn main() {
         .status()
         .expect("cannot run wheelchair sim");
     let load_after = load_average();
+    stop.store(true, Ordering::Relaxed);
+    let host = probe.join().expect("host probe thread");
+    let steal = steal_ticks()
+        .zip(steal_before)
+        .map(|(a, b)| a.saturating_sub(b));
     let text = std::fs::read_to_string(&report).unwrap_or_else(|e| {
         eprintln!("pipeline: no report from wheelchair sim ({status}): {e}");
         std::process::exit(1)
@@ -94,6 +114,7 @@ fn main() {
         f("e2e_latency_p50_us") / 1e3,
         verdict(p99_ms <= 5.0)
     );
+    host.print(steal);
     println!("  report: {}", report.display());
     let _ = std::fs::remove_dir_all(&run_dir);
     if r["collisions"].as_u64() != Some(0) || r["legs_reached"].as_u64().unwrap_or(0) == 0 {
@@ -114,4 +135,98 @@ fn load_average() -> String {
     std::fs::read_to_string("/proc/loadavg")
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
         .unwrap_or_else(|_| "?".into())
+}
+
+/// What the host probe saw: how late its 1 ms sleeps woke.
+struct HostStalls {
+    wall_s: f64,
+    wakeups: u64,
+    /// Wake-ups later than 5 ms, and the wall time they covered, s.
+    over_5ms: u64,
+    in_5ms_s: f64,
+    over_20ms: u64,
+    worst_ms: f64,
+    fifo: bool,
+}
+
+impl HostStalls {
+    /// Prints the figures. A thread that preempts every normal-priority process and still
+    /// wakes more than 5 ms late was held up by the host (kernel or hypervisor), not by the
+    /// pipeline; any chain of the pipeline that such a stall falls on is late by it too.
+    fn print(&self, steal_ticks: Option<u64>) {
+        let per_s = |n: u64| n as f64 / self.wall_s.max(1e-9);
+        println!(
+            "  host probe ({} 1 ms sleeper, {} wake-ups over {:.0} s): late by over 5 ms {} \
+             times ({:.2} per s, {:.2} % of the wall time), over 20 ms {} times ({:.2} per s), \
+             worst {:.1} ms",
+            if self.fifo {
+                "SCHED_FIFO"
+            } else {
+                "normal-priority"
+            },
+            self.wakeups,
+            self.wall_s,
+            self.over_5ms,
+            per_s(self.over_5ms),
+            100.0 * self.in_5ms_s / self.wall_s.max(1e-9),
+            self.over_20ms,
+            per_s(self.over_20ms),
+            self.worst_ms
+        );
+        if let Some(t) = steal_ticks {
+            println!(
+                "  steal time (/proc/stat, both CPUs): {:.2} s over the run",
+                t as f64 / clock_ticks()
+            );
+        }
+    }
+}
+
+/// Sleeps 1 ms at a time until `stop`, recording how late each wake-up is.
+fn host_probe(stop: &AtomicBool) -> HostStalls {
+    let param = libc::sched_param { sched_priority: 10 };
+    // SAFETY: sched_setscheduler(2) on the calling thread (pid 0) with a valid parameter.
+    let fifo = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
+    let t0 = Instant::now();
+    let mut h = HostStalls {
+        wall_s: 0.0,
+        wakeups: 0,
+        over_5ms: 0,
+        in_5ms_s: 0.0,
+        over_20ms: 0,
+        worst_ms: 0.0,
+        fifo,
+    };
+    while !stop.load(Ordering::Relaxed) {
+        let t = Instant::now();
+        std::thread::sleep(Duration::from_millis(1));
+        let late = t.elapsed().as_secs_f64() - 1e-3;
+        h.wakeups += 1;
+        h.worst_ms = h.worst_ms.max(late * 1e3);
+        if late > 0.005 {
+            h.over_5ms += 1;
+            h.in_5ms_s += late;
+        }
+        if late > 0.020 {
+            h.over_20ms += 1;
+        }
+    }
+    h.wall_s = t0.elapsed().as_secs_f64();
+    h
+}
+
+/// Total steal ticks of all CPUs (the 8th number of /proc/stat's `cpu` line), if readable.
+fn steal_ticks() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/stat").ok()?;
+    text.lines().next()?.split_whitespace().nth(8)?.parse().ok()
+}
+
+fn clock_ticks() -> f64 {
+    // SAFETY: sysconf(3) has no preconditions.
+    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if t > 0 {
+        t as f64
+    } else {
+        100.0
+    }
 }
