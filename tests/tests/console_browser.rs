@@ -348,9 +348,9 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
         assert!(Instant::now() < deadline, "the chair never started moving");
         std::thread::sleep(Duration::from_millis(5));
     }
-    // Stop from cruising speed if it gets there within a few seconds.
+    // Stop from near the 0.25 m/s top speed if it gets there within a few seconds.
     let cruise = Instant::now() + Duration::from_secs(4);
-    while Instant::now() < cruise && latest_truth(&truth, &mut last).is_some_and(|t| t.v < 0.3) {
+    while Instant::now() < cruise && latest_truth(&truth, &mut last).is_some_and(|t| t.v < 0.22) {
         std::thread::sleep(Duration::from_millis(5));
     }
     let stop =
