@@ -1,6 +1,7 @@
 //! The runtime between real processes: ordering and header integrity, history for late
 //! subscribers, namespace isolation, and layout mismatch detection.
 
+use shared_types::topics;
 use std::time::Duration;
 use wheelchair_tests::{wait_for, TestEnv};
 
@@ -124,10 +125,14 @@ fn a_subscriber_with_another_layout_gets_an_error_naming_the_topic() {
             "10000",
         ],
     );
-    wait_for(Duration::from_secs(10), "publisher running", || {
-        wheelchair_runtime::namespace::node_count(&env.namespace)
-            .ok()
-            .filter(|&n| n >= 1)
+    // Until a scan arrives the publisher's node may exist without its /scan service, and the
+    // wrong layout would then create the service itself instead of meeting the real one.
+    let rt = env.runtime("layout-test");
+    let scans = rt
+        .subscriber(&topics::SCAN)
+        .expect("subscribe with the real layout");
+    wait_for(Duration::from_secs(10), "a scan from the publisher", || {
+        scans.take().ok().flatten().map(|_| ())
     });
     let out = env
         .command("wheelchair-probe")
