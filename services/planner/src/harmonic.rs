@@ -148,6 +148,27 @@ impl Potential {
     }
 }
 
+/// Tells glibc's allocator, once per process, to keep the memory a solve frees for the next
+/// one instead of returning it to the kernel. A solve allocates and frees ~12 MB at 400 x 400
+/// cells (~90 MB at 1200 x 1000) in arrays of a few MB; by default glibc serves those with
+/// fresh `mmap`s and unmaps them on free, so every solve paid for faulting in and zeroing
+/// fresh pages again (~10 % of a solve at 400 x 400, ~15-20 % at 1200 x 1000). The planner
+/// solves over and over on maps of the same size, so it keeps its peak footprint instead
+/// (the mmap threshold goes to glibc's maximum of 32 MB, and the heap top is only trimmed
+/// beyond 1 GB free). Other allocators and platforms are left alone.
+fn keep_freed_memory() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        // SAFETY: mallopt only changes glibc allocator parameters; it is thread-safe and
+        // is given valid parameter numbers and values.
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+        }
+    });
+}
+
 /// Solves the harmonic field of `goal` on `cs`. `goal` must be a free cell (the caller checks).
 /// With `warm` (a previous solution for the same goal and map size) the solve starts from it,
 /// otherwise from the geodesic guess.
@@ -157,6 +178,7 @@ pub fn solve(
     cfg: &SolverConfig,
     warm: Option<&Potential>,
 ) -> Potential {
+    keep_freed_memory();
     let t0 = Instant::now();
     let (w, h) = (cs.width() as usize, cs.height() as usize);
     let pw = w + 2;
