@@ -107,6 +107,11 @@ struct Graph {
     tgt: Vec<u32>,
     x: Vec<f64>,
     f: Vec<f64>,
+    /// Largest `col - i` over the entries of row i (0 if none): a forward sweep has given
+    /// node i's neighbours their new values once it has passed node i + `ahead`.
+    ahead: usize,
+    /// Largest `i - col` likewise: a backward sweep at node i reads nodes down to i - `behind`.
+    behind: usize,
 }
 
 impl Graph {
@@ -114,33 +119,52 @@ impl Graph {
         self.diag.len()
     }
 
-    fn gauss_seidel(&mut self, forward: bool) {
+    /// Checks the invariants that [`Self::relax`] relies on.
+    fn check(&self) {
         let n = self.n();
         assert!(self.ptr.len() == n + 1 && self.col.len() == self.val.len());
         assert!(self.x.len() == n && self.f.len() == n && self.inv_diag.len() == n);
         assert!(self.ptr[n] as usize == self.col.len());
         debug_assert!(self.col.iter().all(|&c| (c as usize) < n));
-        let mut step = |i: usize| {
-            // SAFETY: i < n; the row pointers are non-decreasing up to ptr[n] = nnz
-            // (galerkin_pattern builds them so) and every column is a node of this level (< n),
-            // lengths asserted above.
-            unsafe {
-                let (a, b) = (
-                    *self.ptr.get_unchecked(i) as usize,
-                    *self.ptr.get_unchecked(i + 1) as usize,
-                );
-                let mut s = *self.f.get_unchecked(i);
-                for e in a..b {
-                    s += self.val.get_unchecked(e)
-                        * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
-                }
-                *self.x.get_unchecked_mut(i) = s * self.inv_diag.get_unchecked(i);
-            }
-        };
+    }
+
+    /// Gauss-Seidel update of node i: x_i = (f_i + Σ_j a_ij x_j) / d_i.
+    ///
+    /// # Safety
+    /// `i < n` and [`Self::check`] holds (every column is a node of this level and the row
+    /// pointers are non-decreasing up to `ptr[n]` = nnz, as `galerkin_pattern` builds them).
+    #[inline(always)]
+    unsafe fn relax(&mut self, i: usize) {
+        let (a, b) = (
+            *self.ptr.get_unchecked(i) as usize,
+            *self.ptr.get_unchecked(i + 1) as usize,
+        );
+        let mut s = *self.f.get_unchecked(i);
+        for e in a..b {
+            s += self.val.get_unchecked(e)
+                * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
+        }
+        *self.x.get_unchecked_mut(i) = s * self.inv_diag.get_unchecked(i);
+    }
+
+    /// Residual f_i - d_i x_i + Σ_j a_ij x_j of node i (bounds-checked).
+    #[inline(always)]
+    fn residual_at(&self, i: usize) -> f64 {
+        let mut r = self.f[i] - self.diag[i] * self.x[i];
+        for e in self.ptr[i] as usize..self.ptr[i + 1] as usize {
+            r += self.val[e] * self.x[self.col[e] as usize];
+        }
+        r
+    }
+
+    fn gauss_seidel(&mut self, forward: bool) {
+        let n = self.n();
+        self.check();
+        // SAFETY: i < n, invariants checked above.
         if forward {
-            (0..n).for_each(&mut step);
+            (0..n).for_each(|i| unsafe { self.relax(i) });
         } else {
-            (0..n).rev().for_each(&mut step);
+            (0..n).rev().for_each(|i| unsafe { self.relax(i) });
         }
     }
 }
@@ -885,6 +909,13 @@ fn galerkin_pattern(
 fn empty_graph(ptr: Vec<u32>, col: Vec<u32>) -> Graph {
     let nc = ptr.len() - 1;
     let nnz = col.len();
+    let (mut ahead, mut behind) = (0usize, 0usize);
+    for i in 0..nc {
+        for &c in &col[ptr[i] as usize..ptr[i + 1] as usize] {
+            ahead = ahead.max((c as usize).saturating_sub(i));
+            behind = behind.max(i.saturating_sub(c as usize));
+        }
+    }
     Graph {
         ptr,
         col,
@@ -897,6 +928,8 @@ fn empty_graph(ptr: Vec<u32>, col: Vec<u32>) -> Graph {
         tgt: Vec::new(),
         x: vec![0.0; nc],
         f: vec![0.0; nc],
+        ahead,
+        behind,
     }
 }
 
@@ -1027,8 +1060,13 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
     debug_assert!(n0 == node0 && n1 - n0 == cg.len());
     cg.iter_mut().for_each(|v| *v = 0.0);
     cnt.iter_mut().for_each(|v| *v = 0);
-    for j in rows.clone() {
-        for k in j * pw..(j + 1) * pw {
+    // Only the spans' columns hold unknowns (every other cell has no parent).
+    let lo = f.spans.partition_point(|sp| (sp.0 as usize) < rows.start);
+    let hi = f.spans.partition_point(|sp| (sp.0 as usize) < rows.end);
+    let spans = &f.spans[lo..hi];
+    let cols = |&(j, a, b): &(u32, u32, u32)| (j as usize, a as usize..b as usize + 1);
+    for (j, is) in spans.iter().map(cols) {
+        for k in j * pw + is.start..j * pw + is.end {
             let p = f.parent[k];
             if p != NONE {
                 cg[p as usize - node0] += g[k];
@@ -1044,10 +1082,14 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
     diag.iter_mut().for_each(|v| *v = 0.0);
     let [rw0, rw1] = rw;
     let m_off = rows.start * hw;
-    for j in rows {
-        for i in 1..pw - 1 {
-            let k = j * pw + i;
-            let p = f.parent[k];
+    for (j, is) in spans.iter().map(cols) {
+        let (t0, t1) = (
+            &f.tgt[j * pw..(j + 1) * pw],
+            &f.parent[j * pw..(j + 1) * pw],
+        );
+        let (w0, w1) = (&f.w[j & 1], &f.w[1 - (j & 1)]);
+        for i in is {
+            let p = t1[i];
             if p == NONE {
                 continue;
             }
@@ -1055,21 +1097,25 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
             let (cc, m) = ((i + j) & 1, j * hw + i / 2);
             // Members of a level-1 node are at most two cells apart, so the exponent is a few
             // nats and f32 is exact enough and faster.
-            let r = (2.0 * (cg[pl] - g[k]) as f32).clamp(-80.0, 80.0).exp() as f64;
+            let r = (2.0 * (cg[pl] - g[j * pw + i]) as f32)
+                .clamp(-80.0, 80.0)
+                .exp() as f64;
+            let wc = if i & 1 == 0 { w0 } else { w1 };
             if cc == 0 {
                 rw0[m - m_off] = r;
             } else {
                 rw1[m - m_off] = r;
             }
-            diag[pl] += r;
+            let mut dg = diag[pl] + r;
             for d in 0..4 {
-                let w = f.w[cc][d][m] as f64;
-                match f.tgt[k][d] {
+                let w = wc[d][m] as f64;
+                match t0[i][d] {
                     NONE => {}
-                    DIAG => diag[pl] -= r * w,
+                    DIAG => dg -= r * w,
                     e => val[e as usize - entry0] += r * w,
                 }
             }
+            diag[pl] = dg;
         }
     }
 }
@@ -1566,18 +1612,27 @@ impl Hierarchy {
             }
             return;
         }
-        self.graphs[l].gauss_seidel(true);
         {
+            // Forward Gauss-Seidel and the restriction of its residual in one pass: node
+            // i - ahead's residual is taken once the sweep has passed all its neighbours, so
+            // it sees exactly the values of a separate pass after the sweep (same numbers to
+            // the bit, summed in the same order), while its row is still in cache.
             let (lo, hi) = self.graphs.split_at_mut(l + 1);
-            let (g, c) = (&lo[l], &mut hi[0]);
+            let (g, c) = (&mut lo[l], &mut hi[0]);
             c.f.iter_mut().for_each(|v| *v = 0.0);
             c.x.iter_mut().for_each(|v| *v = 0.0);
-            for i in 0..g.n() {
-                let mut r = g.f[i] - g.diag[i] * g.x[i];
-                for e in g.ptr[i] as usize..g.ptr[i + 1] as usize {
-                    r += g.val[e] * g.x[g.col[e] as usize];
+            g.check();
+            assert!(g.parent.len() == g.n() && g.rw.len() == g.n());
+            let (n, ahead) = (g.n(), g.ahead);
+            for t in 0..n + ahead {
+                if t < n {
+                    // SAFETY: t < n, invariants checked above.
+                    unsafe { g.relax(t) };
                 }
-                c.f[g.parent[i] as usize] += g.rw[i] * r;
+                if t >= ahead {
+                    let i = t - ahead;
+                    c.f[g.parent[i] as usize] += g.rw[i] * g.residual_at(i);
+                }
             }
         }
         // W-cycle only where the next level is much smaller: where coarsening has stalled
@@ -1596,13 +1651,24 @@ impl Hierarchy {
             self.cycle(l + 1, gamma, over_correction);
         }
         {
+            // The coarse correction and the backward Gauss-Seidel sweep in one pass: the
+            // correction runs `behind` nodes ahead of the sweep, so every node the sweep reads
+            // is already corrected (same numbers to the bit as two passes).
             let (lo, hi) = self.graphs.split_at_mut(l + 1);
             let (g, c) = (&mut lo[l], &hi[0]);
-            for i in 0..g.n() {
-                g.x[i] += over_correction * c.x[g.parent[i] as usize];
+            g.check();
+            let (n, behind) = (g.n(), g.behind);
+            for t in 0..n + behind {
+                if t < n {
+                    let i = n - 1 - t;
+                    g.x[i] += over_correction * c.x[g.parent[i] as usize];
+                }
+                if t >= behind {
+                    // SAFETY: t - behind < n, invariants checked above.
+                    unsafe { g.relax(n - 1 - (t - behind)) };
+                }
             }
         }
-        self.graphs[l].gauss_seidel(false);
     }
 }
 
