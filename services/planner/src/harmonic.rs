@@ -244,6 +244,8 @@ pub fn solve(
             mg.fold(&mut psi, &mut g);
         }
     }
+    // A last correction is still pending when the sweeps ran out before convergence.
+    mg.finish(&mut psi);
     let t_out = Instant::now();
     let mut log_psi = vec![f64::NEG_INFINITY; w * h];
     let out_rows = |rows: &mut [f64], j0: usize| {

@@ -71,6 +71,10 @@ const STALL_DEN: usize = 10;
 const COARSEST_SWEEPS: usize = 4;
 /// Marks a fine link whose two ends fall in the same coarse node (it adds to the diagonal).
 const DIAG: u32 = u32::MAX - 1;
+/// [`Fine::tgt`]'s "no link" (towards a cell that is not an unknown).
+const T_NONE: u8 = u8::MAX;
+/// [`Fine::tgt`]'s [`DIAG`].
+const T_DIAG: u8 = u8::MAX - 1;
 
 /// Settings of one multigrid cycle.
 #[derive(Clone, Copy, Debug)]
@@ -509,6 +513,42 @@ fn residual_span(
     psi: &Field,
     span: (u32, u32, u32),
     only: Option<usize>,
+    coarse: Option<&mut Graph>,
+    worst: &mut f64,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { residual_span_avx2(f, psi, span, only, coarse, worst) };
+        return;
+    }
+    residual_span_generic(f, psi, span, only, coarse, worst);
+}
+
+/// [`residual_span`] with 4 f64 lanes for the residuals (no FMA: the same numbers to the bit
+/// as the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn residual_span_avx2(
+    f: &Fine,
+    psi: &Field,
+    span: (u32, u32, u32),
+    only: Option<usize>,
+    coarse: Option<&mut Graph>,
+    worst: &mut f64,
+) {
+    residual_span_generic(f, psi, span, only, coarse, worst);
+}
+
+/// Cells per block of [`residual_span_generic`]'s vectorised residual loop.
+const RES_BLOCK: usize = 32;
+
+#[inline(always)]
+fn residual_span_generic(
+    f: &Fine,
+    psi: &Field,
+    span: (u32, u32, u32),
+    only: Option<usize>,
     mut coarse: Option<&mut Graph>,
     worst: &mut f64,
 ) {
@@ -521,37 +561,67 @@ fn residual_span(
             continue;
         };
         let (p, q, w) = (&psi.c[c], &psi.c[1 - c], &f.w[c]);
-        for m in m0..m0 + len {
-            let par = f.parent_split[c][m];
-            if par == NONE {
-                continue;
+        let mut rbuf = [0f64; RES_BLOCK];
+        for b0 in (m0..m0 + len).step_by(RES_BLOCK) {
+            let nb = RES_BLOCK.min(m0 + len - b0);
+            // The residuals of a block in one unit-stride loop (vectorised), summed in the
+            // same order as cell by cell.
+            {
+                let (pb, rb) = (&p[b0..b0 + nb], &mut rbuf[..nb]);
+                let (we, ww) = (&w[0][b0..b0 + nb], &w[1][b0..b0 + nb]);
+                let (wn, ws) = (&w[2][b0..b0 + nb], &w[3][b0..b0 + nb]);
+                let (qe, qw) = (&q[b0 + e..b0 + e + nb], &q[b0 + e - 1..b0 + e - 1 + nb]);
+                let (qn, qs) = (&q[b0 + hw..b0 + hw + nb], &q[b0 - hw..b0 - hw + nb]);
+                for t in 0..nb {
+                    rb[t] = we[t] as f64 * qe[t] as f64
+                        + ww[t] as f64 * qw[t] as f64
+                        + wn[t] as f64 * qn[t] as f64
+                        + ws[t] as f64 * qs[t] as f64
+                        - pb[t] as f64;
+                }
             }
-            let pm = p[m] as f64;
-            let r = w[0][m] as f64 * q[m + e] as f64
-                + w[1][m] as f64 * q[m + e - 1] as f64
-                + w[2][m] as f64 * q[m + hw] as f64
-                + w[3][m] as f64 * q[m - hw] as f64
-                - pm;
-            if let Some(cg) = coarse.as_deref_mut() {
-                cg.f[par as usize] += f.rw[c][m] * r;
+            for (t, &r) in rbuf[..nb].iter().enumerate() {
+                let m = b0 + t;
+                let par = f.parent_split[c][m];
+                if par == NONE {
+                    continue;
+                }
+                let pm = p[m] as f64;
+                residual_cell(&mut coarse, f.rw[c][m], par, pm, r, worst);
             }
-            // No division unless the cell may be the new worst (worst only grows).
-            if pm > 0.0 && r.abs() <= *worst * pm {
-                continue;
-            }
-            // Ψ <= 0 (or NaN) is as far from converged as it gets.
-            let rel = if pm > 0.0 {
-                r.abs() / pm
-            } else {
-                f64::INFINITY
-            };
-            *worst = if rel.is_nan() {
-                f64::INFINITY
-            } else {
-                worst.max(rel)
-            };
         }
     }
+}
+
+/// One cell's part of [`residual_span`]: adds `rw r` to its parent's right-hand side and
+/// raises `worst` to |r| / Ψ (infinite for Ψ <= 0).
+#[inline(always)]
+fn residual_cell(
+    coarse: &mut Option<&mut Graph>,
+    rw: f32,
+    par: u32,
+    pm: f64,
+    r: f64,
+    worst: &mut f64,
+) {
+    if let Some(cg) = coarse.as_deref_mut() {
+        cg.f[par as usize] += rw as f64 * r;
+    }
+    // No division unless the cell may be the new worst (worst only grows).
+    if pm > 0.0 && r.abs() <= *worst * pm {
+        return;
+    }
+    // Ψ <= 0 (or NaN) is as far from converged as it gets.
+    let rel = if pm > 0.0 {
+        r.abs() / pm
+    } else {
+        f64::INFINITY
+    };
+    *worst = if rel.is_nan() {
+        f64::INFINITY
+    } else {
+        worst.max(rel)
+    };
 }
 
 /// The fine level: numbers in the red-black split layout of [`Field`], structure (spans,
@@ -570,10 +640,13 @@ struct Fine {
     parent: Vec<u32>,
     /// The same per colour in the split layout.
     parent_split: [Vec<u32>; 2],
-    /// Restriction weight of each cell to its parent, split layout.
-    rw: [Vec<f64>; 2],
+    /// Restriction weight of each cell to its parent, split layout (an f32 `exp`, so f32
+    /// storage loses nothing).
+    rw: [Vec<f32>; 2],
     /// Coarse entry each of the four links of a cell adds to (DIAG, or NONE: no link).
-    tgt: Vec<[u32; 4]>,
+    /// (Compact: [`T_NONE`], [`T_DIAG`] or the entry's offset in the parent's row, so the
+    /// refreshes stream 4 bytes per cell instead of 16.)
+    tgt: Vec<[u8; 4]>,
     /// First level-1 node of each block row (pair of padded rows), plus the node count: level-1
     /// nodes are numbered block row by block row, so a range of block rows owns a contiguous
     /// range of nodes and of their entries.
@@ -594,7 +667,7 @@ impl Fine {
             parent: vec![NONE; n_pad],
             parent_split: [vec![NONE; ns], vec![NONE; ns]],
             rw: [vec![0.0; ns], vec![0.0; ns]],
-            tgt: vec![[NONE; 4]; n_pad],
+            tgt: vec![[T_NONE; 4]; n_pad],
             block_start: Vec::new(),
         }
     }
@@ -603,6 +676,17 @@ impl Fine {
     fn at(&self, k: usize) -> (usize, usize) {
         let (j, i) = (k / self.pw, k % self.pw);
         ((i + j) & 1, j * self.hw + i / 2)
+    }
+
+    /// The level-1 target of link `d` of padded cell `k` as [`NONE`], [`DIAG`] or an entry
+    /// index (`ptr`: level 1's row pointers).
+    #[cfg(test)]
+    fn target(&self, k: usize, d: usize, ptr: &[u32]) -> u32 {
+        match self.tgt[k][d] {
+            T_NONE => NONE,
+            T_DIAG => DIAG,
+            o => ptr[self.parent[k] as usize] + o as u32,
+        }
     }
 
     /// `parent_split` from `parent`.
@@ -629,12 +713,13 @@ pub struct PhaseTimes {
     /// Folding Ψ into the guess and the fine weights (g -= ln Ψ, w_ij *= Ψ_j / Ψ_i, Ψ = 1).
     pub fold_ms: f64,
     /// Fine-level red-black sweeps, and (fused with them in one wavefront pass, see
-    /// `Hierarchy::smooth_and_residual`) the fine residual, its convergence check and its
-    /// restriction to level 1.
+    /// `Hierarchy::smooth_and_residual`) the previous cycle's prolongation, the fine residual,
+    /// its convergence check and its restriction to level 1.
     pub smooth_ms: f64,
     /// Fine-level residual computed on its own (not fused with the sweeps; 0 in a solve).
     pub residual_ms: f64,
-    /// The coarse levels (cycles, coarsest solve) and the prolongation to the fine level.
+    /// The coarse levels (cycles, coarsest solve), and the prolongation to the fine level
+    /// where it is not fused with the next smoothing (before a fold or the output).
     pub coarse_ms: f64,
     /// Converting Ψ back to ln ψ on the map grid.
     pub output_ms: f64,
@@ -653,6 +738,12 @@ pub struct Hierarchy {
     dense_perm: Option<Vec<u32>>,
     /// Scratch of the level-1 refresh (member counts per node).
     scratch_cnt: Vec<u32>,
+    /// Level 1's correction x of the last cycle and its factor, not yet added to the fine
+    /// level: the next smoothing pass adds it row by row just ahead of its wavefront (see
+    /// [`Self::smooth_and_residual`]), and [`Self::finish`] adds it on demand.
+    pending: Option<(Vec<f64>, f64)>,
+    /// A spare level-1-sized vector (the previous cycle's correction buffer).
+    spare_x: Vec<f64>,
     /// Threads for the fine-level passes of a refresh and a fold (1 or 2).
     threads: usize,
     /// Time spent in this hierarchy's phases so far.
@@ -833,9 +924,13 @@ fn level_one(
             for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
                 let pj = fine.parent[nb];
                 fine.tgt[k][d] = if pj == NONE {
-                    NONE
+                    T_NONE
                 } else {
-                    link_target(pj, c, &mut col, row0)
+                    match link_target(pj, c, &mut col, row0) {
+                        DIAG => T_DIAG,
+                        // A node has at most 4 cells with 4 links each, so at most 16 entries.
+                        e => u8::try_from(e as usize - row0).expect("short row"),
+                    }
                 };
             }
         }
@@ -948,6 +1043,16 @@ fn coarse_g(parent: &[u32], g_fine: impl Fn(usize) -> f64, gc: &mut [f64]) {
     }
 }
 
+/// The piecewise-constant prolongation in Ψ: every cell with a level-1 parent gets
+/// `alpha` times its parent's correction.
+fn prolong(p: &mut [f32], parents: &[u32], x: &[f64], alpha: f64) {
+    for (p, &par) in p.iter_mut().zip(parents) {
+        if par != NONE {
+            *p += (alpha * x[par as usize]) as f32;
+        }
+    }
+}
+
 /// Runs `a` and `b` (which own disjoint data), on two threads when `parallel`, else one after
 /// the other.
 pub fn run_pair(parallel: bool, a: impl FnOnce() + Send, b: impl FnOnce()) {
@@ -974,6 +1079,25 @@ struct FoldPart<'a, 'b> {
 /// The fold of [`Hierarchy::fold`] on the rows of `part`: g_i -= ln Ψ_i and w_ij *= Ψ_j / Ψ_i
 /// (Ψ read only; cells with Ψ <= 0 count as Ψ = 1).
 fn fold_rows(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { fold_rows_avx2(pw, hw, psi, part) };
+        return;
+    }
+    fold_rows_generic(pw, hw, psi, part);
+}
+
+/// [`fold_rows`] with 4 f64 lanes for the weight updates (no FMA: the same numbers to the
+/// bit as the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fold_rows_avx2(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
+    fold_rows_generic(pw, hw, psi, part);
+}
+
+#[inline(always)]
+fn fold_rows_generic(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
     let FoldPart {
         spans,
         row0,
@@ -1036,7 +1160,7 @@ struct L1Part<'a> {
     g: &'a mut [f64],
     diag: &'a mut [f64],
     val: &'a mut [f64],
-    rw: [&'a mut [f64]; 2],
+    rw: [&'a mut [f32]; 2],
     cnt: &'a mut [u32],
 }
 
@@ -1097,22 +1221,24 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
             let (cc, m) = ((i + j) & 1, j * hw + i / 2);
             // Members of a level-1 node are at most two cells apart, so the exponent is a few
             // nats and f32 is exact enough and faster.
-            let r = (2.0 * (cg[pl] - g[j * pw + i]) as f32)
+            let rf = (2.0 * (cg[pl] - g[j * pw + i]) as f32)
                 .clamp(-80.0, 80.0)
-                .exp() as f64;
+                .exp();
             let wc = if i & 1 == 0 { w0 } else { w1 };
             if cc == 0 {
-                rw0[m - m_off] = r;
+                rw0[m - m_off] = rf;
             } else {
-                rw1[m - m_off] = r;
+                rw1[m - m_off] = rf;
             }
+            let r = rf as f64;
             let mut dg = diag[pl] + r;
+            let row = &mut val[ptr[p as usize] as usize - entry0..];
             for d in 0..4 {
                 let w = wc[d][m] as f64;
                 match t0[i][d] {
-                    NONE => {}
-                    DIAG => dg -= r * w,
-                    e => val[e as usize - entry0] += r * w,
+                    T_NONE => {}
+                    T_DIAG => dg -= r * w,
+                    o => row[o as usize] += r * w,
                 }
             }
             diag[pl] = dg;
@@ -1192,6 +1318,8 @@ impl Hierarchy {
             dense: None,
             dense_perm,
             scratch_cnt: Vec::new(),
+            pending: None,
+            spare_x: Vec::new(),
             threads: threads.clamp(1, 2),
             times: PhaseTimes::default(),
         };
@@ -1257,6 +1385,7 @@ impl Hierarchy {
     /// scales the output and the restriction, so an error of ~1e-6 nat per fold is all this
     /// costs.
     pub fn fold(&mut self, psi: &mut Field, g: &mut [f64]) {
+        self.finish(psi);
         let t0 = std::time::Instant::now();
         {
             let Fine {
@@ -1458,7 +1587,8 @@ impl Hierarchy {
 
     /// `sweeps` red-black Gauss-Seidel sweeps (relaxation `omega`) of eq. 5.5 in Ψ on the fine
     /// level, Ψ held at 1 on the goal.
-    pub fn smooth(&self, psi: &mut Field, sweeps: u32, omega: f64) {
+    pub fn smooth(&mut self, psi: &mut Field, sweeps: u32, omega: f64) {
+        self.finish(psi);
         let f = &self.fine;
         assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
         for _ in 0..sweeps {
@@ -1503,9 +1633,12 @@ impl Hierarchy {
     /// at step r + 2 `sweeps`. Each half-sweep of a row then sees exactly the values the
     /// sweep-by-sweep order gives it (its neighbour rows have had the previous half-sweep and
     /// not the next), so the result is the same to the bit, but the rows are read from cache
-    /// instead of streaming the whole grid 2 `sweeps` + 1 times.
+    /// instead of streaming the whole grid 2 `sweeps` + 1 times. A coarse correction pending
+    /// from the previous step is added one row ahead of the first half-sweep (the same
+    /// numbers as a prolongation pass of its own).
     fn smooth_and_residual(&mut self, psi: &mut Field, sweeps: u32, omega: f64) -> f64 {
         let only = (omega == 1.0 && sweeps > 0).then_some(0);
+        let pending = self.pending.take();
         let f = &self.fine;
         assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
         let mut coarse = self.graphs.first_mut();
@@ -1525,7 +1658,27 @@ impl Hierarchy {
         let goal_row = f.goal_k / f.pw;
         let (gc, gm) = f.at(f.goal_k);
         let halves = 2 * sweeps as usize;
+        // The last cycle's coarse correction, row r + 1 added at step r (rows 0 and 1 at step
+        // 0): half-sweep 0 of row r reads rows r - 1 ..= r + 1, so every value a half-sweep
+        // reads is already corrected, and the correction is per cell, so the numbers are those
+        // of a separate prolongation pass before the sweeps, to the bit.
+        let hw = f.hw;
+        let prolong_row = |psi: &mut Field, r: usize| {
+            if let Some((x, alpha)) = &pending {
+                let j = j0 + r;
+                for c in 0..2 {
+                    let p = &mut psi.c[c][j * hw..(j + 1) * hw];
+                    prolong(p, &f.parent_split[c][j * hw..(j + 1) * hw], x, *alpha);
+                }
+            }
+        };
+        if pending.is_some() {
+            prolong_row(psi, 0);
+        }
         for step in 0..rows + halves {
+            if step + 1 < rows {
+                prolong_row(psi, step + 1);
+            }
             for s in 0..halves.min(step + 1) {
                 let r = step - s;
                 if r >= rows || row_span[r] == NONE {
@@ -1544,11 +1697,45 @@ impl Hierarchy {
                 }
             }
         }
+        if let Some((x, _)) = pending {
+            self.spare_x = x;
+        }
         worst
     }
 
+    /// Adds a coarse correction still pending from the last [`Self::step`] to `psi` (the
+    /// next step does this itself, fused with its smoothing): call it before reading `psi`
+    /// after a step that returned a residual above the tolerance.
+    pub fn finish(&mut self, psi: &mut Field) {
+        let Some((x, alpha)) = self.pending.take() else {
+            return;
+        };
+        let t0 = std::time::Instant::now();
+        let f = &self.fine;
+        // Per cell: halves of each colour on two threads when asked.
+        let [p0, p1] = &mut psi.c;
+        let [q0, q1] = &f.parent_split;
+        let h = if self.threads > 1 { p0.len() / 2 } else { 0 };
+        let (a0, b0) = p0.split_at_mut(h);
+        let (a1, b1) = p1.split_at_mut(h);
+        run_pair(
+            h > 0,
+            || {
+                prolong(a0, &q0[..h], &x, alpha);
+                prolong(a1, &q1[..h], &x, alpha);
+            },
+            || {
+                prolong(b0, &q0[h..], &x, alpha);
+                prolong(b1, &q1[h..], &x, alpha);
+            },
+        );
+        self.spare_x = x;
+        self.times.coarse_ms += ms_since(t0);
+    }
+
     /// Largest relative residual of `psi`.
-    pub fn relative_residual(&mut self, psi: &Field) -> f64 {
+    pub fn relative_residual(&mut self, psi: &mut Field) -> f64 {
+        self.finish(psi);
         self.residual(psi, false, None)
     }
 
@@ -1565,33 +1752,13 @@ impl Hierarchy {
         }
         let t2 = std::time::Instant::now();
         self.cycle(0, cfg.gamma.max(1), cfg.over_correction);
-        let x = &self.graphs[0].x;
-        let f = &self.fine;
-        let alpha = cfg.over_correction;
-        // The prolongation, per cell: halves of each colour on two threads when asked.
-        let prolong = |p: &mut [f32], parents: &[u32]| {
-            for (p, &par) in p.iter_mut().zip(parents) {
-                if par != NONE {
-                    *p += (alpha * x[par as usize]) as f32;
-                }
-            }
-        };
-        let [p0, p1] = &mut psi.c;
-        let [q0, q1] = &f.parent_split;
-        let h = if self.threads > 1 { p0.len() / 2 } else { 0 };
-        let (a0, b0) = p0.split_at_mut(h);
-        let (a1, b1) = p1.split_at_mut(h);
-        run_pair(
-            h > 0,
-            || {
-                prolong(a0, &q0[..h]);
-                prolong(a1, &q1[..h]);
-            },
-            || {
-                prolong(b0, &q0[h..]);
-                prolong(b1, &q1[h..]);
-            },
-        );
+        // The prolongation is left pending: the next step adds it fused with its smoothing
+        // (one pass over the fine grid less per cycle), a fold or `finish` adds it on its own.
+        let mut x = std::mem::take(&mut self.spare_x);
+        x.clear();
+        x.resize(self.graphs[0].n(), 0.0);
+        std::mem::swap(&mut x, &mut self.graphs[0].x);
+        self.pending = Some((x, cfg.over_correction));
         self.times.coarse_ms += ms_since(t2);
         res
     }
@@ -1732,19 +1899,13 @@ mod tests {
             let mut gc2 = vec![0.0; cpos2.len()];
             coarse_g(&parent, |i| gf[i], &mut gc2);
             assert_eq!(cpos, cpos2);
-            assert_eq!((ptr, col), (ptr2, col2));
+            assert_eq!((&ptr, &col), (&ptr2, &col2));
             assert_eq!(gc, gc2);
             for (i, &k) in cells.iter().enumerate() {
                 assert_eq!(fine.parent[k], parent[i]);
-                assert_eq!(
-                    fine.tgt[k],
-                    [
-                        tgt2[4 * i],
-                        tgt2[4 * i + 1],
-                        tgt2[4 * i + 2],
-                        tgt2[4 * i + 3]
-                    ]
-                );
+                for d in 0..4 {
+                    assert_eq!(fine.target(k, d, &ptr), tgt2[4 * i + d]);
+                }
             }
             // Some blocks must have been cut by tau = 1 for the test to mean anything.
             if tau < 2.0 {
