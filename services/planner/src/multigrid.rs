@@ -259,6 +259,7 @@ fn rcm(g: &Graph) -> Vec<u32> {
 
 /// Dot product with four partial sums (so it vectorises; the order of the additions is not
 /// the sequential one, which only changes rounding).
+#[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
@@ -381,6 +382,25 @@ impl Banded {
     }
 
     fn solve(&mut self, f: &[f64], x: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            unsafe { self.solve_avx2(f, x) };
+            return;
+        }
+        self.solve_generic(f, x);
+    }
+
+    /// [`Self::solve`] with 4 f64 lanes in the dot products (the same four partial sums, so
+    /// the same numbers to the bit).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn solve_avx2(&mut self, f: &[f64], x: &mut [f64]) {
+        self.solve_generic(f, x);
+    }
+
+    #[inline(always)]
+    fn solve_generic(&mut self, f: &[f64], x: &mut [f64]) {
         let (n, b) = (self.n, self.b);
         let wdt = 2 * b + 1;
         let mut y = std::mem::take(&mut self.y);
@@ -1272,6 +1292,7 @@ impl Hierarchy {
         }
         let mut fine = Fine::new(pw, n_pad, spans, goal_k);
         let mut graphs: Vec<Graph> = Vec::new();
+        let mut dense_perm = None;
         if unknown.iter().any(|&u| u) {
             let (ptr, col, mut cpos, gc) = level_one(&mut fine, unknown, g, tau);
             fine.split_parents();
@@ -1285,7 +1306,12 @@ impl Hierarchy {
             }
             let mut graph = empty_graph(ptr, col);
             graph.g = gc;
-            while direct_perm(&graph).is_none() {
+            loop {
+                // The numbering of the level that ends the coarsening is kept (computed once).
+                dense_perm = direct_perm(&graph);
+                if dense_perm.is_some() {
+                    break;
+                }
                 let gr = &graph;
                 let links = |i: usize, out: &mut Vec<u32>| {
                     out.extend_from_slice(&gr.col[gr.ptr[i] as usize..gr.ptr[i + 1] as usize]);
@@ -1311,7 +1337,6 @@ impl Hierarchy {
             }
             graphs.push(graph);
         }
-        let dense_perm = graphs.last().and_then(direct_perm);
         let mut h = Self {
             fine,
             graphs,
