@@ -103,7 +103,7 @@ struct Graph {
     diag: Vec<f64>,
     inv_diag: Vec<f64>,
     g: Vec<f64>,
-    /// Node of the next coarser level (empty on the coarsest).
+    /// Node of the next coarser level (empty on the coarsest); always < the next level's n.
     parent: Vec<u32>,
     /// Restriction weight to the parent, e^(2(g_parent - g_self)).
     rw: Vec<f64>,
@@ -128,6 +128,7 @@ impl Graph {
         let n = self.n();
         assert!(self.ptr.len() == n + 1 && self.col.len() == self.val.len());
         assert!(self.x.len() == n && self.f.len() == n && self.inv_diag.len() == n);
+        assert!(self.diag.len() == n);
         assert!(self.ptr[n] as usize == self.col.len());
         debug_assert!(self.col.iter().all(|&c| (c as usize) < n));
     }
@@ -151,12 +152,20 @@ impl Graph {
         *self.x.get_unchecked_mut(i) = s * self.inv_diag.get_unchecked(i);
     }
 
-    /// Residual f_i - d_i x_i + Σ_j a_ij x_j of node i (bounds-checked).
+    /// Residual f_i - d_i x_i + Σ_j a_ij x_j of node i.
+    ///
+    /// # Safety
+    /// As for [`Self::relax`], and `diag.len() == n`.
     #[inline(always)]
-    fn residual_at(&self, i: usize) -> f64 {
-        let mut r = self.f[i] - self.diag[i] * self.x[i];
-        for e in self.ptr[i] as usize..self.ptr[i + 1] as usize {
-            r += self.val[e] * self.x[self.col[e] as usize];
+    unsafe fn residual_at(&self, i: usize) -> f64 {
+        let (a, b) = (
+            *self.ptr.get_unchecked(i) as usize,
+            *self.ptr.get_unchecked(i + 1) as usize,
+        );
+        let mut r = self.f.get_unchecked(i) - self.diag.get_unchecked(i) * self.x.get_unchecked(i);
+        for e in a..b {
+            r += self.val.get_unchecked(e)
+                * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
         }
         r
     }
@@ -1330,6 +1339,9 @@ impl Hierarchy {
                 let mut coarse = empty_graph(ptr, col);
                 coarse_g(&parent, |i| gr.g[i], &mut coarse.g);
                 graph.tgt = tgt;
+                // Every parent is a node of the next level (`Graph::parent`'s invariant, relied
+                // on by the unchecked restriction and correction of `cycle`).
+                assert!(parent.iter().all(|&p| (p as usize) < pos2.len()));
                 graph.parent = parent;
                 graphs.push(graph);
                 graph = coarse;
@@ -1814,7 +1826,7 @@ impl Hierarchy {
             c.f.iter_mut().for_each(|v| *v = 0.0);
             c.x.iter_mut().for_each(|v| *v = 0.0);
             g.check();
-            assert!(g.parent.len() == g.n() && g.rw.len() == g.n());
+            assert!(g.parent.len() == g.n() && g.rw.len() == g.n() && c.f.len() == c.n());
             let (n, ahead) = (g.n(), g.ahead);
             for t in 0..n + ahead {
                 if t < n {
@@ -1823,7 +1835,13 @@ impl Hierarchy {
                 }
                 if t >= ahead {
                     let i = t - ahead;
-                    c.f[g.parent[i] as usize] += g.rw[i] * g.residual_at(i);
+                    // SAFETY: i < n = parent.len() = rw.len(), invariants checked above, and
+                    // every parent is a node of the next level (asserted at build).
+                    unsafe {
+                        let r = g.residual_at(i);
+                        let p = *g.parent.get_unchecked(i) as usize;
+                        *c.f.get_unchecked_mut(p) += g.rw.get_unchecked(i) * r;
+                    }
                 }
             }
         }
@@ -1849,11 +1867,17 @@ impl Hierarchy {
             let (lo, hi) = self.graphs.split_at_mut(l + 1);
             let (g, c) = (&mut lo[l], &hi[0]);
             g.check();
+            assert!(g.parent.len() == g.n() && c.x.len() == c.n());
             let (n, behind) = (g.n(), g.behind);
             for t in 0..n + behind {
                 if t < n {
                     let i = n - 1 - t;
-                    g.x[i] += over_correction * c.x[g.parent[i] as usize];
+                    // SAFETY: i < n = parent.len() = x.len(), and every parent is a node of
+                    // the next level (asserted when the hierarchy was built; never changed).
+                    unsafe {
+                        let p = *g.parent.get_unchecked(i) as usize;
+                        *g.x.get_unchecked_mut(i) += over_correction * c.x.get_unchecked(p);
+                    }
                 }
                 if t >= behind {
                     // SAFETY: t - behind < n, invariants checked above.
