@@ -71,6 +71,10 @@ const STALL_DEN: usize = 10;
 const COARSEST_SWEEPS: usize = 4;
 /// Marks a fine link whose two ends fall in the same coarse node (it adds to the diagonal).
 const DIAG: u32 = u32::MAX - 1;
+/// [`Fine::tgt`]'s "no link" (towards a cell that is not an unknown).
+const T_NONE: u8 = u8::MAX;
+/// [`Fine::tgt`]'s [`DIAG`].
+const T_DIAG: u8 = u8::MAX - 1;
 
 /// Settings of one multigrid cycle.
 #[derive(Clone, Copy, Debug)]
@@ -99,7 +103,7 @@ struct Graph {
     diag: Vec<f64>,
     inv_diag: Vec<f64>,
     g: Vec<f64>,
-    /// Node of the next coarser level (empty on the coarsest).
+    /// Node of the next coarser level (empty on the coarsest); always < the next level's n.
     parent: Vec<u32>,
     /// Restriction weight to the parent, e^(2(g_parent - g_self)).
     rw: Vec<f64>,
@@ -107,6 +111,11 @@ struct Graph {
     tgt: Vec<u32>,
     x: Vec<f64>,
     f: Vec<f64>,
+    /// Largest `col - i` over the entries of row i (0 if none): a forward sweep has given
+    /// node i's neighbours their new values once it has passed node i + `ahead`.
+    ahead: usize,
+    /// Largest `i - col` likewise: a backward sweep at node i reads nodes down to i - `behind`.
+    behind: usize,
 }
 
 impl Graph {
@@ -114,33 +123,61 @@ impl Graph {
         self.diag.len()
     }
 
-    fn gauss_seidel(&mut self, forward: bool) {
+    /// Checks the invariants that [`Self::relax`] relies on.
+    fn check(&self) {
         let n = self.n();
         assert!(self.ptr.len() == n + 1 && self.col.len() == self.val.len());
         assert!(self.x.len() == n && self.f.len() == n && self.inv_diag.len() == n);
+        assert!(self.diag.len() == n);
         assert!(self.ptr[n] as usize == self.col.len());
         debug_assert!(self.col.iter().all(|&c| (c as usize) < n));
-        let mut step = |i: usize| {
-            // SAFETY: i < n; the row pointers are non-decreasing up to ptr[n] = nnz
-            // (galerkin_pattern builds them so) and every column is a node of this level (< n),
-            // lengths asserted above.
-            unsafe {
-                let (a, b) = (
-                    *self.ptr.get_unchecked(i) as usize,
-                    *self.ptr.get_unchecked(i + 1) as usize,
-                );
-                let mut s = *self.f.get_unchecked(i);
-                for e in a..b {
-                    s += self.val.get_unchecked(e)
-                        * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
-                }
-                *self.x.get_unchecked_mut(i) = s * self.inv_diag.get_unchecked(i);
-            }
-        };
+    }
+
+    /// Gauss-Seidel update of node i: x_i = (f_i + Σ_j a_ij x_j) / d_i.
+    ///
+    /// # Safety
+    /// `i < n` and [`Self::check`] holds (every column is a node of this level and the row
+    /// pointers are non-decreasing up to `ptr[n]` = nnz, as `galerkin_pattern` builds them).
+    #[inline(always)]
+    unsafe fn relax(&mut self, i: usize) {
+        let (a, b) = (
+            *self.ptr.get_unchecked(i) as usize,
+            *self.ptr.get_unchecked(i + 1) as usize,
+        );
+        let mut s = *self.f.get_unchecked(i);
+        for e in a..b {
+            s += self.val.get_unchecked(e)
+                * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
+        }
+        *self.x.get_unchecked_mut(i) = s * self.inv_diag.get_unchecked(i);
+    }
+
+    /// Residual f_i - d_i x_i + Σ_j a_ij x_j of node i.
+    ///
+    /// # Safety
+    /// As for [`Self::relax`], and `diag.len() == n`.
+    #[inline(always)]
+    unsafe fn residual_at(&self, i: usize) -> f64 {
+        let (a, b) = (
+            *self.ptr.get_unchecked(i) as usize,
+            *self.ptr.get_unchecked(i + 1) as usize,
+        );
+        let mut r = self.f.get_unchecked(i) - self.diag.get_unchecked(i) * self.x.get_unchecked(i);
+        for e in a..b {
+            r += self.val.get_unchecked(e)
+                * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
+        }
+        r
+    }
+
+    fn gauss_seidel(&mut self, forward: bool) {
+        let n = self.n();
+        self.check();
+        // SAFETY: i < n, invariants checked above.
         if forward {
-            (0..n).for_each(&mut step);
+            (0..n).for_each(|i| unsafe { self.relax(i) });
         } else {
-            (0..n).rev().for_each(&mut step);
+            (0..n).rev().for_each(|i| unsafe { self.relax(i) });
         }
     }
 }
@@ -231,6 +268,7 @@ fn rcm(g: &Graph) -> Vec<u32> {
 
 /// Dot product with four partial sums (so it vectorises; the order of the additions is not
 /// the sequential one, which only changes rounding).
+#[inline(always)]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
@@ -353,6 +391,25 @@ impl Banded {
     }
 
     fn solve(&mut self, f: &[f64], x: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            unsafe { self.solve_avx2(f, x) };
+            return;
+        }
+        self.solve_generic(f, x);
+    }
+
+    /// [`Self::solve`] with 4 f64 lanes in the dot products (the same four partial sums, so
+    /// the same numbers to the bit).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn solve_avx2(&mut self, f: &[f64], x: &mut [f64]) {
+        self.solve_generic(f, x);
+    }
+
+    #[inline(always)]
+    fn solve_generic(&mut self, f: &[f64], x: &mut [f64]) {
         let (n, b) = (self.n, self.b);
         let wdt = 2 * b + 1;
         let mut y = std::mem::take(&mut self.y);
@@ -485,6 +542,42 @@ fn residual_span(
     psi: &Field,
     span: (u32, u32, u32),
     only: Option<usize>,
+    coarse: Option<&mut Graph>,
+    worst: &mut f64,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { residual_span_avx2(f, psi, span, only, coarse, worst) };
+        return;
+    }
+    residual_span_generic(f, psi, span, only, coarse, worst);
+}
+
+/// [`residual_span`] with 4 f64 lanes for the residuals (no FMA: the same numbers to the bit
+/// as the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn residual_span_avx2(
+    f: &Fine,
+    psi: &Field,
+    span: (u32, u32, u32),
+    only: Option<usize>,
+    coarse: Option<&mut Graph>,
+    worst: &mut f64,
+) {
+    residual_span_generic(f, psi, span, only, coarse, worst);
+}
+
+/// Cells per block of [`residual_span_generic`]'s vectorised residual loop.
+const RES_BLOCK: usize = 32;
+
+#[inline(always)]
+fn residual_span_generic(
+    f: &Fine,
+    psi: &Field,
+    span: (u32, u32, u32),
+    only: Option<usize>,
     mut coarse: Option<&mut Graph>,
     worst: &mut f64,
 ) {
@@ -497,37 +590,67 @@ fn residual_span(
             continue;
         };
         let (p, q, w) = (&psi.c[c], &psi.c[1 - c], &f.w[c]);
-        for m in m0..m0 + len {
-            let par = f.parent_split[c][m];
-            if par == NONE {
-                continue;
+        let mut rbuf = [0f64; RES_BLOCK];
+        for b0 in (m0..m0 + len).step_by(RES_BLOCK) {
+            let nb = RES_BLOCK.min(m0 + len - b0);
+            // The residuals of a block in one unit-stride loop (vectorised), summed in the
+            // same order as cell by cell.
+            {
+                let (pb, rb) = (&p[b0..b0 + nb], &mut rbuf[..nb]);
+                let (we, ww) = (&w[0][b0..b0 + nb], &w[1][b0..b0 + nb]);
+                let (wn, ws) = (&w[2][b0..b0 + nb], &w[3][b0..b0 + nb]);
+                let (qe, qw) = (&q[b0 + e..b0 + e + nb], &q[b0 + e - 1..b0 + e - 1 + nb]);
+                let (qn, qs) = (&q[b0 + hw..b0 + hw + nb], &q[b0 - hw..b0 - hw + nb]);
+                for t in 0..nb {
+                    rb[t] = we[t] as f64 * qe[t] as f64
+                        + ww[t] as f64 * qw[t] as f64
+                        + wn[t] as f64 * qn[t] as f64
+                        + ws[t] as f64 * qs[t] as f64
+                        - pb[t] as f64;
+                }
             }
-            let pm = p[m] as f64;
-            let r = w[0][m] as f64 * q[m + e] as f64
-                + w[1][m] as f64 * q[m + e - 1] as f64
-                + w[2][m] as f64 * q[m + hw] as f64
-                + w[3][m] as f64 * q[m - hw] as f64
-                - pm;
-            if let Some(cg) = coarse.as_deref_mut() {
-                cg.f[par as usize] += f.rw[c][m] * r;
+            for (t, &r) in rbuf[..nb].iter().enumerate() {
+                let m = b0 + t;
+                let par = f.parent_split[c][m];
+                if par == NONE {
+                    continue;
+                }
+                let pm = p[m] as f64;
+                residual_cell(&mut coarse, f.rw[c][m], par, pm, r, worst);
             }
-            // No division unless the cell may be the new worst (worst only grows).
-            if pm > 0.0 && r.abs() <= *worst * pm {
-                continue;
-            }
-            // Ψ <= 0 (or NaN) is as far from converged as it gets.
-            let rel = if pm > 0.0 {
-                r.abs() / pm
-            } else {
-                f64::INFINITY
-            };
-            *worst = if rel.is_nan() {
-                f64::INFINITY
-            } else {
-                worst.max(rel)
-            };
         }
     }
+}
+
+/// One cell's part of [`residual_span`]: adds `rw r` to its parent's right-hand side and
+/// raises `worst` to |r| / Ψ (infinite for Ψ <= 0).
+#[inline(always)]
+fn residual_cell(
+    coarse: &mut Option<&mut Graph>,
+    rw: f32,
+    par: u32,
+    pm: f64,
+    r: f64,
+    worst: &mut f64,
+) {
+    if let Some(cg) = coarse.as_deref_mut() {
+        cg.f[par as usize] += rw as f64 * r;
+    }
+    // No division unless the cell may be the new worst (worst only grows).
+    if pm > 0.0 && r.abs() <= *worst * pm {
+        return;
+    }
+    // Ψ <= 0 (or NaN) is as far from converged as it gets.
+    let rel = if pm > 0.0 {
+        r.abs() / pm
+    } else {
+        f64::INFINITY
+    };
+    *worst = if rel.is_nan() {
+        f64::INFINITY
+    } else {
+        worst.max(rel)
+    };
 }
 
 /// The fine level: numbers in the red-black split layout of [`Field`], structure (spans,
@@ -546,10 +669,13 @@ struct Fine {
     parent: Vec<u32>,
     /// The same per colour in the split layout.
     parent_split: [Vec<u32>; 2],
-    /// Restriction weight of each cell to its parent, split layout.
-    rw: [Vec<f64>; 2],
+    /// Restriction weight of each cell to its parent, split layout (an f32 `exp`, so f32
+    /// storage loses nothing).
+    rw: [Vec<f32>; 2],
     /// Coarse entry each of the four links of a cell adds to (DIAG, or NONE: no link).
-    tgt: Vec<[u32; 4]>,
+    /// (Compact: [`T_NONE`], [`T_DIAG`] or the entry's offset in the parent's row, so the
+    /// refreshes stream 4 bytes per cell instead of 16.)
+    tgt: Vec<[u8; 4]>,
     /// First level-1 node of each block row (pair of padded rows), plus the node count: level-1
     /// nodes are numbered block row by block row, so a range of block rows owns a contiguous
     /// range of nodes and of their entries.
@@ -570,7 +696,7 @@ impl Fine {
             parent: vec![NONE; n_pad],
             parent_split: [vec![NONE; ns], vec![NONE; ns]],
             rw: [vec![0.0; ns], vec![0.0; ns]],
-            tgt: vec![[NONE; 4]; n_pad],
+            tgt: vec![[T_NONE; 4]; n_pad],
             block_start: Vec::new(),
         }
     }
@@ -579,6 +705,17 @@ impl Fine {
     fn at(&self, k: usize) -> (usize, usize) {
         let (j, i) = (k / self.pw, k % self.pw);
         ((i + j) & 1, j * self.hw + i / 2)
+    }
+
+    /// The level-1 target of link `d` of padded cell `k` as [`NONE`], [`DIAG`] or an entry
+    /// index (`ptr`: level 1's row pointers).
+    #[cfg(test)]
+    fn target(&self, k: usize, d: usize, ptr: &[u32]) -> u32 {
+        match self.tgt[k][d] {
+            T_NONE => NONE,
+            T_DIAG => DIAG,
+            o => ptr[self.parent[k] as usize] + o as u32,
+        }
     }
 
     /// `parent_split` from `parent`.
@@ -605,12 +742,13 @@ pub struct PhaseTimes {
     /// Folding Ψ into the guess and the fine weights (g -= ln Ψ, w_ij *= Ψ_j / Ψ_i, Ψ = 1).
     pub fold_ms: f64,
     /// Fine-level red-black sweeps, and (fused with them in one wavefront pass, see
-    /// `Hierarchy::smooth_and_residual`) the fine residual, its convergence check and its
-    /// restriction to level 1.
+    /// `Hierarchy::smooth_and_residual`) the previous cycle's prolongation, the fine residual,
+    /// its convergence check and its restriction to level 1.
     pub smooth_ms: f64,
     /// Fine-level residual computed on its own (not fused with the sweeps; 0 in a solve).
     pub residual_ms: f64,
-    /// The coarse levels (cycles, coarsest solve) and the prolongation to the fine level.
+    /// The coarse levels (cycles, coarsest solve), and the prolongation to the fine level
+    /// where it is not fused with the next smoothing (before a fold or the output).
     pub coarse_ms: f64,
     /// Converting Ψ back to ln ψ on the map grid.
     pub output_ms: f64,
@@ -629,6 +767,12 @@ pub struct Hierarchy {
     dense_perm: Option<Vec<u32>>,
     /// Scratch of the level-1 refresh (member counts per node).
     scratch_cnt: Vec<u32>,
+    /// Level 1's correction x of the last cycle and its factor, not yet added to the fine
+    /// level: the next smoothing pass adds it row by row just ahead of its wavefront (see
+    /// [`Self::smooth_and_residual`]), and [`Self::finish`] adds it on demand.
+    pending: Option<(Vec<f64>, f64)>,
+    /// A spare level-1-sized vector (the previous cycle's correction buffer).
+    spare_x: Vec<f64>,
     /// Threads for the fine-level passes of a refresh and a fold (1 or 2).
     threads: usize,
     /// Time spent in this hierarchy's phases so far.
@@ -809,9 +953,13 @@ fn level_one(
             for (d, nb) in [k + 1, k - 1, k + pw, k - pw].into_iter().enumerate() {
                 let pj = fine.parent[nb];
                 fine.tgt[k][d] = if pj == NONE {
-                    NONE
+                    T_NONE
                 } else {
-                    link_target(pj, c, &mut col, row0)
+                    match link_target(pj, c, &mut col, row0) {
+                        DIAG => T_DIAG,
+                        // A node has at most 4 cells with 4 links each, so at most 16 entries.
+                        e => u8::try_from(e as usize - row0).expect("short row"),
+                    }
                 };
             }
         }
@@ -885,6 +1033,13 @@ fn galerkin_pattern(
 fn empty_graph(ptr: Vec<u32>, col: Vec<u32>) -> Graph {
     let nc = ptr.len() - 1;
     let nnz = col.len();
+    let (mut ahead, mut behind) = (0usize, 0usize);
+    for i in 0..nc {
+        for &c in &col[ptr[i] as usize..ptr[i + 1] as usize] {
+            ahead = ahead.max((c as usize).saturating_sub(i));
+            behind = behind.max(i.saturating_sub(c as usize));
+        }
+    }
     Graph {
         ptr,
         col,
@@ -897,6 +1052,8 @@ fn empty_graph(ptr: Vec<u32>, col: Vec<u32>) -> Graph {
         tgt: Vec::new(),
         x: vec![0.0; nc],
         f: vec![0.0; nc],
+        ahead,
+        behind,
     }
 }
 
@@ -912,6 +1069,16 @@ fn coarse_g(parent: &[u32], g_fine: impl Fn(usize) -> f64, gc: &mut [f64]) {
     }
     for (v, &c) in gc.iter_mut().zip(&count) {
         *v /= c.max(1) as f64;
+    }
+}
+
+/// The piecewise-constant prolongation in Ψ: every cell with a level-1 parent gets
+/// `alpha` times its parent's correction.
+fn prolong(p: &mut [f32], parents: &[u32], x: &[f64], alpha: f64) {
+    for (p, &par) in p.iter_mut().zip(parents) {
+        if par != NONE {
+            *p += (alpha * x[par as usize]) as f32;
+        }
     }
 }
 
@@ -941,6 +1108,25 @@ struct FoldPart<'a, 'b> {
 /// The fold of [`Hierarchy::fold`] on the rows of `part`: g_i -= ln Ψ_i and w_ij *= Ψ_j / Ψ_i
 /// (Ψ read only; cells with Ψ <= 0 count as Ψ = 1).
 fn fold_rows(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { fold_rows_avx2(pw, hw, psi, part) };
+        return;
+    }
+    fold_rows_generic(pw, hw, psi, part);
+}
+
+/// [`fold_rows`] with 4 f64 lanes for the weight updates (no FMA: the same numbers to the
+/// bit as the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fold_rows_avx2(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
+    fold_rows_generic(pw, hw, psi, part);
+}
+
+#[inline(always)]
+fn fold_rows_generic(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
     let FoldPart {
         spans,
         row0,
@@ -1003,7 +1189,7 @@ struct L1Part<'a> {
     g: &'a mut [f64],
     diag: &'a mut [f64],
     val: &'a mut [f64],
-    rw: [&'a mut [f64]; 2],
+    rw: [&'a mut [f32]; 2],
     cnt: &'a mut [u32],
 }
 
@@ -1027,8 +1213,13 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
     debug_assert!(n0 == node0 && n1 - n0 == cg.len());
     cg.iter_mut().for_each(|v| *v = 0.0);
     cnt.iter_mut().for_each(|v| *v = 0);
-    for j in rows.clone() {
-        for k in j * pw..(j + 1) * pw {
+    // Only the spans' columns hold unknowns (every other cell has no parent).
+    let lo = f.spans.partition_point(|sp| (sp.0 as usize) < rows.start);
+    let hi = f.spans.partition_point(|sp| (sp.0 as usize) < rows.end);
+    let spans = &f.spans[lo..hi];
+    let cols = |&(j, a, b): &(u32, u32, u32)| (j as usize, a as usize..b as usize + 1);
+    for (j, is) in spans.iter().map(cols) {
+        for k in j * pw + is.start..j * pw + is.end {
             let p = f.parent[k];
             if p != NONE {
                 cg[p as usize - node0] += g[k];
@@ -1044,10 +1235,14 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
     diag.iter_mut().for_each(|v| *v = 0.0);
     let [rw0, rw1] = rw;
     let m_off = rows.start * hw;
-    for j in rows {
-        for i in 1..pw - 1 {
-            let k = j * pw + i;
-            let p = f.parent[k];
+    for (j, is) in spans.iter().map(cols) {
+        let (t0, t1) = (
+            &f.tgt[j * pw..(j + 1) * pw],
+            &f.parent[j * pw..(j + 1) * pw],
+        );
+        let (w0, w1) = (&f.w[j & 1], &f.w[1 - (j & 1)]);
+        for i in is {
+            let p = t1[i];
             if p == NONE {
                 continue;
             }
@@ -1055,21 +1250,27 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
             let (cc, m) = ((i + j) & 1, j * hw + i / 2);
             // Members of a level-1 node are at most two cells apart, so the exponent is a few
             // nats and f32 is exact enough and faster.
-            let r = (2.0 * (cg[pl] - g[k]) as f32).clamp(-80.0, 80.0).exp() as f64;
+            let rf = (2.0 * (cg[pl] - g[j * pw + i]) as f32)
+                .clamp(-80.0, 80.0)
+                .exp();
+            let wc = if i & 1 == 0 { w0 } else { w1 };
             if cc == 0 {
-                rw0[m - m_off] = r;
+                rw0[m - m_off] = rf;
             } else {
-                rw1[m - m_off] = r;
+                rw1[m - m_off] = rf;
             }
-            diag[pl] += r;
+            let r = rf as f64;
+            let mut dg = diag[pl] + r;
+            let row = &mut val[ptr[p as usize] as usize - entry0..];
             for d in 0..4 {
-                let w = f.w[cc][d][m] as f64;
-                match f.tgt[k][d] {
-                    NONE => {}
-                    DIAG => diag[pl] -= r * w,
-                    e => val[e as usize - entry0] += r * w,
+                let w = wc[d][m] as f64;
+                match t0[i][d] {
+                    T_NONE => {}
+                    T_DIAG => dg -= r * w,
+                    o => row[o as usize] += r * w,
                 }
             }
+            diag[pl] = dg;
         }
     }
 }
@@ -1100,6 +1301,7 @@ impl Hierarchy {
         }
         let mut fine = Fine::new(pw, n_pad, spans, goal_k);
         let mut graphs: Vec<Graph> = Vec::new();
+        let mut dense_perm = None;
         if unknown.iter().any(|&u| u) {
             let (ptr, col, mut cpos, gc) = level_one(&mut fine, unknown, g, tau);
             fine.split_parents();
@@ -1113,7 +1315,12 @@ impl Hierarchy {
             }
             let mut graph = empty_graph(ptr, col);
             graph.g = gc;
-            while direct_perm(&graph).is_none() {
+            loop {
+                // The numbering of the level that ends the coarsening is kept (computed once).
+                dense_perm = direct_perm(&graph);
+                if dense_perm.is_some() {
+                    break;
+                }
                 let gr = &graph;
                 let links = |i: usize, out: &mut Vec<u32>| {
                     out.extend_from_slice(&gr.col[gr.ptr[i] as usize..gr.ptr[i + 1] as usize]);
@@ -1132,6 +1339,9 @@ impl Hierarchy {
                 let mut coarse = empty_graph(ptr, col);
                 coarse_g(&parent, |i| gr.g[i], &mut coarse.g);
                 graph.tgt = tgt;
+                // Every parent is a node of the next level (`Graph::parent`'s invariant, relied
+                // on by the unchecked restriction and correction of `cycle`).
+                assert!(parent.iter().all(|&p| (p as usize) < pos2.len()));
                 graph.parent = parent;
                 graphs.push(graph);
                 graph = coarse;
@@ -1139,13 +1349,14 @@ impl Hierarchy {
             }
             graphs.push(graph);
         }
-        let dense_perm = graphs.last().and_then(direct_perm);
         let mut h = Self {
             fine,
             graphs,
             dense: None,
             dense_perm,
             scratch_cnt: Vec::new(),
+            pending: None,
+            spare_x: Vec::new(),
             threads: threads.clamp(1, 2),
             times: PhaseTimes::default(),
         };
@@ -1211,6 +1422,7 @@ impl Hierarchy {
     /// scales the output and the restriction, so an error of ~1e-6 nat per fold is all this
     /// costs.
     pub fn fold(&mut self, psi: &mut Field, g: &mut [f64]) {
+        self.finish(psi);
         let t0 = std::time::Instant::now();
         {
             let Fine {
@@ -1412,7 +1624,8 @@ impl Hierarchy {
 
     /// `sweeps` red-black Gauss-Seidel sweeps (relaxation `omega`) of eq. 5.5 in Ψ on the fine
     /// level, Ψ held at 1 on the goal.
-    pub fn smooth(&self, psi: &mut Field, sweeps: u32, omega: f64) {
+    pub fn smooth(&mut self, psi: &mut Field, sweeps: u32, omega: f64) {
+        self.finish(psi);
         let f = &self.fine;
         assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
         for _ in 0..sweeps {
@@ -1457,9 +1670,12 @@ impl Hierarchy {
     /// at step r + 2 `sweeps`. Each half-sweep of a row then sees exactly the values the
     /// sweep-by-sweep order gives it (its neighbour rows have had the previous half-sweep and
     /// not the next), so the result is the same to the bit, but the rows are read from cache
-    /// instead of streaming the whole grid 2 `sweeps` + 1 times.
+    /// instead of streaming the whole grid 2 `sweeps` + 1 times. A coarse correction pending
+    /// from the previous step is added one row ahead of the first half-sweep (the same
+    /// numbers as a prolongation pass of its own).
     fn smooth_and_residual(&mut self, psi: &mut Field, sweeps: u32, omega: f64) -> f64 {
         let only = (omega == 1.0 && sweeps > 0).then_some(0);
+        let pending = self.pending.take();
         let f = &self.fine;
         assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
         let mut coarse = self.graphs.first_mut();
@@ -1479,7 +1695,27 @@ impl Hierarchy {
         let goal_row = f.goal_k / f.pw;
         let (gc, gm) = f.at(f.goal_k);
         let halves = 2 * sweeps as usize;
+        // The last cycle's coarse correction, row r + 1 added at step r (rows 0 and 1 at step
+        // 0): half-sweep 0 of row r reads rows r - 1 ..= r + 1, so every value a half-sweep
+        // reads is already corrected, and the correction is per cell, so the numbers are those
+        // of a separate prolongation pass before the sweeps, to the bit.
+        let hw = f.hw;
+        let prolong_row = |psi: &mut Field, r: usize| {
+            if let Some((x, alpha)) = &pending {
+                let j = j0 + r;
+                for c in 0..2 {
+                    let p = &mut psi.c[c][j * hw..(j + 1) * hw];
+                    prolong(p, &f.parent_split[c][j * hw..(j + 1) * hw], x, *alpha);
+                }
+            }
+        };
+        if pending.is_some() {
+            prolong_row(psi, 0);
+        }
         for step in 0..rows + halves {
+            if step + 1 < rows {
+                prolong_row(psi, step + 1);
+            }
             for s in 0..halves.min(step + 1) {
                 let r = step - s;
                 if r >= rows || row_span[r] == NONE {
@@ -1498,11 +1734,45 @@ impl Hierarchy {
                 }
             }
         }
+        if let Some((x, _)) = pending {
+            self.spare_x = x;
+        }
         worst
     }
 
+    /// Adds a coarse correction still pending from the last [`Self::step`] to `psi` (the
+    /// next step does this itself, fused with its smoothing): call it before reading `psi`
+    /// after a step that returned a residual above the tolerance.
+    pub fn finish(&mut self, psi: &mut Field) {
+        let Some((x, alpha)) = self.pending.take() else {
+            return;
+        };
+        let t0 = std::time::Instant::now();
+        let f = &self.fine;
+        // Per cell: halves of each colour on two threads when asked.
+        let [p0, p1] = &mut psi.c;
+        let [q0, q1] = &f.parent_split;
+        let h = if self.threads > 1 { p0.len() / 2 } else { 0 };
+        let (a0, b0) = p0.split_at_mut(h);
+        let (a1, b1) = p1.split_at_mut(h);
+        run_pair(
+            h > 0,
+            || {
+                prolong(a0, &q0[..h], &x, alpha);
+                prolong(a1, &q1[..h], &x, alpha);
+            },
+            || {
+                prolong(b0, &q0[h..], &x, alpha);
+                prolong(b1, &q1[h..], &x, alpha);
+            },
+        );
+        self.spare_x = x;
+        self.times.coarse_ms += ms_since(t0);
+    }
+
     /// Largest relative residual of `psi`.
-    pub fn relative_residual(&mut self, psi: &Field) -> f64 {
+    pub fn relative_residual(&mut self, psi: &mut Field) -> f64 {
+        self.finish(psi);
         self.residual(psi, false, None)
     }
 
@@ -1519,33 +1789,13 @@ impl Hierarchy {
         }
         let t2 = std::time::Instant::now();
         self.cycle(0, cfg.gamma.max(1), cfg.over_correction);
-        let x = &self.graphs[0].x;
-        let f = &self.fine;
-        let alpha = cfg.over_correction;
-        // The prolongation, per cell: halves of each colour on two threads when asked.
-        let prolong = |p: &mut [f32], parents: &[u32]| {
-            for (p, &par) in p.iter_mut().zip(parents) {
-                if par != NONE {
-                    *p += (alpha * x[par as usize]) as f32;
-                }
-            }
-        };
-        let [p0, p1] = &mut psi.c;
-        let [q0, q1] = &f.parent_split;
-        let h = if self.threads > 1 { p0.len() / 2 } else { 0 };
-        let (a0, b0) = p0.split_at_mut(h);
-        let (a1, b1) = p1.split_at_mut(h);
-        run_pair(
-            h > 0,
-            || {
-                prolong(a0, &q0[..h]);
-                prolong(a1, &q1[..h]);
-            },
-            || {
-                prolong(b0, &q0[h..]);
-                prolong(b1, &q1[h..]);
-            },
-        );
+        // The prolongation is left pending: the next step adds it fused with its smoothing
+        // (one pass over the fine grid less per cycle), a fold or `finish` adds it on its own.
+        let mut x = std::mem::take(&mut self.spare_x);
+        x.clear();
+        x.resize(self.graphs[0].n(), 0.0);
+        std::mem::swap(&mut x, &mut self.graphs[0].x);
+        self.pending = Some((x, cfg.over_correction));
         self.times.coarse_ms += ms_since(t2);
         res
     }
@@ -1566,18 +1816,33 @@ impl Hierarchy {
             }
             return;
         }
-        self.graphs[l].gauss_seidel(true);
         {
+            // Forward Gauss-Seidel and the restriction of its residual in one pass: node
+            // i - ahead's residual is taken once the sweep has passed all its neighbours, so
+            // it sees exactly the values of a separate pass after the sweep (same numbers to
+            // the bit, summed in the same order), while its row is still in cache.
             let (lo, hi) = self.graphs.split_at_mut(l + 1);
-            let (g, c) = (&lo[l], &mut hi[0]);
+            let (g, c) = (&mut lo[l], &mut hi[0]);
             c.f.iter_mut().for_each(|v| *v = 0.0);
             c.x.iter_mut().for_each(|v| *v = 0.0);
-            for i in 0..g.n() {
-                let mut r = g.f[i] - g.diag[i] * g.x[i];
-                for e in g.ptr[i] as usize..g.ptr[i + 1] as usize {
-                    r += g.val[e] * g.x[g.col[e] as usize];
+            g.check();
+            assert!(g.parent.len() == g.n() && g.rw.len() == g.n() && c.f.len() == c.n());
+            let (n, ahead) = (g.n(), g.ahead);
+            for t in 0..n + ahead {
+                if t < n {
+                    // SAFETY: t < n, invariants checked above.
+                    unsafe { g.relax(t) };
                 }
-                c.f[g.parent[i] as usize] += g.rw[i] * r;
+                if t >= ahead {
+                    let i = t - ahead;
+                    // SAFETY: i < n = parent.len() = rw.len(), invariants checked above, and
+                    // every parent is a node of the next level (asserted at build).
+                    unsafe {
+                        let r = g.residual_at(i);
+                        let p = *g.parent.get_unchecked(i) as usize;
+                        *c.f.get_unchecked_mut(p) += g.rw.get_unchecked(i) * r;
+                    }
+                }
             }
         }
         // W-cycle only where the next level is much smaller: where coarsening has stalled
@@ -1596,13 +1861,30 @@ impl Hierarchy {
             self.cycle(l + 1, gamma, over_correction);
         }
         {
+            // The coarse correction and the backward Gauss-Seidel sweep in one pass: the
+            // correction runs `behind` nodes ahead of the sweep, so every node the sweep reads
+            // is already corrected (same numbers to the bit as two passes).
             let (lo, hi) = self.graphs.split_at_mut(l + 1);
             let (g, c) = (&mut lo[l], &hi[0]);
-            for i in 0..g.n() {
-                g.x[i] += over_correction * c.x[g.parent[i] as usize];
+            g.check();
+            assert!(g.parent.len() == g.n() && c.x.len() == c.n());
+            let (n, behind) = (g.n(), g.behind);
+            for t in 0..n + behind {
+                if t < n {
+                    let i = n - 1 - t;
+                    // SAFETY: i < n = parent.len() = x.len(), and every parent is a node of
+                    // the next level (asserted when the hierarchy was built; never changed).
+                    unsafe {
+                        let p = *g.parent.get_unchecked(i) as usize;
+                        *g.x.get_unchecked_mut(i) += over_correction * c.x.get_unchecked(p);
+                    }
+                }
+                if t >= behind {
+                    // SAFETY: t - behind < n, invariants checked above.
+                    unsafe { g.relax(n - 1 - (t - behind)) };
+                }
             }
         }
-        self.graphs[l].gauss_seidel(false);
     }
 }
 
@@ -1666,19 +1948,13 @@ mod tests {
             let mut gc2 = vec![0.0; cpos2.len()];
             coarse_g(&parent, |i| gf[i], &mut gc2);
             assert_eq!(cpos, cpos2);
-            assert_eq!((ptr, col), (ptr2, col2));
+            assert_eq!((&ptr, &col), (&ptr2, &col2));
             assert_eq!(gc, gc2);
             for (i, &k) in cells.iter().enumerate() {
                 assert_eq!(fine.parent[k], parent[i]);
-                assert_eq!(
-                    fine.tgt[k],
-                    [
-                        tgt2[4 * i],
-                        tgt2[4 * i + 1],
-                        tgt2[4 * i + 2],
-                        tgt2[4 * i + 3]
-                    ]
-                );
+                for d in 0..4 {
+                    assert_eq!(fine.target(k, d, &ptr), tgt2[4 * i + d]);
+                }
             }
             // Some blocks must have been cut by tau = 1 for the test to mean anything.
             if tau < 2.0 {
