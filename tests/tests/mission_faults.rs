@@ -396,6 +396,7 @@ fn the_laser_is_swapped_to_a_replay_and_back_while_the_mission_runs() {
         last_status: None,
     };
     let scans = rt.subscriber(&topics::SCAN).unwrap();
+    let poses = rt.subscriber(&topics::POSE).unwrap();
     let stop = rt.publisher(&topics::STOP).unwrap();
     assert!(
         p.wait(Duration::from_secs(90), moving).is_some(),
@@ -459,15 +460,33 @@ fn the_laser_is_swapped_to_a_replay_and_back_while_the_mission_runs() {
     let said = restart(&format!("replay:{}", log_path.display()));
     assert!(said.contains("replay"), "{said}");
     // The replayed scans arrive and the localizer keeps tracking on them.
+    // The chair stands, so every estimate can be held against the latest true pose.
     let t_swap = Instant::now();
-    let mut replayed = 0;
+    let (mut replayed, mut estimates, mut worst) = (0, 0, 0.0f64);
     while t_swap.elapsed() < Duration::from_secs(4) {
         while let Ok(Some(_)) = scans.take() {
             replayed += 1;
         }
+        p.poll();
+        while let Ok(Some(e)) = poses.take() {
+            if let Some(t) = p.last_truth {
+                worst = worst.max((e.x - t.x).hypot(e.y - t.y));
+                estimates += 1;
+            }
+        }
         std::thread::sleep(Duration::from_millis(10));
     }
     assert!(replayed >= 20, "only {replayed} replayed scans in 4 s");
+    assert!(
+        estimates >= 20,
+        "only {estimates} pose estimates in 4 s of replay"
+    );
+    // The localizer's tracking accuracy in this world is 3-6 cm RMSE (README).
+    assert!(
+        worst < 0.10,
+        "on the replayed scans the estimate strayed {worst:.3} m from the standing chair"
+    );
+    eprintln!("replay: {replayed} scans, estimate within {worst:.3} m of the truth");
     p.poll();
     assert!(still(&p), "the chair moved while stopped");
     let said = restart("sim");
