@@ -266,6 +266,32 @@ fn rcm(g: &Graph) -> Vec<u32> {
     order
 }
 
+/// ln x in f32 for x > 0 (subnormals included), branch-free so that a loop over it
+/// vectorises (libm's `logf` is one call per element): x = 2^e m with m in [√½, √2), ln m =
+/// 2 atanh(s) with s = (m - 1) / (m + 1), |s| <= 0.172, by its series to s^9 (truncation
+/// 4e-9 relative), plus e ln 2 with ln 2 split in two. Within 2 ulp of the exact value, and
+/// relatively that accurate near x = 1 too (m - 1 is exact there). For x <= 0 or NaN the
+/// result is meaningless (callers only use it for x > 0).
+#[inline(always)]
+pub fn ln_f32(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // Subnormals scaled into the normal range (exactly), their exponent corrected.
+    let tiny = x < f32::MIN_POSITIVE;
+    let x = if tiny { x * 16_777_216.0 } else { x };
+    let bits = x.to_bits();
+    let mut e = ((bits >> 23) & 0xff) as i32 - 127 - if tiny { 24 } else { 0 };
+    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    let big = m > std::f32::consts::SQRT_2;
+    m = if big { m * 0.5 } else { m };
+    e += big as i32;
+    let s = (m - 1.0) / (m + 1.0);
+    let z = s * s;
+    let series = 1.0 + z * (1.0 / 3.0 + z * (1.0 / 5.0 + z * (1.0 / 7.0 + z * (1.0 / 9.0))));
+    let ef = e as f32;
+    (2.0 * s * series + ef * LN2_LO) + ef * LN2_HI
+}
+
 /// Dot product with four partial sums (so it vectorises; the order of the additions is not
 /// the sequential one, which only changes rounding).
 #[inline(always)]
@@ -1105,6 +1131,9 @@ struct FoldPart<'a, 'b> {
     w: Vec<&'b mut [f32]>,
 }
 
+/// Cells per block of the fold's vectorised ln Ψ.
+const FOLD_BLOCK: usize = 32;
+
 /// The fold of [`Hierarchy::fold`] on the rows of `part`: g_i -= ln Ψ_i and w_ij *= Ψ_j / Ψ_i
 /// (Ψ read only; cells with Ψ <= 0 count as Ψ = 1).
 fn fold_rows(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
@@ -1144,9 +1173,16 @@ fn fold_rows_generic(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
             // weights and Ψ = 1, ln 1 = 0), so the run needs no parent test.
             let i0 = 2 * (m0 - span.0 as usize * hw) + e;
             let k0 = span.0 as usize * pw + i0 - k_off;
-            for (t, &pv) in p.iter().enumerate() {
-                if pv > 0.0 {
-                    g[k0 + 2 * t] -= pv.ln() as f64;
+            // ln Ψ of the run in blocks (a vectorised loop), then g by it where Ψ > 0.
+            let mut lbuf = [0f32; FOLD_BLOCK];
+            for (bi, pb) in p.chunks(FOLD_BLOCK).enumerate() {
+                for (l, &pv) in lbuf.iter_mut().zip(pb) {
+                    *l = ln_f32(pv);
+                }
+                for (t, (&pv, &l)) in pb.iter().zip(&lbuf).enumerate() {
+                    if pv > 0.0 {
+                        g[k0 + 2 * (bi * FOLD_BLOCK + t)] -= l as f64;
+                    }
                 }
             }
             let qs = [
@@ -1905,6 +1941,30 @@ mod tests {
             .map(|(i, j)| (i, j, (j + 1) * pw + i + 1))
             .collect();
         (pw, pw * (h + 2), free)
+    }
+
+    /// The vectorisable `ln_f32` is within 2 ulp (f32) of the exact logarithm, from
+    /// subnormals to 1e30, and relatively as accurate next to 1.
+    #[test]
+    fn ln_f32_is_within_two_ulp() {
+        let mut worst = 0.0f64;
+        let mut check = |x: f32| {
+            let exact = (x as f64).ln();
+            let got = ln_f32(x) as f64;
+            let ulp = ((exact as f32).abs() as f64 * f32::EPSILON as f64).max(f64::MIN_POSITIVE);
+            worst = worst.max((got - exact).abs() / ulp);
+        };
+        // Every 997th f32 bit pattern from the smallest subnormal to 1e30.
+        let mut b = 1u32;
+        while f32::from_bits(b) < 1e30 {
+            check(f32::from_bits(b));
+            b += 997;
+        }
+        for i in 1..100_000 {
+            check(1.0 + i as f32 * 1e-7);
+            check(1.0 - i as f32 * 1e-7);
+        }
+        assert!(worst <= 2.0, "worst error {worst} ulp");
     }
 
     /// `level_one` must build exactly the level 1 of the generic `aggregate` +
