@@ -22,6 +22,8 @@ use wheelchair_planner::harmonic::{solve, solve_plain, Potential, SolverConfig};
 use wheelchair_planner::synthetic;
 
 fn bench(c: &mut Criterion) {
+    // As the planner service does at start-up.
+    wheelchair_planner::harmonic::keep_freed_memory();
     let mut group = c.benchmark_group("harmonic_solve");
     group.sample_size(10);
     group.measurement_time(Duration::from_secs(10));

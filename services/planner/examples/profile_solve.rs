@@ -6,6 +6,8 @@ use wheelchair_planner::harmonic::{solve, SolverConfig};
 use wheelchair_planner::synthetic;
 
 fn main() {
+    // As the planner service does at start-up.
+    wheelchair_planner::harmonic::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     let size: u32 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(400);
     let reps: u32 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(10);

@@ -156,7 +156,10 @@ impl Potential {
 /// solves over and over on maps of the same size, so it keeps its peak footprint instead
 /// (the mmap threshold goes to glibc's maximum of 32 MB, and the heap top is only trimmed
 /// beyond 1 GB free). Other allocators and platforms are left alone.
-fn keep_freed_memory() {
+///
+/// This is process policy, so the library never calls it itself: the planner service calls it
+/// at start-up, and so do the benchmark and the profiling example (their figures include it).
+pub fn keep_freed_memory() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         #[cfg(all(target_os = "linux", target_env = "gnu"))]
@@ -178,7 +181,6 @@ pub fn solve(
     cfg: &SolverConfig,
     warm: Option<&Potential>,
 ) -> Potential {
-    keep_freed_memory();
     let t0 = Instant::now();
     let (w, h) = (cs.width() as usize, cs.height() as usize);
     let pw = w + 2;

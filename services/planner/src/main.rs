@@ -84,6 +84,8 @@ fn parse_xy(s: &str) -> Result<[f64; 2], String> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // The planner solves again and again on maps of one size: keep the solver's memory.
+    wheelchair_planner::harmonic::keep_freed_memory();
     exit_code("wheelchair-planner", dispatch(cli))
 }
 
