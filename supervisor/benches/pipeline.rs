@@ -7,6 +7,7 @@
 //! ```text
 //! cargo build --release --workspace --bins
 //! cargo bench -p wheelchair --bench pipeline [-- --seconds 60]
+//! cargo bench -p wheelchair --bench pipeline -- --host-only --seconds 60   # the probe alone
 //! ```
 //!
 //! It runs the real binaries (the supervisor finds the services next to itself), so build them
@@ -28,8 +29,12 @@ use wheelchair::service::Service;
 
 fn main() {
     let mut seconds = 60.0f64;
+    let mut host_only = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
+        if a == "--host-only" {
+            host_only = true;
+        }
         if a == "--seconds" {
             seconds = args
                 .next()
@@ -41,6 +46,25 @@ fn main() {
                 });
         }
         // Anything else (cargo's `--bench`) is ignored.
+    }
+    if host_only {
+        // The host's own stalls with nothing of ours running: the baseline for the figures
+        // printed alongside a mission.
+        eprintln!("pipeline: host probe alone for {seconds} s ...");
+        let steal_before = steal_ticks();
+        let stop = AtomicBool::new(false);
+        let host = std::thread::scope(|s| {
+            let probe = s.spawn(|| host_probe(&stop));
+            std::thread::sleep(Duration::from_secs_f64(seconds));
+            stop.store(true, Ordering::Relaxed);
+            probe.join().expect("host probe thread")
+        });
+        let steal = steal_ticks()
+            .zip(steal_before)
+            .map(|(a, b)| a.saturating_sub(b));
+        println!("host alone, load average {}", load_average());
+        host.print(steal);
+        return;
     }
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_wheelchair"));
     let dir = exe.parent().expect("binary directory").to_path_buf();
