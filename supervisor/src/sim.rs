@@ -194,6 +194,24 @@ fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
 }
 
 /// Writes the run's config: the embedded simulation config with the world and start filled in.
+/// Sets `path` (sections, then the key) in `cfg` to `v`, creating missing sections. Err: the
+/// dotted prefix of `path` that is a plain value where a section would have to be.
+fn set_key(cfg: &mut toml::Table, path: &[&str], v: toml::Value) -> Result<(), String> {
+    let (key, sections) = path.split_last().expect("a key");
+    let mut t = cfg;
+    for (depth, k) in sections.iter().enumerate() {
+        t = match t
+            .entry(k.to_string())
+            .or_insert_with(|| toml::Value::Table(Default::default()))
+        {
+            toml::Value::Table(inner) => inner,
+            _ => return Err(path[..=depth].join(".")),
+        };
+    }
+    t.insert(key.to_string(), v);
+    Ok(())
+}
+
 fn write_config(
     plan: &Plan,
     run_dir: &Path,
@@ -204,60 +222,53 @@ fn write_config(
     let world = plan.world.to_string_lossy().to_string();
     let start = toml::Value::Array(plan.start.iter().map(|&v| toml::Value::Float(v)).collect());
     let set = |cfg: &mut toml::Table, path: &[&str], v: toml::Value| {
-        let mut t = cfg;
-        for k in &path[..path.len() - 1] {
-            t = t
-                .entry(k.to_string())
-                .or_insert_with(|| toml::Value::Table(Default::default()))
-                .as_table_mut()
-                .expect("config section is a table");
-        }
-        t.insert(path[path.len() - 1].to_string(), v);
+        set_key(cfg, path, v)
+            .map_err(|at| anyhow::anyhow!("embedded sim.toml: {at} is a value, not a section"))
     };
     set(
         &mut cfg,
         &["world", "map"],
         toml::Value::String(world.clone()),
-    );
-    set(&mut cfg, &["world", "start"], start.clone());
+    )?;
+    set(&mut cfg, &["world", "start"], start.clone())?;
     set(
         &mut cfg,
         &["sensor", "sim", "map"],
         toml::Value::String(world.clone()),
-    );
+    )?;
     // The mapper keeps the world as its prior and adds live obstacles; the localizer tracks
     // in it from the known start (the laser sits where the simulated sensor mounts it).
     set(
         &mut cfg,
         &["mapper", "mode"],
         toml::Value::String("navigation".into()),
-    );
+    )?;
     set(
         &mut cfg,
         &["mapper", "prior_map"],
         toml::Value::String(world.clone()),
-    );
-    set(&mut cfg, &["localizer", "map"], toml::Value::String(world));
-    set(&mut cfg, &["localizer", "initial_pose"], start);
+    )?;
+    set(&mut cfg, &["localizer", "map"], toml::Value::String(world))?;
+    set(&mut cfg, &["localizer", "initial_pose"], start)?;
     // Replayed logs recorded from this simulation (CARMEN FLASER lines of its URG-04LX scans)
     // come back with the same geometry: 682 beams over 682 steps of 0.3515625 degrees, 5.6 m.
     set(
         &mut cfg,
         &["sensor", "replay", "carmen_fov_deg"],
         toml::Value::Float(682.0 * 360.0 / 1024.0),
-    );
+    )?;
     set(
         &mut cfg,
         &["sensor", "replay", "carmen_range_max_m"],
         toml::Value::Float(5.6),
-    );
+    )?;
     // This run's own state file: a restarted localizer continues from its last pose carried
     // forward by the odometry, never from another run's.
     set(
         &mut cfg,
         &["localizer", "state_file"],
         toml::Value::String(run_dir.join(LOCALIZER_STATE_FILE).display().to_string()),
-    );
+    )?;
     // The chair's body is judged as a 0.25 m disc around the axle; the planner keeps 0.30 m
     // (plus its half-cell safety margin) from walls and the controller's obstacle corridor is
     // the body's width, so normal tracking errors of a few centimetres never touch a wall.
@@ -265,24 +276,24 @@ fn write_config(
         &mut cfg,
         &["world", "footprint_radius_m"],
         toml::Value::Float(0.25),
-    );
+    )?;
     set(
         &mut cfg,
         &["planner", "robot_radius_m"],
         toml::Value::Float(0.30),
-    );
+    )?;
     set(
         &mut cfg,
         &["controller", "chair_half_width_m"],
         toml::Value::Float(0.25),
-    );
+    )?;
     // Live obstacles only from hits within 2.5 m: far, grazing beams along a wall carry the
     // laser's 3 % range noise sideways and would paint phantom obstacles across a hall.
     set(
         &mut cfg,
         &["mapper", "max_hit_range_m"],
         toml::Value::Float(3.0),
-    );
+    )?;
     // Hits scattered around the known walls by the laser's 3 % range noise are the walls, not
     // new obstacles: painted in (with the occupied lobe of two standard deviations before each
     // hit, 0.24 m at 2 m) they thicken every wall and pillar and close doorways. The
@@ -291,45 +302,34 @@ fn write_config(
         &mut cfg,
         &["mapper", "prior_explains_m"],
         toml::Value::Float(0.3),
-    );
+    )?;
     // Passers-by and the laser's noise lower the scan fit in a lived-in flat; only a poor fit
     // for a sustained stretch should count as lost.
     set(
         &mut cfg,
         &["localizer", "lost_fit_min"],
         toml::Value::Float(0.3),
-    );
+    )?;
     if let Some(addr) = console {
         set(
             &mut cfg,
             &["console", "listen"],
             toml::Value::String(addr.to_string()),
-        );
+        )?;
         set(
             &mut cfg,
             &["launch", "console", "enabled"],
             toml::Value::Boolean(true),
-        );
+        )?;
     }
     for (key, value) in overrides {
-        // A key below a plain value (`world.map.x`) has no table to go in: say so.
-        let mut t = &cfg;
-        for (depth, k) in key[..key.len() - 1].iter().enumerate() {
-            match t.get(k.as_str()) {
-                Some(toml::Value::Table(inner)) => t = inner,
-                Some(_) => {
-                    return Err(UsageError(format!(
-                        "--set {}: {} is a value, not a section",
-                        key.join("."),
-                        key[..=depth].join(".")
-                    ))
-                    .into())
-                }
-                None => break,
-            }
-        }
-        let key: Vec<&str> = key.iter().map(String::as_str).collect();
-        set(&mut cfg, &key, value.clone());
+        let path: Vec<&str> = key.iter().map(String::as_str).collect();
+        set_key(&mut cfg, &path, value.clone()).map_err(|at| {
+            UsageError(format!(
+                "--set {}: {at} is a value, not a section",
+                key.join(".")
+            ))
+        })?;
     }
     let path = run_dir.join("sim.toml");
     std::fs::write(&path, toml::to_string_pretty(&cfg)?)?;
@@ -725,6 +725,24 @@ mod tests {
         assert_eq!(v.as_array().map(|a| a.len()), Some(3));
         let (_, v) = parse_override("launch.console.enabled=true").unwrap();
         assert_eq!(v, toml::Value::Boolean(true));
+    }
+
+    #[test]
+    fn set_key_creates_sections_and_names_a_value_in_a_section_s_place() {
+        let mut cfg: toml::Table = "[world]\nmap = \"a.yaml\"\n".parse().unwrap();
+        set_key(
+            &mut cfg,
+            &["sensor", "sim", "noise"],
+            toml::Value::Float(0.1),
+        )
+        .unwrap();
+        assert_eq!(cfg["sensor"]["sim"]["noise"].as_float(), Some(0.1));
+        set_key(&mut cfg, &["world", "map"], toml::Value::String("b".into())).unwrap();
+        assert_eq!(cfg["world"]["map"].as_str(), Some("b"));
+        let e = set_key(&mut cfg, &["world", "map", "x"], toml::Value::Integer(1)).unwrap_err();
+        assert_eq!(e, "world.map");
+        // Nothing was written for the refused key.
+        assert_eq!(cfg["world"]["map"].as_str(), Some("b"));
     }
 
     #[test]
