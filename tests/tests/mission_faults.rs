@@ -319,27 +319,11 @@ fn every_service_killed_once_and_the_goal_is_still_reached() {
     }
     eprintln!("fault injection: {}", figures.join("; "));
 
-    let deadline = Instant::now() + Duration::from_secs(240);
-    let status = loop {
-        if let Some(s) = env.child("sim").try_wait().expect("try_wait") {
-            break s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "the mission did not end within 240 s of the last kill"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    let r: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&report)
-            .unwrap_or_else(|e| panic!("no report ({e}); sim stderr: {}", env.stderr("sim"))),
-    )
-    .expect("report JSON");
+    let r = mission_report(&mut env, &report);
     eprintln!("mission report after faults: {r}");
     assert_eq!(r["collisions"], 0, "{r}");
     assert_eq!(r["reached"], true, "{r}\nsupervisor log tail:\n{}", log());
     assert!(r["restarts"].as_u64().is_some_and(|n| n >= 6), "{r}");
-    assert!(status.success(), "sim exit {status:?}");
 }
 
 /// Waits (bounded) for `wheelchair sim` to end and returns its report.
