@@ -7,7 +7,8 @@ use wheelchair_tests::{wait_for, TestEnv};
 
 /// These tests measure delivery between processes; run them one at a time so that their
 /// processes do not compete for the two cores with each other (a descheduled subscriber
-/// overflows its 4-sample queue, which is the designed behaviour, not a transport loss).
+/// overflows the scan topic's 4-sample queue, which is the designed behaviour, not a
+/// transport loss).
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -27,10 +28,14 @@ fn json(s: &str) -> serde_json::Value {
 fn a_thousand_scans_arrive_in_order_with_headers_intact() {
     let _serial = serial();
     let mut env = TestEnv::new("order");
+    // A queue deep enough for the whole run: the real scan topic keeps 4 and drops the
+    // oldest when its subscriber falls behind (designed), and this host stalls a process for
+    // 20-150 ms more than once a second (the pipeline bench's host probe), which at one scan
+    // per 8 ms overflowed 4 in one CI run. This test is about order and integrity.
     env.spawn(
         "sub",
         "wheelchair-probe",
-        &["subscribe-scans", "--count", "1000"],
+        &["subscribe-scans", "--count", "1000", "--buffer", "1024"],
     );
     wait_for(Duration::from_secs(10), "subscriber ready", || {
         env.stdout("sub").contains("ready").then_some(())
@@ -38,7 +43,15 @@ fn a_thousand_scans_arrive_in_order_with_headers_intact() {
     env.spawn(
         "pub",
         "wheelchair-probe",
-        &["publish-scans", "--count", "1000", "--interval-us", "8000"],
+        &[
+            "publish-scans",
+            "--count",
+            "1000",
+            "--interval-us",
+            "8000",
+            "--buffer",
+            "1024",
+        ],
     );
     let status = env.wait_exit("sub", Duration::from_secs(40));
     assert!(status.success(), "subscriber failed: {}", env.stderr("sub"));

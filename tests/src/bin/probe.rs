@@ -25,6 +25,9 @@ enum Cmd {
         count: u64,
         #[arg(long, default_value_t = 2000)]
         interval_us: u64,
+        /// Subscriber queue of the scan topic; 0 = the real topic's (4). Both ends must agree.
+        #[arg(long, default_value_t = 0)]
+        buffer: u32,
     },
     /// Receive COUNT scans (or time out) and print a JSON summary.
     SubscribeScans {
@@ -32,6 +35,9 @@ enum Cmd {
         count: u64,
         #[arg(long, default_value_t = 30)]
         timeout_s: u64,
+        /// Subscriber queue of the scan topic; 0 = the real topic's (4). Both ends must agree.
+        #[arg(long, default_value_t = 0)]
+        buffer: u32,
     },
     /// Publish one full-capacity grid, then keep serving it (history) until terminated.
     PublishGrid,
@@ -58,6 +64,14 @@ enum Cmd {
     },
 }
 
+/// The scan topic, with a deeper subscriber queue when `buffer` > 0.
+fn scan_topic(buffer: u32) -> shared_types::Topic<LaserScan> {
+    match buffer {
+        0 => topics::SCAN,
+        n => shared_types::Topic::new("scan", shared_types::topics::Qos::stream(n)),
+    }
+}
+
 fn scan_pattern(seq: u64, i: usize) -> u16 {
     ((seq as usize * 31 + i * 7) % 5000 + 20) as u16
 }
@@ -73,9 +87,13 @@ fn main() -> ExitCode {
 
 fn run(cmd: Cmd) -> anyhow::Result<()> {
     match cmd {
-        Cmd::PublishScans { count, interval_us } => {
+        Cmd::PublishScans {
+            count,
+            interval_us,
+            buffer,
+        } => {
             let rt = Runtime::new("probe-pub")?;
-            let scans = rt.publisher(&topics::SCAN)?;
+            let scans = rt.publisher(&scan_topic(buffer))?;
             let mut sent = 0u64;
             rt.run(Cycle::every(Duration::from_micros(interval_us)), |_| {
                 let seq = sent + 1;
@@ -98,9 +116,13 @@ fn run(cmd: Cmd) -> anyhow::Result<()> {
                 })
             })
         }
-        Cmd::SubscribeScans { count, timeout_s } => {
+        Cmd::SubscribeScans {
+            count,
+            timeout_s,
+            buffer,
+        } => {
             let rt = Runtime::new("probe-sub")?;
-            let scans = rt.subscriber(&topics::SCAN)?;
+            let scans = rt.subscriber(&scan_topic(buffer))?;
             println!("ready");
             let start = monotonic_ns();
             let (mut received, mut last_seq, mut in_order, mut intact) = (0u64, 0u64, true, true);
