@@ -23,7 +23,6 @@
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 use wheelchair::service::Service;
 
@@ -51,17 +50,8 @@ fn main() {
         // The host's own stalls with nothing of ours running: the baseline for the figures
         // printed alongside a mission.
         eprintln!("pipeline: host probe alone for {seconds} s ...");
-        let steal_before = steal_ticks();
-        let stop = AtomicBool::new(false);
-        let host = std::thread::scope(|s| {
-            let probe = s.spawn(|| host_probe(&stop));
-            std::thread::sleep(Duration::from_secs_f64(seconds));
-            stop.store(true, Ordering::Relaxed);
-            probe.join().expect("host probe thread")
-        });
-        let steal = steal_ticks()
-            .zip(steal_before)
-            .map(|(a, b)| a.saturating_sub(b));
+        let ((), host, steal) =
+            while_probing(|| std::thread::sleep(Duration::from_secs_f64(seconds)));
         println!("host alone, load average {}", load_average());
         host.print(steal);
         return;
@@ -86,28 +76,19 @@ fn main() {
     let run_dir = std::env::temp_dir().join(format!("wheelchair-pipeline-{}", std::process::id()));
     eprintln!("pipeline: {seconds} s simulated mission on the default world ...");
     let load_before = load_average();
-    let steal_before = steal_ticks();
-    let stop = Arc::new(AtomicBool::new(false));
-    let probe = {
-        let stop = stop.clone();
-        std::thread::spawn(move || host_probe(&stop))
-    };
-    let status = Command::new(&exe)
-        .args(["sim", "--laps", "1000", "--timeout"])
-        .arg(seconds.to_string())
-        .arg("--report")
-        .arg(&report)
-        .arg("--run-dir")
-        .arg(&run_dir)
-        .stdout(std::process::Stdio::null())
-        .status()
-        .expect("cannot run wheelchair sim");
+    let (status, host, steal) = while_probing(|| {
+        Command::new(&exe)
+            .args(["sim", "--laps", "1000", "--timeout"])
+            .arg(seconds.to_string())
+            .arg("--report")
+            .arg(&report)
+            .arg("--run-dir")
+            .arg(&run_dir)
+            .stdout(std::process::Stdio::null())
+            .status()
+            .expect("cannot run wheelchair sim")
+    });
     let load_after = load_average();
-    stop.store(true, Ordering::Relaxed);
-    let host = probe.join().expect("host probe thread");
-    let steal = steal_ticks()
-        .zip(steal_before)
-        .map(|(a, b)| a.saturating_sub(b));
     let text = std::fs::read_to_string(&report).unwrap_or_else(|e| {
         eprintln!("pipeline: no report from wheelchair sim ({status}): {e}");
         std::process::exit(1)
@@ -204,6 +185,23 @@ impl HostStalls {
             );
         }
     }
+}
+
+/// Runs `work` with the host probe beside it; returns its result, what the probe saw and the
+/// steal ticks of both CPUs meanwhile (if /proc/stat is readable).
+fn while_probing<T>(work: impl FnOnce() -> T) -> (T, HostStalls, Option<u64>) {
+    let steal_before = steal_ticks();
+    let stop = AtomicBool::new(false);
+    let (out, host) = std::thread::scope(|s| {
+        let probe = s.spawn(|| host_probe(&stop));
+        let out = work();
+        stop.store(true, Ordering::Relaxed);
+        (out, probe.join().expect("host probe thread"))
+    });
+    let steal = steal_ticks()
+        .zip(steal_before)
+        .map(|(a, b)| a.saturating_sub(b));
+    (out, host, steal)
 }
 
 /// Sleeps 1 ms at a time until `stop`, recording how late each wake-up is.

@@ -193,7 +193,6 @@ fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
     })
 }
 
-/// Writes the run's config: the embedded simulation config with the world and start filled in.
 /// Sets `path` (sections, then the key) in `cfg` to `v`, creating missing sections. Err: the
 /// dotted prefix of `path` that is a plain value where a section would have to be.
 fn set_key(cfg: &mut toml::Table, path: &[&str], v: toml::Value) -> Result<(), String> {
@@ -212,6 +211,7 @@ fn set_key(cfg: &mut toml::Table, path: &[&str], v: toml::Value) -> Result<(), S
     Ok(())
 }
 
+/// Writes the run's config: the embedded simulation config with the world and start filled in.
 fn write_config(
     plan: &Plan,
     run_dir: &Path,

@@ -122,7 +122,8 @@ const HOST_MARGIN_S: f64 = 0.03;
 ///
 /// One wheel carries J = J_m N² + J_w + m r² / 2 (half the chair, straight-line braking). The
 /// parking brake alone gives τ_b / J; with the actuator alive its deadman also drives −U, whose
-/// torque N K_m U / R_m only grows with speed (back EMF adds to it), so this is a lower bound.
+/// torque N K_m U / R_m only grows with speed (back EMF adds to it): the decelerations used are
+/// lower bounds, so the stop times are upper bounds.
 /// Actuator down: the boards' watchdog after the last drive (at most one actuator period
 /// earlier). Controller down: the actuator's deadman after the last command (at most one
 /// controller period earlier).
