@@ -91,15 +91,34 @@ fn parallel_namespaces_do_not_see_each_other() {
     let _serial = serial();
     let mut a = TestEnv::new("nsa");
     let mut b = TestEnv::new("nsb");
+    // Queues deep enough for all 100 (one every 2 ms): a 4-deep one overflowed in a CI run
+    // when this host stalled the subscriber (designed, see the ordering test); this test is
+    // about the namespaces.
     a.spawn(
         "sub",
         "wheelchair-probe",
-        &["subscribe-scans", "--count", "100", "--timeout-s", "15"],
+        &[
+            "subscribe-scans",
+            "--count",
+            "100",
+            "--timeout-s",
+            "15",
+            "--buffer",
+            "128",
+        ],
     );
     b.spawn(
         "sub",
         "wheelchair-probe",
-        &["subscribe-scans", "--count", "100", "--timeout-s", "3"],
+        &[
+            "subscribe-scans",
+            "--count",
+            "100",
+            "--timeout-s",
+            "3",
+            "--buffer",
+            "128",
+        ],
     );
     wait_for(Duration::from_secs(10), "subscribers ready", || {
         (a.stdout("sub").contains("ready") && b.stdout("sub").contains("ready")).then_some(())
@@ -107,7 +126,7 @@ fn parallel_namespaces_do_not_see_each_other() {
     a.spawn(
         "pub",
         "wheelchair-probe",
-        &["publish-scans", "--count", "100"],
+        &["publish-scans", "--count", "100", "--buffer", "128"],
     );
     a.wait_exit("sub", Duration::from_secs(30));
     b.wait_exit("sub", Duration::from_secs(30));
