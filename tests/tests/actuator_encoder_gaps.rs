@@ -35,6 +35,30 @@ fn signal(pid: u32, sig: i32) {
     );
 }
 
+/// Longest gaps between consecutive stamps of a stream, ns: while the episode recovers from the
+/// made stall, and while it is measured.
+#[derive(Default, Clone, Copy)]
+struct Gaps {
+    made_gap: u64,
+    worst_gap: u64,
+}
+
+impl Gaps {
+    /// Counts the gap from `*prev` (0: none yet) to `stamp`, then moves `*prev` on.
+    fn see(&mut self, prev: &mut u64, stamp: u64, measuring: bool) {
+        if *prev > 0 {
+            let gap = stamp.saturating_sub(*prev);
+            let slot = if measuring {
+                &mut self.worst_gap
+            } else {
+                &mut self.made_gap
+            };
+            *slot = (*slot).max(gap);
+        }
+        *prev = stamp;
+    }
+}
+
 #[test]
 fn stalls_with_a_stale_encoder_report_neither_freeze_odometry_nor_run_the_chair_away() {
     let mut env = TestEnv::new("act_gaps");
@@ -93,21 +117,13 @@ fn stalls_with_a_stale_encoder_report_neither_freeze_odometry_nor_run_the_chair_
         let (mut first, mut last) = (None, None); // (odometry x, truth x) at the ends
         let mut worst_speed_error: f64 = 0.0;
         let mut last_truth: Option<TruthPose> = None;
-        let mut worst_true_speed: f64 = OMEGA; // this episode's furthest from the command
-                                               // Longest gaps while recovering and while measured, ns.
+        // This episode's true wheel speed furthest from the command.
+        let mut worst_true_speed: f64 = OMEGA;
         let (mut truth_prev, mut odom_prev) = (0u64, 0u64);
-        let (mut made_gap, mut worst_gap) = (0u64, 0u64);
+        let mut gaps = Gaps::default();
         while Instant::now() < end {
             while let Some(t) = truth.take().unwrap() {
-                if truth_prev > 0 {
-                    let gap = t.header.stamp_ns.saturating_sub(truth_prev);
-                    if Instant::now() >= settle {
-                        worst_gap = worst_gap.max(gap);
-                    } else {
-                        made_gap = made_gap.max(gap);
-                    }
-                }
-                truth_prev = t.header.stamp_ns;
+                gaps.see(&mut truth_prev, t.header.stamp_ns, Instant::now() >= settle);
                 last_truth = Some(*t);
                 for w in t.wheel_speed {
                     if (w - OMEGA).abs() > (worst_true_speed - OMEGA).abs() {
@@ -124,15 +140,7 @@ fn stalls_with_a_stale_encoder_report_neither_freeze_odometry_nor_run_the_chair_
                     "episode {episode}: odometry wheel speed {:?}",
                     o.wheel_speed
                 );
-                if odom_prev > 0 {
-                    let gap = o.header.stamp_ns.saturating_sub(odom_prev);
-                    if Instant::now() >= settle {
-                        worst_gap = worst_gap.max(gap);
-                    } else {
-                        made_gap = made_gap.max(gap);
-                    }
-                }
-                odom_prev = o.header.stamp_ns;
+                gaps.see(&mut odom_prev, o.header.stamp_ns, Instant::now() >= settle);
                 if let (true, Some(t)) = (Instant::now() >= settle, last_truth) {
                     let e = (0..2)
                         .map(|k| (o.wheel_speed[k] - t.wheel_speed[k]).abs())
@@ -148,6 +156,10 @@ fn stalls_with_a_stale_encoder_report_neither_freeze_odometry_nor_run_the_chair_
         let (first, last) = (first.expect("no odometry after the stall"), last.unwrap());
         let odom_moved = last.0 - first.0;
         let truth_moved = last.1 - first.1;
+        let Gaps {
+            made_gap,
+            worst_gap,
+        } = gaps;
         let stalled = worst_gap > STALL_NS || made_gap > MADE_STALL_NS;
         report.push(format!(
             "episode {episode}: speed error after 0.5 s <= {worst_speed_error:.3} rad/s, odometry \
