@@ -46,6 +46,12 @@ use std::time::{Duration, Instant};
 /// Fold-ins stop once the relative residual is below this (the guess is then right to 1e-4).
 const FOLD_ABOVE: f64 = 1e-4;
 
+/// Smallest aggregate span (nats) for which level 1 can be built before the guess is known:
+/// the geodesic guess differs across a link by at most the link's cost, at most
+/// `geodesic_guess`'s largest edge cost (1/4 of twice the largest rate, π/2, in 1/256 nat:
+/// 402/256 = 1.5703 nats), so every link inside a 2 x 2 block is within such a span.
+const SPECULATE_TAU: f64 = 1.6;
+
 /// Settings of the harmonic solver.
 #[derive(Clone, Debug)]
 pub struct SolverConfig {
@@ -187,8 +193,46 @@ pub fn solve(
     let n = pw * (h + 2);
     let pad = |i: usize, j: usize| (j + 1) * pw + (i + 1);
     let goal_k = pad(goal.0 as usize, goal.1 as usize);
-    let rate = decay_rates(cs, pw);
-    let mut g = geodesic_guess(&rate, pw, goal_k);
+    let tau = cfg.aggregate_nats;
+    // With two threads and a cold start, the fine level's and level 1's structure is built
+    // on the second thread while this one computes the guess: for the geodesic guess it does
+    // not depend on g (see `Hierarchy::structure`), only on the domain (the goal's component,
+    // which the second thread finds by a flood fill of its own).
+    let speculate = cfg.threads > 1 && warm.is_none() && tau >= SPECULATE_TAU;
+    let (mut g, early) = if speculate {
+        std::thread::scope(|sc| {
+            let second = sc.spawn(|| {
+                // The goal's component: what the guess's Dijkstra reaches (the free cells
+                // 4-connected to the goal), by a flood fill.
+                let mut free = vec![false; n];
+                for j in 0..h {
+                    let row = &cs.grid.cells[j * w..(j + 1) * w];
+                    for (i, &v) in row.iter().enumerate() {
+                        free[pad(i, j)] = v == crate::cspace::FREE;
+                    }
+                }
+                let mut unknown = vec![false; n];
+                let mut stack = vec![goal_k];
+                free[goal_k] = false;
+                let mut count = 0usize;
+                while let Some(k) = stack.pop() {
+                    for nb in [k + 1, k - 1, k + pw, k - pw] {
+                        if free[nb] {
+                            free[nb] = false;
+                            unknown[nb] = true;
+                            count += 1;
+                            stack.push(nb);
+                        }
+                    }
+                }
+                (Hierarchy::structure(pw, &unknown, goal_k, None, tau), count)
+            });
+            let g = geodesic_guess(&decay_rates(cs, pw), pw, goal_k);
+            (g, Some(second.join().expect("structure thread")))
+        })
+    } else {
+        (geodesic_guess(&decay_rates(cs, pw), pw, goal_k), None)
+    };
     let mut guess = vec![f32::INFINITY; w * h];
     for j in 0..h {
         for i in 0..w {
@@ -225,7 +269,18 @@ pub fn solve(
     };
     let guess_ms = t0.elapsed().as_secs_f64() * 1e3;
     let threads = cfg.threads as usize;
-    let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, cfg.aggregate_nats, threads);
+    // The early structure's unknowns are the goal's component by a flood fill; the guess's
+    // are the cells it reached, a subset of the free cells 4-connected to the goal, so equal
+    // counts mean equal sets (and they always are: a safety net, not a branch that runs).
+    let n_unknown = unknown.iter().filter(|&&u| u).count();
+    let structure = match early {
+        Some((s, count)) if count == n_unknown => {
+            debug_assert!(s.same_as(&Hierarchy::structure(pw, &unknown, goal_k, Some(&g), tau)));
+            s
+        }
+        _ => Hierarchy::structure(pw, &unknown, goal_k, Some(&g), tau),
+    };
+    let mut mg = Hierarchy::from_structure(structure, &g, threads);
     let setup_ms = t0.elapsed().as_secs_f64() * 1e3;
     let ones: Vec<f64> = (0..n).map(|k| g[k].is_finite() as u8 as f64).collect();
     let mut psi = mg.field(&ones);
@@ -530,5 +585,34 @@ pub fn solve_plain(
         contraction,
         converged: last_change < tolerance,
         elapsed: t0.elapsed(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two threads (the structure built while the guess is computed, the deeper levels'
+    /// aggregation alongside the first numbers, the split refreshes and folds) give the same
+    /// field, to the bit, as one.
+    #[test]
+    fn two_threads_give_the_same_field_to_the_bit() {
+        let cs = ConfigSpace::build(&crate::synthetic::office(200, 160, 5), 0.2, true);
+        let goal = crate::synthetic::office_goal(&cs);
+        let run = |threads: u32| {
+            let cfg = SolverConfig {
+                threads,
+                ..Default::default()
+            };
+            solve(&cs, goal, &cfg, None)
+        };
+        let (a, b) = (run(1), run(2));
+        assert!(
+            a.converged && a.cycles >= 2,
+            "a trivial solve would not test anything"
+        );
+        assert_eq!((a.sweeps, a.cycles), (b.sweeps, b.cycles));
+        let bits = |p: &Potential| p.log_psi.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert!(bits(&a) == bits(&b), "ln psi differs");
     }
 }

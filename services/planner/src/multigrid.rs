@@ -882,19 +882,13 @@ fn aggregate(
 /// pieces of 2 x 2 blocks of padded cells, links within `tau` nats; blocks in row-major order,
 /// pieces in the order of their first cell) and the same sparsity as [`galerkin_pattern`]
 /// (members in cell order, links east, west, north, south), without the generic node lists:
-/// sets `fine.parent` and `fine.tgt` and returns level 1's row pointers, columns, block
-/// positions and mean g per node.
-#[allow(clippy::type_complexity)]
-fn level_one(
-    fine: &mut Fine,
-    unknown: &[bool],
-    g: &[f64],
-    tau: f64,
-) -> (Vec<u32>, Vec<u32>, Vec<(u32, u32)>, Vec<f64>) {
+/// sets `fine.parent` and `fine.tgt` and returns level 1's row pointers, columns and block
+/// positions. With `g` = None every link inside a block counts as within `tau` (the
+/// aggregation is then independent of g: see [`Hierarchy::structure`]).
+fn level_one(fine: &mut Fine, unknown: &[bool], g: Option<&[f64]>, tau: f64) -> Level1 {
     let pw = fine.pw;
     let ph = unknown.len() / pw;
     let mut cpos: Vec<(u32, u32)> = Vec::new();
-    let mut gc: Vec<f64> = Vec::new();
     // Pass 1: pieces of every block.
     for by in 0..ph.div_ceil(2) {
         for bx in 0..pw.div_ceil(2) {
@@ -922,7 +916,9 @@ fn level_one(
                 a
             }
             for (a, b) in [(0, 1), (2, 3), (0, 2), (1, 3)] {
-                if ks[a] != usize::MAX && ks[b] != usize::MAX && (g[ks[a]] - g[ks[b]]).abs() <= tau
+                if ks[a] != usize::MAX
+                    && ks[b] != usize::MAX
+                    && g.is_none_or(|g| (g[ks[a]] - g[ks[b]]).abs() <= tau)
                 {
                     let (ra, rb) = (root(&mut uf, a), root(&mut uf, b));
                     if ra != rb {
@@ -939,23 +935,8 @@ fn level_one(
                 if label[r] == NONE {
                     label[r] = cpos.len() as u32;
                     cpos.push((bx as u32, by as u32));
-                    gc.push(0.0);
                 }
                 fine.parent[ks[m]] = label[r];
-            }
-            // Mean g of each piece, summed in cell order.
-            for r in 0..4 {
-                if label[r] == NONE {
-                    continue;
-                }
-                let (mut sum, mut cnt) = (0.0, 0u32);
-                for m in 0..4 {
-                    if ks[m] != usize::MAX && fine.parent[ks[m]] == label[r] {
-                        sum += g[ks[m]];
-                        cnt += 1;
-                    }
-                }
-                gc[label[r] as usize] = sum / cnt as f64;
             }
         }
     }
@@ -991,7 +972,120 @@ fn level_one(
         }
         ptr.push(col.len() as u32);
     }
-    (ptr, col, cpos, gc)
+    Level1 { ptr, col, cpos }
+}
+
+/// Level 1's structure as [`level_one`] returns it.
+struct Level1 {
+    ptr: Vec<u32>,
+    col: Vec<u32>,
+    cpos: Vec<(u32, u32)>,
+}
+
+/// The fine level's and level 1's structure (which cells and links go where), before any
+/// number: the part of a hierarchy's build that [`Hierarchy::structure`] can compute while
+/// the guess is still being computed.
+pub struct Structure {
+    fine: Fine,
+    level1: Option<Level1>,
+    tau: f64,
+}
+
+impl Structure {
+    /// Whether two structures aggregate the same way (same parents, link targets, level-1
+    /// rows); for checking the solver's early structure in debug builds.
+    pub fn same_as(&self, other: &Structure) -> bool {
+        let l1 = |s: &Structure| {
+            s.level1
+                .as_ref()
+                .map(|l| (l.ptr.clone(), l.col.clone(), l.cpos.clone()))
+        };
+        self.fine.parent == other.fine.parent
+            && self.fine.tgt == other.fine.tgt
+            && self.fine.spans == other.fine.spans
+            && l1(self) == l1(other)
+    }
+}
+
+/// The coarse levels below level 1 (`graph`, whose `g` is set): aggregation and sparsity
+/// level by level until a level is small enough for the banded LU or coarsening stalls.
+/// Returns every level from level 1 on (their `parent` and `tgt` set, no numbers) and the
+/// coarsest level's RCM numbering when it is solved by LU.
+fn coarse_levels(
+    mut graph: Graph,
+    mut cpos: Vec<(u32, u32)>,
+    tau: f64,
+) -> (Vec<Graph>, Option<Vec<u32>>) {
+    let mut graphs = Vec::new();
+    let dense_perm;
+    loop {
+        // The numbering of the level that ends the coarsening is kept (computed once).
+        let perm = direct_perm(&graph);
+        if perm.is_some() {
+            dense_perm = perm;
+            break;
+        }
+        let gr = &graph;
+        let links = |i: usize, out: &mut Vec<u32>| {
+            out.extend_from_slice(&gr.col[gr.ptr[i] as usize..gr.ptr[i + 1] as usize]);
+        };
+        let (parent, pos2) = aggregate(&cpos, &gr.g, tau, &links);
+        if pos2.len() * 10 > gr.n() * 9 {
+            dense_perm = None;
+            break; // coarsening stalled (aggregates would span more than tau)
+        }
+        let (ptr, col, tgt) = galerkin_pattern(
+            &parent,
+            pos2.len(),
+            &links,
+            &|i| gr.ptr[i] as usize,
+            gr.col.len(),
+        );
+        let mut coarse = empty_graph(ptr, col);
+        coarse_g(&parent, |i| gr.g[i], &mut coarse.g);
+        graph.tgt = tgt;
+        // Every parent is a node of the next level (`Graph::parent`'s invariant, relied
+        // on by the unchecked restriction and correction of `cycle`).
+        assert!(parent.iter().all(|&p| (p as usize) < pos2.len()));
+        graph.parent = parent;
+        graphs.push(graph);
+        graph = coarse;
+        cpos = pos2;
+    }
+    graphs.push(graph);
+    (graphs, dense_perm)
+}
+
+/// Fine weights from g: one exp per link pair, w_ji = 1 / (16 w_ij).
+fn fine_weights(f: &mut Fine, g: &[f64]) {
+    let (pw, hw) = (f.pw, f.hw);
+    let ph = g.len() / pw;
+    f.w.iter_mut()
+        .flatten()
+        .for_each(|v| v.iter_mut().for_each(|x| *x = 0.0));
+    for j in 1..ph - 1 {
+        for i in 1..pw - 1 {
+            let k = j * pw + i;
+            if !g[k].is_finite() {
+                continue;
+            }
+            let (c, m) = ((i + j) & 1, j * hw + i / 2);
+            // East link: the east cell (other colour) gets the reverse weight as west.
+            // North link likewise as south.
+            for (d, nb, mn) in [(0usize, k + 1, j * hw + i.div_ceil(2)), (2, k + pw, m + hw)] {
+                if g[nb].is_finite() {
+                    // f32 exp: the weight is stored in f32 anyway.
+                    let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
+                    f.w[c][d][m] = e;
+                    f.w[1 - c][d + 1][mn] = 0.0625 / e;
+                }
+            }
+        }
+    }
+    let (c, m) = f.at(f.goal_k);
+    for d in 0..4 {
+        f.w[c][d][m] = 0.0;
+    }
 }
 
 /// Where a link from coarse node `c` to a member of coarse node `pj` adds: [`DIAG`] inside
@@ -1316,7 +1410,8 @@ impl Hierarchy {
     /// `unknown[k]` (the goal `goal_k` and non-domain cells are not; domain cells have a finite
     /// `g`), aggregating across at most `tau` nats, with the numbers for guess `g`. With
     /// `threads` = 2 the fine-level passes of every refresh and fold run on two threads (same
-    /// numbers to the bit as one).
+    /// numbers to the bit as one), and so do the first fine weights and level-1 numbers
+    /// alongside the deeper levels' aggregation.
     pub fn new(
         pw: usize,
         unknown: &[bool],
@@ -1325,6 +1420,26 @@ impl Hierarchy {
         tau: f64,
         threads: usize,
     ) -> Self {
+        Self::from_structure(
+            Self::structure(pw, unknown, goal_k, Some(g), tau),
+            g,
+            threads,
+        )
+    }
+
+    /// The fine level's and level 1's structure for [`Self::from_structure`]. With `g` = None
+    /// level 1 joins every pair of linked unknowns of a 2 x 2 block, without looking at g:
+    /// the same structure as with `g` whenever every link inside a block spans at most `tau`
+    /// nats, which is always so for the geodesic guess with `tau` >= π/2 (its g differs
+    /// across a link by at most the link's cost, at most π/2 nats: see `harmonic`). That is
+    /// what lets the solver build it on a second thread while the guess is computed.
+    pub fn structure(
+        pw: usize,
+        unknown: &[bool],
+        goal_k: usize,
+        g: Option<&[f64]>,
+        tau: f64,
+    ) -> Structure {
         let n_pad = unknown.len();
         let ph = n_pad / pw;
         let mut spans = Vec::new();
@@ -1336,68 +1451,93 @@ impl Hierarchy {
             }
         }
         let mut fine = Fine::new(pw, n_pad, spans, goal_k);
-        let mut graphs: Vec<Graph> = Vec::new();
-        let mut dense_perm = None;
+        let mut level1 = None;
         if unknown.iter().any(|&u| u) {
-            let (ptr, col, mut cpos, gc) = level_one(&mut fine, unknown, g, tau);
+            let l1 = level_one(&mut fine, unknown, g, tau);
             fine.split_parents();
             let nbr = (n_pad / pw).div_ceil(2);
             fine.block_start = vec![0; nbr + 1];
-            for &(_, by) in &cpos {
+            for &(_, by) in &l1.cpos {
                 fine.block_start[by as usize + 1] += 1;
             }
             for b in 0..nbr {
                 fine.block_start[b + 1] += fine.block_start[b];
             }
-            let mut graph = empty_graph(ptr, col);
-            graph.g = gc;
-            loop {
-                // The numbering of the level that ends the coarsening is kept (computed once).
-                dense_perm = direct_perm(&graph);
-                if dense_perm.is_some() {
-                    break;
-                }
-                let gr = &graph;
-                let links = |i: usize, out: &mut Vec<u32>| {
-                    out.extend_from_slice(&gr.col[gr.ptr[i] as usize..gr.ptr[i + 1] as usize]);
-                };
-                let (parent, pos2) = aggregate(&cpos, &gr.g, tau, &links);
-                if pos2.len() * 10 > gr.n() * 9 {
-                    break; // coarsening stalled (aggregates would span more than tau)
-                }
-                let (ptr, col, tgt) = galerkin_pattern(
-                    &parent,
-                    pos2.len(),
-                    &links,
-                    &|i| gr.ptr[i] as usize,
-                    gr.col.len(),
+            level1 = Some(l1);
+        }
+        Structure { fine, level1, tau }
+    }
+
+    /// The rest of the hierarchy (the deeper levels) and every number for guess `g` on top of
+    /// `s`. With `threads` = 2 the deeper levels' aggregation runs on a second thread while
+    /// the fine weights and level 1's numbers are computed (independent work; the numbers
+    /// are the same to the bit either way).
+    pub fn from_structure(s: Structure, g: &[f64], threads: usize) -> Self {
+        let Structure {
+            mut fine,
+            level1,
+            tau,
+        } = s;
+        assert!(g.len() == fine.parent.len());
+        let mut graphs: Vec<Graph> = Vec::new();
+        let mut dense_perm = None;
+        let threads = threads.clamp(1, 2);
+        let mut scratch_cnt = Vec::new();
+        match level1 {
+            Some(Level1 { ptr, col, cpos }) => {
+                let mut graph = empty_graph(ptr, col);
+                // Level 1's g: the mean g of each node's members, summed in cell order (as
+                // the refresh's level-1 pass sums them: the same numbers to the bit).
+                coarse_g(&fine.parent, |k| g[k], &mut graph.g);
+                let (ptr1, n1) = (graph.ptr.clone(), graph.n());
+                let mut val = std::mem::take(&mut graph.val);
+                // (The graph keeps its diagonal: its length is the graph's node count.)
+                let mut diag = vec![0.0; n1];
+                let mut g1 = vec![0.0; n1];
+                scratch_cnt.resize(n1, 0);
+                let mut deeper = None;
+                let nbr = fine.block_start.len() - 1;
+                run_pair(
+                    threads > 1,
+                    || deeper = Some(coarse_levels(graph, cpos, tau)),
+                    || {
+                        fine_weights(&mut fine, g);
+                        let mut rw = std::mem::take(&mut fine.rw);
+                        let [rw0, rw1] = &mut rw;
+                        let part = L1Part {
+                            by: (0, nbr),
+                            node0: 0,
+                            entry0: 0,
+                            g: &mut g1,
+                            diag: &mut diag,
+                            val: &mut val,
+                            rw: [rw0, rw1],
+                            cnt: &mut scratch_cnt,
+                        };
+                        level_one_numbers(&fine, &ptr1, g, part);
+                        fine.rw = rw;
+                    },
                 );
-                let mut coarse = empty_graph(ptr, col);
-                coarse_g(&parent, |i| gr.g[i], &mut coarse.g);
-                graph.tgt = tgt;
-                // Every parent is a node of the next level (`Graph::parent`'s invariant, relied
-                // on by the unchecked restriction and correction of `cycle`).
-                assert!(parent.iter().all(|&p| (p as usize) < pos2.len()));
-                graph.parent = parent;
-                graphs.push(graph);
-                graph = coarse;
-                cpos = pos2;
+                let (gs, perm) = deeper.expect("coarse levels built");
+                graphs = gs;
+                dense_perm = perm;
+                let l1 = &mut graphs[0];
+                (l1.val, l1.diag, l1.g) = (val, diag, g1);
             }
-            graphs.push(graph);
+            None => fine_weights(&mut fine, g),
         }
         let mut h = Self {
             fine,
             graphs,
             dense: None,
             dense_perm,
-            scratch_cnt: Vec::new(),
+            scratch_cnt,
             pending: None,
             spare_x: Vec::new(),
-            threads: threads.clamp(1, 2),
+            threads,
             times: PhaseTimes::default(),
         };
-        h.refresh(g);
-        h.times.refresh_ms = 0.0;
+        h.refresh_deeper();
         h
     }
 
@@ -1410,41 +1550,8 @@ impl Hierarchy {
     }
 
     fn refresh_numbers(&mut self, g: &[f64]) {
-        self.fine_weights_from_g(g);
+        fine_weights(&mut self.fine, g);
         self.refresh_coarse(g);
-    }
-
-    /// Fine weights from g: one exp per link pair, w_ji = 1 / (16 w_ij).
-    fn fine_weights_from_g(&mut self, g: &[f64]) {
-        let f = &mut self.fine;
-        let (pw, hw) = (f.pw, f.hw);
-        let ph = g.len() / pw;
-        f.w.iter_mut()
-            .flatten()
-            .for_each(|v| v.iter_mut().for_each(|x| *x = 0.0));
-        for j in 1..ph - 1 {
-            for i in 1..pw - 1 {
-                let k = j * pw + i;
-                if !g[k].is_finite() {
-                    continue;
-                }
-                let (c, m) = ((i + j) & 1, j * hw + i / 2);
-                // East link: the east cell (other colour) gets the reverse weight as west.
-                // North link likewise as south.
-                for (d, nb, mn) in [(0usize, k + 1, j * hw + i.div_ceil(2)), (2, k + pw, m + hw)] {
-                    if g[nb].is_finite() {
-                        // f32 exp: the weight is stored in f32 anyway.
-                        let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
-                        f.w[c][d][m] = e;
-                        f.w[1 - c][d + 1][mn] = 0.0625 / e;
-                    }
-                }
-            }
-        }
-        let (c, m) = f.at(f.goal_k);
-        for d in 0..4 {
-            f.w[c][d][m] = 0.0;
-        }
     }
 
     /// Folds the solution into the guess, a Newton step in log space, in one pass over the
@@ -1585,6 +1692,15 @@ impl Hierarchy {
                 || level_one_numbers(fr, ptr, g, bottom),
             );
             f.rw = rw;
+        }
+        self.refresh_deeper();
+    }
+
+    /// The numbers of the levels below level 1 (from level 1's), the inverse diagonals and
+    /// the coarsest LU.
+    fn refresh_deeper(&mut self) {
+        if self.graphs.is_empty() {
+            return;
         }
         // Deeper levels.
         for l in 0..self.graphs.len() - 1 {
@@ -1981,7 +2097,9 @@ mod tests {
         }
         for tau in [1.0, 4.0] {
             let mut fine = Fine::new(pw, n, Vec::new(), 0);
-            let (ptr, col, cpos, gc) = level_one(&mut fine, &unknown, &g, tau);
+            let Level1 { ptr, col, cpos } = level_one(&mut fine, &unknown, Some(&g), tau);
+            let mut gc = vec![0.0; cpos.len()];
+            coarse_g(&fine.parent, |k| g[k], &mut gc);
             let cells: Vec<usize> = (0..n).filter(|&k| unknown[k]).collect();
             let mut id = vec![NONE; n];
             for (i, &k) in cells.iter().enumerate() {
@@ -2022,6 +2140,31 @@ mod tests {
                 assert!(blocks.len() < cpos.len(), "no block split into pieces");
             }
         }
+    }
+
+    /// Level 1 built without g (as the solver does while the guess is computed) is the one
+    /// built with g when no link inside a block spans more than tau, and differs when some do.
+    #[test]
+    fn level_one_without_g_matches_when_links_are_within_tau() {
+        let (pw, n, free) = office_grid();
+        let mut unknown = vec![false; n];
+        let mut g = vec![f64::INFINITY; n];
+        for &(i, j, k) in &free {
+            unknown[k] = true;
+            // At most 1.3 nats per link, like the geodesic guess (at most π/2).
+            g[k] = 1.2 * i as f64 + 0.3 * j as f64 + 0.2 * (0.3 * i as f64).sin();
+        }
+        let build = |g: Option<&[f64]>, tau: f64| {
+            let mut fine = Fine::new(pw, n, Vec::new(), 0);
+            let l1 = level_one(&mut fine, &unknown, g, tau);
+            (fine.parent, fine.tgt, l1.ptr, l1.col, l1.cpos)
+        };
+        let free_of_g = build(None, 4.0);
+        assert!(free_of_g == build(Some(&g), 4.0), "structure differs");
+        assert!(
+            free_of_g != build(Some(&g), 1.0),
+            "tau = 1 should cut some blocks"
+        );
     }
 
     /// Two threads for the fine passes of a refresh and a fold give the same numbers, to the
