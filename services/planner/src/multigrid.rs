@@ -801,6 +801,9 @@ pub struct Hierarchy {
     spare_x: Vec<f64>,
     /// Threads for the fine-level passes of a refresh and a fold (1 or 2).
     threads: usize,
+    /// The last fold left the numbers below level 1 (and the coarsest LU) to be recomputed by
+    /// the next smoothing pass on a second thread (`threads` = 2 only).
+    deeper_pending: bool,
     /// Time spent in this hierarchy's phases so far.
     pub times: PhaseTimes,
 }
@@ -1405,6 +1408,49 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
     }
 }
 
+/// The numbers of the levels below level 1 (from level 1's), the inverse diagonals and the
+/// coarsest LU (`perm`: its numbering, when it is solved by LU).
+fn deeper_numbers(graphs: &mut [Graph], dense: &mut Option<Banded>, perm: Option<&[u32]>) {
+    {
+        if graphs.is_empty() {
+            return;
+        }
+        // Deeper levels.
+        for l in 0..graphs.len() - 1 {
+            let (lo, hi) = graphs.split_at_mut(l + 1);
+            let (g1, c) = (&mut lo[l], &mut hi[0]);
+            coarse_g(&g1.parent, |i| g1.g[i], &mut c.g);
+            c.val.iter_mut().for_each(|v| *v = 0.0);
+            c.diag.iter_mut().for_each(|v| *v = 0.0);
+            g1.rw.resize(g1.n(), 0.0);
+            for i in 0..g1.n() {
+                let p = g1.parent[i] as usize;
+                let r = (2.0 * (c.g[p] - g1.g[i])).clamp(-600.0, 600.0).exp();
+                g1.rw[i] = r;
+                c.diag[p] += r * g1.diag[i];
+                for e in g1.ptr[i] as usize..g1.ptr[i + 1] as usize {
+                    match g1.tgt[e] {
+                        DIAG => c.diag[p] -= r * g1.val[e],
+                        t => c.val[t as usize] += r * g1.val[e],
+                    }
+                }
+            }
+        }
+        for gr in graphs.iter_mut() {
+            for i in 0..gr.n() {
+                gr.inv_diag[i] = if gr.diag[i] > 0.0 {
+                    1.0 / gr.diag[i]
+                } else {
+                    0.0
+                };
+            }
+        }
+        let last = graphs.last().expect("non-empty");
+        let old = dense.take();
+        *dense = perm.map(|p| Banded::factor(last, p, old));
+    }
+}
+
 impl Hierarchy {
     /// Builds the hierarchy on the padded grid (`pw` wide) whose unknowns are the cells with
     /// `unknown[k]` (the goal `goal_k` and non-domain cells are not; domain cells have a finite
@@ -1535,6 +1581,7 @@ impl Hierarchy {
             pending: None,
             spare_x: Vec::new(),
             threads,
+            deeper_pending: false,
             times: PhaseTimes::default(),
         };
         h.refresh_deeper();
@@ -1630,12 +1677,24 @@ impl Hierarchy {
         }
         let t1 = std::time::Instant::now();
         self.times.fold_ms += (t1 - t0).as_secs_f64() * 1e3;
-        self.refresh_coarse(g);
+        if self.threads > 1 && self.graphs.len() > 1 {
+            // The deeper levels are recomputed alongside the next smoothing pass.
+            self.refresh_level_one(g);
+            self.deeper_pending = true;
+        } else {
+            self.refresh_coarse(g);
+        }
         self.times.refresh_ms += ms_since(t1);
     }
 
     /// Every coarse number (restriction weights, Galerkin operators, coarsest LU) for guess g.
     fn refresh_coarse(&mut self, g: &[f64]) {
+        self.refresh_level_one(g);
+        self.refresh_deeper();
+    }
+
+    /// Level 1's numbers and the fine restriction weights for guess g.
+    fn refresh_level_one(&mut self, g: &[f64]) {
         if self.graphs.is_empty() {
             return;
         }
@@ -1693,51 +1752,17 @@ impl Hierarchy {
             );
             f.rw = rw;
         }
-        self.refresh_deeper();
     }
 
     /// The numbers of the levels below level 1 (from level 1's), the inverse diagonals and
     /// the coarsest LU.
     fn refresh_deeper(&mut self) {
-        if self.graphs.is_empty() {
-            return;
-        }
-        // Deeper levels.
-        for l in 0..self.graphs.len() - 1 {
-            let (lo, hi) = self.graphs.split_at_mut(l + 1);
-            let (g1, c) = (&mut lo[l], &mut hi[0]);
-            coarse_g(&g1.parent, |i| g1.g[i], &mut c.g);
-            c.val.iter_mut().for_each(|v| *v = 0.0);
-            c.diag.iter_mut().for_each(|v| *v = 0.0);
-            g1.rw.resize(g1.n(), 0.0);
-            for i in 0..g1.n() {
-                let p = g1.parent[i] as usize;
-                let r = (2.0 * (c.g[p] - g1.g[i])).clamp(-600.0, 600.0).exp();
-                g1.rw[i] = r;
-                c.diag[p] += r * g1.diag[i];
-                for e in g1.ptr[i] as usize..g1.ptr[i + 1] as usize {
-                    match g1.tgt[e] {
-                        DIAG => c.diag[p] -= r * g1.val[e],
-                        t => c.val[t as usize] += r * g1.val[e],
-                    }
-                }
-            }
-        }
-        for gr in &mut self.graphs {
-            for i in 0..gr.n() {
-                gr.inv_diag[i] = if gr.diag[i] > 0.0 {
-                    1.0 / gr.diag[i]
-                } else {
-                    0.0
-                };
-            }
-        }
-        let last = self.graphs.last().expect("non-empty");
-        let old = self.dense.take();
-        self.dense = self
-            .dense_perm
-            .as_ref()
-            .map(|p| Banded::factor(last, p, old));
+        self.deeper_pending = false;
+        deeper_numbers(
+            &mut self.graphs,
+            &mut self.dense,
+            self.dense_perm.as_deref(),
+        );
     }
 
     /// Unknowns per coarse level (finest first).
@@ -1826,11 +1851,64 @@ impl Hierarchy {
     /// from the previous step is added one row ahead of the first half-sweep (the same
     /// numbers as a prolongation pass of its own).
     fn smooth_and_residual(&mut self, psi: &mut Field, sweeps: u32, omega: f64) -> f64 {
-        let only = (omega == 1.0 && sweeps > 0).then_some(0);
         let pending = self.pending.take();
-        let f = &self.fine;
+        if self.deeper_pending {
+            // A fold left the deeper levels' numbers and the coarsest LU to be recomputed:
+            // do that on a second thread during this pass (compute-bound and small against a
+            // memory-bound pass over the fine grid; the pass only touches level 1's f and x,
+            // moved out here, and the refresh never reads them).
+            self.deeper_pending = false;
+            let mut l1 = empty_graph(vec![0], Vec::new());
+            let g0 = &mut self.graphs[0];
+            l1.f = std::mem::take(&mut g0.f);
+            l1.x = std::mem::take(&mut g0.x);
+            let mut worst = 0.0;
+            let (fine, graphs, dense, perm) = (
+                &self.fine,
+                &mut self.graphs,
+                &mut self.dense,
+                &self.dense_perm,
+            );
+            run_pair(
+                true,
+                || deeper_numbers(graphs, dense, perm.as_deref()),
+                || worst = smooth_pass(fine, psi, sweeps, omega, &pending, Some(&mut l1)),
+            );
+            let g0 = &mut self.graphs[0];
+            (g0.f, g0.x) = (l1.f, l1.x);
+            if let Some((x, _)) = pending {
+                self.spare_x = x;
+            }
+            return worst;
+        }
+        let worst = smooth_pass(
+            &self.fine,
+            psi,
+            sweeps,
+            omega,
+            &pending,
+            self.graphs.first_mut(),
+        );
+        if let Some((x, _)) = pending {
+            self.spare_x = x;
+        }
+        worst
+    }
+}
+
+/// The pass of [`Hierarchy::smooth_and_residual`] on the fine level `f`, restricting into
+/// `coarse` (level 1, of which only f and x are used), with the coarse correction `pending`.
+fn smooth_pass(
+    f: &Fine,
+    psi: &mut Field,
+    sweeps: u32,
+    omega: f64,
+    pending: &Option<(Vec<f64>, f64)>,
+    mut coarse: Option<&mut Graph>,
+) -> f64 {
+    {
+        let only = (omega == 1.0 && sweeps > 0).then_some(0);
         assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
-        let mut coarse = self.graphs.first_mut();
         if let Some(c) = coarse.as_deref_mut() {
             c.f.iter_mut().for_each(|v| *v = 0.0);
             c.x.iter_mut().for_each(|v| *v = 0.0);
@@ -1853,7 +1931,7 @@ impl Hierarchy {
         // of a separate prolongation pass before the sweeps, to the bit.
         let hw = f.hw;
         let prolong_row = |psi: &mut Field, r: usize| {
-            if let Some((x, alpha)) = &pending {
+            if let Some((x, alpha)) = pending {
                 let j = j0 + r;
                 for c in 0..2 {
                     let p = &mut psi.c[c][j * hw..(j + 1) * hw];
@@ -1886,12 +1964,11 @@ impl Hierarchy {
                 }
             }
         }
-        if let Some((x, _)) = pending {
-            self.spare_x = x;
-        }
         worst
     }
+}
 
+impl Hierarchy {
     /// Adds a coarse correction still pending from the last [`Self::step`] to `psi` (the
     /// next step does this itself, fused with its smoothing): call it before reading `psi`
     /// after a step that returned a residual above the tolerance.
