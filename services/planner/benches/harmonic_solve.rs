@@ -5,7 +5,8 @@
 //! at 1) in the same run.
 //!
 //! Ours: the multigrid solve of `harmonic::solve` with the default settings (relative
-//! residual of eq. 5.5 <= 1e-3), setup (guess, hierarchy) included.
+//! residual of eq. 5.5 <= 1e-3), setup (guess, hierarchy) included, on one thread (the
+//! default) and on two (`SolverConfig::threads`, the same field to the bit).
 //!
 //! The plain iteration runs until its largest change is below 1e-9 or for 10 s. At 400 x 400
 //! it finishes (measured time); at 1200 x 1000 it does not, and the sweeps it would need are
@@ -32,48 +33,55 @@ fn bench(c: &mut Criterion) {
     for (w, h, plain_cap) in [(400u32, 400u32, 100_000u32), (1200, 1000, 100_000)] {
         let cs = ConfigSpace::build(&synthetic::office(w, h, 3), 0.20, true);
         let goal = synthetic::office_goal(&cs);
-        let cfg = SolverConfig::default();
-        // One-shot figures (median of 5 runs, to resist the shared machine's load spikes).
-        let mut runs: Vec<(f64, Potential)> = (0..5)
-            .map(|_| {
-                let t0 = Instant::now();
-                let p = solve(&cs, goal, &cfg, None);
-                (t0.elapsed().as_secs_f64() * 1e3, p)
-            })
-            .collect();
-        runs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let (ours_ms, p) = &runs[2];
-        let ours_ms = *ours_ms;
-        let (cycles, sweeps, levels, residual, converged, setup_ms, t) = (
-            p.cycles,
-            p.sweeps,
-            p.levels,
-            p.residual,
-            p.converged,
-            p.setup_ms,
-            p.phases,
-        );
-        println!(
-            "{w}x{h}: phases of the median run (ms): guess {:.1}, build {:.1}, refresh {:.1}, \
-             fold {:.1}, smooth {:.1}, residual+restriction {:.1}, coarse {:.1}, output {:.1}",
-            t.guess_ms,
-            t.build_ms,
-            t.refresh_ms,
-            t.fold_ms,
-            t.smooth_ms,
-            t.residual_ms,
-            t.coarse_ms,
-            t.output_ms
-        );
+        let cfgs = [
+            SolverConfig::default(),
+            SolverConfig {
+                threads: 2,
+                ..Default::default()
+            },
+        ];
+        let mut one_shot = Vec::new();
+        for cfg in &cfgs {
+            // One-shot figures (median of 5 runs, to resist the shared machine's load spikes).
+            let mut runs: Vec<(f64, Potential)> = (0..5)
+                .map(|_| {
+                    let t0 = Instant::now();
+                    let p = solve(&cs, goal, cfg, None);
+                    (t0.elapsed().as_secs_f64() * 1e3, p)
+                })
+                .collect();
+            runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let (ours_ms, p) = &runs[2];
+            let t = p.phases;
+            println!(
+                "{w}x{h}, {} thread(s): multigrid {ours_ms:.1} ms median of 5 (setup {:.1} ms; {} cycles, \
+                 {} fine sweeps, {} levels, residual {:.1e}, converged {}); phases (ms): guess {:.1}, \
+                 build {:.1}, refresh {:.1}, fold {:.1}, smooth {:.1}, coarse {:.1}, output {:.1}",
+                cfg.threads,
+                p.setup_ms,
+                p.cycles,
+                p.sweeps,
+                p.levels,
+                p.residual,
+                p.converged,
+                t.guess_ms,
+                t.build_ms,
+                t.refresh_ms,
+                t.fold_ms,
+                t.smooth_ms,
+                t.coarse_ms,
+                t.output_ms
+            );
+            one_shot.push(*ours_ms);
+        }
         let plain = solve_plain(&cs, goal, 1e-9, plain_cap, Duration::from_secs(10), None);
         let per_sweep = plain.elapsed.as_secs_f64() / plain.sweeps.max(1) as f64;
         let need = plain.sweeps_to(1e-9);
         let plain_total = need * per_sweep;
         println!(
-            "{w}x{h}: multigrid {ours_ms:.0} ms median of 5 (setup {setup_ms:.0} ms; {cycles} cycles, \
-             {sweeps} fine sweeps, {levels} levels, residual {residual:.1e}, converged {converged}); \
-             plain seed iteration {} sweeps in {:.0} ms ({:.2} ms/sweep, contraction {:.6}, \
-             converged {}) -> needs >= {:.0} sweeps = {:.1} s; speed-up >= {:.0}x",
+            "{w}x{h}: plain seed iteration {} sweeps in {:.0} ms ({:.2} ms/sweep, contraction {:.6}, \
+             converged {}) -> needs >= {:.0} sweeps = {:.1} s; speed-up >= {:.0}x (1 thread), \
+             >= {:.0}x (2 threads)",
             plain.sweeps,
             plain.elapsed.as_secs_f64() * 1e3,
             per_sweep * 1e3,
@@ -81,11 +89,17 @@ fn bench(c: &mut Criterion) {
             plain.converged,
             need,
             plain_total,
-            plain_total / (ours_ms * 1e-3)
+            plain_total / (one_shot[0] * 1e-3),
+            plain_total / (one_shot[1] * 1e-3)
         );
-        group.bench_function(format!("multigrid_{w}x{h}"), |b| {
-            b.iter(|| solve(&cs, goal, &cfg, None))
-        });
+        for cfg in &cfgs {
+            let name = if cfg.threads > 1 {
+                format!("multigrid_2threads_{w}x{h}")
+            } else {
+                format!("multigrid_{w}x{h}")
+            };
+            group.bench_function(name, |b| b.iter(|| solve(&cs, goal, cfg, None)));
+        }
         group.bench_function(format!("plain_seed_sweep_{w}x{h}"), |b| {
             b.iter(|| solve_plain(&cs, goal, 0.0, 1, Duration::from_secs(10), None))
         });

@@ -76,8 +76,11 @@ pub struct SolverConfig {
     pub fold_every: u32,
     /// Largest g difference (nats) inside one coarse aggregate.
     pub aggregate_nats: f64,
-    /// Threads (1 or 2) for the fine-level passes of the hierarchy's refreshes and fold-ins;
-    /// the result is the same to the bit either way.
+    /// Threads (1 or 2): with 2, the fine-level passes of the refreshes, fold-ins and output
+    /// are split in halves, the hierarchy's structure is built alongside the guess and its
+    /// deeper levels alongside the first numbers, and after a fold-in the deeper levels'
+    /// numbers are recomputed alongside the next smoothing pass. The result is the same to
+    /// the bit either way.
     pub threads: u32,
 }
 

@@ -33,6 +33,11 @@ pub struct PlannerConfig {
     /// a 60 m x 50 m floor converges in about 100 sweeps). A solve that hits it publishes
     /// its field anyway; paths are still checked cell by cell before they are published.
     pub max_sweeps: u32,
+    /// Threads of a harmonic solve, 1 or 2 (default 1). Two overlap independent parts of the
+    /// setup and of every fold-in (same field to the bit); on the 2-core build machine they
+    /// take ~10-20 % off a solve (README), but they compete with the other services for the
+    /// second core.
+    pub solver_threads: u32,
     /// Gradient-ascent step, cells (default 0.5).
     pub step_cells: f64,
     /// Waypoint spacing of the published path, metres (default 0.10; raised automatically when
@@ -59,6 +64,7 @@ impl Default for PlannerConfig {
             sor_omega: 0.0,
             tolerance: 1e-3,
             max_sweeps: 400,
+            solver_threads: 1,
             step_cells: 0.5,
             waypoint_spacing_m: 0.10,
             smoothing_passes: 20,
@@ -108,6 +114,9 @@ impl PlannerConfig {
         if self.max_sweeps == 0 {
             return bad("max_sweeps", "must be at least 1");
         }
+        if !(1..=2).contains(&self.solver_threads) {
+            return bad("solver_threads", "must be 1 or 2");
+        }
         if !(self.step_cells > 0.0 && self.step_cells <= 1.0) {
             return bad("step_cells", "must be in (0, 1]");
         }
@@ -132,6 +141,7 @@ impl PlannerConfig {
             omega: self.sor_omega,
             tolerance: self.tolerance,
             max_sweeps: self.max_sweeps,
+            threads: self.solver_threads,
             ..SolverConfig::default()
         }
     }
@@ -568,7 +578,7 @@ mod tests {
             .lines()
             .filter(|l| !l.trim_start().starts_with('#') && l.contains(" = "))
             .count();
-        assert_eq!(keys, 12, "one line per field of PlannerConfig");
+        assert_eq!(keys, 13, "one line per field of PlannerConfig");
     }
 
     #[test]
@@ -583,6 +593,11 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(cfg.validate().unwrap_err().key, "robot_radius_m");
+        let cfg = PlannerConfig {
+            solver_threads: 3,
+            ..Default::default()
+        };
+        assert_eq!(cfg.validate().unwrap_err().key, "solver_threads");
         // Below the f32 field's residual floor a solve could never converge.
         let cfg = PlannerConfig {
             tolerance: 1e-7,
