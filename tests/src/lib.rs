@@ -33,7 +33,9 @@ pub fn data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("data")
 }
 
-/// A test's namespace, temp dir and child processes.
+/// A test's namespace, temp dir and child processes. The temp dir (the children's stdout and
+/// stderr, run directories) is removed at the end, unless the test failed and the environment
+/// variable `WHEELCHAIR_TEST_KEEP` is set: then it is kept and its path printed.
 pub struct TestEnv {
     pub namespace: String,
     pub dir: tempfile::TempDir,
@@ -163,6 +165,11 @@ impl Drop for TestEnv {
         }
         let _ = wheelchair_runtime::namespace::cleanup_dead_nodes(&self.namespace);
         wheelchair_runtime::namespace::remove_namespace_files(&self.namespace);
+        // A failed test's logs and run directory, kept for the post-mortem on request.
+        if std::thread::panicking() && std::env::var_os("WHEELCHAIR_TEST_KEEP").is_some() {
+            let dir = std::mem::replace(&mut self.dir, tempfile::tempdir().expect("temp dir"));
+            eprintln!("WHEELCHAIR_TEST_KEEP: kept {}", dir.keep().display());
+        }
     }
 }
 

@@ -68,7 +68,7 @@ fn bench(c: &mut Criterion) {
     eprintln!(
         "tracking set after the benchmark: {} particles, fit {:.2}",
         f.len(),
-        f.fit_averages().0
+        f.fit_averages().w_fast
     );
 
     // Global localization: the first update of a uniform 30 000-particle set.

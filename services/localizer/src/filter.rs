@@ -143,6 +143,20 @@ pub struct ParticleFilter {
     rng: ChaCha8Rng,
     w_slow: f64,
     w_fast: f64,
+    /// Updates that entered the averages since they were last reset.
+    fit_updates: u64,
+}
+
+/// The fit averages of augmented MCL and how many updates they hold (see
+/// [`ParticleFilter::fit_averages`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FitAverages {
+    /// Short-term average fit.
+    pub w_fast: f64,
+    /// Long-term average fit.
+    pub w_slow: f64,
+    /// Updates averaged since the last reset.
+    pub updates: u64,
 }
 
 impl ParticleFilter {
@@ -165,6 +179,7 @@ impl ParticleFilter {
             rng: ChaCha8Rng::seed_from_u64(seed),
             w_slow: 0.0,
             w_fast: 0.0,
+            fit_updates: 0,
         }
     }
 
@@ -234,17 +249,24 @@ impl ParticleFilter {
     pub fn reset_averages(&mut self) {
         self.w_slow = 0.0;
         self.w_fast = 0.0;
+        self.fit_updates = 0;
     }
 
-    /// Sets the fit averages `(w_fast, w_slow)` back to values taken before an update whose
-    /// fit is no evidence (the localizer's updates without odometry).
-    pub fn restore_averages(&mut self, averages: (f64, f64)) {
-        (self.w_fast, self.w_slow) = averages;
+    /// Sets the fit averages back to values taken before an update whose fit is no evidence
+    /// (the localizer's updates without odometry).
+    pub fn restore_averages(&mut self, averages: FitAverages) {
+        self.w_fast = averages.w_fast;
+        self.w_slow = averages.w_slow;
+        self.fit_updates = averages.updates;
     }
 
-    /// Fit averages `(w_fast, w_slow)`.
-    pub fn fit_averages(&self) -> (f64, f64) {
-        (self.w_fast, self.w_slow)
+    /// The fit averages `w_fast`, `w_slow` and how many updates they hold.
+    pub fn fit_averages(&self) -> FitAverages {
+        FitAverages {
+            w_fast: self.w_fast,
+            w_slow: self.w_slow,
+            updates: self.fit_updates,
+        }
     }
 
     fn bin_key(&self, p: &Pose) -> u64 {
@@ -380,15 +402,16 @@ impl ParticleFilter {
         std::mem::swap(&mut self.particles, &mut self.next);
         let m = self.particles.len();
         fit /= (m - injected).max(1) as f64;
-        // Augmented MCL, table 8.3 lines 9-10 (started at the first observed average).
-        if scan.is_empty() {
-            // No information: keep the averages.
-        } else if self.w_slow <= 0.0 {
-            self.w_slow = fit;
-            self.w_fast = fit;
-        } else {
-            self.w_slow += p.alpha_slow * (fit - self.w_slow);
-            self.w_fast += p.alpha_fast * (fit - self.w_fast);
+        // Augmented MCL, table 8.3 lines 9-10, as running means over the first 1/alpha
+        // updates since a reset: with alpha_slow = 0.001 a plain average started at the first
+        // fit would stay that one fit for a whole mission, and the fit varies from place to
+        // place (0.6 to 0.97 in the simulated flat), so the lost test would depend on where
+        // the localizer happened to start.
+        if !scan.is_empty() {
+            self.fit_updates += 1;
+            let n = self.fit_updates as f64;
+            self.w_slow += p.alpha_slow.max(1.0 / n) * (fit - self.w_slow);
+            self.w_fast += p.alpha_fast.max(1.0 / n) * (fit - self.w_fast);
         }
         UpdateStats {
             particles: m,

@@ -109,6 +109,40 @@ pub struct Counters {
     pub lost_events: u64,
 }
 
+/// Updates after which a lost localizer accepts a converged cluster that fits at least
+/// `lost_fit_min` even though it fits worse than `lost_fit_ratio` of what the set fitted before
+/// it got lost. The ratio keeps a compact cluster at a look-alike place from flipping back to
+/// tracking after one update; but the fit varies from place to place (passers-by, doorways),
+/// and a chair that got lost where its true pose fits worse than where it was tracked would
+/// otherwise stand for ever on a correct estimate (seen in the fault-injection mission: lost at
+/// fit 0.579 against 0.583 needed, the estimate within 3 cm). While lost the chair stands, and
+/// a standing chair updates on every scan: 30 updates are 3 s of scans at 10 Hz, in which the
+/// random particles injected while lost keep searching the map for a better place.
+pub const LOST_RECOVER_UPDATES: u32 = 30;
+
+/// The numbers behind the latest status decision ([`Localizer::last_decision`]), so a log can
+/// say why the localizer is lost or not yet tracking.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Decision {
+    /// Share of the weight in the dominant cluster (converged needs `converged_weight`).
+    pub cluster_weight: f64,
+    /// Position std of the dominant cluster, m (converged needs at most `converged_std_m`).
+    pub position_std_m: f64,
+    /// Heading std of the dominant cluster, rad (at most `converged_std_rad`).
+    pub heading_std_rad: f64,
+    /// Whether the cluster counted as converged.
+    pub converged: bool,
+    /// The fit the lost test compared: the short-term average while tracking, else the fine
+    /// fit of the estimate (NaN when it was not computed).
+    pub fit: f64,
+    /// What that fit had to reach.
+    pub fit_needed: f64,
+    /// Whether the fit passed.
+    pub fit_ok: bool,
+    /// Consecutive lost updates with a converged cluster fitting at least `lost_fit_min`.
+    pub recover_streak: u32,
+}
+
 /// Map, particle filter and the scheduling around them.
 pub struct Localizer {
     cfg: LocalizerConfig,
@@ -119,6 +153,8 @@ pub struct Localizer {
     pending_pose: Option<(Pose, f64, f64)>,
     odom: VecDeque<OdomReading>,
     last_update_odom: Option<Pose>,
+    /// Odometry pose of the previous scan handled.
+    prev_scan_odom: Option<Pose>,
     /// Scan stamp of the last filter update (0 before the first).
     last_update_stamp: u64,
     /// Long-term fine fit when tracking was last lost (0 before): a recovered pose must fit
@@ -126,12 +162,16 @@ pub struct Localizer {
     tracked_w_slow: f64,
     /// Updates left in which a cloud around a given pose may still be wider than converged.
     settling_updates: u32,
+    /// Consecutive updates while lost with a converged cluster fitting at least
+    /// `lost_fit_min` (see [`LOST_RECOVER_UPDATES`]).
+    recover_streak: u32,
     first_update_due: bool,
     estimate: Estimate,
     beams: ScanBeams,
     prepared: PreparedScan,
     counters: Counters,
     last_stats: UpdateStats,
+    decision: Decision,
 }
 
 impl Localizer {
@@ -148,15 +188,18 @@ impl Localizer {
             pending_pose: None,
             odom: VecDeque::with_capacity(ODOM_BUFFER),
             last_update_odom: None,
+            prev_scan_odom: None,
             last_update_stamp: 0,
             tracked_w_slow: 0.0,
             settling_updates: 0,
+            recover_streak: 0,
             first_update_due: true,
             estimate: Estimate::default(),
             beams: ScanBeams::default(),
             prepared: PreparedScan::default(),
             counters: Counters::default(),
             last_stats: UpdateStats::default(),
+            decision: Decision::default(),
         };
         if let Some(p) = cfg.initial_pose {
             l.set_pose(
@@ -254,6 +297,22 @@ impl Localizer {
     /// Statistics of the latest filter update.
     pub fn last_update(&self) -> UpdateStats {
         self.last_stats
+    }
+
+    /// Updates after which a lost localizer accepts a converged cluster that fits at least
+    /// `lost_fit_min` even though it fits worse than `lost_fit_ratio` of what the set fitted before
+    /// it got lost. The ratio keeps a compact cluster at a look-alike place from flipping back to
+    /// tracking after one update; but the fit varies from place to place (passers-by, doorways),
+    /// and a chair that got lost where its true pose fits worse than where it was tracked would
+    /// otherwise stand for ever on a correct estimate (seen in the fault-injection mission: lost at
+    /// fit 0.579 against 0.583 needed, the estimate within 3 cm). While lost the chair stands, and
+    /// a standing chair updates on every scan: 30 updates are 3 s of scans at 10 Hz, in which the
+    /// random particles injected while lost keep searching the map for a better place.
+    pub const LOST_RECOVER_UPDATES: u32 = 30;
+
+    /// The numbers behind the latest status decision.
+    pub fn last_decision(&self) -> Decision {
+        self.decision
     }
 
     /// The filter (for inspection by tests and benchmarks).
@@ -432,9 +491,14 @@ impl Localizer {
         // converge (and leave Lost), or it would never be allowed to move. A moving chair
         // keeps the travel thresholds (updating on every scan of a slow drive would spend the
         // same evidence many times and keep the particle count up).
-        let standing = self.last_update_odom.is_some_and(|l| {
+        // Standing: no motion since the previous scan. (Not "since the last update": a chair
+        // that braked to a stop 1 cm past its last update, below `update_min_d_m`, would then
+        // neither stand nor move, and a lost localizer would never update again; seen in the
+        // fault-injection mission.)
+        let standing = self.prev_scan_odom.is_some_and(|l| {
             l.distance(&odom) < 1e-3 && wrap_angle(odom.theta - l.theta).abs() < 1e-3
         });
+        self.prev_scan_odom = Some(odom);
         // The same for a cloud around a given pose that is still settling.
         let converging =
             (self.status != PoseStatus::Tracking || self.settling_updates > 0) && standing;
@@ -498,7 +562,7 @@ impl Localizer {
                     // than a tracked one: that is no sign of being lost, and must not enter the
                     // averages the lost test compares with.
                     self.filter.restore_averages(averages);
-                    (stats.w_fast, stats.w_slow) = averages;
+                    (stats.w_fast, stats.w_slow) = (averages.w_fast, averages.w_slow);
                 }
                 self.estimate = self.filter.estimate();
                 self.last_update_odom = Some(odom);
@@ -536,21 +600,44 @@ impl Localizer {
         // while tracking; otherwise the fine fit of the estimate itself, which must also reach
         // lost_fit_ratio of the long-term fit the set had before it got lost (else a compact
         // cluster at a look-alike place would flip back to tracking after one update).
-        let fit_ok = match self.status {
+        let (fit, fit_needed) = match self.status {
             // Odometry implausible: only a set that fell apart is lost.
-            PoseStatus::Tracking if blind => true,
-            PoseStatus::Tracking => {
-                s.w_fast >= c.lost_fit_ratio * s.w_slow && s.w_fast >= c.lost_fit_min
-            }
-            _ if !converged => false,
+            PoseStatus::Tracking if blind => (f64::NAN, f64::NAN),
+            PoseStatus::Tracking => (s.w_fast, (c.lost_fit_ratio * s.w_slow).max(c.lost_fit_min)),
+            _ if !converged => (f64::NAN, f64::NAN),
             _ => {
                 let field = self.field.as_ref().expect("an update ran on a map");
                 let coarse = std::mem::replace(&mut self.prepared.coarse, false);
                 let n = self.prepared.len().max(1) as f64;
                 let fit = (self.prepared.log_score(field, &e.pose) / n).exp();
                 self.prepared.coarse = coarse;
-                fit >= c.lost_fit_min && fit >= c.lost_fit_ratio * self.tracked_w_slow
+                (
+                    fit,
+                    (c.lost_fit_ratio * self.tracked_w_slow).max(c.lost_fit_min),
+                )
             }
+        };
+        let lost = self.status == PoseStatus::Lost;
+        if lost && converged && fit >= c.lost_fit_min {
+            self.recover_streak += 1;
+        } else {
+            self.recover_streak = 0;
+        }
+        let fit_ok = match self.status {
+            PoseStatus::Tracking if blind => true,
+            _ if fit.is_nan() => false,
+            _ if lost && self.recover_streak >= LOST_RECOVER_UPDATES => true,
+            _ => fit >= fit_needed,
+        };
+        self.decision = Decision {
+            cluster_weight: e.cluster_weight,
+            position_std_m: e.position_std(),
+            heading_std_rad: e.heading_std(),
+            converged,
+            fit,
+            fit_needed,
+            fit_ok,
+            recover_streak: self.recover_streak,
         };
         let was_global = matches!(self.status, PoseStatus::Global | PoseStatus::Initializing);
         let settling = self.settling_updates > 0;
@@ -586,6 +673,97 @@ impl Localizer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A localizer tracking at `truth` in the simulated building, and a scan source there.
+    fn tracking_at(truth: Pose) -> (Localizer, impl FnMut(u64) -> ScanBeams) {
+        let world = crate::sim::building();
+        let cfg = LocalizerConfig {
+            initial_pose: Some([truth.x, truth.y, truth.theta]),
+            ..Default::default()
+        };
+        let mut loc = Localizer::new(&cfg);
+        loc.set_map(world.clone()).unwrap();
+        let laser = crate::sim::LaserSim::default();
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
+        let mut scan = move |k: u64| {
+            ScanBeams::from_laser_scan(&laser.scan(&world, &truth, k * 100_000_000, &mut rng))
+        };
+        for k in 0..20 {
+            loc.on_beams(&scan(k), Pose::default()).unwrap();
+        }
+        assert_eq!(loc.status(), PoseStatus::Tracking, "set up: not tracking");
+        (loc, scan)
+    }
+
+    #[test]
+    fn a_lost_localizer_that_stopped_short_of_an_update_keeps_updating_and_recovers() {
+        let truth = Pose::new(2.0, 2.0, 0.3);
+        let (mut loc, mut scan) = tracking_at(truth);
+        // Lost where the place fits worse than the set did before (a reference no fit can
+        // reach); the chair braked to a stop 1 cm and 0.5 degrees past the last update (below
+        // update_min_d_m and update_min_a_rad) and stands there.
+        loc.status = PoseStatus::Lost;
+        loc.tracked_w_slow = 2.0;
+        loc.filter.reset_averages();
+        let stopped = Pose::new(0.01, 0.0, 0.0087);
+        let mut lost_updates = 0;
+        let mut first_tracking = None;
+        for k in 0..(LOST_RECOVER_UPDATES as u64 + 20) {
+            let was_lost = loc.status() == PoseStatus::Lost;
+            let out = loc.on_beams(&scan(20 + k), stopped).unwrap();
+            if was_lost {
+                lost_updates += out.update.is_some() as u32;
+                // The first scan at the stop moved (1 cm) since the previous one: no update;
+                // from then on the chair stands, and a standing lost chair updates every scan.
+                assert_eq!(
+                    out.update.is_some(),
+                    k > 0,
+                    "scan {k} while lost: update {:?}",
+                    out.update.is_some()
+                );
+            }
+            if out.status == PoseStatus::Tracking && first_tracking.is_none() {
+                first_tracking = Some(k);
+                assert!(
+                    out.pose.distance(&truth) < 0.1,
+                    "tracking again {:.3} m off",
+                    out.pose.distance(&truth)
+                );
+            }
+        }
+        // The ratio test cannot pass, so it is the streak: LOST_RECOVER_UPDATES updates of a
+        // converged cluster that fits at least lost_fit_min.
+        assert_eq!(
+            first_tracking,
+            Some(LOST_RECOVER_UPDATES as u64),
+            "lost updates {lost_updates}; decision: {:?}",
+            loc.last_decision()
+        );
+    }
+
+    #[test]
+    fn the_fit_averages_are_running_means_until_their_smoothing_takes_over() {
+        let truth = Pose::new(2.0, 2.0, 0.3);
+        let (mut loc, mut scan) = tracking_at(truth);
+        loc.filter.reset_averages();
+        // Ten updates (each a 6 cm move, over update_min_d_m): w_slow is their mean, not the
+        // first fit smoothed by alpha_slow = 0.001.
+        let mut fits = Vec::new();
+        for k in 0..10u64 {
+            let out = loc
+                .on_beams(&scan(40 + k), Pose::new(0.06 * (k + 1) as f64, 0.0, 0.0))
+                .unwrap();
+            fits.push(out.update.expect("a 6 cm move updates").fit);
+        }
+        let mean = fits.iter().sum::<f64>() / fits.len() as f64;
+        let a = loc.filter().fit_averages();
+        assert_eq!(a.updates, 10);
+        assert!(
+            (a.w_slow - mean).abs() < 1e-9,
+            "w_slow {} vs mean {mean}",
+            a.w_slow
+        );
+    }
 
     #[test]
     fn the_field_builder_hands_over_one_build_at_a_time() {

@@ -258,6 +258,8 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
     // The newest odometry reading: (sequence, x, y, theta) in the odom frame.
     let mut last_odom: Option<(u64, [f64; 3])> = None;
     let mut last_update_us = 0u64;
+    let mut last_status: Option<PoseStatus> = None;
+    let mut last_status_log_ns = 0u64;
     let restore_max_age_ns = (cfg.restore_max_age_s * 1e9) as u64;
     let save_period_ns = (cfg.state_save_period_s * 1e9) as u64;
     rt.set_state(ServiceState::Starting);
@@ -319,6 +321,33 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                     if let Some(s) = newest {
                         let t0 = monotonic_ns();
                         let out = loc.on_scan(&s);
+                        if let Some(out) = &out {
+                            // Why the status is what it is: on every change, and every 5 s
+                            // while not tracking.
+                            let changed = last_status != Some(out.status);
+                            let due = out.status != PoseStatus::Tracking
+                                && now.saturating_sub(last_status_log_ns) >= 5_000_000_000;
+                            if out.update.is_some() && (changed || due) {
+                                let d = loc.last_decision();
+                                tracing::info!(
+                                    status = out.status.name(),
+                                    x = out.pose.x,
+                                    y = out.pose.y,
+                                    theta = out.pose.theta,
+                                    particles = out.particles,
+                                    cluster_weight = d.cluster_weight,
+                                    position_std_m = d.position_std_m,
+                                    heading_std_rad = d.heading_std_rad,
+                                    converged = d.converged,
+                                    fit = d.fit,
+                                    fit_needed = d.fit_needed,
+                                    recover_streak = d.recover_streak,
+                                    "pose status"
+                                );
+                                last_status = Some(out.status);
+                                last_status_log_ns = now;
+                            }
+                        }
                         if let Some(out) = out {
                             if out.update.is_some() {
                                 last_update_us = (monotonic_ns() - t0) / 1000;
