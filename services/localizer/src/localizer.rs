@@ -299,17 +299,6 @@ impl Localizer {
         self.last_stats
     }
 
-    /// Updates after which a lost localizer accepts a converged cluster that fits at least
-    /// `lost_fit_min` even though it fits worse than `lost_fit_ratio` of what the set fitted before
-    /// it got lost. The ratio keeps a compact cluster at a look-alike place from flipping back to
-    /// tracking after one update; but the fit varies from place to place (passers-by, doorways),
-    /// and a chair that got lost where its true pose fits worse than where it was tracked would
-    /// otherwise stand for ever on a correct estimate (seen in the fault-injection mission: lost at
-    /// fit 0.579 against 0.583 needed, the estimate within 3 cm). While lost the chair stands, and
-    /// a standing chair updates on every scan: 30 updates are 3 s of scans at 10 Hz, in which the
-    /// random particles injected while lost keep searching the map for a better place.
-    pub const LOST_RECOVER_UPDATES: u32 = 30;
-
     /// The numbers behind the latest status decision.
     pub fn last_decision(&self) -> Decision {
         self.decision
