@@ -18,7 +18,10 @@
 //! under SCHED_FIFO when allowed) records how late each wake-up is, and `/proc/stat` gives the
 //! steal time. A stall of the host itself delays whatever chain of the pipeline it falls on:
 //! when the probe, which preempts every service, is itself late by more than 5 ms a few times
-//! a second, the e2e tail measures the host, not the pipeline.
+//! a second, the e2e tail measures the host, not the pipeline. The probe also keeps each stall
+//! (a wake-up over 2 ms late) and the mission writes each chain's start and latency
+//! (`e2e.csv`), so the benchmark prints the e2e p99 of the chains no stall overlapped beside
+//! that of all of them.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -120,12 +123,66 @@ fn main() {
         verdict(p99_ms <= 5.0)
     );
     host.print(steal);
+    match std::fs::read_to_string(run_dir.join("e2e.csv")) {
+        Ok(csv) => print_split(&csv, &host.stalls),
+        Err(e) => println!("  (no e2e.csv from the mission: {e})"),
+    }
     println!("  report: {}", report.display());
     let _ = std::fs::remove_dir_all(&run_dir);
     if r["collisions"].as_u64() != Some(0) || r["legs_reached"].as_u64().unwrap_or(0) == 0 {
         eprintln!("pipeline: the mission itself failed (a collision, or no leg reached)");
         std::process::exit(1);
     }
+}
+
+/// Splits the mission's scan-to-command chains (`e2e.csv`: origin stamp, latency) into those
+/// that a host stall seen by the probe overlapped and the rest, and prints the p99 of each. The
+/// probe runs on one CPU at a time, so a stall of the other alone goes unseen: the p99 of the
+/// clear chains is an upper bound of the pipeline's own.
+fn print_split(csv: &str, stalls: &[(u64, u64)]) {
+    let chains: Vec<(u64, u64)> = csv
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let (o, e) = l.split_once(',')?;
+            Some((o.parse().ok()?, e.parse().ok()?))
+        })
+        .collect();
+    // Stalls are in time order: a chain [o, o + e] is hit when some stall starts before its
+    // end and ends after its start.
+    let hit = |&(o, e): &(u64, u64)| {
+        let k = stalls.partition_point(|s| s.1 < o);
+        stalls.get(k).is_some_and(|s| s.0 <= o + e)
+    };
+    let (mut hit_ns, mut clear_ns): (Vec<u64>, Vec<u64>) = (Vec::new(), Vec::new());
+    for c in &chains {
+        if hit(c) {
+            hit_ns.push(c.1);
+        } else {
+            clear_ns.push(c.1);
+        }
+    }
+    let p = |v: &mut Vec<u64>, q: f64| {
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        v.sort_unstable();
+        v[((v.len() - 1) as f64 * q).round() as usize] as f64 / 1e6
+    };
+    let n_hit = hit_ns.len();
+    println!(
+        "  chains untouched by a host stall (the probe late by over {} ms): {} of {}, e2e p50 \
+         {:.2} ms, p99 {:.2} ms   target p99 <= 5 ms: {}; the {n_hit} chains a stall \
+         overlapped: p50 {:.2} ms, p99 {:.2} ms",
+        STALL_NS / 1_000_000,
+        clear_ns.len(),
+        chains.len(),
+        p(&mut clear_ns, 0.5),
+        p(&mut clear_ns, 0.99),
+        verdict(p(&mut clear_ns, 0.99) <= 5.0),
+        p(&mut hit_ns, 0.5),
+        p(&mut hit_ns, 0.99),
+    );
 }
 
 fn verdict(ok: bool) -> &'static str {
@@ -152,7 +209,13 @@ struct HostStalls {
     over_20ms: u64,
     worst_ms: f64,
     fifo: bool,
+    /// Every wake-up later than [`STALL_NS`]: (from, to) in monotonic ns, the stretch the
+    /// probe should have run but did not.
+    stalls: Vec<(u64, u64)>,
 }
+
+/// A wake-up of the SCHED_FIFO probe later than this counts as a host stall.
+const STALL_NS: u64 = 2_000_000;
 
 impl HostStalls {
     /// Prints the figures. A thread that preempts every normal-priority process and still
@@ -218,11 +281,18 @@ fn host_probe(stop: &AtomicBool) -> HostStalls {
         over_20ms: 0,
         worst_ms: 0.0,
         fifo,
+        stalls: Vec::new(),
     };
     while !stop.load(Ordering::Relaxed) {
         let t = Instant::now();
+        let t_ns = shared_types::time::monotonic_ns();
         std::thread::sleep(Duration::from_millis(1));
         let late = t.elapsed().as_secs_f64() - 1e-3;
+        let due_ns = t_ns + 1_000_000;
+        let woke_ns = shared_types::time::monotonic_ns();
+        if woke_ns > due_ns + STALL_NS {
+            h.stalls.push((due_ns, woke_ns));
+        }
         h.wakeups += 1;
         h.worst_ms = h.worst_ms.max(late * 1e3);
         if late > 0.005 {

@@ -51,6 +51,9 @@ pub struct MissionLog {
     pub path: Vec<[f64; 2]>,
     /// Scan-to-command latencies, ns.
     pub e2e_ns: Vec<u64>,
+    /// The scan stamp (monotonic ns) each of `e2e_ns` started from, so a latency can be laid
+    /// beside other timelines (the pipeline benchmark's host probe).
+    pub e2e_origin_ns: Vec<u64>,
     /// Distance of each true position (after the goal was sent) from the path in force then.
     pub tracking_errors: Vec<f64>,
     last_origin_seq: u64,
@@ -87,7 +90,17 @@ impl MissionLog {
             self.last_origin_seq = h.origin_seq;
             self.e2e_ns
                 .push(h.sent_ns.saturating_sub(h.origin_stamp_ns));
+            self.e2e_origin_ns.push(h.origin_stamp_ns);
         }
+    }
+
+    /// The latencies as CSV (`origin_stamp_ns,e2e_ns`, one chain a line), for `e2e.csv`.
+    pub fn e2e_csv(&self) -> String {
+        let mut s = String::from("origin_stamp_ns,e2e_ns\n");
+        for (o, e) in self.e2e_origin_ns.iter().zip(&self.e2e_ns) {
+            s.push_str(&format!("{o},{e}\n"));
+        }
+        s
     }
 
     /// True position at time `t_ns`, interpolated between the two nearest samples.
@@ -357,6 +370,11 @@ mod tests {
         log.on_wheel_command(&cmd(1, 100, 120)); // a later tick reusing the same pose: not counted
         log.on_wheel_command(&cmd(2, 200, 205));
         assert_eq!(log.e2e_ns, vec![3_000_000, 5_000_000]);
+        assert_eq!(log.e2e_origin_ns, vec![100_000_000, 200_000_000]);
+        assert_eq!(
+            log.e2e_csv(),
+            "origin_stamp_ns,e2e_ns\n100000000,3000000\n200000000,5000000\n"
+        );
         assert_eq!(log.e2e_percentile_us(0.5), 3000.0);
         assert_eq!(log.e2e_percentile_us(0.99), 5000.0);
     }

@@ -432,6 +432,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
     report.laps = args.laps;
     report.legs_reached = legs_reached;
     let json = serde_json::to_string_pretty(&report)?;
+    // Every chain's latency with its start, for a post-mortem of the tail.
+    let e2e = run_dir.join("e2e.csv");
+    if let Err(e) = std::fs::write(&e2e, log.e2e_csv()) {
+        eprintln!("wheelchair sim: cannot write {}: {e}", e2e.display());
+    }
     println!("{json}");
     if let Some(p) = &args.report {
         std::fs::write(p, &json).with_context(|| format!("report {}", p.display()))?;
