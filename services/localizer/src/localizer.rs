@@ -137,8 +137,6 @@ pub struct Decision {
     pub fit: f64,
     /// What that fit had to reach.
     pub fit_needed: f64,
-    /// Whether the fit passed.
-    pub fit_ok: bool,
     /// Consecutive lost updates with a converged cluster fitting at least `lost_fit_min`.
     pub recover_streak: u32,
 }
@@ -625,7 +623,6 @@ impl Localizer {
             converged,
             fit,
             fit_needed,
-            fit_ok,
             recover_streak: self.recover_streak,
         };
         let was_global = matches!(self.status, PoseStatus::Global | PoseStatus::Initializing);

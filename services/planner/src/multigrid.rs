@@ -1411,44 +1411,42 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
 /// The numbers of the levels below level 1 (from level 1's), the inverse diagonals and the
 /// coarsest LU (`perm`: its numbering, when it is solved by LU).
 fn deeper_numbers(graphs: &mut [Graph], dense: &mut Option<Banded>, perm: Option<&[u32]>) {
-    {
-        if graphs.is_empty() {
-            return;
-        }
-        // Deeper levels.
-        for l in 0..graphs.len() - 1 {
-            let (lo, hi) = graphs.split_at_mut(l + 1);
-            let (g1, c) = (&mut lo[l], &mut hi[0]);
-            coarse_g(&g1.parent, |i| g1.g[i], &mut c.g);
-            c.val.iter_mut().for_each(|v| *v = 0.0);
-            c.diag.iter_mut().for_each(|v| *v = 0.0);
-            g1.rw.resize(g1.n(), 0.0);
-            for i in 0..g1.n() {
-                let p = g1.parent[i] as usize;
-                let r = (2.0 * (c.g[p] - g1.g[i])).clamp(-600.0, 600.0).exp();
-                g1.rw[i] = r;
-                c.diag[p] += r * g1.diag[i];
-                for e in g1.ptr[i] as usize..g1.ptr[i + 1] as usize {
-                    match g1.tgt[e] {
-                        DIAG => c.diag[p] -= r * g1.val[e],
-                        t => c.val[t as usize] += r * g1.val[e],
-                    }
+    if graphs.is_empty() {
+        return;
+    }
+    // Deeper levels.
+    for l in 0..graphs.len() - 1 {
+        let (lo, hi) = graphs.split_at_mut(l + 1);
+        let (g1, c) = (&mut lo[l], &mut hi[0]);
+        coarse_g(&g1.parent, |i| g1.g[i], &mut c.g);
+        c.val.iter_mut().for_each(|v| *v = 0.0);
+        c.diag.iter_mut().for_each(|v| *v = 0.0);
+        g1.rw.resize(g1.n(), 0.0);
+        for i in 0..g1.n() {
+            let p = g1.parent[i] as usize;
+            let r = (2.0 * (c.g[p] - g1.g[i])).clamp(-600.0, 600.0).exp();
+            g1.rw[i] = r;
+            c.diag[p] += r * g1.diag[i];
+            for e in g1.ptr[i] as usize..g1.ptr[i + 1] as usize {
+                match g1.tgt[e] {
+                    DIAG => c.diag[p] -= r * g1.val[e],
+                    t => c.val[t as usize] += r * g1.val[e],
                 }
             }
         }
-        for gr in graphs.iter_mut() {
-            for i in 0..gr.n() {
-                gr.inv_diag[i] = if gr.diag[i] > 0.0 {
-                    1.0 / gr.diag[i]
-                } else {
-                    0.0
-                };
-            }
-        }
-        let last = graphs.last().expect("non-empty");
-        let old = dense.take();
-        *dense = perm.map(|p| Banded::factor(last, p, old));
     }
+    for gr in graphs.iter_mut() {
+        for i in 0..gr.n() {
+            gr.inv_diag[i] = if gr.diag[i] > 0.0 {
+                1.0 / gr.diag[i]
+            } else {
+                0.0
+            };
+        }
+    }
+    let last = graphs.last().expect("non-empty");
+    let old = dense.take();
+    *dense = perm.map(|p| Banded::factor(last, p, old));
 }
 
 impl Hierarchy {
