@@ -154,21 +154,12 @@ fn print_split(csv: &str, stalls: &[(u64, u64)]) {
         let k = stalls.partition_point(|s| s.1 < o);
         stalls.get(k).is_some_and(|s| s.0 <= o + e)
     };
-    let (mut hit_ns, mut clear_ns): (Vec<u64>, Vec<u64>) = (Vec::new(), Vec::new());
-    for c in &chains {
-        if hit(c) {
-            hit_ns.push(c.1);
-        } else {
-            clear_ns.push(c.1);
-        }
-    }
-    let p = |v: &mut Vec<u64>, q: f64| {
-        if v.is_empty() {
-            return f64::NAN;
-        }
-        v.sort_unstable();
-        v[((v.len() - 1) as f64 * q).round() as usize] as f64 / 1e6
-    };
+    let (hit_chains, clear_chains): (Vec<_>, Vec<_>) = chains.iter().partition(|c| hit(c));
+    let latencies = |v: &[&(u64, u64)]| v.iter().map(|c| c.1).collect::<Vec<u64>>();
+    let (hit_ns, clear_ns) = (latencies(&hit_chains), latencies(&clear_chains));
+    // The mission report's own percentile definition, so the split compares with its p99.
+    let p = |v: &[u64], q: f64| wheelchair::trace::percentile(v, q) / 1e6;
+    let clear_p99 = p(&clear_ns, 0.99);
     let n_hit = hit_ns.len();
     println!(
         "  chains untouched by a host stall (the probe late by over {} ms): {} of {}, e2e p50 \
@@ -177,11 +168,11 @@ fn print_split(csv: &str, stalls: &[(u64, u64)]) {
         STALL_NS / 1_000_000,
         clear_ns.len(),
         chains.len(),
-        p(&mut clear_ns, 0.5),
-        p(&mut clear_ns, 0.99),
-        verdict(p(&mut clear_ns, 0.99) <= 5.0),
-        p(&mut hit_ns, 0.5),
-        p(&mut hit_ns, 0.99),
+        p(&clear_ns, 0.5),
+        clear_p99,
+        verdict(clear_p99 <= 5.0),
+        p(&hit_ns, 0.5),
+        p(&hit_ns, 0.99),
     );
 }
 

@@ -5,6 +5,7 @@
 use serde::Serialize;
 use shared_types::map::GridMap;
 use shared_types::msg::{Path, PoseEstimate, RunVerdict, TruthPose, WheelCommand};
+use wheelchair::trace::percentile;
 
 /// The mission report (`--report R.json`).
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -180,17 +181,6 @@ fn rms(values: impl Iterator<Item = f64>) -> f64 {
     } else {
         (sum / n as f64).sqrt()
     }
-}
-
-/// Nearest-rank percentile of `values` (ns), `NaN` when empty.
-pub fn percentile(values: &[u64], q: f64) -> f64 {
-    if values.is_empty() {
-        return f64::NAN;
-    }
-    let mut v = values.to_vec();
-    v.sort_unstable();
-    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    v[rank - 1] as f64
 }
 
 /// Distance from `(x, y)` to the nearest point of the polyline `pts`.

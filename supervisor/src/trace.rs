@@ -345,6 +345,18 @@ impl TraceCollector {
     }
 }
 
+/// Nearest-rank percentile `q` (0..1) of `values` (ns), `NaN` when empty: the definition of the
+/// mission report's e2e percentiles, shared with the pipeline benchmark.
+pub fn percentile(values: &[u64], q: f64) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = values.to_vec();
+    v.sort_unstable();
+    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    v[rank - 1] as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
