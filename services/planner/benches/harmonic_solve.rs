@@ -18,7 +18,6 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::time::{Duration, Instant};
-use wheelchair_planner::cspace::ConfigSpace;
 use wheelchair_planner::harmonic::{solve, solve_plain, Potential, SolverConfig};
 use wheelchair_planner::synthetic;
 
@@ -31,8 +30,7 @@ fn bench(c: &mut Criterion) {
     // Plain iteration caps: at 400 x 400 it is run to convergence (|Δφ| < 1e-9, a few thousand
     // sweeps, measured, not extrapolated); at 1200 x 1000 for 10 s, then extrapolated.
     for (w, h, plain_cap) in [(400u32, 400u32, 100_000u32), (1200, 1000, 100_000)] {
-        let cs = ConfigSpace::build(&synthetic::office(w, h, 3), 0.20, true);
-        let goal = synthetic::office_goal(&cs);
+        let (cs, goal) = synthetic::benchmark_office(w, h);
         let cfgs = [
             SolverConfig::default(),
             SolverConfig {

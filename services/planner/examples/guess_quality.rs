@@ -51,6 +51,6 @@ fn main() {
         let goal = cs.grid.cell_of(x, y).expect("goal inside the map");
         report(&format!("tb3 goal ({x}, {y})"), &cs, goal);
     }
-    let cs = ConfigSpace::build(&synthetic::office(400, 400, 3), 0.20, true);
-    report("office 400 x 400", &cs, synthetic::office_goal(&cs));
+    let (cs, goal) = synthetic::benchmark_office(400, 400);
+    report("office 400 x 400", &cs, goal);
 }

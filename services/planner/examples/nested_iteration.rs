@@ -104,8 +104,7 @@ fn main() {
     } else {
         (1200, 1000)
     };
-    let cs = ConfigSpace::build(&synthetic::office(w, h, 3), 0.20, true);
-    let goal = synthetic::office_goal(&cs);
+    let (cs, goal) = synthetic::benchmark_office(w, h);
     let cfg = SolverConfig::default();
     let (w, h) = (w as usize, h as usize);
     let q = solve(&cs, goal, &cfg, None);

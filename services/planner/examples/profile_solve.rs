@@ -1,7 +1,6 @@
 //! Repeated full solves on the bench's office floors, for a profiler (`perf record`):
 //! `cargo run --release -p wheelchair-planner --example profile_solve -- 400 20`.
 use std::time::Instant;
-use wheelchair_planner::cspace::ConfigSpace;
 use wheelchair_planner::harmonic::{solve, SolverConfig};
 use wheelchair_planner::synthetic;
 
@@ -16,8 +15,7 @@ fn main() {
     } else {
         (1200, 1000)
     };
-    let cs = ConfigSpace::build(&synthetic::office(w, h, 3), 0.20, true);
-    let goal = synthetic::office_goal(&cs);
+    let (cs, goal) = synthetic::benchmark_office(w, h);
     let mut cfg = SolverConfig::default();
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
     if let Some(v) = env("FOLD_EVERY") {

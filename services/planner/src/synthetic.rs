@@ -167,6 +167,15 @@ pub fn office(w: u32, h: u32, seed: u64) -> GridMap {
     m
 }
 
+/// The benchmark's office floor of `w` x `h` cells (seed 3, dilated by the 0.20 m robot
+/// radius, unknown cells blocked) with its goal ([`office_goal`]): what the `harmonic_solve`
+/// bench and the profiling examples solve, in one place so they solve the same problem.
+pub fn benchmark_office(w: u32, h: u32) -> (ConfigSpace, (u32, u32)) {
+    let cs = ConfigSpace::build(&office(w, h, 3), 0.20, true);
+    let goal = office_goal(&cs);
+    (cs, goal)
+}
+
 /// The goal the benchmark and the examples use on an [`office`] floor: the most open free cell
 /// of the 100 x 100-cell square 20 cells in from the top right corner (the far end of the
 /// floor from a start near the origin).
