@@ -47,14 +47,15 @@ fn main() {
     }
     let mut times = Vec::new();
     for _ in 0..reps {
-        let t0 = Instant::now();
+        let (t0, c0) = (Instant::now(), cpu_ms());
         let p = solve(&cs, goal, &cfg, None);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
+        let cpu = cpu_ms() - c0;
         times.push(ms);
         // A checksum of ln ψ, to see that two builds or thread counts give the same field.
         let sum: f64 = p.log_psi.iter().filter(|v| v.is_finite()).sum();
         println!(
-            "{w}x{h}: {ms:.1} ms, setup {:.1} ms, {} cycles, {} sweeps, {} levels, residual {:.1e}, sum ln psi {sum:.9e}",
+            "{w}x{h}: {ms:.1} ms, cpu {cpu:.1} ms, setup {:.1} ms, {} cycles, {} sweeps, {} levels, residual {:.1e}, sum ln psi {sum:.9e}",
             p.setup_ms, p.cycles, p.sweeps, p.levels, p.residual
         );
         let t = p.phases;
@@ -65,4 +66,16 @@ fn main() {
     }
     times.sort_by(f64::total_cmp);
     println!("median {:.1} ms", times[times.len() / 2]);
+}
+
+/// CPU time of this process (all its threads), milliseconds: on a shared machine it leaves
+/// out the time the solve waited for a core, which the wall time includes.
+fn cpu_ms() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec to write into and a clock id the kernel knows.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
 }

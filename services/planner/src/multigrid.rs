@@ -99,14 +99,18 @@ pub struct CycleConfig {
 struct Graph {
     ptr: Vec<u32>,
     col: Vec<u32>,
-    val: Vec<f64>,
+    /// Off-diagonal entries a_IJ, in f32: they are local ratios of order one (module doc), so
+    /// f32 keeps them to 6e-8 relative, and the coarse passes stream half the bytes per
+    /// entry (products and sums stay in f64).
+    val: Vec<f32>,
     diag: Vec<f64>,
     inv_diag: Vec<f64>,
     g: Vec<f64>,
     /// Node of the next coarser level (empty on the coarsest); always < the next level's n.
     parent: Vec<u32>,
-    /// Restriction weight to the parent, e^(2(g_parent - g_self)).
-    rw: Vec<f64>,
+    /// Restriction weight to the parent, e^(2(g_parent - g_self)) (aggregates span at most
+    /// `tau` nats, so it is of order one and f32 is ample).
+    rw: Vec<f32>,
     /// Entry of the next level each of this level's off-diagonal entries adds to (or DIAG).
     tgt: Vec<u32>,
     x: Vec<f64>,
@@ -146,7 +150,7 @@ impl Graph {
         );
         let mut s = *self.f.get_unchecked(i);
         for e in a..b {
-            s += self.val.get_unchecked(e)
+            s += *self.val.get_unchecked(e) as f64
                 * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
         }
         *self.x.get_unchecked_mut(i) = s * self.inv_diag.get_unchecked(i);
@@ -164,7 +168,7 @@ impl Graph {
         );
         let mut r = self.f.get_unchecked(i) - self.diag.get_unchecked(i) * self.x.get_unchecked(i);
         for e in a..b {
-            r += self.val.get_unchecked(e)
+            r += *self.val.get_unchecked(e) as f64
                 * self.x.get_unchecked(*self.col.get_unchecked(e) as usize);
         }
         r
@@ -409,7 +413,7 @@ impl Banded {
             lu[i * wdt + b] = g.diag[old];
             for e in g.ptr[old] as usize..g.ptr[old + 1] as usize {
                 let j = inv[g.col[e] as usize];
-                lu[i * wdt + j + b - i] -= g.val[e];
+                lu[i * wdt + j + b - i] -= g.val[e] as f64;
             }
         }
         eliminate(&mut lu, n, b);
@@ -1321,7 +1325,7 @@ struct L1Part<'a> {
     entry0: usize,
     g: &'a mut [f64],
     diag: &'a mut [f64],
-    val: &'a mut [f64],
+    val: &'a mut [f32],
     rw: [&'a mut [f32]; 2],
     cnt: &'a mut [u32],
 }
@@ -1400,7 +1404,8 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
                 match t0[i][d] {
                     T_NONE => {}
                     T_DIAG => dg -= r * w,
-                    o => row[o as usize] += r * w,
+                    // (Summed in f32: at most four cells add to an entry.)
+                    o => row[o as usize] += (r * w) as f32,
                 }
             }
             diag[pl] = dg;
@@ -1424,13 +1429,17 @@ fn deeper_numbers(graphs: &mut [Graph], dense: &mut Option<Banded>, perm: Option
         g1.rw.resize(g1.n(), 0.0);
         for i in 0..g1.n() {
             let p = g1.parent[i] as usize;
-            let r = (2.0 * (c.g[p] - g1.g[i])).clamp(-600.0, 600.0).exp();
-            g1.rw[i] = r;
+            // An aggregate's members lie within a few tau of its mean g, so the exponent is
+            // far inside f32's range (the clamp only guards against a NaN-free overflow).
+            let rf = (2.0 * (c.g[p] - g1.g[i])).clamp(-80.0, 80.0).exp() as f32;
+            g1.rw[i] = rf;
+            let r = rf as f64;
             c.diag[p] += r * g1.diag[i];
             for e in g1.ptr[i] as usize..g1.ptr[i + 1] as usize {
+                let a = r * g1.val[e] as f64;
                 match g1.tgt[e] {
-                    DIAG => c.diag[p] -= r * g1.val[e],
-                    t => c.val[t as usize] += r * g1.val[e],
+                    DIAG => c.diag[p] -= a,
+                    t => c.val[t as usize] += a as f32,
                 }
             }
         }
@@ -2067,7 +2076,7 @@ impl Hierarchy {
                     unsafe {
                         let r = g.residual_at(i);
                         let p = *g.parent.get_unchecked(i) as usize;
-                        *c.f.get_unchecked_mut(p) += g.rw.get_unchecked(i) * r;
+                        *c.f.get_unchecked_mut(p) += *g.rw.get_unchecked(i) as f64 * r;
                     }
                 }
             }
