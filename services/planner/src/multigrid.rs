@@ -514,6 +514,17 @@ fn colour_run(hw: usize, (j, a, b): (u32, u32, u32), c: usize) -> Option<(usize,
     Some((j * hw + i0 / 2, (i1 - i0) / 2 + 1, i0 & 1))
 }
 
+/// The weight w_ji = ¼ e^(g_j - g_i) = 1 / (16 w_ij) of a link stored as w_ij (0 for no
+/// link). Branch-free, so the loops that use it vectorise (a division and a select).
+#[inline(always)]
+fn rev(w: f32) -> f32 {
+    if w > 0.0 {
+        0.0625 / w
+    } else {
+        0.0
+    }
+}
+
 /// Colour `c` of one span row of a red-black half-sweep: every cell of that colour becomes
 /// Σ_d w_d Ψ_d of its four neighbours (ω = 1, Gauss-Seidel), or moves ω of the way there.
 /// Non-unknown cells inside a span have zero weights and stay at 0; the goal is put back to
@@ -544,9 +555,13 @@ fn sweep_split_generic(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usiz
     let hw = f.hw;
     let [c0, c1] = &mut psi.c;
     let (p, q) = if c == 0 { (c0, &*c1) } else { (c1, &*c0) };
-    let w = &f.w[c];
-    let (we, ww) = (&w[0][m0..m0 + len], &w[1][m0..m0 + len]);
-    let (wn, ws) = (&w[2][m0..m0 + len], &w[3][m0..m0 + len]);
+    let (w, v) = (&f.w[c], &f.w[1 - c]);
+    let (we, wn) = (&w[0][m0..m0 + len], &w[1][m0..m0 + len]);
+    // The west and south links are stored by the west and south neighbours.
+    let (vw, vs) = (
+        &v[0][m0 + e - 1..m0 + e - 1 + len],
+        &v[1][m0 - hw..m0 - hw + len],
+    );
     let qe = &q[m0 + e..m0 + e + len];
     let qw = &q[m0 + e - 1..m0 + e - 1 + len];
     let qn = &q[m0 + hw..m0 + hw + len];
@@ -554,11 +569,13 @@ fn sweep_split_generic(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usiz
     let out = &mut p[m0..m0 + len];
     if omega == 1.0 {
         for t in 0..len {
-            out[t] = we[t] * qe[t] + ww[t] * qw[t] + wn[t] * qn[t] + ws[t] * qs[t];
+            let (ww, ws) = (rev(vw[t]), rev(vs[t]));
+            out[t] = we[t] * qe[t] + ww * qw[t] + wn[t] * qn[t] + ws * qs[t];
         }
     } else {
         for t in 0..len {
-            let s = we[t] * qe[t] + ww[t] * qw[t] + wn[t] * qn[t] + ws[t] * qs[t];
+            let (ww, ws) = (rev(vw[t]), rev(vs[t]));
+            let s = we[t] * qe[t] + ww * qw[t] + wn[t] * qn[t] + ws * qs[t];
             out[t] += omega * (s - out[t]);
         }
     }
@@ -619,7 +636,7 @@ fn residual_span_generic(
         let Some((m0, len, e)) = colour_run(hw, span, c) else {
             continue;
         };
-        let (p, q, w) = (&psi.c[c], &psi.c[1 - c], &f.w[c]);
+        let (p, q, w, v) = (&psi.c[c], &psi.c[1 - c], &f.w[c], &f.w[1 - c]);
         let mut rbuf = [0f64; RES_BLOCK];
         for b0 in (m0..m0 + len).step_by(RES_BLOCK) {
             let nb = RES_BLOCK.min(m0 + len - b0);
@@ -627,15 +644,16 @@ fn residual_span_generic(
             // same order as cell by cell.
             {
                 let (pb, rb) = (&p[b0..b0 + nb], &mut rbuf[..nb]);
-                let (we, ww) = (&w[0][b0..b0 + nb], &w[1][b0..b0 + nb]);
-                let (wn, ws) = (&w[2][b0..b0 + nb], &w[3][b0..b0 + nb]);
+                let (we, wn) = (&w[0][b0..b0 + nb], &w[1][b0..b0 + nb]);
+                let vw = &v[0][b0 + e - 1..b0 + e - 1 + nb];
+                let vs = &v[1][b0 - hw..b0 - hw + nb];
                 let (qe, qw) = (&q[b0 + e..b0 + e + nb], &q[b0 + e - 1..b0 + e - 1 + nb]);
                 let (qn, qs) = (&q[b0 + hw..b0 + hw + nb], &q[b0 - hw..b0 - hw + nb]);
                 for t in 0..nb {
                     rb[t] = we[t] as f64 * qe[t] as f64
-                        + ww[t] as f64 * qw[t] as f64
+                        + rev(vw[t]) as f64 * qw[t] as f64
                         + wn[t] as f64 * qn[t] as f64
-                        + ws[t] as f64 * qs[t] as f64
+                        + rev(vs[t]) as f64 * qs[t] as f64
                         - pb[t] as f64;
                 }
             }
@@ -689,9 +707,13 @@ struct Fine {
     pw: usize,
     /// Split row length, ⌈pw / 2⌉.
     hw: usize,
-    /// `[east, west, north, south]` weights w_ij per colour, split layout; zero towards
-    /// non-domain cells.
-    w: [[Vec<f32>; 4]; 2],
+    /// `[east, north]` weights w_ij per colour, split layout, from each cell i to its east
+    /// and north neighbour j; zero towards non-domain cells. Each link is stored once, by
+    /// its west or south cell: the weight the other way is w_ji = 1 / (16 w_ij) (see
+    /// [`rev`]), so the passes over the fine level stream 8 bytes of weights per cell
+    /// instead of 16. The goal's own links are kept (its neighbours need their reverse; the
+    /// goal itself is put back to Ψ = 1 after every half-sweep).
+    w: [[Vec<f32>; 2]; 2],
     /// Rows holding unknowns: (padded row, first, last padded column).
     spans: Vec<(u32, u32, u32)>,
     goal_k: usize,
@@ -720,7 +742,7 @@ impl Fine {
         Self {
             pw,
             hw,
-            w: [[z(), z(), z(), z()], [z(), z(), z(), z()]],
+            w: [[z(), z()], [z(), z()]],
             spans,
             goal_k,
             parent: vec![NONE; n_pad],
@@ -1063,7 +1085,8 @@ fn coarse_levels(
     (graphs, dense_perm)
 }
 
-/// Fine weights from g: one exp per link pair, w_ji = 1 / (16 w_ij).
+/// Fine weights from g: one exp per link, stored by its west or south cell (w_ji = 1 / (16
+/// w_ij) is implied, see [`rev`]).
 fn fine_weights(f: &mut Fine, g: &[f64]) {
     let (pw, hw) = (f.pw, f.hw);
     let ph = g.len() / pw;
@@ -1077,21 +1100,15 @@ fn fine_weights(f: &mut Fine, g: &[f64]) {
                 continue;
             }
             let (c, m) = ((i + j) & 1, j * hw + i / 2);
-            // East link: the east cell (other colour) gets the reverse weight as west.
-            // North link likewise as south.
-            for (d, nb, mn) in [(0usize, k + 1, j * hw + i.div_ceil(2)), (2, k + pw, m + hw)] {
+            // The east and the north link (the goal's too: its neighbours use them).
+            for (d, nb) in [(0usize, k + 1), (1, k + pw)] {
                 if g[nb].is_finite() {
                     // f32 exp: the weight is stored in f32 anyway.
                     let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
                     f.w[c][d][m] = e;
-                    f.w[1 - c][d + 1][mn] = 0.0625 / e;
                 }
             }
         }
-    }
-    let (c, m) = f.at(f.goal_k);
-    for d in 0..4 {
-        f.w[c][d][m] = 0.0;
     }
 }
 
@@ -1224,7 +1241,7 @@ pub fn run_pair(parallel: bool, a: impl FnOnce() + Send, b: impl FnOnce()) {
 }
 
 /// The rows of a fold owned by one thread: its spans, and g and the fine weights (colour-major,
-/// `w[4 c + d]`) from padded row `row0` on.
+/// `w[2 c + d]`) from padded row `row0` on.
 struct FoldPart<'a, 'b> {
     spans: &'a [(u32, u32, u32)],
     row0: usize,
@@ -1236,7 +1253,8 @@ struct FoldPart<'a, 'b> {
 const FOLD_BLOCK: usize = 32;
 
 /// The fold of [`Hierarchy::fold`] on the rows of `part`: g_i -= ln Ψ_i and w_ij *= Ψ_j / Ψ_i
-/// (Ψ read only; cells with Ψ <= 0 count as Ψ = 1).
+/// (Ψ read only; cells with Ψ <= 0 count as Ψ = 1), for the east and north link each cell
+/// stores (the reverse weights follow: w_ji Ψ_i / Ψ_j = 1 / (16 w_ij Ψ_j / Ψ_i)).
 fn fold_rows(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
@@ -1286,18 +1304,12 @@ fn fold_rows_generic(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
                     }
                 }
             }
-            let qs = [
-                &q[m0 + e..m0 + e + len],
-                &q[m0 + e - 1..m0 + e - 1 + len],
-                &q[m0 + hw..m0 + hw + len],
-                &q[m0 - hw..m0 - hw + len],
-            ];
+            let qs = [&q[m0 + e..m0 + e + len], &q[m0 + hw..m0 + hw + len]];
             let lo = m0 - m_off;
-            let [we, ww, wn, ws] = &mut w[4 * c..4 * c + 4] else {
-                unreachable!("four weights per colour")
+            let [we, wn] = &mut w[2 * c..2 * c + 2] else {
+                unreachable!("two weights per colour")
             };
-            let (we, ww) = (&mut we[lo..lo + len], &mut ww[lo..lo + len]);
-            let (wn, ws) = (&mut wn[lo..lo + len], &mut ws[lo..lo + len]);
+            let (we, wn) = (&mut we[lo..lo + len], &mut wn[lo..lo + len]);
             // Ψ of a cell, 1 where it is not folded (Ψ <= 0).
             let s = |v: f32| if v > 0.0 { v as f64 } else { 1.0 };
             let fold = |wv: &mut f32, sn: f64, inv: f64| {
@@ -1308,9 +1320,7 @@ fn fold_rows_generic(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
             for t in 0..len {
                 let inv = 1.0 / s(p[t]);
                 fold(&mut we[t], s(qs[0][t]), inv);
-                fold(&mut ww[t], s(qs[1][t]), inv);
-                fold(&mut wn[t], s(qs[2][t]), inv);
-                fold(&mut ws[t], s(qs[3][t]), inv);
+                fold(&mut wn[t], s(qs[1][t]), inv);
             }
         }
     }
@@ -1399,8 +1409,17 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
             let r = rf as f64;
             let mut dg = diag[pl] + r;
             let row = &mut val[ptr[p as usize] as usize - entry0..];
+            // East, west, north, south (the west and south links are stored by those cells).
+            let vc = if i & 1 == 0 { w1 } else { w0 };
+            let e = i & 1;
+            let ws4 = [
+                wc[0][m],
+                rev(vc[0][m + e - 1]),
+                wc[1][m],
+                rev(vc[1][m - hw]),
+            ];
             for d in 0..4 {
-                let w = wc[d][m] as f64;
+                let w = ws4[d] as f64;
                 match t0[i][d] {
                     T_NONE => {}
                     T_DIAG => dg -= r * w,
@@ -1642,8 +1661,8 @@ impl Hierarchy {
             };
             let row_mid = spans.get(mid).map_or(parent.len() / pw, |sp| sp.0 as usize);
             let (g0, g1) = g.split_at_mut(row_mid * pw);
-            let mut w0: Vec<&mut [f32]> = Vec::with_capacity(8);
-            let mut w1: Vec<&mut [f32]> = Vec::with_capacity(8);
+            let mut w0: Vec<&mut [f32]> = Vec::with_capacity(4);
+            let mut w1: Vec<&mut [f32]> = Vec::with_capacity(4);
             for v in w.iter_mut().flatten() {
                 let (a, b) = v.split_at_mut(row_mid * hw);
                 w0.push(a);
