@@ -104,6 +104,25 @@ impl MissionLog {
         s
     }
 
+    /// The true trajectory as CSV (stamp ns, x, y, theta; map frame), for a post-mortem of
+    /// where the chair went and where it stood.
+    pub fn truth_csv(&self) -> String {
+        let mut s = String::from("stamp_ns,x_m,y_m,theta_rad\n");
+        for (t, x, y, th) in &self.truth {
+            s.push_str(&format!("{t},{x:.4},{y:.4},{th:.4}\n"));
+        }
+        s
+    }
+
+    /// The last path in force as CSV (x, y; map frame).
+    pub fn path_csv(&self) -> String {
+        let mut s = String::from("x_m,y_m\n");
+        for p in &self.path {
+            s.push_str(&format!("{:.4},{:.4}\n", p[0], p[1]));
+        }
+        s
+    }
+
     /// True position at time `t_ns`, interpolated between the two nearest samples.
     pub fn truth_at(&self, t_ns: u64) -> Option<(f64, f64)> {
         let k = self.truth.partition_point(|s| s.0 < t_ns);

@@ -432,10 +432,17 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
     report.laps = args.laps;
     report.legs_reached = legs_reached;
     let json = serde_json::to_string_pretty(&report)?;
-    // Every chain's latency with its start, for a post-mortem of the tail.
-    let e2e = run_dir.join("e2e.csv");
-    if let Err(e) = std::fs::write(&e2e, log.e2e_csv()) {
-        eprintln!("wheelchair sim: cannot write {}: {e}", e2e.display());
+    // Every chain's latency with its start (the tail's post-mortem), the true trajectory and
+    // the last path (where the chair went, and where it stood).
+    for (name, text) in [
+        ("e2e.csv", log.e2e_csv()),
+        ("truth.csv", log.truth_csv()),
+        ("path.csv", log.path_csv()),
+    ] {
+        let file = run_dir.join(name);
+        if let Err(e) = std::fs::write(&file, text) {
+            eprintln!("wheelchair sim: cannot write {}: {e}", file.display());
+        }
     }
     println!("{json}");
     if let Some(p) = &args.report {

@@ -31,6 +31,21 @@ fn track_json_meets_the_seed_figure_on_the_cosine() {
     let w = v["max_wheel_speed_rad_s"].as_f64().unwrap();
     assert!(w > 1.0 && w < 4.5 * 1.05, "{v}");
     assert_eq!(v["goal_reached"], true);
+    // As the service drives (`--axle-on-path`): the axle centre keeps closer to the path than
+    // in the seed's formulation, where it trails P_l on the inside of the bends.
+    let axle = env
+        .command("wheelchair-controller")
+        .args(["track", "--reference", "cosine", "--json", "--axle-on-path"])
+        .output()
+        .expect("run wheelchair-controller track --axle-on-path");
+    assert!(axle.status.success());
+    let a: serde_json::Value = serde_json::from_slice(&axle.stdout).expect("JSON");
+    assert_eq!(a["goal_reached"], true);
+    let (seed_rms, axle_rms) = (
+        v["rms_axle_off_path_m"].as_f64().unwrap(),
+        a["rms_axle_off_path_m"].as_f64().unwrap(),
+    );
+    assert!(axle_rms < 0.7 * seed_rms, "{a} against {v}");
 }
 
 #[test]

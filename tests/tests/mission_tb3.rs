@@ -3,10 +3,12 @@
 //! goal pairs, each reached without a collision as judged by `wheelchair-world` from the true
 //! trajectory (the chair's 0.25 m footprint never touches an occupied cell).
 //!
-//! The pairs cross the pillar grid through its gaps: along a row, up a column, and from one
-//! side region to the other with a change of row. (Turning 90 degrees round a pillar inside the
-//! grid is tighter than the chair's margins: the controller then stops, safely, and waits; see
-//! the README.)
+//! The pairs cross the pillar grid through its gaps: along a row, up a column, from one side
+//! region to the other with a change of row, and one that turns round a pillar inside the grid
+//! (east to west, from the lower row to the upper one). That last one wedged the chair for good
+//! until the controller learnt to crawl along the clear arc to the path when the law's own arc
+//! grazed a pillar at a gap's mouth (`obstacle::detour_kappa`), and the third did so
+//! intermittently (a CI run stood 0.8 m from its start for 86 s).
 
 use std::time::Duration;
 use wheelchair_tests::{data_dir, TestEnv};
@@ -73,7 +75,7 @@ fn mission(start: &str, goal: &str) -> serde_json::Value {
 }
 
 #[test]
-fn three_start_and_goal_pairs_across_the_pillar_grid_are_reached_without_collision() {
+fn four_start_and_goal_pairs_across_the_pillar_grid_are_reached_without_collision() {
     // One after the other: each mission loads the machine like the robot's computer.
     for (start, goal) in [
         // Along the upper row of gaps, west to east.
@@ -82,6 +84,8 @@ fn three_start_and_goal_pairs_across_the_pillar_grid_are_reached_without_collisi
         ("0.55,-1.9,1.5708", "0.55,1.9"),
         // From the west side region to the east one, changing to the lower row.
         ("-2.2,0.0,0", "1.9,-0.55"),
+        // East to west, turning round a pillar inside the grid into the upper row.
+        ("2.1,-0.3,3.1416", "-1.9,0.55"),
     ] {
         mission(start, goal);
     }

@@ -46,6 +46,13 @@ pub struct ControllerConfig {
     /// The reference waits (decelerates to rest) while the tracking error of P_l exceeds this,
     /// so it never runs away from a chair that is held back, m (default 0.4).
     pub max_tracking_error_m: f64,
+    /// Whether the axle centre, rather than P_l, follows the planner's path (default true).
+    /// P_l then tracks the path moved d + L ahead along its tangent
+    /// ([`crate::curve::Curve::shifted_forward`]), back onto the path over its last
+    /// 2 (d + L), so P_l still comes to rest on the goal. False tracks the whole path with P_l
+    /// itself (the seed's eq. 7.25-7.26 with y_ref on the path): the axle cuts every bend
+    /// towards its inside.
+    pub axle_on_path: bool,
 
     // --- input-output linearization -----------------------------------------------------
     /// L: distance of the controlled point P_l ahead of the centre of mass, m (default 0.15).
@@ -127,6 +134,7 @@ impl Default for ControllerConfig {
             path_resample_m: 0.05,
             path_smoothing_passes: 8,
             max_tracking_error_m: 0.4,
+            axle_on_path: true,
             lookahead_l_m: 0.15,
             poles: [-2.5, -3.0],
             max_wheel_speed_rad_s: 4.5,

@@ -12,7 +12,7 @@ use crate::config::ControllerConfig;
 use crate::curve::Curve;
 use crate::dead_reckoning::{DeadReckoning, Pose2};
 use crate::linearization::Linearization;
-use crate::obstacle::{swept_blocking_point, Corridor, ScanPoints};
+use crate::obstacle::{detour_kappa, swept_blocking_point, Corridor, ScanPoints, CRAWL_M_S};
 use crate::reference::Reference;
 use shared_types::msg::{
     Header, LaserScan, Odometry, Path, PathStatus, PoseEstimate, PoseStatus, StopRequest,
@@ -161,6 +161,8 @@ pub struct Controller {
     obstacle_latched: bool,
     /// Turning on the spot because the way ahead is blocked (see [`pivot_rate`]).
     pivoting: bool,
+    /// Blocked ahead and taking a clear arc round (see [`detour_kappa`]).
+    detouring: bool,
     /// Turning on the spot to face the path before moving off.
     aligning: bool,
     last_reason: Option<StopReason>,
@@ -211,6 +213,7 @@ impl Controller {
             moving: false,
             obstacle_latched: false,
             pivoting: false,
+            detouring: false,
             aligning: false,
             last_reason: None,
             counters: [0; 8],
@@ -287,11 +290,18 @@ impl Controller {
             self.path = PathState::Invalid(status);
             return;
         }
+        let offset = if self.cfg.axle_on_path {
+            self.lin.offset_m
+        } else {
+            0.0
+        };
         let curve = match Curve::from_points(
             path.points(),
             self.cfg.path_resample_m,
             self.cfg.path_smoothing_passes,
-        ) {
+        )
+        .map(|c| c.shifted_forward(offset))
+        {
             Ok(c) => c,
             Err(e) => {
                 tracing::warn!("path for goal {} refused: {e}", path.goal_id);
@@ -565,8 +575,36 @@ impl Controller {
                 // from it and nothing is inside its turning circle; else stop.
                 let Some(omega) = pivot_rate(&self.cfg, &pose, ahead, &scan.points) else {
                     self.pivoting = false;
-                    return Err(StopReason::Obstacle);
+                    // Else a way round: the clear forward arc that leads nearest the path
+                    // ahead, at a crawl; else stop.
+                    let (s, c) = pose.theta.sin_cos();
+                    let (dx, dy) = (ahead[0] - pose.x, ahead[1] - pose.y);
+                    let target = [c * dx + s * dy, -s * dx + c * dy];
+                    // Checked at the full-speed corridor, as after any obstacle stop.
+                    let full = Corridor::for_speed(&self.cfg, self.cfg.max_speed_m_s);
+                    let Some(k) = detour_kappa(&scan.points, target, full) else {
+                        self.detouring = false;
+                        return Err(StopReason::Obstacle);
+                    };
+                    if !self.detouring {
+                        tracing::info!(
+                            "blocked ahead: taking the clear arc of curvature {k:.2} /m towards \
+                             the path"
+                        );
+                    }
+                    self.detouring = true;
+                    let v = (self.eta[0].max(0.0) + self.cfg.max_accel_m_s2 * dt)
+                        .min(CRAWL_M_S.min(self.cfg.max_speed_m_s));
+                    self.eta = [v, v * k];
+                    let wheels = wheel_speeds(
+                        v,
+                        v * k,
+                        self.chair.wheel_radius_m,
+                        self.chair.half_axle_width_m,
+                    );
+                    return Ok((wheels, err));
                 };
+                self.detouring = false;
                 if !self.pivoting {
                     tracing::info!("blocked ahead: turning on the spot towards the path");
                 }
@@ -575,6 +613,7 @@ impl Controller {
         }
         self.obstacle_latched = false;
         self.pivoting = false;
+        self.detouring = false;
         Ok((wheels, err))
     }
 
@@ -627,6 +666,11 @@ impl Controller {
     pub fn status_text(&self) -> String {
         match self.last_reason {
             None if self.pivoting => format!("turning on the spot, ω={:.2} rad/s", self.eta[1]),
+            None if self.detouring => format!(
+                "blocked: round on a clear arc, v={:.2} m/s κ={:.2} /m",
+                self.eta[0],
+                self.eta[1] / self.eta[0].max(1e-9)
+            ),
             None if self.moving => format!(
                 "tracking v={:.2} m/s err={} mm",
                 self.eta[0],

@@ -102,6 +102,12 @@ impl Curve {
         for _ in 0..passes {
             smooth_once(&mut pts);
         }
+        Ok(Self::through(pts))
+    }
+
+    /// The natural spline through `pts` (at least one point, no two consecutive ones equal)
+    /// over their chord length.
+    fn through(pts: Vec<[f64; 2]>) -> Self {
         let mut u = Vec::with_capacity(pts.len());
         let mut acc = 0.0;
         u.push(0.0);
@@ -113,7 +119,41 @@ impl Curve {
         let ys: Vec<f64> = pts.iter().map(|p| p[1]).collect();
         let sx = Spline::new(&u, &xs);
         let sy = Spline::new(&u, &ys);
-        Ok(Self { u, pts, sx, sy })
+        Self { u, pts, sx, sy }
+    }
+
+    /// The curve P_l must follow for the axle centre to follow this one: every knot moved
+    /// d + L (`offset`) ahead along its own tangent, q(s) = p(s) + (d + L) t(s), except over the
+    /// last `2 offset` of the path, where the shift fades linearly to zero so that P_l still
+    /// comes to rest on the goal (the spline through the moved knots: resampling them onto
+    /// chords would add curvature noise to the feed-forward ÿ_ref).
+    ///
+    /// Tracking the planner's path with P_l itself makes the axle, which trails P_l by d + L
+    /// like a trailer, cut every bend: on an arc of radius R it runs on radius
+    /// sqrt(R² - (d + L)²), and round a pillar that is the side the pillar is on. With the
+    /// shifted curve the axle runs on the path itself once the heading has settled on the
+    /// tangent (then y = h(q) is exactly q(s), eq. 7.22), so the chair keeps the clearance the
+    /// planner gave the path. The shift never folds the curve: with the shift D(s),
+    /// dq/ds = (1 + D') t + D κ n, and D' is 0 or -1/2. Ending with P_l on the goal keeps the
+    /// body's front where the planner's clearance and the obstacle corridor allow it (an axle
+    /// on a goal 0.6 m from a wall would put the chair's 0.35 m front within the corridor's
+    /// 0.20 m margin of it). A curve of a single point has no tangent and is returned as it is.
+    pub fn shifted_forward(&self, offset: f64) -> Self {
+        if self.pts.len() < 2 || offset <= 0.0 {
+            return self.clone();
+        }
+        let length = self.length();
+        let fade = 2.0 * offset;
+        let shifted: Vec<[f64; 2]> = self
+            .u
+            .iter()
+            .map(|&s| {
+                let c = self.at(s);
+                let d = offset * ((length - s) / fade).clamp(0.0, 1.0);
+                [c.p[0] + d * c.t[0], c.p[1] + d * c.t[1]]
+            })
+            .collect();
+        Self::through(shifted)
     }
 
     /// Length of the curve, m.
@@ -247,6 +287,51 @@ fn smooth_once(pts: &mut [[f64; 2]]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_shifted_curve_leads_the_path_by_the_offset_and_ends_on_the_goal() {
+        let d = 0.27;
+        // A quarter circle of radius 1 m round the origin, then 1 m straight on.
+        let mut pts: Vec<[f64; 2]> = (0..=90)
+            .map(|k| {
+                let a = (k as f64).to_radians();
+                [a.cos(), a.sin()]
+            })
+            .collect();
+        pts.extend((1..=20).map(|k| [-0.05 * k as f64, 1.0]));
+        let c = Curve::from_points(&pts, 0.05, 0).unwrap();
+        let q = c.shifted_forward(d);
+        // The start moves d along the first tangent (+y); the end stays on the goal.
+        let q0 = q.at(0.0).p;
+        // (The natural spline's end tangent is within a few mrad of +y.)
+        assert!(
+            (q0[0] - 1.0).abs() < 5e-3 && (q0[1] - d).abs() < 1e-3,
+            "{q0:?}"
+        );
+        let (e, g) = (q.end(), c.end());
+        assert!((e[0] - g[0]).hypot(e[1] - g[1]) < 1e-12, "{e:?}");
+        // On the arc, every point of p + d t lies on the circle of radius sqrt(1 + d²).
+        let r = (1.0 + d * d).sqrt();
+        for k in 1..30 {
+            let p = c.at(0.05 * k as f64);
+            let moved = [p.p[0] + d * p.t[0], p.p[1] + d * p.t[1]];
+            let s = q.project(moved, 0.0, f64::INFINITY);
+            let on = q.at(s).p;
+            assert!(
+                (on[0] - moved[0]).hypot(on[1] - moved[1]) < 2e-3,
+                "knot {k}"
+            );
+            assert!((on[0].hypot(on[1]) - r).abs() < 2e-3, "knot {k}");
+        }
+        // No fold: arc length grows along the knots, and the tangents never reverse.
+        for w in q.knots().windows(2) {
+            assert!(w[1] > w[0]);
+            let (a, b) = (q.at(w[0]).t, q.at(w[1]).t);
+            assert!(a[0] * b[0] + a[1] * b[1] > 0.9);
+        }
+        // A zero offset leaves the curve as it was.
+        assert_eq!(c.shifted_forward(0.0).end(), c.end());
+    }
 
     #[test]
     fn a_circle_has_its_curvature_and_length() {

@@ -54,9 +54,16 @@ enum Cmd {
         #[arg(long, default_value_t = 100.0)]
         pose_latency_ms: f64,
         /// Print JSON: {"mse_cm2", "max_error_m", "max_wheel_speed_rad_s", "duration_s",
-        /// "goal_reached", "max_heading_error_rad", "final_heading_error_rad", ...}.
+        /// "goal_reached", "max_heading_error_rad", "max_axle_off_path_m",
+        /// "rms_axle_off_path_m", "final_heading_error_rad", ...}.
         #[arg(long)]
         json: bool,
+        /// Track as the service does by default (`axle_on_path = true`: P_l follows the path
+        /// moved d + L ahead, the axle centre the path) instead of the seed's formulation (P_l
+        /// on the path), which the seed's figure of merit, the MSE of P_l, is defined for.
+        /// `track` sets `axle_on_path` from this flag, whatever the config file says.
+        #[arg(long)]
+        axle_on_path: bool,
     },
 }
 
@@ -79,7 +86,14 @@ fn main() -> ExitCode {
                 config,
                 pose_latency_ms,
                 json,
-            } => offline(&reference, config.as_deref(), pose_latency_ms, json),
+                axle_on_path,
+            } => offline(
+                &reference,
+                config.as_deref(),
+                pose_latency_ms,
+                json,
+                axle_on_path,
+            ),
         },
     )
 }
@@ -97,8 +111,10 @@ fn offline(
     config: Option<&Path>,
     latency_ms: f64,
     json: bool,
+    axle_on_path: bool,
 ) -> anyhow::Result<()> {
-    let cfg = load(config)?;
+    let mut cfg = load(config)?;
+    cfg.axle_on_path = axle_on_path;
     let points = match SeedPath::from_name(reference) {
         Some(p) => p.points(),
         None => read_path_file(Path::new(reference)).map_err(|e| UsageError(e.to_string()))?,
@@ -115,12 +131,19 @@ fn offline(
         println!("{}", serde_json::to_string(&r)?);
     } else {
         println!(
-            "{reference}: MSE {:.3} cm^2, max error {:.3} m, max wheel speed {:.2} rad/s, {:.1} s, goal {}",
+            "{reference}: MSE {:.3} cm^2, max error {:.3} m (P_l), axle off the path {:.3} m RMS, \
+             {:.3} m max, max wheel speed {:.2} rad/s, {:.1} s, goal {}",
             r.mse_cm2,
             r.max_error_m,
+            r.rms_axle_off_path_m,
+            r.max_axle_off_path_m,
             r.max_wheel_speed_rad_s,
             r.duration_s,
-            if r.goal_reached { "reached" } else { "NOT reached" }
+            if r.goal_reached {
+                "reached"
+            } else {
+                "NOT reached"
+            }
         );
     }
     Ok(())

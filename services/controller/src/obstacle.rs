@@ -124,6 +124,30 @@ pub fn swept_blocking_point(
         .or_else(|| first_blocking_point(points, forward, TIGHT_KAPPA.copysign(kappa), c))
 }
 
+/// A way round when the arc the tracking law asks for is blocked: the curvature of the forward
+/// arc that leads from the axle straight to `target` (the path ahead, base frame), if that arc
+/// is no tighter than [`TIGHT_KAPPA`] and its corridor `c` is clear; else `None` (stop).
+///
+/// The law steers P_l back onto the path, and while the chair is off it the arc that takes
+/// curves towards the path's side more than the path itself does. In the TurtleBot3 arena's
+/// 0.75 m gaps that arc grazed the pillar at a gap's mouth while the way along the path was
+/// clear; the pivot was refused (the path lay within 0.2 rad of the heading) and the chair stood
+/// for good. Only the arc to the path is taken, never a way round something on the path: an
+/// obstacle there stops the chair as before. The arc through the origin, tangent to the
+/// heading, that passes through (x, y) has curvature 2y / (x² + y²); a target behind or
+/// beside the axle (x ≤ |y|, more than 45 degrees off) has none.
+pub fn detour_kappa(points: &[[f64; 2]], target: [f64; 2], c: Corridor) -> Option<f64> {
+    let [x, y] = target;
+    if x <= y.abs() {
+        return None;
+    }
+    let kappa = 2.0 * y / (x * x + y * y);
+    if kappa.abs() > TIGHT_KAPPA || first_blocking_point(points, true, kappa, c).is_some() {
+        return None;
+    }
+    Some(kappa)
+}
+
 /// Arc length along, and distance from, the arc of curvature `kappa` leaving the origin
 /// along +x, of the point (px, py). Points more than half a turn around count as far away.
 fn arc_coordinates(px: f64, py: f64, kappa: f64) -> (f64, f64) {
@@ -214,6 +238,33 @@ mod tests {
                 first_blocking_point(&[pillar, [0.5, 0.1]], true, kappa, c)
             );
         }
+    }
+
+    #[test]
+    fn a_blocked_chair_takes_the_clear_arc_to_the_path_but_never_one_round_an_obstacle_on_it() {
+        // The corridor of the simulated chair at 0.25 m/s (0.35 + 0.20 + 0.0625 m long).
+        let c = Corridor {
+            reach_m: 0.6125,
+            half_width_m: 0.30,
+        };
+        // The arena case: a pillar corner front-right at (0.48, -0.32) blocks the law's arc
+        // (curving right at 0.6 /m); the path ahead lies slightly left at (0.52, 0.07).
+        let corner = [0.48, -0.32];
+        let target = [0.52, 0.07];
+        assert!(first_blocking_point(&[corner], true, -0.6, c).is_some());
+        let k = detour_kappa(&[corner], target, c).expect("the arc to the path is clear");
+        // 2 * 0.07 / (0.52^2 + 0.07^2) = 0.51 /m, and it clears the corner.
+        assert!((k - 0.5091).abs() < 1e-3, "{k}");
+        assert!(first_blocking_point(&[corner], true, k, c).is_none());
+        // Something on the way to the path: stop, however many arcs would go round it.
+        let post = [0.60, 0.05];
+        assert!(first_blocking_point(&[post], true, -2.0, c).is_none());
+        assert_eq!(detour_kappa(&[post], target, c), None);
+        // The path behind or beside the chair, or only at a turn tighter than 0.5 m: no arc.
+        assert_eq!(detour_kappa(&[], [-0.5, 0.0], c), None);
+        assert_eq!(detour_kappa(&[], [0.2, 0.3], c), None);
+        assert_eq!(detour_kappa(&[], [0.4, 0.35], c), None);
+        assert!(detour_kappa(&[], [0.5, 0.2], c).is_some());
     }
 
     #[test]

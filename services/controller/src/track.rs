@@ -12,7 +12,9 @@
 //!
 //! The reference paths after the seed (ch. 13.1) are [`SeedPath::Line`] (constant heading),
 //! [`SeedPath::Cosine`] and [`SeedPath::Exponential`]; a file of `x y` lines can be tracked too.
-//! The chair starts at rest with P_l on the start of the path, heading along it.
+//! The chair starts at rest, heading along the path, with the point that follows it on the
+//! path's start: the axle centre with `axle_on_path` (the default), else P_l. Either way P_l
+//! ends on the goal.
 
 use crate::config::ControllerConfig;
 use crate::controller::{Controller, ControllerError, StopReason};
@@ -181,6 +183,11 @@ pub struct TrackReport {
     /// Largest |θ - path direction| at the point nearest the axle, after the first 2 s, rad
     /// (the zero dynamics).
     pub max_heading_error_rad: f64,
+    /// Largest distance of the true axle centre from the path after the first 2 s, m (how
+    /// far it cuts the bends: P_l on the path puts it on the inside of every bend).
+    pub max_axle_off_path_m: f64,
+    /// RMS distance of the true axle centre from the path after the first 2 s, m.
+    pub rms_axle_off_path_m: f64,
     /// |θ - path direction| at the end, rad.
     pub final_heading_error_rad: f64,
     /// Distance of the true P_l from the goal at the end, m.
@@ -211,10 +218,13 @@ pub fn track(
     let start = curve.at(0.0);
     let th0 = start.t[1].atan2(start.t[0]);
 
+    // The point of the chair that follows the path: the axle centre with `axle_on_path`,
+    // else P_l (d + L ahead of it). It starts on the path's first point, facing along it.
+    let ahead = if cfg.axle_on_path { 0.0 } else { offset };
     let mut plant = Plant::new(*chair, settings.slip, 1)?;
     let [x0, y0, th0] = settings.start.unwrap_or([
-        start.p[0] - offset * th0.cos(),
-        start.p[1] - offset * th0.sin(),
+        start.p[0] - ahead * th0.cos(),
+        start.p[1] - ahead * th0.sin(),
         th0,
     ]);
     plant.set_pose(x0, y0, th0);
@@ -253,6 +263,8 @@ pub fn track(
     let mut max_e: f64 = 0.0;
     let mut max_w: f64 = 0.0;
     let mut max_heading: f64 = 0.0;
+    let mut max_axle: f64 = 0.0;
+    let (mut sum_axle2, mut axle_ticks) = (0.0, 0u64);
     let mut ticks = 0u64;
     let mut reached = false;
     let mut t = 0u64;
@@ -323,6 +335,12 @@ pub fn track(
             }
             if t >= ns(2.0) {
                 max_heading = max_heading.max(heading_error(&curve, &plant));
+                let axle = [plant.x(), plant.y()];
+                let near = curve.at(curve.project(axle, 0.0, f64::INFINITY)).p;
+                let off = (near[0] - axle[0]).hypot(near[1] - axle[1]);
+                max_axle = max_axle.max(off);
+                sum_axle2 += off * off;
+                axle_ticks += 1;
             }
         }
         let w = plant.wheel_speeds();
@@ -349,6 +367,8 @@ pub fn track(
         duration_s: t as f64 * 1e-9,
         goal_reached: reached,
         max_heading_error_rad: max_heading,
+        max_axle_off_path_m: max_axle,
+        rms_axle_off_path_m: (sum_axle2 / axle_ticks.max(1) as f64).sqrt(),
         final_heading_error_rad: heading_error(&curve, &plant),
         final_goal_distance_m: (goal[0] - y[0]).hypot(goal[1] - y[1]),
         ticks,
@@ -366,20 +386,38 @@ fn heading_error(curve: &crate::curve::Curve, plant: &Plant) -> f64 {
 mod tests {
     use super::*;
 
-    fn run(p: SeedPath) -> TrackReport {
+    /// The seed's formulation: P_l itself on the path (y_ref on it, eq. 7.25-7.26).
+    fn seed_config() -> ControllerConfig {
+        ControllerConfig {
+            axle_on_path: false,
+            ..Default::default()
+        }
+    }
+
+    fn run_with(p: SeedPath, cfg: &ControllerConfig) -> TrackReport {
         let r = track(
             &p.points(),
-            &ControllerConfig::default(),
+            cfg,
             &ChairParams::default(),
             &TrackSettings::default(),
         )
         .unwrap();
-        eprintln!("{}: {}", p.name(), serde_json::to_string(&r).unwrap());
+        eprintln!(
+            "{} (axle_on_path {}): {}",
+            p.name(),
+            cfg.axle_on_path,
+            serde_json::to_string(&r).unwrap()
+        );
         r
     }
 
+    fn run(p: SeedPath) -> TrackReport {
+        run_with(p, &seed_config())
+    }
+
     /// The seed's figure of merit (ch. 13.1, 14): MSE of P_l with dynamics and PI loops in the
-    /// loop. The seed reports 6 cm²; the issue asks for at most 2 cm² on each path.
+    /// loop, P_l on the path as in the seed. The seed reports 6 cm²; the issue asks for at most
+    /// 2 cm² on each path.
     #[test]
     fn seed_paths_are_tracked_within_2_cm2() {
         for p in SeedPath::ALL {
@@ -404,14 +442,48 @@ mod tests {
         }
     }
 
+    /// With `axle_on_path` (the default) P_l tracks the path moved d + L ahead along its
+    /// tangent (back onto the path over the last 0.54 m, so P_l ends on the goal) and the axle
+    /// centre runs on the path itself: on the bending seed paths its RMS
+    /// distance from the path is well under the seed formulation's, where the axle trails P_l
+    /// on the inside of every bend (cosine 2.2 cm -> 0.8 cm, exponential 0.6 -> 0.3 cm at
+    /// the time of writing), its largest distance no larger, and P_l ends on the goal.
+    #[test]
+    fn with_axle_on_path_the_axle_follows_the_seed_paths_closer() {
+        for p in [SeedPath::Cosine, SeedPath::Exponential] {
+            let seed = run(p);
+            let axle = run_with(p, &ControllerConfig::default());
+            assert!(axle.goal_reached, "{}: goal not reached", p.name());
+            assert!(
+                axle.rms_axle_off_path_m < 0.7 * seed.rms_axle_off_path_m,
+                "{}: axle RMS {} m vs {} m with P_l on the path",
+                p.name(),
+                axle.rms_axle_off_path_m,
+                seed.rms_axle_off_path_m
+            );
+            assert!(
+                axle.max_axle_off_path_m <= seed.max_axle_off_path_m,
+                "{}: {} vs {}",
+                p.name(),
+                axle.max_axle_off_path_m,
+                seed.max_axle_off_path_m
+            );
+            assert!(axle.final_goal_distance_m <= 0.10, "{axle:?}");
+            assert!(axle.max_wheel_speed_rad_s <= 4.5 * 1.05, "{axle:?}");
+        }
+    }
+
     /// Zero dynamics (the heading, not an output of eq. 7.22) stay bounded: after the start
     /// the chair's heading stays within 0.3 rad (17°) of the path direction on every path and
-    /// ends within 0.1 rad of it. A diverging internal dynamics would show as the chair
-    /// turning round (errors towards π).
+    /// ends within 0.1 rad of it, in both formulations. A diverging internal dynamics would
+    /// show as the chair turning round (errors towards π).
     #[test]
     fn zero_dynamics_stay_bounded() {
-        for p in SeedPath::ALL {
-            let r = run(p);
+        for (p, cfg) in SeedPath::ALL
+            .into_iter()
+            .flat_map(|p| [(p, seed_config()), (p, ControllerConfig::default())])
+        {
+            let r = run_with(p, &cfg);
             assert!(
                 r.max_heading_error_rad < 0.3,
                 "{}: {}",
@@ -468,7 +540,7 @@ mod tests {
         };
         let r = track(
             &SeedPath::Cosine.points(),
-            &ControllerConfig::default(),
+            &seed_config(),
             &ChairParams::default(),
             &settings,
         )
