@@ -239,7 +239,7 @@ pub fn solve(
     let mut guess = vec![f32::INFINITY; w * h];
     for j in 0..h {
         for i in 0..w {
-            guess[j * w + i] = g[pad(i, j)] as f32;
+            guess[j * w + i] = g[pad(i, j)];
         }
     }
     let warm = warm.filter(|p| {
@@ -257,7 +257,7 @@ pub fn solve(
                 let (k, c) = (pad(i, j), j * w + i);
                 let (u, old) = (prev.log_psi[c], prev.guess[c]);
                 if g[k].is_finite() && u.is_finite() && old.is_finite() {
-                    g[k] = -u + (guess[c] - old) as f64;
+                    g[k] = (-u + (guess[c] - old) as f64) as f32;
                 }
             }
         }
@@ -320,7 +320,7 @@ pub fn solve(
                     // ln in f32 like the fold's (Ψ is f32; 1e-7 nat is far below what the
                     // path extraction can see).
                     let p = row(i + 1);
-                    *o = -g[k] + if p > 0.0 { p.ln() as f64 } else { -690.8 };
+                    *o = -(g[k] as f64) + if p > 0.0 { p.ln() as f64 } else { -690.8 };
                 }
             }
         }
@@ -429,7 +429,7 @@ fn decay_rates(cs: &ConfigSpace, pw: usize) -> Vec<f32> {
 /// rate of its ends, in an integer bucket queue (costs in 1/256 nat, exact enough for a
 /// guess; the rates are rounded to 1/512 nat once, so the edge cost is integer arithmetic).
 /// Returns g (0 at the goal, +inf outside the goal's component).
-fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
+fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f32> {
     const Q: f64 = 256.0;
     const B: usize = 1024; // a power of two > the largest edge cost, π/2 * 256
                            // Per cell (tentative distance, 2 Q × rate rounded) side by side, so a relaxation touches
@@ -469,10 +469,11 @@ fn geodesic_guess(rate: &[f32], pw: usize, goal_k: usize) -> Vec<f64> {
     }
     cell.iter()
         .map(|&(d, _)| {
+            // Exact in f32: a multiple of 1/256 below 2^16 nats.
             if d == u32::MAX {
-                f64::INFINITY
+                f32::INFINITY
             } else {
-                d as f64 / Q
+                (d as f64 / Q) as f32
             }
         })
         .collect()

@@ -914,7 +914,7 @@ fn aggregate(
 /// sets `fine.parent` and `fine.tgt` and returns level 1's row pointers, columns and block
 /// positions. With `g` = None every link inside a block counts as within `tau` (the
 /// aggregation is then independent of g: see [`Hierarchy::structure`]).
-fn level_one(fine: &mut Fine, unknown: &[bool], g: Option<&[f64]>, tau: f64) -> Level1 {
+fn level_one(fine: &mut Fine, unknown: &[bool], g: Option<&[f32]>, tau: f64) -> Level1 {
     let pw = fine.pw;
     let ph = unknown.len() / pw;
     let mut cpos: Vec<(u32, u32)> = Vec::new();
@@ -947,7 +947,7 @@ fn level_one(fine: &mut Fine, unknown: &[bool], g: Option<&[f64]>, tau: f64) -> 
             for (a, b) in [(0, 1), (2, 3), (0, 2), (1, 3)] {
                 if ks[a] != usize::MAX
                     && ks[b] != usize::MAX
-                    && g.is_none_or(|g| (g[ks[a]] - g[ks[b]]).abs() <= tau)
+                    && g.is_none_or(|g| ((g[ks[a]] - g[ks[b]]).abs() as f64) <= tau)
                 {
                     let (ra, rb) = (root(&mut uf, a), root(&mut uf, b));
                     if ra != rb {
@@ -1087,7 +1087,7 @@ fn coarse_levels(
 
 /// Fine weights from g: one exp per link, stored by its west or south cell (w_ji = 1 / (16
 /// w_ij) is implied, see [`rev`]).
-fn fine_weights(f: &mut Fine, g: &[f64]) {
+fn fine_weights(f: &mut Fine, g: &[f32]) {
     let (pw, hw) = (f.pw, f.hw);
     let ph = g.len() / pw;
     f.w.iter_mut()
@@ -1104,7 +1104,7 @@ fn fine_weights(f: &mut Fine, g: &[f64]) {
             for (d, nb) in [(0usize, k + 1), (1, k + pw)] {
                 if g[nb].is_finite() {
                     // f32 exp: the weight is stored in f32 anyway.
-                    let e = 0.25 * ((g[k] - g[nb]) as f32).clamp(-80.0, 80.0).exp();
+                    let e = 0.25 * (g[k] - g[nb]).clamp(-80.0, 80.0).exp();
                     f.w[c][d][m] = e;
                 }
             }
@@ -1245,7 +1245,7 @@ pub fn run_pair(parallel: bool, a: impl FnOnce() + Send, b: impl FnOnce()) {
 struct FoldPart<'a, 'b> {
     spans: &'a [(u32, u32, u32)],
     row0: usize,
-    g: &'b mut [f64],
+    g: &'b mut [f32],
     w: Vec<&'b mut [f32]>,
 }
 
@@ -1300,7 +1300,7 @@ fn fold_rows_generic(pw: usize, hw: usize, psi: &Field, part: FoldPart) {
                 }
                 for (t, (&pv, &l)) in pb.iter().zip(&lbuf).enumerate() {
                     if pv > 0.0 {
-                        g[k0 + 2 * (bi * FOLD_BLOCK + t)] -= l as f64;
+                        g[k0 + 2 * (bi * FOLD_BLOCK + t)] -= l;
                     }
                 }
             }
@@ -1342,7 +1342,7 @@ struct L1Part<'a> {
 
 /// Level 1's mean g, diagonal and entries and the fine restriction weights for the block rows
 /// of `part` (the Galerkin product of the module doc, `M_c[I,J] = Σ e^(2(g_I - g_i)) M_ij`).
-fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
+fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f32], part: L1Part) {
     let L1Part {
         by,
         node0,
@@ -1369,7 +1369,7 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
         for k in j * pw + is.start..j * pw + is.end {
             let p = f.parent[k];
             if p != NONE {
-                cg[p as usize - node0] += g[k];
+                cg[p as usize - node0] += g[k] as f64;
                 cnt[p as usize - node0] += 1;
             }
         }
@@ -1397,7 +1397,7 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f64], part: L1Part) {
             let (cc, m) = ((i + j) & 1, j * hw + i / 2);
             // Members of a level-1 node are at most two cells apart, so the exponent is a few
             // nats and f32 is exact enough and faster.
-            let rf = (2.0 * (cg[pl] - g[j * pw + i]) as f32)
+            let rf = (2.0 * (cg[pl] - g[j * pw + i] as f64) as f32)
                 .clamp(-80.0, 80.0)
                 .exp();
             let wc = if i & 1 == 0 { w0 } else { w1 };
@@ -1488,7 +1488,7 @@ impl Hierarchy {
         pw: usize,
         unknown: &[bool],
         goal_k: usize,
-        g: &[f64],
+        g: &[f32],
         tau: f64,
         threads: usize,
     ) -> Self {
@@ -1509,7 +1509,7 @@ impl Hierarchy {
         pw: usize,
         unknown: &[bool],
         goal_k: usize,
-        g: Option<&[f64]>,
+        g: Option<&[f32]>,
         tau: f64,
     ) -> Structure {
         let n_pad = unknown.len();
@@ -1544,7 +1544,7 @@ impl Hierarchy {
     /// `s`. With `threads` = 2 the deeper levels' aggregation runs on a second thread while
     /// the fine weights and level 1's numbers are computed (independent work; the numbers
     /// are the same to the bit either way).
-    pub fn from_structure(s: Structure, g: &[f64], threads: usize) -> Self {
+    pub fn from_structure(s: Structure, g: &[f32], threads: usize) -> Self {
         let Structure {
             mut fine,
             level1,
@@ -1560,7 +1560,7 @@ impl Hierarchy {
                 let mut graph = empty_graph(ptr, col);
                 // Level 1's g: the mean g of each node's members, summed in cell order (as
                 // the refresh's level-1 pass sums them: the same numbers to the bit).
-                coarse_g(&fine.parent, |k| g[k], &mut graph.g);
+                coarse_g(&fine.parent, |k| g[k] as f64, &mut graph.g);
                 let (ptr1, n1) = (graph.ptr.clone(), graph.n());
                 let mut val = std::mem::take(&mut graph.val);
                 // (The graph keeps its diagonal: its length is the graph's node count.)
@@ -1616,13 +1616,13 @@ impl Hierarchy {
 
     /// Recomputes every number of the hierarchy (fine weights, restriction weights, Galerkin
     /// operators, the coarsest LU) for a new guess `g` on the same domain.
-    pub fn refresh(&mut self, g: &[f64]) {
+    pub fn refresh(&mut self, g: &[f32]) {
         let t0 = std::time::Instant::now();
         self.refresh_numbers(g);
         self.times.refresh_ms += ms_since(t0);
     }
 
-    fn refresh_numbers(&mut self, g: &[f64]) {
+    fn refresh_numbers(&mut self, g: &[f32]) {
         fine_weights(&mut self.fine, g);
         self.refresh_coarse(g);
     }
@@ -1634,10 +1634,11 @@ impl Hierarchy {
     /// keep their Ψ), nor is the goal. A row's Ψ is reset once the next row has used it. Then
     /// the coarse numbers are recomputed for the new g.
     ///
-    /// g is folded with an f32 `ln`: the fine weights are folded by the exact ratio, g only
-    /// scales the output and the restriction, so an error of ~1e-6 nat per fold is all this
-    /// costs.
-    pub fn fold(&mut self, psi: &mut Field, g: &mut [f64]) {
+    /// g is folded with an f32 `ln` and kept in f32: the fine weights are folded by the exact
+    /// ratio, g only scales the output and the restriction, so the rounding of g (half an f32
+    /// ulp per fold, 8e-6 nat at g = 250, the far end of the 1200 x 1000 floor) is all this
+    /// costs, and the fold and refresh passes stream 4 bytes of g per cell instead of 8.
+    pub fn fold(&mut self, psi: &mut Field, g: &mut [f32]) {
         self.finish(psi);
         let t0 = std::time::Instant::now();
         {
@@ -1714,13 +1715,13 @@ impl Hierarchy {
     }
 
     /// Every coarse number (restriction weights, Galerkin operators, coarsest LU) for guess g.
-    fn refresh_coarse(&mut self, g: &[f64]) {
+    fn refresh_coarse(&mut self, g: &[f32]) {
         self.refresh_level_one(g);
         self.refresh_deeper();
     }
 
     /// Level 1's numbers and the fine restriction weights for guess g.
-    fn refresh_level_one(&mut self, g: &[f64]) {
+    fn refresh_level_one(&mut self, g: &[f32]) {
         if self.graphs.is_empty() {
             return;
         }
@@ -2192,17 +2193,17 @@ mod tests {
     fn level_one_matches_the_generic_aggregation() {
         let (pw, n, free) = office_grid();
         let mut unknown = vec![false; n];
-        let mut g = vec![f64::INFINITY; n];
+        let mut g = vec![f32::INFINITY; n];
         for &(i, j, k) in &free {
             unknown[k] = true;
             // Steep enough in places that tau = 1 cuts links inside blocks.
-            g[k] = 0.7 * i as f64 + 3.0 * (0.05 * (i * j) as f64).sin();
+            g[k] = (0.7 * i as f64 + 3.0 * (0.05 * (i * j) as f64).sin()) as f32;
         }
         for tau in [1.0, 4.0] {
             let mut fine = Fine::new(pw, n, Vec::new(), 0);
             let Level1 { ptr, col, cpos } = level_one(&mut fine, &unknown, Some(&g), tau);
             let mut gc = vec![0.0; cpos.len()];
-            coarse_g(&fine.parent, |k| g[k], &mut gc);
+            coarse_g(&fine.parent, |k| g[k] as f64, &mut gc);
             let cells: Vec<usize> = (0..n).filter(|&k| unknown[k]).collect();
             let mut id = vec![NONE; n];
             for (i, &k) in cells.iter().enumerate() {
@@ -2212,7 +2213,7 @@ mod tests {
                 .iter()
                 .map(|&k| ((k % pw) as u32, (k / pw) as u32))
                 .collect();
-            let gf: Vec<f64> = cells.iter().map(|&k| g[k]).collect();
+            let gf: Vec<f64> = cells.iter().map(|&k| g[k] as f64).collect();
             let links = |i: usize, out: &mut Vec<u32>| {
                 let k = cells[i];
                 for nb in [k + 1, k - 1, k + pw, k - pw] {
@@ -2251,13 +2252,13 @@ mod tests {
     fn level_one_without_g_matches_when_links_are_within_tau() {
         let (pw, n, free) = office_grid();
         let mut unknown = vec![false; n];
-        let mut g = vec![f64::INFINITY; n];
+        let mut g = vec![f32::INFINITY; n];
         for &(i, j, k) in &free {
             unknown[k] = true;
             // At most 1.3 nats per link, like the geodesic guess (at most π/2).
-            g[k] = 1.2 * i as f64 + 0.3 * j as f64 + 0.2 * (0.3 * i as f64).sin();
+            g[k] = (1.2 * i as f64 + 0.3 * j as f64 + 0.2 * (0.3 * i as f64).sin()) as f32;
         }
-        let build = |g: Option<&[f64]>, tau: f64| {
+        let build = |g: Option<&[f32]>, tau: f64| {
             let mut fine = Fine::new(pw, n, Vec::new(), 0);
             let l1 = level_one(&mut fine, &unknown, g, tau);
             (fine.parent, fine.tgt, l1.ptr, l1.col, l1.cpos)
@@ -2275,9 +2276,9 @@ mod tests {
     #[test]
     fn two_threads_match_one_to_the_bit() {
         let (pw, n, free) = office_grid();
-        let mut g = vec![f64::INFINITY; n];
+        let mut g = vec![f32::INFINITY; n];
         for &(i, j, k) in &free {
-            g[k] = 0.1 * (i + j) as f64 + 0.5 * (0.3 * i as f64).sin();
+            g[k] = (0.1 * (i + j) as f64 + 0.5 * (0.3 * i as f64).sin()) as f32;
         }
         let goal_k = free[free.len() / 2].2;
         let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
@@ -2299,7 +2300,7 @@ mod tests {
                     mg.fold(&mut psi, &mut g);
                 }
             }
-            let bits: Vec<u64> = g.iter().map(|v| v.to_bits()).collect();
+            let bits: Vec<u32> = g.iter().map(|v| v.to_bits()).collect();
             (psi, bits, res)
         };
         let (a, b) = (run(1), run(2));
@@ -2318,9 +2319,9 @@ mod tests {
     #[test]
     fn fused_smoothing_matches_sweep_by_sweep() {
         let (pw, n, free) = office_grid();
-        let mut g = vec![f64::INFINITY; n];
+        let mut g = vec![f32::INFINITY; n];
         for &(i, j, k) in &free {
-            g[k] = 0.1 * (i + j) as f64;
+            g[k] = (0.1 * (i + j) as f64) as f32;
         }
         let goal_k = free.last().expect("free cells").2;
         let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
