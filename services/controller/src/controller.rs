@@ -12,7 +12,9 @@ use crate::config::ControllerConfig;
 use crate::curve::Curve;
 use crate::dead_reckoning::{DeadReckoning, Pose2};
 use crate::linearization::Linearization;
-use crate::obstacle::{detour_kappa, swept_blocking_point, Corridor, ScanPoints, CRAWL_M_S};
+use crate::obstacle::{
+    detour_kappa, swept_blocking_point, Corridor, ScanPoints, CRAWL_M_S, TIGHT_KAPPA,
+};
 use crate::reference::Reference;
 use shared_types::msg::{
     Header, LaserScan, Odometry, Path, PathStatus, PoseEstimate, PoseStatus, StopRequest,
@@ -163,6 +165,8 @@ pub struct Controller {
     pivoting: bool,
     /// Blocked ahead and taking a clear arc round (see [`detour_kappa`]).
     detouring: bool,
+    /// Consecutive ticks stopped for an obstacle with no turn and no arc allowed.
+    blocked_ticks: u64,
     /// Turning on the spot to face the path before moving off.
     aligning: bool,
     last_reason: Option<StopReason>,
@@ -214,6 +218,7 @@ impl Controller {
             obstacle_latched: false,
             pivoting: false,
             detouring: false,
+            blocked_ticks: 0,
             aligning: false,
             last_reason: None,
             counters: [0; 8],
@@ -575,8 +580,8 @@ impl Controller {
                 // from it and nothing is inside its turning circle; else stop.
                 let Some(omega) = pivot_rate(&self.cfg, &pose, ahead, &scan.points) else {
                     self.pivoting = false;
-                    // Else a way round: the clear forward arc that leads nearest the path
-                    // ahead, at a crawl; else stop.
+                    // Else a way round: the forward arc that leads straight to the path
+                    // ahead, at a crawl, if it is clear; else stop.
                     let (s, c) = pose.theta.sin_cos();
                     let (dx, dy) = (ahead[0] - pose.x, ahead[1] - pose.y);
                     let target = [c * dx + s * dy, -s * dx + c * dy];
@@ -584,6 +589,30 @@ impl Controller {
                     let full = Corridor::for_speed(&self.cfg, self.cfg.max_speed_m_s);
                     let Some(k) = detour_kappa(&scan.points, target, full) else {
                         self.detouring = false;
+                        self.blocked_ticks += 1;
+                        if self.blocked_ticks.is_multiple_of(BLOCKED_LOG_TICKS) {
+                            // Why it stands: for the rider's helper and the post-mortem.
+                            let near = scan
+                                .points
+                                .iter()
+                                .map(|p| p[0].hypot(p[1]))
+                                .fold(f64::INFINITY, f64::min);
+                            tracing::info!(
+                                "still blocked after {} ticks: obstacle at ({:.2}, {:.2}) m on \
+                                 the law's arc; path ahead at ({:.2}, {:.2}) m in the base frame, \
+                                 {:.2} rad off the heading (a turn needs {:.2}); nearest scan \
+                                 point {near:.2} m (the turning circle is {:.2} m); the arc \
+                                 to the path is blocked or tighter than {TIGHT_KAPPA} /m",
+                                self.blocked_ticks,
+                                point[0],
+                                point[1],
+                                target[0],
+                                target[1],
+                                heading_error(&pose, ahead),
+                                self.cfg.pivot_heading_error_rad,
+                                self.cfg.chair_front_m + self.cfg.side_margin_m,
+                            );
+                        }
                         return Err(StopReason::Obstacle);
                     };
                     if !self.detouring {
@@ -614,6 +643,7 @@ impl Controller {
         self.obstacle_latched = false;
         self.pivoting = false;
         self.detouring = false;
+        self.blocked_ticks = 0;
         Ok((wheels, err))
     }
 
@@ -695,6 +725,9 @@ impl Controller {
         }
     }
 }
+
+/// A chair that stands blocked logs why every this many ticks (5 s at the default 50 Hz).
+const BLOCKED_LOG_TICKS: u64 = 250;
 
 /// How far along the path, from the reference, a turn on the spot aims, m.
 const PIVOT_LOOK_AHEAD_M: f64 = 0.5;
