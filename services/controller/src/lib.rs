@@ -36,7 +36,9 @@
 //!    no valid path (status ≠ Ok); goal reached (P_l within `goal_tolerance_m` = 0.10 m of the
 //!    goal with the reference at rest at the end, held until a path with a new goal id); scan
 //!    older than `scan_timeout_ms`; an obstacle of the newest scan inside the corridor the chair
-//!    sweeps along its current arc before it could stop ([`obstacle`]). Any stop sends
+//!    sweeps along its current arc before it could stop ([`obstacle`]; a point beside the
+//!    body in the outer half of the side margin counts only for an arc that brings the body
+//!    nearer to it). Any stop sends
 //!    `stop = 1` with zero speeds, zeroes η and freezes the reference; on resume the reference
 //!    restarts from rest at the chair's projection on the path. After an obstacle stop the
 //!    chair resumes only when the corridor for full speed is clear (no stop-and-go creep).

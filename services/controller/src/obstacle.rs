@@ -7,6 +7,10 @@
 //! arc length from the axle up to `chair_front + margin + v² / (2 a_brake)`, lateral offset from
 //! the arc within `half_width + side_margin`. Following the arc rather than a straight box
 //! keeps walls beside a bend from stopping the chair and catches what the chair turns into.
+//! A point beside the body already (less than `chair_front` along) that lies in the outer half
+//! of the side margin blocks only an arc that brings the body nearer to it: the chair passing a
+//! pillar a little inside its margin may drive on past it, straight or turning away, but not
+//! towards it; half a margin from the body every point blocks.
 
 use crate::config::ControllerConfig;
 use shared_types::msg::LaserScan;
@@ -45,7 +49,15 @@ pub struct Corridor {
     pub reach_m: f64,
     /// Half width of the corridor, m.
     pub half_width_m: f64,
+    /// Points less than this far along the arc lie beside the body already (its reach ahead
+    /// of the axle, `chair_front_m`), m; 0 treats every point as ahead of it.
+    pub beside_m: f64,
+    /// The side margin included in `half_width_m`, m (`side_margin_m`).
+    pub margin_m: f64,
 }
+
+/// How much nearer than now an arc may bring the body's side to a point beside it, m.
+pub const BESIDE_TOLERANCE_M: f64 = 0.01;
 
 impl Corridor {
     /// The corridor for travelling at speed `speed` (magnitude, m/s).
@@ -55,6 +67,8 @@ impl Corridor {
                 + cfg.stop_margin_m
                 + speed * speed / (2.0 * cfg.braking_decel_m_s2),
             half_width_m: cfg.chair_half_width_m + cfg.side_margin_m,
+            beside_m: cfg.chair_front_m,
+            margin_m: cfg.side_margin_m,
         }
     }
 }
@@ -79,10 +93,17 @@ pub fn first_blocking_point(
         // Backward travel mirrors x; the arc's curvature is unchanged (see module doc).
         let px = if forward { x } else { -x };
         let (along, lateral) = arc_coordinates(px, y, kappa);
-        if (0.0..=c.reach_m).contains(&along)
-            && lateral <= c.half_width_m
-            && best.is_none_or(|(b, _)| along < b)
-        {
+        // Beside the body already, a point in the outer half of the side margin blocks only
+        // an arc that brings the body nearer to it than it is now (driving on past a pillar
+        // 2 cm inside the margin keeps it 2 cm inside); in the inner half it always blocks, so
+        // creeping nearer tick by tick stops half a margin from the body.
+        let inside = if along < c.beside_m {
+            lateral <= c.half_width_m - 0.5 * c.margin_m
+                || (lateral <= c.half_width_m && lateral < y.abs() - BESIDE_TOLERANCE_M)
+        } else {
+            lateral <= c.half_width_m
+        };
+        if (0.0..=c.reach_m).contains(&along) && inside && best.is_none_or(|(b, _)| along < b) {
             best = Some((along, [x, y]));
         }
     }
@@ -178,6 +199,8 @@ mod tests {
         Corridor {
             reach_m: 1.0,
             half_width_m: 0.4,
+            beside_m: 0.0,
+            margin_m: 0.0,
         }
     }
 
@@ -211,6 +234,8 @@ mod tests {
         let c = Corridor {
             reach_m: 0.55,
             half_width_m: 0.30,
+            beside_m: 0.0,
+            margin_m: 0.0,
         };
         // A pillar front-left, 0.51 m from the axle. Along an arc of curvature 8 /m (radius
         // 0.125 m) followed for 0.55 m the corridor wraps round the turn and takes it in...
@@ -246,6 +271,8 @@ mod tests {
         let c = Corridor {
             reach_m: 0.6125,
             half_width_m: 0.30,
+            beside_m: 0.0,
+            margin_m: 0.0,
         };
         // The arena case: a pillar corner front-right at (0.48, -0.32) blocks the law's arc
         // (curving right at 0.6 /m); the path ahead lies slightly left at (0.52, 0.07).
@@ -265,6 +292,32 @@ mod tests {
         assert_eq!(detour_kappa(&[], [0.2, 0.3], c), None);
         assert_eq!(detour_kappa(&[], [0.4, 0.35], c), None);
         assert!(detour_kappa(&[], [0.5, 0.2], c).is_some());
+    }
+
+    #[test]
+    fn a_point_beside_the_body_inside_the_margin_blocks_only_arcs_that_bring_it_nearer() {
+        // The simulated chair: body 0.25 m half width, margin 0.05 m, front 0.35 m.
+        let c = Corridor {
+            reach_m: 0.6125,
+            half_width_m: 0.30,
+            beside_m: 0.35,
+            margin_m: 0.05,
+        };
+        // A pillar's edge beside the front right, 0.29 m from the centreline (4 cm from the
+        // body, 1 cm inside the margin): straight on keeps it there, so it does not block...
+        let pillar = [0.19, -0.29];
+        assert_eq!(first_blocking_point(&[pillar], true, 0.0, c), None);
+        // ...nor does an arc away from it; an arc towards it (nearer by over 1 cm) does.
+        assert_eq!(first_blocking_point(&[pillar], true, 0.5, c), None);
+        assert!(first_blocking_point(&[pillar], true, -0.5, c).is_some());
+        // In the inner half of the margin (2.5 cm) it always blocks, and ahead of the body the
+        // margin counts in full, as before.
+        assert!(first_blocking_point(&[[0.19, -0.27]], true, 0.0, c).is_some());
+        assert!(first_blocking_point(&[[0.19, -0.24]], true, 0.0, c).is_some());
+        assert!(first_blocking_point(&[[0.45, -0.29]], true, 0.0, c).is_some());
+        // Without `beside_m` the point beside blocks too (the old rule).
+        let old = Corridor { beside_m: 0.0, ..c };
+        assert!(first_blocking_point(&[pillar], true, 0.0, old).is_some());
     }
 
     #[test]
