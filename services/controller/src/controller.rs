@@ -537,12 +537,7 @@ impl Controller {
             [eta[0] + lag * law.u[0], eta[1] + lag * law.u[1]],
             &mut saturated,
         );
-        let wheels = wheel_speeds(
-            lead[0],
-            lead[1],
-            self.chair.wheel_radius_m,
-            self.chair.half_axle_width_m,
-        );
+        let wheels = self.wheels(lead);
         if saturated {
             self.counters[counter::SATURATED] += 1;
         }
@@ -582,35 +577,25 @@ impl Controller {
                     self.pivoting = false;
                     // Else a way round: the forward arc that leads straight to the path
                     // ahead, at a crawl, if it is clear; else stop.
-                    let (s, c) = pose.theta.sin_cos();
-                    let (dx, dy) = (ahead[0] - pose.x, ahead[1] - pose.y);
-                    let target = [c * dx + s * dy, -s * dx + c * dy];
+                    let rel = pose.between(Pose2 {
+                        x: ahead[0],
+                        y: ahead[1],
+                        theta: pose.theta,
+                    });
+                    let target = [rel.x, rel.y];
                     // Checked at the full-speed corridor, as after any obstacle stop.
                     let full = Corridor::for_speed(&self.cfg, self.cfg.max_speed_m_s);
                     let Some(k) = detour_kappa(&scan.points, target, full) else {
                         self.detouring = false;
                         self.blocked_ticks += 1;
                         if self.blocked_ticks.is_multiple_of(BLOCKED_LOG_TICKS) {
-                            // Why it stands: for the rider's helper and the post-mortem.
-                            let near = scan
-                                .points
-                                .iter()
-                                .map(|p| p[0].hypot(p[1]))
-                                .fold(f64::INFINITY, f64::min);
-                            tracing::info!(
-                                "still blocked after {} ticks: obstacle at ({:.2}, {:.2}) m on \
-                                 the law's arc; path ahead at ({:.2}, {:.2}) m in the base frame, \
-                                 {:.2} rad off the heading (a turn needs {:.2}); nearest scan \
-                                 point {near:.2} m (the turning circle is {:.2} m); the arc \
-                                 to the path is blocked or tighter than {TIGHT_KAPPA} /m",
+                            log_still_blocked(
+                                &self.cfg,
                                 self.blocked_ticks,
-                                point[0],
-                                point[1],
-                                target[0],
-                                target[1],
+                                point,
+                                target,
                                 heading_error(&pose, ahead),
-                                self.cfg.pivot_heading_error_rad,
-                                self.cfg.chair_front_m + self.cfg.side_margin_m,
+                                &scan.points,
                             );
                         }
                         return Err(StopReason::Obstacle);
@@ -621,17 +606,7 @@ impl Controller {
                              the path"
                         );
                     }
-                    self.detouring = true;
-                    let v = (self.eta[0].max(0.0) + self.cfg.max_accel_m_s2 * dt)
-                        .min(CRAWL_M_S.min(self.cfg.max_speed_m_s));
-                    self.eta = [v, v * k];
-                    let wheels = wheel_speeds(
-                        v,
-                        v * k,
-                        self.chair.wheel_radius_m,
-                        self.chair.half_axle_width_m,
-                    );
-                    return Ok((wheels, err));
+                    return Ok((self.crawl(k, dt), err));
                 };
                 self.detouring = false;
                 if !self.pivoting {
@@ -651,9 +626,24 @@ impl Controller {
     fn turn_on_the_spot(&mut self, omega: f64) -> [f64; 2] {
         self.pivoting = true;
         self.eta = [0.0, omega];
+        self.wheels(self.eta)
+    }
+
+    /// The set-point and wheel speeds of a crawl along the arc of curvature `kappa` (see
+    /// [`detour_kappa`]): accelerating at most `max_accel_m_s2` up to [`CRAWL_M_S`].
+    fn crawl(&mut self, kappa: f64, dt: f64) -> [f64; 2] {
+        self.detouring = true;
+        let v = (self.eta[0].max(0.0) + self.cfg.max_accel_m_s2 * dt)
+            .min(CRAWL_M_S.min(self.cfg.max_speed_m_s));
+        self.eta = [v, v * kappa];
+        self.wheels(self.eta)
+    }
+
+    /// Wheel speeds for the body-speed set-point `eta` = (v, ω) of this chair.
+    fn wheels(&self, eta: [f64; 2]) -> [f64; 2] {
         wheel_speeds(
-            0.0,
-            omega,
+            eta[0],
+            eta[1],
             self.chair.wheel_radius_m,
             self.chair.half_axle_width_m,
         )
@@ -663,12 +653,7 @@ impl Controller {
     /// both wheels scaled together below `max_wheel_speed_rad_s` (the arc ω / v is kept).
     fn limit(&self, eta: [f64; 2], saturated: &mut bool) -> [f64; 2] {
         let mut eta = [eta[0].max(-self.cfg.max_reverse_speed_m_s), eta[1]];
-        let w = wheel_speeds(
-            eta[0],
-            eta[1],
-            self.chair.wheel_radius_m,
-            self.chair.half_axle_width_m,
-        );
+        let w = self.wheels(eta);
         let peak = w[0].abs().max(w[1].abs());
         if peak > self.cfg.max_wheel_speed_rad_s {
             let k = self.cfg.max_wheel_speed_rad_s / peak;
@@ -728,6 +713,35 @@ impl Controller {
 
 /// A chair that stands blocked logs why every this many ticks (5 s at the default 50 Hz).
 const BLOCKED_LOG_TICKS: u64 = 250;
+
+/// Why a chair stands blocked (for the rider's helper and the post-mortem): the `obstacle` on
+/// the law's arc and the path `ahead` (both base frame), its `heading_error` against the
+/// turn's threshold, and the nearest of `points` against the turning circle.
+fn log_still_blocked(
+    cfg: &ControllerConfig,
+    ticks: u64,
+    obstacle: [f64; 2],
+    ahead: [f64; 2],
+    heading_error: f64,
+    points: &[[f64; 2]],
+) {
+    let near = points
+        .iter()
+        .map(|p| p[0].hypot(p[1]))
+        .fold(f64::INFINITY, f64::min);
+    tracing::info!(
+        "still blocked after {ticks} ticks: obstacle at ({:.2}, {:.2}) m on the law's arc; path \
+         ahead at ({:.2}, {:.2}) m in the base frame, {heading_error:.2} rad off the heading (a \
+         turn needs {:.2}); nearest scan point {near:.2} m (the turning circle is {:.2} m); the \
+         arc to the path is blocked or tighter than {TIGHT_KAPPA} /m",
+        obstacle[0],
+        obstacle[1],
+        ahead[0],
+        ahead[1],
+        cfg.pivot_heading_error_rad,
+        cfg.chair_front_m + cfg.side_margin_m,
+    );
+}
 
 /// How far along the path, from the reference, a turn on the spot aims, m.
 const PIVOT_LOOK_AHEAD_M: f64 = 0.5;

@@ -265,15 +265,22 @@ mod tests {
         }
     }
 
+    /// The simulated chair's corridor at its 0.25 m/s: body 0.25 m half width, margin 0.05 m,
+    /// front 0.35 m, so 0.35 + 0.20 + 0.0625 = 0.6125 m long and 0.30 m half width.
+    fn sim_corridor() -> Corridor {
+        let cfg = ControllerConfig {
+            chair_half_width_m: 0.25,
+            max_speed_m_s: 0.25,
+            ..Default::default()
+        };
+        let c = Corridor::for_speed(&cfg, cfg.max_speed_m_s);
+        assert!((c.reach_m - 0.6125).abs() < 1e-12 && (c.half_width_m - 0.30).abs() < 1e-12);
+        c
+    }
+
     #[test]
     fn a_blocked_chair_takes_the_clear_arc_to_the_path_but_never_one_round_an_obstacle_on_it() {
-        // The corridor of the simulated chair at 0.25 m/s (0.35 + 0.20 + 0.0625 m long).
-        let c = Corridor {
-            reach_m: 0.6125,
-            half_width_m: 0.30,
-            beside_m: 0.0,
-            margin_m: 0.0,
-        };
+        let c = sim_corridor();
         // The arena case: a pillar corner front-right at (0.48, -0.32) blocks the law's arc
         // (curving right at 0.6 /m); the path ahead lies slightly left at (0.52, 0.07).
         let corner = [0.48, -0.32];
@@ -296,13 +303,7 @@ mod tests {
 
     #[test]
     fn a_point_beside_the_body_inside_the_margin_blocks_only_arcs_that_bring_it_nearer() {
-        // The simulated chair: body 0.25 m half width, margin 0.05 m, front 0.35 m.
-        let c = Corridor {
-            reach_m: 0.6125,
-            half_width_m: 0.30,
-            beside_m: 0.35,
-            margin_m: 0.05,
-        };
+        let c = sim_corridor();
         // A pillar's edge beside the front right, 0.29 m from the centreline (4 cm from the
         // body, 1 cm inside the margin): straight on keeps it there, so it does not block...
         let pillar = [0.19, -0.29];

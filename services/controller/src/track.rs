@@ -334,10 +334,8 @@ pub fn track(
                 ticks += 1;
             }
             if t >= ns(2.0) {
-                max_heading = max_heading.max(heading_error(&curve, &plant));
-                let axle = [plant.x(), plant.y()];
-                let near = curve.at(curve.project(axle, 0.0, f64::INFINITY)).p;
-                let off = (near[0] - axle[0]).hypot(near[1] - axle[1]);
+                let (heading, off) = axle_against_path(&curve, &plant);
+                max_heading = max_heading.max(heading);
                 max_axle = max_axle.max(off);
                 sum_axle2 += off * off;
                 axle_ticks += 1;
@@ -369,17 +367,21 @@ pub fn track(
         max_heading_error_rad: max_heading,
         max_axle_off_path_m: max_axle,
         rms_axle_off_path_m: (sum_axle2 / axle_ticks.max(1) as f64).sqrt(),
-        final_heading_error_rad: heading_error(&curve, &plant),
+        final_heading_error_rad: axle_against_path(&curve, &plant).0,
         final_goal_distance_m: (goal[0] - y[0]).hypot(goal[1] - y[1]),
         ticks,
     })
 }
 
-/// |θ - direction of the path at the point nearest the axle centre|, rad.
-fn heading_error(curve: &crate::curve::Curve, plant: &Plant) -> f64 {
-    let s = curve.project([plant.x(), plant.y()], 0.0, f64::INFINITY);
-    let c = curve.at(s);
-    wrap_angle(plant.theta() - c.t[1].atan2(c.t[0])).abs()
+/// |θ - direction of the path| at the point of the path nearest the axle centre, rad, and the
+/// axle's distance from that point, m.
+fn axle_against_path(curve: &crate::curve::Curve, plant: &Plant) -> (f64, f64) {
+    let axle = [plant.x(), plant.y()];
+    let c = curve.at(curve.project(axle, 0.0, f64::INFINITY));
+    (
+        wrap_angle(plant.theta() - c.t[1].atan2(c.t[0])).abs(),
+        (c.p[0] - axle[0]).hypot(c.p[1] - axle[1]),
+    )
 }
 
 #[cfg(test)]
