@@ -76,11 +76,12 @@ pub struct SolverConfig {
     pub fold_every: u32,
     /// Largest g difference (nats) inside one coarse aggregate.
     pub aggregate_nats: f64,
-    /// Threads (1 or 2): with 2, the fine-level passes of the refreshes, fold-ins and output
-    /// are split in halves, the hierarchy's structure is built alongside the guess and its
-    /// deeper levels alongside the first numbers, and after a fold-in the deeper levels'
-    /// numbers are recomputed alongside the next smoothing pass. The result is the same to
-    /// the bit either way.
+    /// Threads (1 or 2): with 2, the fine-level smoothing passes and the passes of the
+    /// refreshes, fold-ins and output are split in halves of rows, the hierarchy's structure
+    /// is built alongside the guess and its deeper levels alongside the first numbers, and
+    /// after a fold-in the deeper levels' numbers are recomputed alongside the next smoothing
+    /// pass. The second thread is kept between passes ([`crate::pair`]). The result is the
+    /// same to the bit either way.
     pub threads: u32,
 }
 
@@ -203,8 +204,10 @@ pub fn solve(
     // which the second thread finds by a flood fill of its own).
     let speculate = cfg.threads > 1 && warm.is_none() && tau >= SPECULATE_TAU;
     let (mut g, early) = if speculate {
-        std::thread::scope(|sc| {
-            let second = sc.spawn(|| {
+        let (mut g, mut early) = (Vec::new(), None);
+        run_pair(
+            true,
+            || {
                 // The goal's component: what the guess's Dijkstra reaches (the free cells
                 // 4-connected to the goal), by a flood fill.
                 let mut free = vec![false; n];
@@ -228,11 +231,11 @@ pub fn solve(
                         }
                     }
                 }
-                (Hierarchy::structure(pw, &unknown, goal_k, None, tau), count)
-            });
-            let g = geodesic_guess(&decay_rates(cs, pw), pw, goal_k);
-            (g, Some(second.join().expect("structure thread")))
-        })
+                early = Some((Hierarchy::structure(pw, &unknown, goal_k, None, tau), count));
+            },
+            || g = geodesic_guess(&decay_rates(cs, pw), pw, goal_k),
+        );
+        (g, early)
     } else {
         (geodesic_guess(&decay_rates(cs, pw), pw, goal_k), None)
     };

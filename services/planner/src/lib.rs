@@ -11,6 +11,7 @@
 //!   the benchmark baseline.
 //! * [`multigrid`] — the aggregation multigrid (red-black Gauss-Seidel on the grid, Galerkin
 //!   coarse graphs that never join cells across a wall, W-cycles, exact coarsest solve).
+//! * [`pair`] — the solver's second thread, kept waiting between the passes it halves.
 //! * [`path`] — gradient ascent of ln ψ with bilinear interpolation (guaranteed to terminate via
 //!   a discrete fallback), resampling at a fixed spacing, smoothing that never leaves free cells.
 //! * [`astar`] — 8-connected A* on the same configuration space, for comparison.
@@ -31,6 +32,7 @@ pub mod astar;
 pub mod cspace;
 pub mod harmonic;
 pub mod multigrid;
+pub mod pair;
 pub mod path;
 pub mod planner;
 pub mod render;

@@ -4,8 +4,9 @@
 //! `Ψ_i = Σ_j w_ij Ψ_j` with `w_ij = ¼ e^(g_i - g_j)` towards its four domain neighbours (the
 //! goal among them, held at Ψ = 1). It is smoothed by red-black Gauss-Seidel in f32, each
 //! colour in its own array ([`Field`]) so that a colour's half-sweep of a row is a vectorised
-//! unit-stride loop; optionally the per-cell passes of a refresh, a fold and the prolongation
-//! run on two threads (same numbers to the bit).
+//! unit-stride loop; optionally the smoothing passes (cut in two halves of rows) and the
+//! per-cell passes of a refresh, a fold and the prolongation run on two threads (same numbers
+//! to the bit).
 //!
 //! Coarse levels are graphs. Each coarse node is one connected piece of a 2 x 2 block of the
 //! level below (a block that straddles a wall gives two nodes, so a correction never leaks
@@ -502,6 +503,73 @@ impl Field {
     }
 }
 
+/// Padded rows of a [`Field`] that one pass owns: both colours' arrays from split index `base`
+/// (the first owned row times `hw`) on. The serial passes own every row; the two threads of a
+/// split smoothing pass each own the rows on their side of the cut, so they write Ψ without
+/// sharing a borrow. Indices into a view are the [`Field`]'s minus `base`.
+struct Rows<'a> {
+    c: [&'a mut [f32]; 2],
+    base: usize,
+}
+
+impl<'a> Rows<'a> {
+    /// Every row of `psi`.
+    fn all(psi: &'a mut Field) -> Self {
+        let [a, b] = &mut psi.c;
+        Rows { c: [a, b], base: 0 }
+    }
+
+    /// The rows of `psi` above padded row `row` and those from it on.
+    fn split(psi: &'a mut Field, row: usize) -> (Self, Self) {
+        let cut = row * psi.hw;
+        let [a, b] = &mut psi.c;
+        let (a0, a1) = a.split_at_mut(cut);
+        let (b0, b1) = b.split_at_mut(cut);
+        (
+            Rows {
+                c: [a0, b0],
+                base: 0,
+            },
+            Rows {
+                c: [a1, b1],
+                base: cut,
+            },
+        )
+    }
+}
+
+impl Rows<'_> {
+    /// The same rows, read only.
+    fn get(&self) -> RowsRef<'_> {
+        RowsRef {
+            c: [&*self.c[0], &*self.c[1]],
+            base: self.base,
+        }
+    }
+}
+
+/// [`Rows`] read only (for the residual).
+struct RowsRef<'a> {
+    c: [&'a [f32]; 2],
+    base: usize,
+}
+
+impl<'a> RowsRef<'a> {
+    /// Every row of `psi`.
+    fn all(psi: &'a Field) -> Self {
+        RowsRef {
+            c: [&psi.c[0], &psi.c[1]],
+            base: 0,
+        }
+    }
+}
+
+/// Level 1's right-hand side from node `base` on, as far as one pass owns it (see [`Rows`]).
+struct Rhs<'a> {
+    f: &'a mut [f64],
+    base: usize,
+}
+
 /// The run of colour `c` in span row (j, a, b): (first split index, length, parity e of its
 /// columns); its east neighbours are at m + e, west at m + e - 1, north/south at m ± hw.
 fn colour_run(hw: usize, (j, a, b): (u32, u32, u32), c: usize) -> Option<(usize, usize, usize)> {
@@ -529,7 +597,7 @@ fn rev(w: f32) -> f32 {
 /// Σ_d w_d Ψ_d of its four neighbours (ω = 1, Gauss-Seidel), or moves ω of the way there.
 /// Non-unknown cells inside a span have zero weights and stay at 0; the goal is put back to
 /// 1 by the caller.
-fn sweep_split(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
+fn sweep_split(f: &Fine, psi: &mut Rows, span: (u32, u32, u32), c: usize, omega: f32) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
@@ -543,16 +611,16 @@ fn sweep_split(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega
 /// build, so the sweep is the same to the bit).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn sweep_split_avx2(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
+unsafe fn sweep_split_avx2(f: &Fine, psi: &mut Rows, span: (u32, u32, u32), c: usize, omega: f32) {
     sweep_split_generic(f, psi, span, c, omega);
 }
 
 #[inline(always)]
-fn sweep_split_generic(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usize, omega: f32) {
+fn sweep_split_generic(f: &Fine, psi: &mut Rows, span: (u32, u32, u32), c: usize, omega: f32) {
     let Some((m0, len, e)) = colour_run(f.hw, span, c) else {
         return;
     };
-    let hw = f.hw;
+    let (hw, b) = (f.hw, psi.base);
     let [c0, c1] = &mut psi.c;
     let (p, q) = if c == 0 { (c0, &*c1) } else { (c1, &*c0) };
     let (w, v) = (&f.w[c], &f.w[1 - c]);
@@ -562,11 +630,12 @@ fn sweep_split_generic(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usiz
         &v[0][m0 + e - 1..m0 + e - 1 + len],
         &v[1][m0 - hw..m0 - hw + len],
     );
-    let qe = &q[m0 + e..m0 + e + len];
-    let qw = &q[m0 + e - 1..m0 + e - 1 + len];
-    let qn = &q[m0 + hw..m0 + hw + len];
-    let qs = &q[m0 - hw..m0 - hw + len];
-    let out = &mut p[m0..m0 + len];
+    let mb = m0 - b;
+    let qe = &q[mb + e..mb + e + len];
+    let qw = &q[mb + e - 1..mb + e - 1 + len];
+    let qn = &q[mb + hw..mb + hw + len];
+    let qs = &q[mb - hw..mb - hw + len];
+    let out = &mut p[mb..mb + len];
     if omega == 1.0 {
         for t in 0..len {
             let (ww, ws) = (rev(vw[t]), rev(vs[t]));
@@ -586,10 +655,10 @@ fn sweep_split_generic(f: &Fine, psi: &mut Field, span: (u32, u32, u32), c: usiz
 /// right-hand side when `coarse` is given and raises `worst` to the largest relative residual.
 fn residual_span(
     f: &Fine,
-    psi: &Field,
+    psi: &RowsRef,
     span: (u32, u32, u32),
     only: Option<usize>,
-    coarse: Option<&mut Graph>,
+    coarse: Option<&mut Rhs>,
     worst: &mut f64,
 ) {
     #[cfg(target_arch = "x86_64")]
@@ -607,10 +676,10 @@ fn residual_span(
 #[target_feature(enable = "avx2")]
 unsafe fn residual_span_avx2(
     f: &Fine,
-    psi: &Field,
+    psi: &RowsRef,
     span: (u32, u32, u32),
     only: Option<usize>,
-    coarse: Option<&mut Graph>,
+    coarse: Option<&mut Rhs>,
     worst: &mut f64,
 ) {
     residual_span_generic(f, psi, span, only, coarse, worst);
@@ -622,13 +691,13 @@ const RES_BLOCK: usize = 32;
 #[inline(always)]
 fn residual_span_generic(
     f: &Fine,
-    psi: &Field,
+    psi: &RowsRef,
     span: (u32, u32, u32),
     only: Option<usize>,
-    mut coarse: Option<&mut Graph>,
+    mut coarse: Option<&mut Rhs>,
     worst: &mut f64,
 ) {
-    let hw = f.hw;
+    let (hw, base) = (f.hw, psi.base);
     for c in 0..2 {
         if only.is_some_and(|o| o != c) {
             continue;
@@ -636,19 +705,20 @@ fn residual_span_generic(
         let Some((m0, len, e)) = colour_run(hw, span, c) else {
             continue;
         };
-        let (p, q, w, v) = (&psi.c[c], &psi.c[1 - c], &f.w[c], &f.w[1 - c]);
+        let (p, q, w, v) = (psi.c[c], psi.c[1 - c], &f.w[c], &f.w[1 - c]);
         let mut rbuf = [0f64; RES_BLOCK];
         for b0 in (m0..m0 + len).step_by(RES_BLOCK) {
             let nb = RES_BLOCK.min(m0 + len - b0);
             // The residuals of a block in one unit-stride loop (vectorised), summed in the
             // same order as cell by cell.
             {
-                let (pb, rb) = (&p[b0..b0 + nb], &mut rbuf[..nb]);
+                let bb = b0 - base;
+                let (pb, rb) = (&p[bb..bb + nb], &mut rbuf[..nb]);
                 let (we, wn) = (&w[0][b0..b0 + nb], &w[1][b0..b0 + nb]);
                 let vw = &v[0][b0 + e - 1..b0 + e - 1 + nb];
                 let vs = &v[1][b0 - hw..b0 - hw + nb];
-                let (qe, qw) = (&q[b0 + e..b0 + e + nb], &q[b0 + e - 1..b0 + e - 1 + nb]);
-                let (qn, qs) = (&q[b0 + hw..b0 + hw + nb], &q[b0 - hw..b0 - hw + nb]);
+                let (qe, qw) = (&q[bb + e..bb + e + nb], &q[bb + e - 1..bb + e - 1 + nb]);
+                let (qn, qs) = (&q[bb + hw..bb + hw + nb], &q[bb - hw..bb - hw + nb]);
                 for t in 0..nb {
                     rb[t] = we[t] as f64 * qe[t] as f64
                         + rev(vw[t]) as f64 * qw[t] as f64
@@ -663,7 +733,7 @@ fn residual_span_generic(
                 if par == NONE {
                     continue;
                 }
-                let pm = p[m] as f64;
+                let pm = p[m - base] as f64;
                 residual_cell(&mut coarse, f.rw[c][m], par, pm, r, worst);
             }
         }
@@ -674,7 +744,7 @@ fn residual_span_generic(
 /// raises `worst` to |r| / Ψ (infinite for Ψ <= 0).
 #[inline(always)]
 fn residual_cell(
-    coarse: &mut Option<&mut Graph>,
+    coarse: &mut Option<&mut Rhs>,
     rw: f32,
     par: u32,
     pm: f64,
@@ -682,7 +752,7 @@ fn residual_cell(
     worst: &mut f64,
 ) {
     if let Some(cg) = coarse.as_deref_mut() {
-        cg.f[par as usize] += rw as f64 * r;
+        cg.f[par as usize - cg.base] += rw as f64 * r;
     }
     // No division unless the cell may be the new worst (worst only grows).
     if pm > 0.0 && r.abs() <= *worst * pm {
@@ -1226,14 +1296,11 @@ fn prolong(p: &mut [f32], parents: &[u32], x: &[f64], alpha: f64) {
     }
 }
 
-/// Runs `a` and `b` (which own disjoint data), on two threads when `parallel`, else one after
-/// the other.
+/// Runs `a` and `b` (which own disjoint data) on two threads when `parallel` (`a` on the
+/// solver's kept second thread, [`crate::pair`]), else one after the other.
 pub fn run_pair(parallel: bool, a: impl FnOnce() + Send, b: impl FnOnce()) {
     if parallel {
-        std::thread::scope(|sc| {
-            sc.spawn(a);
-            b();
-        });
+        crate::pair::join(a, b);
     } else {
         a();
         b();
@@ -1830,12 +1897,14 @@ impl Hierarchy {
     /// level, Ψ held at 1 on the goal.
     pub fn smooth(&mut self, psi: &mut Field, sweeps: u32, omega: f64) {
         self.finish(psi);
+        self.pin_goal(psi);
         let f = &self.fine;
         assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
         for _ in 0..sweeps {
             for color in 0..2 {
+                let mut rows = Rows::all(psi);
                 for &span in &f.spans {
-                    sweep_split(f, psi, span, color, omega as f32);
+                    sweep_split(f, &mut rows, span, color, omega as f32);
                 }
                 self.pin_goal(psi);
             }
@@ -1853,17 +1922,21 @@ impl Hierarchy {
     fn residual(&mut self, psi: &Field, restrict: bool, only: Option<usize>) -> f64 {
         let f = &self.fine;
         let mut coarse = if restrict {
-            self.graphs.first_mut()
+            self.graphs.first_mut().map(|c| {
+                c.x.iter_mut().for_each(|v| *v = 0.0);
+                c.f.iter_mut().for_each(|v| *v = 0.0);
+                Rhs {
+                    f: &mut c.f,
+                    base: 0,
+                }
+            })
         } else {
             None
         };
-        if let Some(c) = coarse.as_deref_mut() {
-            c.f.iter_mut().for_each(|v| *v = 0.0);
-            c.x.iter_mut().for_each(|v| *v = 0.0);
-        }
         let mut worst = 0.0f64;
+        let rows = RowsRef::all(psi);
         for &span in &f.spans {
-            residual_span(f, psi, span, only, coarse.as_deref_mut(), &mut worst);
+            residual_span(f, &rows, span, only, coarse.as_mut(), &mut worst);
         }
         worst
     }
@@ -1899,7 +1972,7 @@ impl Hierarchy {
             run_pair(
                 true,
                 || deeper_numbers(graphs, dense, perm.as_deref()),
-                || worst = smooth_pass(fine, psi, sweeps, omega, &pending, Some(&mut l1)),
+                || worst = smooth_pass(fine, psi, sweeps, omega, &pending, Some(&mut l1), true),
             );
             let g0 = &mut self.graphs[0];
             (g0.f, g0.x) = (l1.f, l1.x);
@@ -1915,6 +1988,7 @@ impl Hierarchy {
             omega,
             &pending,
             self.graphs.first_mut(),
+            self.threads > 1,
         );
         if let Some((x, _)) = pending {
             self.spare_x = x;
@@ -1925,69 +1999,195 @@ impl Hierarchy {
 
 /// The pass of [`Hierarchy::smooth_and_residual`] on the fine level `f`, restricting into
 /// `coarse` (level 1, of which only f and x are used), with the coarse correction `pending`.
+///
+/// With `parallel` (and Gauss-Seidel, `omega` = 1) the rows are cut in two at an even padded
+/// row and the halves run on two threads, the upper one's wavefront forward from its first
+/// row and the lower one's backward from its last, each stopping short of the cut where a
+/// half-sweep would read a row of the other half that has not had the previous half-sweep
+/// yet (row r at half-sweep s with r + s within two rows of the cut). The rows left around the
+/// cut (2 `sweeps` + 1 on each side) are then swept half-sweep by half-sweep, and their
+/// residuals taken, on one thread. Every half-sweep of a row still sees exactly the values
+/// of the sweep-by-sweep order, the halves' level-1 nodes are disjoint (the cut is between
+/// two block rows), and with ω = 1 only one colour's residual is restricted, at most two
+/// cells to a level-1 node, so their sum is the same in either order: the numbers are the
+/// same to the bit as one thread's.
 fn smooth_pass(
     f: &Fine,
     psi: &mut Field,
     sweeps: u32,
     omega: f64,
     pending: &Option<(Vec<f64>, f64)>,
-    mut coarse: Option<&mut Graph>,
+    coarse: Option<&mut Graph>,
+    parallel: bool,
 ) -> f64 {
-    {
-        let only = (omega == 1.0 && sweeps > 0).then_some(0);
-        assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
-        if let Some(c) = coarse.as_deref_mut() {
-            c.f.iter_mut().for_each(|v| *v = 0.0);
-            c.x.iter_mut().for_each(|v| *v = 0.0);
+    let only = (omega == 1.0 && sweeps > 0).then_some(0);
+    assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
+    let mut rhs = coarse.map(|c| {
+        c.f.iter_mut().for_each(|v| *v = 0.0);
+        c.x.iter_mut().for_each(|v| *v = 0.0);
+        Rhs {
+            f: &mut c.f,
+            base: 0,
         }
-        let mut worst = 0.0f64;
-        let (Some(first), Some(last)) = (f.spans.first(), f.spans.last()) else {
-            return worst;
-        };
-        let (j0, rows) = (first.0 as usize, (last.0 - first.0) as usize + 1);
-        let mut row_span = vec![NONE; rows];
-        for (i, sp) in f.spans.iter().enumerate() {
-            row_span[sp.0 as usize - j0] = i as u32;
+    });
+    let (Some(first), Some(last)) = (f.spans.first(), f.spans.last()) else {
+        return 0.0;
+    };
+    let (j0, rows) = (first.0 as usize, (last.0 - first.0) as usize + 1);
+    let mut row_span = vec![NONE; rows];
+    for (i, sp) in f.spans.iter().enumerate() {
+        row_span[sp.0 as usize - j0] = i as u32;
+    }
+    let halves = 2 * sweeps as usize;
+    // The goal is held at Ψ = 1 from the start (it is put back after every half-sweep of its
+    // row): a half-sweep next to it then reads 1 whichever half runs first.
+    let (gc, gm) = f.at(f.goal_k);
+    psi.c[gc][gm] = 1.0;
+    let wave = Wave {
+        f,
+        j0,
+        row_span: &row_span,
+        halves,
+        only,
+        omega: omega as f32,
+        pending,
+    };
+    // The cut: the middle row, moved to an even padded row (a 2 x 2 block boundary).
+    let m = rows / 2 + ((j0 + rows / 2) & 1);
+    if !parallel || only.is_none() || m < 2 * halves + 4 || rows - m < 2 * halves + 4 {
+        let mut all = Rows::all(psi);
+        return wave.run(&mut all, rhs.as_mut(), 0, false, rows, usize::MAX);
+    }
+    let (mut top, mut bottom) = Rows::split(psi, j0 + m);
+    // Level-1 nodes are numbered by block rows: the cut's block row splits them.
+    let (mut rhs_top, mut rhs_bottom) = match rhs.as_mut() {
+        Some(r) => {
+            let cut = f.block_start[(j0 + m) / 2] as usize;
+            let (a, b) = r.f.split_at_mut(cut);
+            (Some(Rhs { f: a, base: 0 }), Some(Rhs { f: b, base: cut }))
         }
-        let goal_row = f.goal_k / f.pw;
-        let (gc, gm) = f.at(f.goal_k);
-        let halves = 2 * sweeps as usize;
-        // The last cycle's coarse correction, row r + 1 added at step r (rows 0 and 1 at step
-        // 0): half-sweep 0 of row r reads rows r - 1 ..= r + 1, so every value a half-sweep
-        // reads is already corrected, and the correction is per cell, so the numbers are those
-        // of a separate prolongation pass before the sweeps, to the bit.
-        let hw = f.hw;
-        let prolong_row = |psi: &mut Field, r: usize| {
-            if let Some((x, alpha)) = pending {
-                let j = j0 + r;
-                for c in 0..2 {
-                    let p = &mut psi.c[c][j * hw..(j + 1) * hw];
-                    prolong(p, &f.parent_split[c][j * hw..(j + 1) * hw], x, *alpha);
-                }
+        None => (None, None),
+    };
+    let (mut w_top, mut w_bottom) = (0.0, 0.0);
+    run_pair(
+        true,
+        || w_top = wave.run(&mut top, rhs_top.as_mut(), 0, false, m, m - 2),
+        || {
+            w_bottom = wave.run(
+                &mut bottom,
+                rhs_bottom.as_mut(),
+                rows - 1,
+                true,
+                rows - m,
+                rows - m - 2,
+            )
+        },
+    );
+    // The rows around the cut that neither half could finish.
+    let mut all = Rows::all(psi);
+    for s in 0..halves {
+        for r in (m + 1).saturating_sub(s + 2)..(m + s + 1).min(rows) {
+            wave.sweep(&mut all, r, s);
+        }
+    }
+    let mut worst = w_top.max(w_bottom);
+    for r in (m + 1).saturating_sub(halves + 2)..(m + halves + 1).min(rows) {
+        wave.residual(&all, rhs.as_mut(), r, &mut worst);
+    }
+    worst
+}
+
+/// What one smoothing pass sweeps: the fine level, its span rows (`row_span[r]`: the span of
+/// padded row `j0 + r`, or NONE), the half-sweeps per row and the pending coarse correction.
+struct Wave<'a> {
+    f: &'a Fine,
+    j0: usize,
+    row_span: &'a [u32],
+    halves: usize,
+    only: Option<usize>,
+    omega: f32,
+    pending: &'a Option<(Vec<f64>, f64)>,
+}
+
+impl Wave<'_> {
+    /// Half-sweep `s` (colour s mod 2) of row `r`, and the goal back to Ψ = 1 on its row.
+    fn sweep(&self, psi: &mut Rows, r: usize, s: usize) {
+        let f = self.f;
+        if self.row_span[r] == NONE {
+            return;
+        }
+        sweep_split(
+            f,
+            psi,
+            f.spans[self.row_span[r] as usize],
+            s & 1,
+            self.omega,
+        );
+        if self.j0 + r == f.goal_k / f.pw {
+            let (gc, gm) = f.at(f.goal_k);
+            psi.c[gc][gm - psi.base] = 1.0;
+        }
+    }
+
+    /// The residual of row `r` (restricted into `rhs`), raising `worst`.
+    fn residual(&self, psi: &Rows, rhs: Option<&mut Rhs>, r: usize, worst: &mut f64) {
+        if self.row_span[r] != NONE {
+            let span = self.f.spans[self.row_span[r] as usize];
+            residual_span(self.f, &psi.get(), span, self.only, rhs, worst);
+        }
+    }
+
+    /// Adds the pending coarse correction to row `r`.
+    fn prolong(&self, psi: &mut Rows, r: usize) {
+        if let Some((x, alpha)) = self.pending {
+            let (f, j) = (self.f, self.j0 + r);
+            let hw = f.hw;
+            for c in 0..2 {
+                let p = &mut psi.c[c][j * hw - psi.base..(j + 1) * hw - psi.base];
+                prolong(p, &f.parent_split[c][j * hw..(j + 1) * hw], x, *alpha);
             }
-        };
-        if pending.is_some() {
-            prolong_row(psi, 0);
         }
-        for step in 0..rows + halves {
-            if step + 1 < rows {
-                prolong_row(psi, step + 1);
+    }
+
+    /// The wavefront over `count` rows from row `start` (backward, towards row 0, when
+    /// `backward`): at step t, half-sweep s of the row t - s rows from the start, then the
+    /// residual of the row t - halves rows from it; the correction one row ahead. Only the
+    /// pairs (d rows from the start, half-sweep s) with d + s <= `limit` are swept and only
+    /// rows whose neighbours are then finished get their residual (`limit` = usize::MAX:
+    /// every row). Returns the largest relative residual of the rows it took.
+    fn run(
+        &self,
+        psi: &mut Rows,
+        mut rhs: Option<&mut Rhs>,
+        start: usize,
+        backward: bool,
+        count: usize,
+        limit: usize,
+    ) -> f64 {
+        let row = |d: usize| if backward { start - d } else { start + d };
+        let mut worst = 0.0f64;
+        let halves = self.halves;
+        // The last cycle's coarse correction, row d + 1 added at step d (rows 0 and 1 at step
+        // 0): half-sweep 0 of a row reads its two neighbours, so every value a half-sweep
+        // reads is already corrected, and the correction is per cell, so the numbers are
+        // those of a separate prolongation pass before the sweeps, to the bit.
+        if self.pending.is_some() && count > 0 {
+            self.prolong(psi, row(0));
+        }
+        for step in 0..count + halves {
+            if step + 1 < count {
+                self.prolong(psi, row(step + 1));
             }
             for s in 0..halves.min(step + 1) {
-                let r = step - s;
-                if r >= rows || row_span[r] == NONE {
-                    continue;
-                }
-                sweep_split(f, psi, f.spans[row_span[r] as usize], s & 1, omega as f32);
-                if j0 + r == goal_row {
-                    psi.c[gc][gm] = 1.0;
+                let d = step - s;
+                if d < count && d.saturating_add(s) <= limit {
+                    self.sweep(psi, row(d), s);
                 }
             }
             if step >= halves {
-                let r = step - halves;
-                if r < rows && row_span[r] != NONE {
-                    let span = f.spans[row_span[r] as usize];
-                    residual_span(f, psi, span, only, coarse.as_deref_mut(), &mut worst);
+                let d = step - halves;
+                if d < count && d.saturating_add(halves) <= limit {
+                    self.residual(psi, rhs.as_deref_mut(), row(d), &mut worst);
                 }
             }
         }
@@ -2312,6 +2512,72 @@ mod tests {
             "no progress: {:?}",
             a.2
         );
+    }
+
+    /// The smoothing pass cut in two halves on two threads gives the same Ψ, residual and
+    /// level-1 right-hand side, to the bit, as on one thread: with and without a pending coarse
+    /// correction, for heights that put the first span row and the cut at either parity,
+    /// and down to the smallest height that is cut at all.
+    #[test]
+    fn the_split_smoothing_pass_matches_one_thread_to_the_bit() {
+        let mut cut_heights = 0;
+        for h in [30usize, 32, 33, 34, 35, 47, 60, 61] {
+            // A room with a wall across it (a door at the right) and a pillar.
+            let (w, pw) = (23usize, 25usize);
+            let n = pw * (h + 2);
+            let mut g = vec![f32::INFINITY; n];
+            for j in 0..h {
+                for i in 0..w {
+                    let wall = j == h / 3 && i < w - 4;
+                    let pillar = (5..8).contains(&i) && (2 * h / 3..2 * h / 3 + 3).contains(&j);
+                    if !wall && !pillar {
+                        g[(j + 1) * pw + i + 1] = (0.07 * (i + 2 * j) as f64) as f32;
+                    }
+                }
+            }
+            let goal_k = (h / 2 + 1) * pw + 3;
+            let unknown: Vec<bool> = (0..n).map(|k| g[k].is_finite() && k != goal_k).collect();
+            let mut mg = Hierarchy::new(pw, &unknown, goal_k, &g, 4.0, 1);
+            let psi0: Vec<f64> = (0..n)
+                .map(|k| {
+                    let v = 1.0 + 0.3 * (k as f64 * 0.37).sin();
+                    if g[k].is_finite() {
+                        v
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            let psi0 = mg.field(&psi0);
+            let n1 = mg.graphs[0].n();
+            let x: Vec<f64> = (0..n1).map(|i| 0.01 * (i as f64 * 0.71).cos()).collect();
+            for pending in [None, Some((x, 1.8))] {
+                let mut run = |parallel: bool| {
+                    let mut psi = psi0.clone();
+                    let worst = smooth_pass(
+                        &mg.fine,
+                        &mut psi,
+                        3,
+                        1.0,
+                        &pending,
+                        mg.graphs.first_mut(),
+                        parallel,
+                    );
+                    (psi, worst.to_bits(), mg.graphs[0].f.clone())
+                };
+                let (a, b) = (run(false), run(true));
+                assert!(a.0 == b.0, "height {h}: psi differs");
+                assert_eq!(a.1, b.1, "height {h}: residual differs");
+                assert!(a.2 == b.2, "height {h}: restricted residual differs");
+                assert!(
+                    f64::from_bits(a.1) > 0.0,
+                    "a trivial residual tests nothing"
+                );
+            }
+            // Cut when both halves have at least 2 (2 sweeps) + 4 rows: 33 rows and more here.
+            cut_heights += (h >= 33) as u32;
+        }
+        assert!(cut_heights >= 4, "too few heights that are actually cut");
     }
 
     /// The wavefront `smooth_and_residual` gives the same Ψ, residual and level-1 right-hand
