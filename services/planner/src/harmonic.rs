@@ -198,11 +198,13 @@ pub fn solve(
     let pad = |i: usize, j: usize| (j + 1) * pw + (i + 1);
     let goal_k = pad(goal.0 as usize, goal.1 as usize);
     let tau = cfg.aggregate_nats;
-    // With two threads and a cold start, the fine level's and level 1's structure is built
-    // on the second thread while this one computes the guess: for the geodesic guess it does
-    // not depend on g (see `Hierarchy::structure`), only on the domain (the goal's component,
-    // which the second thread finds by a flood fill of its own).
+    // With two threads and a cold start, the fine level's and level 1's structure is built on
+    // the second thread while this one runs the guess's Dijkstra (the decay rates before it
+    // use both threads): for the geodesic guess it does not depend on g (see
+    // `Hierarchy::structure`), only on the domain (the goal's component, which the second
+    // thread finds by a flood fill of its own).
     let speculate = cfg.threads > 1 && warm.is_none() && tau >= SPECULATE_TAU;
+    let rate = decay_rates(cs, pw, cfg.threads > 1);
     let (mut g, early) = if speculate {
         let (mut g, mut early) = (Vec::new(), None);
         run_pair(
@@ -233,11 +235,11 @@ pub fn solve(
                 }
                 early = Some((Hierarchy::structure(pw, &unknown, goal_k, None, tau), count));
             },
-            || g = geodesic_guess(&decay_rates(cs, pw), pw, goal_k),
+            || g = geodesic_guess(&rate, pw, goal_k),
         );
         (g, early)
     } else {
-        (geodesic_guess(&decay_rates(cs, pw), pw, goal_k), None)
+        (geodesic_guess(&rate, pw, goal_k), None)
     };
     let mut guess = vec![f32::INFINITY; w * h];
     for j in 0..h {
@@ -369,63 +371,115 @@ pub fn solve(
 /// the exact -ln ψ of a straight channel; the former rate π / 2c (right on the centre line,
 /// π/2 too steep at a wall) left the guess several nats off across the office floors and cost
 /// 12 instead of 7 cycles at 400 x 400 and 21 instead of 11 at 1200 x 1000 (README).
-fn decay_rates(cs: &ConfigSpace, pw: usize) -> Vec<f32> {
+///
+/// With `parallel` the per-cell passes (c, the counting sort's histogram and scatter, the
+/// rates) run in two halves of rows on two threads; only the climb stays on one. The sort
+/// keeps each half's cells in their own bucketed array, the upper half's bucket read after the
+/// lower's in the climb (it goes from the top bucket down, each bucket backwards): the order
+/// of one array sorted over the whole grid, so the rates are the same to the bit.
+fn decay_rates(cs: &ConfigSpace, pw: usize, parallel: bool) -> Vec<f32> {
     let (w, h) = (cs.width() as usize, cs.height() as usize);
     let n = pw * (h + 2);
-    let pad = |i: usize, j: usize| (j + 1) * pw + (i + 1);
+    // Padded rows 0..mid are the upper half, mid.. the lower one.
+    let mid = if parallel && h >= 4 { h / 2 + 1 } else { h + 2 };
     let mut c = vec![0f32; n];
-    for j in 0..h {
-        let row = &cs.grid.cells[j * w..(j + 1) * w];
-        let clear = &cs.clearance_cells[j * w..(j + 1) * w];
-        for i in 0..w {
-            if row[i] == crate::cspace::FREE {
-                c[pad(i, j)] = (clear[i] as f64 - cs.dilation_cells + 1.0).max(1.0) as f32;
+    // Distance to the nearest blocked cell of the free cells of padded rows from `row0` on
+    // (`out` starts at padded row `row0`); returns the largest.
+    let clearances = |out: &mut [f32], row0: usize| {
+        let mut top = 0f32;
+        for (dj, out_row) in out.chunks_mut(pw).enumerate() {
+            let pj = row0 + dj;
+            if pj == 0 || pj > h {
+                continue;
+            }
+            let j = pj - 1;
+            let row = &cs.grid.cells[j * w..(j + 1) * w];
+            let clear = &cs.clearance_cells[j * w..(j + 1) * w];
+            for i in 0..w {
+                if row[i] == crate::cspace::FREE {
+                    let v = (clear[i] as f64 - cs.dilation_cells + 1.0).max(1.0) as f32;
+                    out_row[i + 1] = v;
+                    top = top.max(v);
+                }
             }
         }
+        top
+    };
+    let (mut top_a, mut top_b) = (0f32, 0f32);
+    {
+        let (ca, cb) = c.split_at_mut(mid.min(h + 2) * pw);
+        run_pair(
+            mid < h + 2,
+            || top_b = clearances(cb, mid),
+            || top_a = clearances(ca, 0),
+        );
     }
-    // Counting sort of the free cells by c (1/8 cell buckets), then the climb from the top.
+    // Counting sort of the free cells by c (1/8 cell buckets), one array per half, then the
+    // climb from the top.
     const PER_CELL: f32 = 8.0;
     let bucket = |v: f32| (v * PER_CELL) as usize;
-    let nb = c.iter().map(|&v| bucket(v)).max().unwrap_or(0) + 1;
-    let mut start = vec![0u32; nb + 1];
-    for &v in &c {
-        if v > 0.0 {
-            start[bucket(v) + 1] += 1;
-        }
-    }
-    for b in 0..nb {
-        start[b + 1] += start[b];
-    }
-    let mut order = vec![0u32; start[nb] as usize];
-    for (k, &v) in c.iter().enumerate() {
-        if v > 0.0 {
-            let b = bucket(v);
-            order[start[b] as usize] = k as u32;
-            start[b] += 1;
-        }
-    }
-    let mut half = c.clone();
-    for &k in order.iter().rev() {
-        let k = k as usize;
-        let mut m = c[k];
-        for j in [k + 1, k - 1, k + pw, k - pw] {
-            if c[j] > c[k] {
-                m = m.max(half[j]);
+    let nb = bucket(top_a.max(top_b)) + 1;
+    let sort = |part: &[f32], k0: usize| -> (Vec<u32>, Vec<u32>) {
+        let mut start = vec![0u32; nb + 1];
+        for &v in part {
+            if v > 0.0 {
+                start[bucket(v) + 1] += 1;
             }
         }
-        half[k] = m;
+        for b in 0..nb {
+            start[b + 1] += start[b];
+        }
+        let mut order = vec![0u32; start[nb] as usize];
+        let mut next = start.clone();
+        for (k, &v) in part.iter().enumerate() {
+            if v > 0.0 {
+                let b = bucket(v);
+                order[next[b] as usize] = (k0 + k) as u32;
+                next[b] += 1;
+            }
+        }
+        (start, order)
+    };
+    let cut = mid.min(h + 2) * pw;
+    let (mut sorted_a, mut sorted_b) = ((Vec::new(), Vec::new()), (Vec::new(), Vec::new()));
+    run_pair(
+        mid < h + 2,
+        || sorted_b = sort(&c[cut..], cut),
+        || sorted_a = sort(&c[..cut], 0),
+    );
+    let mut half = c.clone();
+    for b in (0..nb).rev() {
+        for (start, order) in [&sorted_b, &sorted_a] {
+            if start.is_empty() {
+                continue;
+            }
+            for &k in order[start[b] as usize..start[b + 1] as usize].iter().rev() {
+                let k = k as usize;
+                let mut m = c[k];
+                for j in [k + 1, k - 1, k + pw, k - pw] {
+                    if c[j] > c[k] {
+                        m = m.max(half[j]);
+                    }
+                }
+                half[k] = m;
+            }
+        }
     }
-    c.iter()
-        .zip(&half)
-        .map(|(&ck, &hk)| {
-            if ck > 0.0 {
+    let rates = |out: &mut [f32], k0: usize| {
+        for (t, o) in out.iter_mut().enumerate() {
+            let (ck, hk) = (c[k0 + t], half[k0 + t]);
+            *o = if ck > 0.0 {
                 let a = std::f32::consts::FRAC_PI_2 / hk;
                 a / (a * ck).sin().max(1e-3)
             } else {
                 0.0
-            }
-        })
-        .collect()
+            };
+        }
+    };
+    let mut out = vec![0f32; n];
+    let (oa, ob) = out.split_at_mut(cut);
+    run_pair(mid < h + 2, || rates(ob, cut), || rates(oa, 0));
+    out
 }
 
 /// Dijkstra from the goal over 4-connected free cells (`rate > 0`) with edge cost = mean decay
