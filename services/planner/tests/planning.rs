@@ -315,3 +315,48 @@ fn warm_start_after_a_small_map_change_needs_fewer_sweeps() {
         .fold(0.0f64, f64::max);
     assert!(worst < 0.01, "warm and fresh paths differ by {worst} m");
 }
+
+/// Two solver threads (the split smoothing passes, the split decay rates, the structure built
+/// alongside the Dijkstra, the kept second thread) give the same ln ψ, to the bit, as one on
+/// the recorded map and a maze, cold and warm-started (on the warm path nothing is built
+/// alongside the guess, so both orders are exercised), with goals on either side of the
+/// smoothing pass's cut.
+#[test]
+fn two_solver_threads_give_the_same_field_as_one_on_the_recorded_map_and_a_maze() {
+    let tb3 = ConfigSpace::build(&tb3(), RADIUS, true);
+    let maze = ConfigSpace::build(&synthetic::maze(6, 6, 20, 2, 3), RADIUS, true);
+    let maze_goal = synthetic::maze_cell_centre(5, 4, 20, 2);
+    let cases = [
+        ("tb3 (1.5, 0.5)", &tb3, [1.5, 0.5]),
+        ("tb3 (-0.78, -1.92)", &tb3, [-0.78, -1.92]),
+        ("maze (5, 4)", &maze, maze_goal),
+    ];
+    let bits = |p: &harmonic::Potential| p.log_psi.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    for (what, cs, goal) in cases {
+        let g = cs.grid.cell_of(goal[0], goal[1]).expect("goal on the map");
+        assert!(
+            cs.is_free(g.0 as i64, g.1 as i64),
+            "{what}: goal must be free"
+        );
+        let solve = |threads: u32, warm: Option<&harmonic::Potential>| {
+            let cfg = SolverConfig {
+                threads,
+                ..Default::default()
+            };
+            harmonic::solve(cs, g, &cfg, warm)
+        };
+        let (one, two) = (solve(1, None), solve(2, None));
+        assert!(
+            one.converged && one.cycles >= 2,
+            "{what}: a trivial solve tests nothing"
+        );
+        assert_eq!((one.sweeps, one.cycles), (two.sweeps, two.cycles), "{what}");
+        assert!(bits(&one) == bits(&two), "{what}: ln psi differs (cold)");
+        let (one_w, two_w) = (solve(1, Some(&one)), solve(2, Some(&one)));
+        assert!(one_w.warm_started && two_w.warm_started);
+        assert!(
+            bits(&one_w) == bits(&two_w),
+            "{what}: ln psi differs (warm)"
+        );
+    }
+}
