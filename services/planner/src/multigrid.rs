@@ -297,6 +297,48 @@ pub fn ln_f32(x: f32) -> f32 {
     (2.0 * s * series + ef * LN2_LO) + ef * LN2_HI
 }
 
+/// e^x in f32 for x in [-80, 80] (callers clamp), branch-free so that a loop over it
+/// vectorises (libm's `expf` is one call per element, 7 % of a solve's time at 400 x 400):
+/// x = n ln 2 + r with n = round(x / ln 2) (by the 1.5 · 2^23 shift, which also leaves n in
+/// the low bits of the sum) and |r| <= ½ ln 2, ln 2 split in two so that n ln 2 is exact;
+/// e^r by Cephes' `expf` polynomial, then scaled by 2^n built from its bits. Within 2 ulp of
+/// the exact value over the whole range (unit-tested against f64 `exp`); the weights it
+/// gives are stored in f32 anyway. No FMA is used, so every build gives the same bits.
+#[inline(always)]
+pub fn exp_f32(x: f32) -> f32 {
+    const SHIFT: f32 = 12_582_912.0;
+    // 355 / 512 exactly (9 bits), so n · LN2_HI is exact for |n| <= 2^15.
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let t = x * std::f32::consts::LOG2_E + SHIFT;
+    let n = t - SHIFT;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        + 0.5;
+    let y = p * (r * r) + r + 1.0;
+    let ni = (t.to_bits() as i32).wrapping_sub(0x4b40_0000);
+    y * f32::from_bits(((ni + 127) << 23) as u32)
+}
+
+/// `v[i] = exp_f32(v[i])` for every element (8 lanes with AVX2).
+fn exp_all(v: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { exp_all_avx2(v) };
+        return;
+    }
+    v.iter_mut().for_each(|x| *x = exp_f32(*x));
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn exp_all_avx2(v: &mut [f32]) {
+    v.iter_mut().for_each(|x| *x = exp_f32(*x));
+}
+
 /// Dot product with four partial sums (so it vectorises; the order of the additions is not
 /// the sequential one, which only changes rounding).
 #[inline(always)]
@@ -1155,28 +1197,65 @@ fn coarse_levels(
     (graphs, dense_perm)
 }
 
-/// Fine weights from g: one exp per link, stored by its west or south cell (w_ji = 1 / (16
-/// w_ij) is implied, see [`rev`]).
+/// Fine weights from g: one exp per link, w_ij = ¼ e^(g_i - g_j) (eq. 5.5 in ψ = e^-g Ψ),
+/// zero where either cell is not in the domain (g infinite), stored by its west or south cell
+/// (w_ji = 1 / (16 w_ij) is implied, see [`rev`]).
 fn fine_weights(f: &mut Fine, g: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { fine_weights_avx2(f, g) };
+        return;
+    }
+    fine_weights_generic(f, g);
+}
+
+/// [`fine_weights`] with 8 f32 lanes (no FMA: the same bits as the SSE2 build).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fine_weights_avx2(f: &mut Fine, g: &[f32]) {
+    fine_weights_generic(f, g);
+}
+
+#[inline(always)]
+fn fine_weights_generic(f: &mut Fine, g: &[f32]) {
     let (pw, hw) = (f.pw, f.hw);
     let ph = g.len() / pw;
     f.w.iter_mut()
         .flatten()
         .for_each(|v| v.iter_mut().for_each(|x| *x = 0.0));
+    // ¼ e^d for a link between two domain cells (d finite), else 0 (d = ±inf or NaN).
+    let weight = |d: f32| {
+        let ok = d.is_finite();
+        let e = 0.25 * exp_f32(if ok { d.clamp(-80.0, 80.0) } else { 0.0 });
+        if ok {
+            e
+        } else {
+            0.0
+        }
+    };
     for j in 1..ph - 1 {
-        for i in 1..pw - 1 {
-            let k = j * pw + i;
-            if !g[k].is_finite() {
+        for c in 0..2 {
+            // Colour c's cells of row j, i = i0, i0 + 2, .. <= pw - 2, at split index
+            // j hw + i / 2. The goal's links too: its neighbours use them.
+            let i0 = if (c ^ j) & 1 == 0 { 2 } else { 1 };
+            if pw < i0 + 2 {
                 continue;
             }
-            let (c, m) = ((i + j) & 1, j * hw + i / 2);
-            // The east and the north link (the goal's too: its neighbours use them).
-            for (d, nb) in [(0usize, k + 1), (1, k + pw)] {
-                if g[nb].is_finite() {
-                    // f32 exp: the weight is stored in f32 anyway.
-                    let e = 0.25 * (g[k] - g[nb]).clamp(-80.0, 80.0).exp();
-                    f.w[c][d][m] = e;
-                }
+            let len = (pw - 2 - i0) / 2 + 1;
+            let k0 = j * pw + i0;
+            let (here, above) = (&g[k0..k0 + 2 * len], &g[k0 + pw..k0 + pw + 2 * len]);
+            let m0 = j * hw + i0 / 2;
+            let [we, wn] = &mut f.w[c];
+            let (we, wn) = (&mut we[m0..m0 + len], &mut wn[m0..m0 + len]);
+            for (((p, q), e), n) in here
+                .chunks_exact(2)
+                .zip(above.chunks_exact(2))
+                .zip(we.iter_mut())
+                .zip(wn.iter_mut())
+            {
+                *e = weight(p[0] - p[1]);
+                *n = weight(p[0] - q[0]);
             }
         }
     }
@@ -1449,11 +1528,24 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f32], part: L1Part) {
     diag.iter_mut().for_each(|v| *v = 0.0);
     let [rw0, rw1] = rw;
     let m_off = rows.start * hw;
+    // One row's restriction weights e^(2(g_I - g_i)), computed ahead of the row's pass so the
+    // exps vectorise. Members of a level-1 node are at most two cells apart, so the exponent
+    // is a few nats and f32 is exact enough.
+    let mut rfs = vec![0f32; pw];
     for (j, is) in spans.iter().map(cols) {
         let (t0, t1) = (
             &f.tgt[j * pw..(j + 1) * pw],
             &f.parent[j * pw..(j + 1) * pw],
         );
+        for i in is.clone() {
+            let p = t1[i];
+            rfs[i] = if p == NONE {
+                0.0
+            } else {
+                (2.0 * (cg[p as usize - node0] - g[j * pw + i] as f64) as f32).clamp(-80.0, 80.0)
+            };
+        }
+        exp_all(&mut rfs[is.clone()]);
         let (w0, w1) = (&f.w[j & 1], &f.w[1 - (j & 1)]);
         for i in is {
             let p = t1[i];
@@ -1462,11 +1554,7 @@ fn level_one_numbers(f: &Fine, ptr: &[u32], g: &[f32], part: L1Part) {
             }
             let pl = p as usize - node0;
             let (cc, m) = ((i + j) & 1, j * hw + i / 2);
-            // Members of a level-1 node are at most two cells apart, so the exponent is a few
-            // nats and f32 is exact enough and faster.
-            let rf = (2.0 * (cg[pl] - g[j * pw + i] as f64) as f32)
-                .clamp(-80.0, 80.0)
-                .exp();
+            let rf = rfs[i];
             let wc = if i & 1 == 0 { w0 } else { w1 };
             if cc == 0 {
                 rw0[m - m_off] = rf;
@@ -2384,6 +2472,67 @@ mod tests {
             check(1.0 + i as f32 * 1e-7);
             check(1.0 - i as f32 * 1e-7);
         }
+        assert!(worst <= 2.0, "worst error {worst} ulp");
+    }
+
+    /// The vectorisable `exp_f32` is within 2 ulp (f32) of the exact exponential over the
+    /// callers' range [-80, 80] (every 61st f32 bit pattern, both signs) and exact at 0.
+    #[test]
+    fn exp_f32_is_within_two_ulp() {
+        let mut worst = 0.0f64;
+        let mut check = |x: f32| {
+            let exact = (x as f64).exp();
+            let got = exp_f32(x) as f64;
+            let ulp = (exact as f32) as f64 * f32::EPSILON as f64;
+            worst = worst.max((got - exact).abs() / ulp);
+        };
+        let mut b = 0u32;
+        while f32::from_bits(b) <= 80.0 {
+            check(f32::from_bits(b));
+            check(-f32::from_bits(b));
+            b += 61;
+        }
+        check(80.0);
+        check(-80.0);
+        assert!(worst <= 2.0, "worst error {worst} ulp");
+        assert_eq!(exp_f32(0.0), 1.0);
+    }
+
+    /// The branch-free fine weights are ¼ e^(g_i - g_j) on every east and north link between
+    /// two domain cells of the office grid (within 2 ulp of the f64 value) and exactly zero on
+    /// every other link and cell, as the per-cell definition gives.
+    #[test]
+    fn fine_weights_are_a_quarter_exp_of_the_g_difference_on_domain_links_only() {
+        let (pw, n, free) = office_grid();
+        let mut unknown = vec![false; n];
+        let mut g = vec![f32::INFINITY; n];
+        for &(i, j, k) in &free {
+            unknown[k] = true;
+            g[k] = 0.37 * i as f32 - 0.21 * j as f32 + (i * j % 7) as f32 * 0.3;
+        }
+        let goal_k = free[free.len() / 2].2;
+        unknown[goal_k] = false;
+        let mut fine = Hierarchy::structure(pw, &unknown, goal_k, Some(&g), 4.0).fine;
+        fine.w.iter_mut().flatten().for_each(|v| v.fill(7.0));
+        fine_weights(&mut fine, &g);
+        let (mut links, mut worst) = (0, 0.0f64);
+        for k in 0..n {
+            let (c, m) = fine.at(k);
+            let (i, j) = (k % pw, k / pw);
+            for (d, nb) in [(0usize, k + 1), (1, k + pw)] {
+                let got = fine.w[c][d][m];
+                let inside = i >= 1 && i + 2 <= pw && j >= 1 && j + 2 <= n / pw;
+                if inside && g[k].is_finite() && g[nb].is_finite() {
+                    let exact = 0.25 * ((g[k] - g[nb]) as f64).clamp(-80.0, 80.0).exp();
+                    let ulp = (exact as f32) as f64 * f32::EPSILON as f64;
+                    worst = worst.max((got as f64 - exact).abs() / ulp);
+                    links += 1;
+                } else {
+                    assert_eq!(got, 0.0, "cell {k} link {d}: not a domain link");
+                }
+            }
+        }
+        assert!(links > 10_000, "only {links} links checked");
         assert!(worst <= 2.0, "worst error {worst} ulp");
     }
 
