@@ -1600,14 +1600,19 @@ fn deeper_numbers(graphs: &mut [Graph], dense: &mut Option<Banded>, perm: Option
         coarse_g(&g1.parent, |i| g1.g[i], &mut c.g);
         c.val.iter_mut().for_each(|v| *v = 0.0);
         c.diag.iter_mut().for_each(|v| *v = 0.0);
+        // The restriction weights e^(2(g_parent - g_i)) first, in one vectorised pass. An
+        // aggregate's members lie within a few tau of its mean g, so the exponent is far
+        // inside f32's range (the clamp only guards against overflow) and, in f32, within
+        // ~1e-6 relative (the weight itself is stored in f32; the Galerkin product below
+        // uses the same rounded weight, so R A P stays consistent).
         g1.rw.resize(g1.n(), 0.0);
+        for (r, (&p, &gi)) in g1.rw.iter_mut().zip(g1.parent.iter().zip(&g1.g)) {
+            *r = ((2.0 * (c.g[p as usize] - gi)) as f32).clamp(-80.0, 80.0);
+        }
+        exp_all(&mut g1.rw);
         for i in 0..g1.n() {
             let p = g1.parent[i] as usize;
-            // An aggregate's members lie within a few tau of its mean g, so the exponent is
-            // far inside f32's range (the clamp only guards against a NaN-free overflow).
-            let rf = (2.0 * (c.g[p] - g1.g[i])).clamp(-80.0, 80.0).exp() as f32;
-            g1.rw[i] = rf;
-            let r = rf as f64;
+            let r = g1.rw[i] as f64;
             c.diag[p] += r * g1.diag[i];
             for e in g1.ptr[i] as usize..g1.ptr[i + 1] as usize {
                 let a = r * g1.val[e] as f64;
