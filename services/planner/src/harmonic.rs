@@ -380,8 +380,10 @@ pub fn solve(
 fn decay_rates(cs: &ConfigSpace, pw: usize, parallel: bool) -> Vec<f32> {
     let (w, h) = (cs.width() as usize, cs.height() as usize);
     let n = pw * (h + 2);
-    // Padded rows 0..mid are the upper half, mid.. the lower one.
+    // Padded rows 0..mid are the upper half, mid.. the lower one (all of them with one
+    // thread: the lower half is then empty and every pass below runs on the caller).
     let mid = if parallel && h >= 4 { h / 2 + 1 } else { h + 2 };
+    let (split, cut) = (mid < h + 2, mid * pw);
     let mut c = vec![0f32; n];
     // Distance to the nearest blocked cell of the free cells of padded rows from `row0` on
     // (`out` starts at padded row `row0`); returns the largest.
@@ -407,9 +409,9 @@ fn decay_rates(cs: &ConfigSpace, pw: usize, parallel: bool) -> Vec<f32> {
     };
     let (mut top_a, mut top_b) = (0f32, 0f32);
     {
-        let (ca, cb) = c.split_at_mut(mid.min(h + 2) * pw);
+        let (ca, cb) = c.split_at_mut(cut);
         run_pair(
-            mid < h + 2,
+            split,
             || top_b = clearances(cb, mid),
             || top_a = clearances(ca, 0),
         );
@@ -440,10 +442,9 @@ fn decay_rates(cs: &ConfigSpace, pw: usize, parallel: bool) -> Vec<f32> {
         }
         (start, order)
     };
-    let cut = mid.min(h + 2) * pw;
     let (mut sorted_a, mut sorted_b) = ((Vec::new(), Vec::new()), (Vec::new(), Vec::new()));
     run_pair(
-        mid < h + 2,
+        split,
         || sorted_b = sort(&c[cut..], cut),
         || sorted_a = sort(&c[..cut], 0),
     );
@@ -478,7 +479,7 @@ fn decay_rates(cs: &ConfigSpace, pw: usize, parallel: bool) -> Vec<f32> {
     };
     let mut out = vec![0f32; n];
     let (oa, ob) = out.split_at_mut(cut);
-    run_pair(mid < h + 2, || rates(ob, cut), || rates(oa, 0));
+    run_pair(split, || rates(ob, cut), || rates(oa, 0));
     out
 }
 

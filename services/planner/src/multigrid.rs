@@ -612,6 +612,19 @@ struct Rhs<'a> {
     base: usize,
 }
 
+impl<'a> Rhs<'a> {
+    /// All of level `c`'s right-hand side, zeroed for a new restriction, with its correction
+    /// x zeroed too (the next visit of the level starts from zero).
+    fn cleared(c: &'a mut Graph) -> Self {
+        c.f.iter_mut().for_each(|v| *v = 0.0);
+        c.x.iter_mut().for_each(|v| *v = 0.0);
+        Rhs {
+            f: &mut c.f,
+            base: 0,
+        }
+    }
+}
+
 /// The run of colour `c` in span row (j, a, b): (first split index, length, parity e of its
 /// columns); its east neighbours are at m + e, west at m + e - 1, north/south at m ± hw.
 fn colour_run(hw: usize, (j, a, b): (u32, u32, u32), c: usize) -> Option<(usize, usize, usize)> {
@@ -2015,14 +2028,7 @@ impl Hierarchy {
     fn residual(&mut self, psi: &Field, restrict: bool, only: Option<usize>) -> f64 {
         let f = &self.fine;
         let mut coarse = if restrict {
-            self.graphs.first_mut().map(|c| {
-                c.x.iter_mut().for_each(|v| *v = 0.0);
-                c.f.iter_mut().for_each(|v| *v = 0.0);
-                Rhs {
-                    f: &mut c.f,
-                    base: 0,
-                }
-            })
+            self.graphs.first_mut().map(Rhs::cleared)
         } else {
             None
         };
@@ -2115,14 +2121,7 @@ fn smooth_pass(
 ) -> f64 {
     let only = (omega == 1.0 && sweeps > 0).then_some(0);
     assert!(psi.c[0].len() == f.w[0][0].len() && psi.hw == f.hw);
-    let mut rhs = coarse.map(|c| {
-        c.f.iter_mut().for_each(|v| *v = 0.0);
-        c.x.iter_mut().for_each(|v| *v = 0.0);
-        Rhs {
-            f: &mut c.f,
-            base: 0,
-        }
-    });
+    let mut rhs = coarse.map(Rhs::cleared);
     let (Some(first), Some(last)) = (f.spans.first(), f.spans.last()) else {
         return 0.0;
     };
