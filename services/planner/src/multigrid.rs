@@ -369,8 +369,8 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// columns k + 1 ..= `env.cols[k]`. Outside it the multipliers and row k's entries are zero
 /// and stay zero (elimination without pivoting fills nothing left of a row's first entry or
 /// above a column's first entry), so the skipped updates would subtract exact zeros: the
-/// factors are those of the whole band, in about half the work (the office floors' coarsest
-/// levels fill two thirds of their band's width on average).
+/// factors are those of the whole band, in about a third fewer instructions on the office
+/// floors' coarsest levels (their rows fill two thirds of the band's width on average).
 fn eliminate(lu: &mut [f64], n: usize, b: usize, env: &Envelope) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
@@ -396,7 +396,8 @@ fn eliminate_generic(lu: &mut [f64], n: usize, b: usize, env: &Envelope) {
         if d == 0.0 {
             continue;
         }
-        // Within the band: rows[k] and cols[k] are at most k + b (see `Envelope::of`).
+        // Within the band: rows[k] <= k + b (row i's first column is at least i - b) and
+        // cols[k] <= k + b (row i <= k ends by column i + b).
         let end = env.cols[k] as usize + 1;
         for i in k + 1..=env.rows[k] as usize {
             let (head, tail) = lu.split_at_mut(i * wdt);
