@@ -490,14 +490,21 @@ fn playing_systemd_ready_after_all_healthy_watchdog_while_healthy_and_not_after_
         "READY=1 after {:?}, before the controller could be up",
         ready_at - t0
     );
-    let st = wait_for(Duration::from_secs(2), "a status", || {
-        status.latest().unwrap().map(|s| *s)
+    // The status of the tick that sent READY=1 is the first with `ready` set; it is published
+    // just after the datagram, so under load the test can read the tick before it first.
+    let st = wait_for(Duration::from_secs(2), "a status with ready set", || {
+        status
+            .latest()
+            .unwrap()
+            .map(|s| *s)
+            .filter(|s| s.ready == 1)
     });
     for svc in ["actuator", "sensor", "controller"] {
         assert_eq!(
             state(&row(&st, svc)),
             SupervisedState::Running,
-            "{svc} at READY"
+            "{svc} at READY; supervisor log:\n{}",
+            tail(&std::fs::read_to_string(env.dir.path().join("sup.err")).unwrap_or_default())
         );
     }
     assert!(systemd.log.iter().any(|(_, l)| l.starts_with("STATUS=")));
