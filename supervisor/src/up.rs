@@ -383,7 +383,6 @@ impl Loop {
             }
         }
         let summary = self.sup.summary(now);
-        notify_systemd(self.notes.on_tick(now, healthy, &summary));
         let pid = std::process::id();
         let (id, ok, text) = &self.last_request;
         let ready = self.ever_healthy;
@@ -399,6 +398,8 @@ impl Loop {
         if let Err(e) = r {
             tracing::warn!("status: {e:#}");
         }
+        // After the status: whoever systemd starts once READY=1 finds the status saying ready.
+        notify_systemd(self.notes.on_tick(now, healthy, &summary));
     }
 
     /// One supervisor tick.
