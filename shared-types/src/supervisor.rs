@@ -140,7 +140,8 @@ pub struct SupervisorStatus {
     pub pid: u32,
     /// A [`SupervisorPhase`] value.
     pub phase: u8,
-    /// 1 once every enabled service has reported healthy (systemd `READY=1` was sent).
+    /// 1 once every enabled service has reported healthy (systemd gets `READY=1` in the
+    /// same supervisor tick, just after the first status with this set).
     pub ready: u8,
     /// 1 while every enabled service is running with fresh `Health` (the watchdog is fed).
     pub healthy: u8,

@@ -490,8 +490,9 @@ fn playing_systemd_ready_after_all_healthy_watchdog_while_healthy_and_not_after_
         "READY=1 after {:?}, before the controller could be up",
         ready_at - t0
     );
-    // The status of the tick that sent READY=1 is the first with `ready` set; it is published
-    // just after the datagram, so under load the test can read the tick before it first.
+    // The status of the tick that sent READY=1 is the first with `ready` set (published just
+    // before the datagram); waiting for it, rather than taking whatever status came first,
+    // keeps the check from reading an earlier tick's.
     let st = wait_for(Duration::from_secs(2), "a status with ready set", || {
         status
             .latest()
