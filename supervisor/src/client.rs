@@ -60,10 +60,18 @@ pub fn status(json: bool, timeout_s: f64) -> anyhow::Result<()> {
             timeout.as_secs_f64()
         );
     };
+    // Each service's own status line, from the newest Health on its topic (history kept).
+    let mut texts = report::ServiceTexts::new();
+    for r in st.rows() {
+        let name = read_str(&r.service);
+        if let Some(h) = rt.subscriber(&topics::health(name))?.latest()? {
+            texts.insert(name.to_string(), read_str(&h.text).to_string());
+        }
+    }
     if json {
-        println!("{}", report::status_json(&st, &ns, age));
+        println!("{}", report::status_json(&st, &texts, &ns, age));
     } else {
-        print!("{}", report::status_table(&st, &ns));
+        print!("{}", report::status_table(&st, &texts, &ns));
     }
     Ok(())
 }
@@ -175,8 +183,19 @@ pub fn goal(x: &str, y: &str, theta: Option<&str>, wait: f64) -> anyhow::Result<
             .map(|t| format!(" heading {t:.3} rad"))
             .unwrap_or_default()
     );
+    let planner = rt.subscriber(&topics::health("planner"))?;
+    let mut said_planning = false;
     let deadline = Instant::now() + wait;
     loop {
+        // A building-sized solve takes seconds: say so rather than sit silent.
+        if !said_planning {
+            if let Some(h) = planner.latest()? {
+                if read_str(&h.text) == "planning" {
+                    said_planning = true;
+                    println!("planning...");
+                }
+            }
+        }
         while let Some(p) = paths.take()? {
             if p.goal_id == goal_id {
                 return match report::describe_path(&p) {

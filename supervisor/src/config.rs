@@ -548,14 +548,7 @@ mod tests {
                 "no stand-ins"
             );
             assert_eq!(c.timing.hung_timeout, Duration::from_secs(1));
-            for s in [
-                Service::Actuator,
-                Service::Sensor,
-                Service::Mapper,
-                Service::Localizer,
-                Service::Planner,
-                Service::Controller,
-            ] {
+            for s in Service::PIPELINE {
                 assert!(c.service(s).enabled, "{s}");
             }
         }

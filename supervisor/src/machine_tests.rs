@@ -97,14 +97,7 @@ fn running(pid: u32, cycles: u64) -> HealthSample {
     }
 }
 
-const SIX: [Service; 6] = [
-    Service::Actuator,
-    Service::Sensor,
-    Service::Mapper,
-    Service::Localizer,
-    Service::Planner,
-    Service::Controller,
-];
+const SIX: [Service; 6] = Service::PIPELINE;
 
 #[test]
 fn start_up_follows_dependency_order_and_waits_for_each_health() {

@@ -106,8 +106,9 @@ enum Cmd {
         /// Final heading, radians (counter-clockwise from the map's x axis).
         #[arg(allow_hyphen_values = true)]
         theta: Option<String>,
-        /// How long to wait for the planner's answer, seconds.
-        #[arg(long, default_value_t = 3.0, value_name = "S")]
+        /// How long to wait for the planner's answer, seconds (a whole-building solve on the
+        /// chair's board takes a few).
+        #[arg(long, default_value_t = 15.0, value_name = "S")]
         wait_s: f64,
     },
 }

@@ -39,6 +39,47 @@ pub struct MissionReport {
     pub cpu_percent: std::collections::BTreeMap<String, f64>,
     /// The six together, percent of one core.
     pub cpu_percent_six_services: f64,
+    /// Longest time between two `Health` messages of one process of each service while
+    /// navigating, ms (from their send stamps; a restart starts a new process, not a gap).
+    /// A loop that blocks shows here: the planner's must stay far below the 1 s hung timeout.
+    pub longest_health_gap_ms: std::collections::BTreeMap<String, f64>,
+    /// The planner's last answer for the goal (`ok`, `unreachable`, `goal_in_obstacle`, ...).
+    pub path_status: String,
+}
+
+/// The longest gap between consecutive `Health` messages of each service's process.
+#[derive(Default, Debug)]
+pub struct HealthGaps {
+    last: std::collections::BTreeMap<String, (u32, u64)>,
+    longest_ns: std::collections::BTreeMap<String, u64>,
+}
+
+impl HealthGaps {
+    /// One `Health` of `service` from process `pid`, sent at `sent_ns`.
+    pub fn on_health(&mut self, service: &str, pid: u32, sent_ns: u64) {
+        if let Some(&(p, t)) = self.last.get(service) {
+            if p == pid && sent_ns > t {
+                let gap = self.longest_ns.entry(service.to_string()).or_default();
+                *gap = (*gap).max(sent_ns - t);
+            }
+        }
+        self.last.insert(service.to_string(), (pid, sent_ns));
+    }
+
+    /// Forgets the previous messages, so that the next gaps counted start now (the gaps while
+    /// waiting for the localizer to track are not the mission's).
+    pub fn restart(&mut self) {
+        self.last.clear();
+        self.longest_ns.clear();
+    }
+
+    /// The longest gap of each service seen so far, ms.
+    pub fn longest_ms(&self) -> std::collections::BTreeMap<String, f64> {
+        self.longest_ns
+            .iter()
+            .map(|(k, &v)| (k.clone(), (v as f64 / 1e5).round() / 10.0))
+            .collect()
+    }
 }
 
 /// Everything recorded during one mission.
@@ -185,6 +226,8 @@ impl MissionLog {
             legs_reached: 0,
             cpu_percent: Default::default(),
             cpu_percent_six_services: f64::NAN,
+            longest_health_gap_ms: Default::default(),
+            path_status: String::new(),
         }
     }
 }
@@ -326,6 +369,29 @@ mod tests {
             y,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn health_gaps_are_per_process_and_restart_with_the_mission() {
+        const MS: u64 = 1_000_000;
+        let mut g = HealthGaps::default();
+        for t in [0, 100, 200, 650, 750] {
+            g.on_health("planner", 7, t * MS);
+        }
+        // A restart: the new process's first Health is not a gap of 1 s.
+        g.on_health("planner", 8, 1750 * MS);
+        g.on_health("planner", 8, 1850 * MS);
+        g.on_health("sensor", 9, 0);
+        g.on_health("sensor", 9, 100 * MS);
+        let m = g.longest_ms();
+        assert_eq!(m["planner"], 450.0);
+        assert_eq!(m["sensor"], 100.0);
+        g.restart();
+        g.on_health("planner", 8, 3000 * MS);
+        assert!(
+            g.longest_ms().is_empty(),
+            "the first message after a restart is no gap"
+        );
     }
 
     #[test]

@@ -13,10 +13,15 @@ fn round(v: f64, digits: i32) -> f64 {
     (v * k).round() / k
 }
 
-fn row_json(r: &ServiceStatus) -> serde_json::Value {
+/// Each service's own one-line status (the `text` of its latest `Health`: "planning",
+/// "tracking", ...), by service name. A service with no Health yet has no entry.
+pub type ServiceTexts = std::collections::BTreeMap<String, String>;
+
+fn row_json(r: &ServiceStatus, texts: &ServiceTexts) -> serde_json::Value {
     let state = SupervisedState::from_u8(r.state);
     let backend = read_str(&r.backend);
     serde_json::json!({
+        "text": texts.get(read_str(&r.service)),
         "service": read_str(&r.service),
         "pid": if r.pid == 0 { serde_json::Value::Null } else { r.pid.into() },
         "backend": if backend.is_empty() { serde_json::Value::Null } else { backend.into() },
@@ -32,7 +37,12 @@ fn row_json(r: &ServiceStatus) -> serde_json::Value {
 
 /// The status as JSON, for scripts and tests; `age_ns` is how old the status message is.
 /// Times are seconds, `null` where there is nothing to report.
-pub fn status_json(st: &SupervisorStatus, namespace: &str, age_ns: u64) -> serde_json::Value {
+pub fn status_json(
+    st: &SupervisorStatus,
+    texts: &ServiceTexts,
+    namespace: &str,
+    age_ns: u64,
+) -> serde_json::Value {
     serde_json::json!({
         "namespace": namespace,
         "supervisor_pid": st.pid,
@@ -42,7 +52,7 @@ pub fn status_json(st: &SupervisorStatus, namespace: &str, age_ns: u64) -> serde
         "wheels_stopped": st.wheels_stopped == 1,
         "uptime_s": round(st.uptime_ns as f64 * 1e-9, 3),
         "status_age_s": round(age_ns as f64 * 1e-9, 3),
-        "services": st.rows().iter().map(row_json).collect::<Vec<_>>(),
+        "services": st.rows().iter().map(|r| row_json(r, texts)).collect::<Vec<_>>(),
     })
 }
 
@@ -68,7 +78,7 @@ fn uptime_text(ns: u64) -> String {
 }
 
 /// The status as a table for people.
-pub fn status_table(st: &SupervisorStatus, namespace: &str) -> String {
+pub fn status_table(st: &SupervisorStatus, texts: &ServiceTexts, namespace: &str) -> String {
     let mut out = format!(
         "supervisor pid {} in namespace {namespace}: {}{}{}, up {}\n",
         st.pid,
@@ -86,8 +96,8 @@ pub fn status_table(st: &SupervisorStatus, namespace: &str) -> String {
         uptime_text(st.uptime_ns)
     );
     out.push_str(&format!(
-        "{:<11} {:>7} {:<14} {:<9} {:>8} {:>9} {:>9} {:>11}\n",
-        "SERVICE", "PID", "BACKEND", "STATE", "RESTARTS", "UPTIME", "RATE", "LAST OUTPUT"
+        "{:<11} {:>7} {:<14} {:<9} {:>8} {:>9} {:>9} {:>11}  {}\n",
+        "SERVICE", "PID", "BACKEND", "STATE", "RESTARTS", "UPTIME", "RATE", "LAST OUTPUT", "STATUS"
     ));
     for r in st.rows() {
         let state = SupervisedState::from_u8(r.state);
@@ -95,9 +105,14 @@ pub fn status_table(st: &SupervisorStatus, namespace: &str) -> String {
             continue;
         }
         let backend = read_str(&r.backend);
+        let name = read_str(&r.service);
+        let text = match texts.get(name) {
+            Some(t) if r.pid != 0 => t.as_str(),
+            _ => "-",
+        };
         out.push_str(&format!(
-            "{:<11} {:>7} {:<14} {:<9} {:>8} {:>9} {:>9} {:>11}\n",
-            read_str(&r.service),
+            "{:<11} {:>7} {:<14} {:<9} {:>8} {:>9} {:>9} {:>11}  {}\n",
+            name,
             if r.pid == 0 {
                 "-".to_string()
             } else {
@@ -113,6 +128,7 @@ pub fn status_table(st: &SupervisorStatus, namespace: &str) -> String {
                 format!("{:.1} Hz", r.cycle_rate_hz)
             },
             age_text(r.last_output_age_ns),
+            text,
         ));
     }
     out
@@ -221,7 +237,7 @@ mod tests {
         st.services[1].last_output_age_ns = u64::MAX;
         st.services[1].health_age_ns = u64::MAX;
         st.services[1].last_exit = 134;
-        let v = status_json(&st, "ns", 1_000_000);
+        let v = status_json(&st, &ServiceTexts::new(), "ns", 1_000_000);
         assert_eq!(v["healthy"], true);
         let rows = v["services"].as_array().unwrap();
         assert_eq!(rows.len(), 2);
@@ -235,8 +251,23 @@ mod tests {
         assert!(rows[1]["pid"].is_null() && rows[1]["backend"].is_null());
         assert!(rows[1]["last_output_age_s"].is_null());
         assert_eq!(rows[1]["last_exit"], 134);
-        let t = status_table(&st, "ns");
+        assert!(rows[0]["text"].is_null(), "no Health text given");
+        // Each service's own status line, where it has one and is running.
+        let texts = ServiceTexts::from([
+            ("sensor".to_string(), "planning".to_string()),
+            ("mapper".to_string(), "stale".to_string()),
+        ]);
+        assert_eq!(
+            status_json(&st, &texts, "ns", 0)["services"][0]["text"],
+            "planning"
+        );
+        let t = status_table(&st, &texts, "ns");
         assert!(t.lines().nth(2).unwrap().starts_with("sensor"), "{t}");
+        assert!(t.lines().nth(2).unwrap().ends_with("  planning"), "{t}");
+        assert!(
+            t.lines().nth(3).unwrap().ends_with("  -"),
+            "not running: {t}"
+        );
         assert!(t.contains("failed") && t.contains("10.0 Hz"), "{t}");
     }
 }

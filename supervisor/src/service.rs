@@ -31,6 +31,17 @@ impl Service {
         Service::Console,
     ];
 
+    /// The six services of the robot's pipeline (no simulated world, no console), in start
+    /// order: what a mission measures (CPU, Health gaps).
+    pub const PIPELINE: [Service; 6] = [
+        Service::Actuator,
+        Service::Sensor,
+        Service::Mapper,
+        Service::Localizer,
+        Service::Planner,
+        Service::Controller,
+    ];
+
     /// Stop order: the controller first (no new wheel commands), then the actuator (wheels at
     /// zero while its motor boards are still there), then the rest in reverse start order.
     pub const STOP_ORDER: [Service; 8] = [

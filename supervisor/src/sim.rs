@@ -165,6 +165,10 @@ fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
     };
     // Check both against the world before starting anything.
     let map = GridMap::load_yaml(&world).map_err(|e| UsageError(format!("--world: {e}")))?;
+    // The mapper publishes the world as its grid: a map beyond the message's capacity is
+    // refused here, by name, rather than by the mapper after everything has started.
+    map.check_capacity()
+        .map_err(|e| UsageError(format!("--world {}: {e}", world.display())))?;
     for (what, x, y) in [("start", start[0], start[1]), ("goal", goal[0], goal[1])] {
         let (i, j) = map
             .cell_of(x, y)
@@ -425,12 +429,16 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
         grid,
         cpu_percent,
         legs_reached,
+        health_gaps,
+        path_status,
     } = outcome?;
     let mut report: MissionReport = log.report(&verdict, reached, time_s, restarts);
     report.cpu_percent_six_services = (cpu_percent.values().sum::<f64>() * 100.0).round() / 100.0;
     report.cpu_percent = cpu_percent;
     report.laps = args.laps;
     report.legs_reached = legs_reached;
+    report.longest_health_gap_ms = health_gaps;
+    report.path_status = path_status;
     let json = serde_json::to_string_pretty(&report)?;
     // Every chain's latency with its start (the tail's post-mortem), the true trajectory and
     // the last path (where the chair went, and where it stood).
@@ -484,6 +492,8 @@ struct Outcome {
     grid: Option<GridMap>,
     cpu_percent: std::collections::BTreeMap<String, f64>,
     legs_reached: u32,
+    health_gaps: std::collections::BTreeMap<String, f64>,
+    path_status: String,
 }
 
 #[derive(PartialEq, Clone, Copy, Debug)]
@@ -513,6 +523,15 @@ fn monitor(
     let commands = rt.subscriber(&topics::WHEEL_COMMAND)?;
     let verdict_in = rt.subscriber(&topics::RUN_VERDICT)?;
     let controller = rt.subscriber(&topics::health("controller"))?;
+    let healths = wheelchair::Service::PIPELINE
+        .iter()
+        .map(|s| {
+            rt.subscriber(&topics::health(s.name()))
+                .map(|sub| (s.name(), sub))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut gaps = crate::mission::HealthGaps::default();
+    let mut planner_text = String::new();
     let grid_in = rt.subscriber(&topics::GRID)?;
     let status_in = rt.subscriber(&shared_types::supervisor::STATUS)?;
     let goal_out = rt.publisher(&topics::GOAL)?;
@@ -607,9 +626,21 @@ fn monitor(
                         // the chair while the planner tries again.
                         // The first grids may still be settling (live obstacles, the prior
                         // being merged): ask again for a while before giving up.
+                        // A goal in an obstacle or off the map stays so: said at once.
+                        shared_types::PathStatus::GoalInObstacle | shared_types::PathStatus::GoalOutsideMap if !answered_ok && !interactive => {
+                            failure = Some(format!("the planner answered {path_status} for the goal"))
+                        }
                         _ if !answered_ok && !interactive && now.saturating_sub(goal_sent) < 10_000_000_000 => path_status = "-".into(),
                         _ if !answered_ok && !interactive => failure = Some(format!("the planner answered {path_status} for the goal")),
                         _ => {}
+                    }
+                }
+            }
+            for (name, sub) in &healths {
+                while let Some(h) = sub.take()? {
+                    gaps.on_health(name, h.pid, h.header.sent_ns);
+                    if *name == "planner" {
+                        planner_text = shared_types::msg::read_str(&h.text).to_string();
                     }
                 }
             }
@@ -647,6 +678,7 @@ fn monitor(
                         eprintln!("\ntracking; waiting for a goal (console or `wheelchair goal`)");
                     } else if loc_status == PoseStatus::Tracking && grid.is_some() {
                         phase = Phase::Navigating;
+                        gaps.restart();
                         goal_id = now;
                         goal_sent = now;
                         log.goal_sent_ns = Some(now);
@@ -674,8 +706,9 @@ fn monitor(
                 last_line = now;
                 let to_go = log.truth.last().map(|t| (t.1 - target[0]).hypot(t.2 - target[1])).unwrap_or(f64::NAN);
                 let elapsed = if goal_sent > 0 { (now - goal_sent) as f64 * 1e-9 } else { 0.0 };
+                let shown = if path_status == "-" && planner_text == "planning" { "planning" } else { &path_status };
                 let line = format!("[{:6.1} s] {:<12} path {:<18} to go {:5.2} m  speed {:4.2} m/s  collisions {}  restarts {}",
-                    elapsed, loc_status.name(), path_status, to_go, speed, verdict.collisions, restarts);
+                    elapsed, loc_status.name(), shown, to_go, speed, verdict.collisions, restarts);
                 if live {
                     eprint!("\r{line}   ");
                 } else {
@@ -710,6 +743,8 @@ fn monitor(
         grid,
         cpu_percent,
         legs_reached: leg + u32::from(reached && !interactive),
+        health_gaps: gaps.longest_ms(),
+        path_status,
     })
 }
 

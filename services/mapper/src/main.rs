@@ -162,7 +162,7 @@ fn initial_map(
         let path = resolve(config, p);
         let map = GridMap::load_yaml(&path)
             .and_then(|m| m.check_capacity().map(|_| m))
-            .map_err(|e| UsageError(format!("prior_map: {e}")))?;
+            .map_err(|e| UsageError(format!("prior_map {}: {e}", path.display())))?;
         Ok(OccupancyMap::from_prior(map, clamp.clone()))
     };
     if cfg.mode == Mode::Navigation {

@@ -22,6 +22,48 @@ pub const FREE: u8 = 0;
 /// Cell value in [`ConfigSpace::grid`] for a blocked cell (obstacle or within the dilation).
 pub const BLOCKED: u8 = CELL_MAX;
 
+/// Whether a map cell value is an obstacle for planning: occupied, or never observed when
+/// unknown counts as an obstacle (a cell observed but undecided, between the thresholds, is not
+/// unknown).
+pub fn is_obstacle_value(v: u8, unknown_is_obstacle: bool) -> bool {
+    GridMap::is_occupied_value(v) || (unknown_is_obstacle && v == shared_types::CELL_UNKNOWN)
+}
+
+/// The map cells that can block one path: each with the last path segment whose crossed
+/// cells lie within the dilation of it. A map of the same geometry blocks the path from segment
+/// `k` on exactly when one of the cells with a last segment >= `k` is an obstacle in it, which
+/// is what building that map's configuration space and checking the path cell by cell would
+/// say, for a few thousand cell reads instead of a distance transform of the whole floor.
+#[derive(Clone, Debug, Default)]
+pub struct Corridor {
+    width: u32,
+    height: u32,
+    cells: Vec<(u32, u32)>,
+}
+
+impl Corridor {
+    /// Whether `map` blocks the path from segment `from` on. A map of another geometry always
+    /// does (the corridor means nothing in it).
+    pub fn blocked_in(&self, map: &GridMap, unknown_is_obstacle: bool, from: usize) -> bool {
+        if map.width != self.width || map.height != self.height {
+            return true;
+        }
+        self.cells.iter().any(|&(k, seg)| {
+            seg as usize >= from && is_obstacle_value(map.cells[k as usize], unknown_is_obstacle)
+        })
+    }
+
+    /// How many cells it holds.
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    /// Whether it holds no cell (no path).
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+}
+
 /// The dilated configuration space of one map.
 #[derive(Clone, Debug)]
 pub struct ConfigSpace {
@@ -49,13 +91,7 @@ impl ConfigSpace {
         let obstacle: Vec<u8> = map
             .cells
             .iter()
-            .map(|&v| {
-                // Occupied, or never observed (when unknown counts as an obstacle). A cell
-                // observed but undecided (between the thresholds) is not unknown.
-                let blocked = GridMap::is_occupied_value(v)
-                    || (unknown_is_obstacle && v == shared_types::CELL_UNKNOWN);
-                blocked as u8
-            })
+            .map(|&v| is_obstacle_value(v, unknown_is_obstacle) as u8)
             .collect();
         // Distance transform on a grid padded by one ring of obstacle cells: the map border.
         let (pw, ph) = (w + 2, h + 2);
@@ -85,6 +121,76 @@ impl ConfigSpace {
             clearance_cells,
             robot_radius_m,
             dilation_cells,
+        }
+    }
+
+    /// Whether `map` has this space's geometry and the same obstacle cells, so that building
+    /// its configuration space again would give this one. The mapper republishes its grid twice
+    /// a second while only a few cells' odds move; this pass (one compare per cell, a
+    /// millisecond at 1.7 M cells) is what keeps those grids from costing a rebuild and a solve.
+    pub fn same_obstacles(&self, map: &GridMap, unknown_is_obstacle: bool) -> bool {
+        let g = &self.grid;
+        g.width == map.width
+            && g.height == map.height
+            && g.resolution == map.resolution
+            && g.origin_x == map.origin_x
+            && g.origin_y == map.origin_y
+            && self.obstacle.len() == map.cells.len()
+            && self
+                .obstacle
+                .iter()
+                .zip(&map.cells)
+                .all(|(&o, &v)| (o != 0) == is_obstacle_value(v, unknown_is_obstacle))
+    }
+
+    /// The cells whose obstacles would block `points` in this space: every map cell whose
+    /// centre lies within the dilation of a cell the path crosses. See [`Corridor`].
+    pub fn corridor(&self, points: &[[f64; 2]]) -> Corridor {
+        let g = &self.grid;
+        let (w, h) = (g.width as i64, g.height as i64);
+        let limit2 = (self.dilation_cells * self.dilation_cells) as f32;
+        let r = self.dilation_cells.ceil() as i64;
+        // The disk of the dilation, as cell offsets: an obstacle cell centre at offset (di, dj)
+        // blocks a cell exactly when di² + dj² < limit2 (the test of `build`).
+        let disk: Vec<(i64, i64)> = (-r..=r)
+            .flat_map(|dj| (-r..=r).map(move |di| (di, dj)))
+            .filter(|&(di, dj)| ((di * di + dj * dj) as f32) < limit2)
+            .collect();
+        let mut last_segment = vec![u32::MAX; (w * h) as usize];
+        let mut cells = Vec::new();
+        let mut cover = |i: u32, j: u32, seg: u32| {
+            for &(di, dj) in &disk {
+                let (a, b) = (i as i64 + di, j as i64 + dj);
+                if a < 0 || b < 0 || a >= w || b >= h {
+                    continue;
+                }
+                let k = (b * w + a) as usize;
+                if last_segment[k] == u32::MAX {
+                    cells.push(k as u32);
+                }
+                // Segments come in order, so this is the last one whose cells the disk covers.
+                last_segment[k] = seg;
+            }
+        };
+        if let [p] = points {
+            if let Some((i, j)) = g.cell_of(p[0], p[1]) {
+                cover(i, j, 0);
+            }
+        }
+        for (seg, s) in points.windows(2).enumerate() {
+            traverse(g, s[0][0], s[0][1], s[1][0], s[1][1], |i, j| {
+                cover(i, j, seg as u32);
+                true
+            });
+        }
+        let cells = cells
+            .into_iter()
+            .map(|k| (k, last_segment[k as usize]))
+            .collect();
+        Corridor {
+            width: g.width,
+            height: g.height,
+            cells,
         }
     }
 
@@ -127,6 +233,48 @@ impl ConfigSpace {
             ok
         });
         ok
+    }
+
+    /// Whether free cell `a` can reach free cell `b` through 4-connected free cells: the
+    /// harmonic field's domain is exactly the goal's 4-connected component, so this answers
+    /// "unreachable" before paying for a solve. A flood fill from `a` that stops on reaching
+    /// `b`, linear in the cells it visits.
+    pub fn connected(&self, a: (u32, u32), b: (u32, u32)) -> bool {
+        let (w, h) = (self.grid.width as usize, self.grid.height as usize);
+        let idx = |c: (u32, u32)| c.1 as usize * w + c.0 as usize;
+        let (ka, kb) = (idx(a), idx(b));
+        let free = |k: usize| self.grid.cells[k] == FREE;
+        if ka >= w * h || kb >= w * h || !free(ka) || !free(kb) {
+            return false;
+        }
+        let mut seen = vec![false; w * h];
+        let mut stack = vec![ka];
+        seen[ka] = true;
+        while let Some(k) = stack.pop() {
+            if k == kb {
+                return true;
+            }
+            let (i, j) = (k % w, k / w);
+            let mut visit = |nb: usize| {
+                if !seen[nb] && free(nb) {
+                    seen[nb] = true;
+                    stack.push(nb);
+                }
+            };
+            if i > 0 {
+                visit(k - 1);
+            }
+            if i + 1 < w {
+                visit(k + 1);
+            }
+            if j > 0 {
+                visit(k - w);
+            }
+            if j + 1 < h {
+                visit(k + w);
+            }
+        }
+        false
     }
 
     /// Exact distance in metres from world point `(x, y)` to the nearest obstacle cell (as a
@@ -201,6 +349,48 @@ mod tests {
         let k = m.index(30, 30);
         m.cells[k] = CELL_MAX;
         m
+    }
+
+    #[test]
+    fn the_corridor_says_what_a_rebuilt_space_says_about_a_path() {
+        // A path round the post, safe in the room's space; then 400 maps with one to three
+        // random obstacle cells added: the corridor's answer must be the rebuilt space's, for
+        // the whole path and for the part from its third segment on.
+        let room = room_with_post();
+        let cs = ConfigSpace::build(&room, 0.20, true);
+        let path = [[0.6, 0.6], [2.2, 0.6], [2.4, 2.4], [1.0, 2.6], [0.7, 1.9]];
+        assert!(crate::path::is_safe(&cs, &path));
+        let corridor = cs.corridor(&path);
+        assert!(corridor.len() > 100);
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = |n: u64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed % n
+        };
+        let (mut blocked, mut clear) = (0, 0);
+        for _ in 0..400 {
+            let mut m = room.clone();
+            for _ in 0..=next(3) {
+                let k = m.index(next(60) as u32, next(60) as u32);
+                m.cells[k] = CELL_MAX;
+            }
+            let rebuilt = ConfigSpace::build(&m, 0.20, true);
+            for from in [0, 2] {
+                let truth = !crate::path::is_safe(&rebuilt, &path[from..]);
+                assert_eq!(corridor.blocked_in(&m, true, from), truth, "from {from}");
+                if truth {
+                    blocked += 1;
+                } else {
+                    clear += 1;
+                }
+            }
+        }
+        assert!(
+            blocked > 50 && clear > 50,
+            "{blocked} blocked, {clear} clear"
+        );
     }
 
     #[test]

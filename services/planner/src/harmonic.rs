@@ -191,6 +191,20 @@ pub fn solve(
     cfg: &SolverConfig,
     warm: Option<&Potential>,
 ) -> Potential {
+    solve_unless(cs, goal, cfg, warm, &|| false).expect("a solve that is never cancelled ends")
+}
+
+/// [`solve`], abandoned when `cancelled()` says so: it is asked after the setup and at every
+/// multigrid cycle boundary (a cycle of a 1.7 M-cell floor is tens of milliseconds), so a
+/// planner whose goal changed mid-solve drops the stale field within one cycle instead of
+/// finishing it. `None` when cancelled.
+pub fn solve_unless(
+    cs: &ConfigSpace,
+    goal: (u32, u32),
+    cfg: &SolverConfig,
+    warm: Option<&Potential>,
+    cancelled: &dyn Fn() -> bool,
+) -> Option<Potential> {
     let t0 = Instant::now();
     let (w, h) = (cs.width() as usize, cs.height() as usize);
     let pw = w + 2;
@@ -297,6 +311,9 @@ pub fn solve(
     let mut residual = f64::INFINITY;
     let fold_every = cfg.fold_every;
     while sweeps < cfg.max_sweeps {
+        if cancelled() {
+            return None;
+        }
         residual = mg.step(&mut psi, &cycle, cfg.tolerance);
         sweeps += cycle.fine_sweeps;
         if residual <= cfg.tolerance {
@@ -340,7 +357,7 @@ pub fn solve(
         output_ms: t_out.elapsed().as_secs_f64() * 1e3,
         ..mg.times
     };
-    Potential {
+    Some(Potential {
         width: cs.width(),
         height: cs.height(),
         goal,
@@ -355,7 +372,7 @@ pub fn solve(
         setup_ms,
         phases,
         guess,
-    }
+    })
 }
 
 /// Local decay rate |∇ ln ψ| of the guess per padded cell, 0 on cells that are not free.

@@ -16,8 +16,11 @@
 //!   a discrete fallback), resampling at a fixed spacing, smoothing that never leaves free cells.
 //! * [`astar`] — 8-connected A* on the same configuration space, for comparison.
 //! * [`planner`] — one request ([`planner::plan_path`] → [`shared_types::PathStatus`] and
-//!   waypoints) and the replanning state machine [`planner::Planner`] (new goal, grid change
-//!   along the path, periodic), with the `[planner]` config section.
+//!   waypoints) and the replanning state machine [`planner::Planner`] (plan once per goal;
+//!   replan when a new grid blocks the path ahead, the chair leaves the path or a goal without
+//!   a path is retried), with the `[planner]` config section.
+//! * [`worker`] — the thread that runs the state machine and every solve, so the service loop
+//!   never waits for one; a newer goal supersedes a running solve at its next cycle.
 //! * [`render`] — PNG of map, configuration space, potential and path.
 //! * [`synthetic`] — corridors, mazes and office floors for tests and benchmarks.
 //!
@@ -37,3 +40,4 @@ pub mod path;
 pub mod planner;
 pub mod render;
 pub mod synthetic;
+pub mod worker;

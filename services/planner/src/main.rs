@@ -10,8 +10,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 use wheelchair_planner::cspace::ConfigSpace;
-use wheelchair_planner::planner::{plan_path, GoalAction, PlanOutcome, Planner, PlannerConfig};
+use wheelchair_planner::planner::{plan_path, PlanOutcome, PlannerConfig};
 use wheelchair_planner::render;
+use wheelchair_planner::worker::PlanWorker;
 use wheelchair_runtime::config::load_section;
 use wheelchair_runtime::{exit_code, Cycle, Flow, Runtime, UsageError, Wake};
 
@@ -206,9 +207,11 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
     let poses = rt.subscriber(&topics::POSE)?;
     let goals = rt.subscriber(&topics::GOAL)?;
     let path_out = rt.publisher(&topics::PATH)?;
-    let mut planner = Planner::new(cfg);
+    // Solves and configuration-space builds run on the worker: this loop only copies inputs
+    // over and publishes, so Health goes out every period on any map size.
+    let worker = PlanWorker::spawn(cfg)?;
     let mut origin: Option<Header> = None;
-    let mut waiting_for_pose = false;
+    let mut grid_version: Option<u64> = None;
     rt.set_text("no goal");
     rt.run(
         Cycle::every(Duration::from_millis(100))
@@ -216,99 +219,30 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
             .input(&grids, None)
             .input(&poses, None),
         |_wake: Wake| {
-            let now = monotonic_ns();
-            let mut plan_now = false;
             if let Some(g) = grids.latest()? {
-                if planner.on_grid(&g) {
-                    tracing::info!(
-                        "new grid version {} blocks the current path: replanning",
-                        g.version
-                    );
-                    plan_now = true;
+                if grid_version != Some(g.version) {
+                    grid_version = Some(g.version);
+                    worker.send_map(GridMap::from_msg(&g), g.version);
                 }
             }
             if let Some(p) = poses.latest()? {
-                planner.on_pose(p.x, p.y);
+                worker.send_pose(p.x, p.y);
                 origin = Some(*p.header());
-                if waiting_for_pose {
-                    plan_now = true;
-                }
             }
             while let Some(g) = goals.take()? {
-                let goal_id = g.goal_id;
-                match planner.on_goal(&g) {
-                    GoalAction::Accepted => {
-                        tracing::info!(goal_id, x = g.x, y = g.y, "new goal");
-                        plan_now = true;
-                    }
-                    GoalAction::Unchanged => {}
-                    GoalAction::Cancelled => {
-                        tracing::info!(goal_id, "goal cancelled");
-                        waiting_for_pose = false;
-                        publish(
-                            &path_out,
-                            origin.as_ref(),
-                            now,
-                            &PlanOutcome::status_only(PathStatus::NoGoal, [g.x, g.y]),
-                            goal_id,
-                        )?;
-                        planner.note_published();
-                        rt.set_text("no goal");
-                    }
-                    GoalAction::Refused => {
-                        tracing::warn!(
-                            goal_id,
-                            x = g.x,
-                            y = g.y,
-                            "goal refused: coordinates are not finite"
-                        );
-                        waiting_for_pose = false;
-                        publish(
-                            &path_out,
-                            origin.as_ref(),
-                            now,
-                            &PlanOutcome::status_only(PathStatus::GoalOutsideMap, [g.x, g.y]),
-                            goal_id,
-                        )?;
-                        planner.note_published();
-                        rt.set_text("goal refused (not finite)");
-                    }
-                }
+                worker.send_goal(*g);
             }
-            if plan_now || planner.replan_due(now) {
-                match planner.plan(now) {
-                    Some(out) => {
-                        waiting_for_pose = false;
-                        let goal_id = planner.goal().map_or(0, |g| g.goal_id);
-                        if out.status != PathStatus::Ok {
-                            tracing::warn!(goal_id, status = out.status.name(), "no path");
-                        } else if !out.reused_field {
-                            tracing::info!(
-                                goal_id,
-                                sweeps = out.sweeps,
-                                solve_ms = out.solve_ms,
-                                warm = out.warm_started,
-                                length_m = out.length_m,
-                                "planned"
-                            );
-                        }
-                        publish(&path_out, origin.as_ref(), now, &out, goal_id)?;
-                        planner.note_published();
-                        rt.set_text(&format!("{} {:.1} m", out.status.name(), out.length_m));
-                    }
-                    None if planner.goal().is_some() => {
-                        waiting_for_pose = true;
-                        rt.set_text("waiting for pose");
-                    }
-                    None => {}
-                }
+            let now = monotonic_ns();
+            for r in worker.reports()? {
+                publish(&path_out, origin.as_ref(), now, &r.outcome, r.goal_id)?;
             }
-            let stats = planner.stats;
-            for (i, v) in stats.counters().into_iter().enumerate() {
+            let st = worker.state();
+            for (i, v) in st.stats.counters().into_iter().enumerate() {
                 rt.set_counter(i, v);
             }
+            rt.set_text(&st.text);
             rt.set_errors(grids.errors() + poses.errors() + goals.errors());
-            rt.set_state(if planner.cspace().is_some() {
+            rt.set_state(if st.has_map {
                 ServiceState::Running
             } else {
                 ServiceState::Degraded

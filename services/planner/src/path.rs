@@ -326,7 +326,32 @@ pub fn smooth(cs: &ConfigSpace, points: &mut [[f64; 2]], passes: u32, weight: f6
     }
 }
 
-/// Whether every segment of the polyline crosses only free cells.
+/// The distance from `p` to the polyline `points` and the index of the vertex that starts
+/// its nearest segment: where along a published path the chair is, and how far off it. `None`
+/// for an empty polyline.
+pub fn nearest_on(points: &[[f64; 2]], p: [f64; 2]) -> Option<(f64, usize)> {
+    let dist_to = |a: [f64; 2], b: [f64; 2]| {
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len2 = dx * dx + dy * dy;
+        let t = if len2 > 0.0 {
+            (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        ((a[0] + t * dx - p[0]).powi(2) + (a[1] + t * dy - p[1]).powi(2)).sqrt()
+    };
+    match points {
+        [] => None,
+        [a] => Some((dist_to(*a, *a), 0)),
+        _ => points
+            .windows(2)
+            .enumerate()
+            .map(|(k, w)| (dist_to(w[0], w[1]), k))
+            .min_by(|x, y| x.0.total_cmp(&y.0)),
+    }
+}
+
+/// Whether every segment of the polyline crosses only free cells (a single point: lies in one).
 pub fn is_safe(cs: &ConfigSpace, points: &[[f64; 2]]) -> bool {
     points.len() == 1 && cs.is_free_point(points[0][0], points[0][1])
         || points.windows(2).all(|w| cs.segment_is_free(w[0], w[1]))

@@ -1,7 +1,7 @@
 //! The planning service's logic, without IPC: one planning request ([`plan_path`]) and the
 //! replanning state machine ([`Planner`]) that `main.rs` feeds with grids, poses, goals and ticks.
 
-use crate::cspace::ConfigSpace;
+use crate::cspace::{ConfigSpace, Corridor};
 use crate::harmonic::{self, Potential, SolverConfig};
 use crate::path::{self, PathConfig};
 use serde::Deserialize;
@@ -17,9 +17,17 @@ pub struct PlannerConfig {
     pub robot_radius_m: f64,
     /// Whether never-observed (and undecided) cells count as obstacles (default true).
     pub unknown_is_obstacle: bool,
-    /// Replanning period while a goal is active, seconds (default 1.0; 0 disables periodic
-    /// replanning, leaving goal and map-change triggers).
+    /// Periodic replanning while a goal is active, seconds (default 0: off). A path is kept
+    /// until a new grid blocks the part ahead of the chair, the goal changes or the chair
+    /// leaves the path (`off_path_m`); replanning on a clock only spends CPU on the same answer.
     pub replan_period_s: f64,
+    /// A goal that got no path (unreachable, start in an obstacle, no map yet) is planned again
+    /// this often on the newest map, seconds (default 2.0; 0 = only on a new goal or grid
+    /// change). The first grids of a run may still be settling.
+    pub retry_period_s: f64,
+    /// The chair farther than this from its path (localization jump, a detour round a person)
+    /// starts a replan from where it is, metres (default 0.5; 0 = off).
+    pub off_path_m: f64,
     /// Relaxation factor of the multigrid's fine-level Gauss-Seidel smoother, 0 < ω < 2; 0
     /// means 1 (plain Gauss-Seidel, what a multigrid smoother wants). Default 0. (The key
     /// keeps its old name, from when the solver was SOR, so existing configs stay valid.)
@@ -60,7 +68,9 @@ impl Default for PlannerConfig {
         Self {
             robot_radius_m: 0.20,
             unknown_is_obstacle: true,
-            replan_period_s: 1.0,
+            replan_period_s: 0.0,
+            retry_period_s: 2.0,
+            off_path_m: 0.5,
             sor_omega: 0.0,
             tolerance: 1e-3,
             max_sweeps: 400,
@@ -99,6 +109,12 @@ impl PlannerConfig {
         }
         if !(self.replan_period_s.is_finite() && self.replan_period_s >= 0.0) {
             return bad("replan_period_s", "must be >= 0");
+        }
+        if !(self.retry_period_s.is_finite() && self.retry_period_s >= 0.0) {
+            return bad("retry_period_s", "must be >= 0");
+        }
+        if !(self.off_path_m.is_finite() && self.off_path_m >= 0.0) {
+            return bad("off_path_m", "must be a finite distance >= 0");
         }
         if !(self.sor_omega == 0.0 || (self.sor_omega > 0.0 && self.sor_omega < 2.0)) {
             return bad("sor_omega", "must be 0 (automatic) or in (0, 2)");
@@ -268,20 +284,36 @@ pub fn plan_path(
     cfg: &PlannerConfig,
     cache: &mut Option<FieldCache>,
 ) -> PlanOutcome {
+    plan_path_unless(cs, generation, start, goal, cfg, cache, &|| false)
+        .expect("a plan that is never cancelled ends")
+}
+
+/// [`plan_path`], abandoned at the next multigrid cycle once `cancelled()` says so (a newer
+/// goal superseded this one); `None` then, and `cache` keeps the field it had.
+pub fn plan_path_unless(
+    cs: &ConfigSpace,
+    generation: u64,
+    start: [f64; 2],
+    goal: [f64; 2],
+    cfg: &PlannerConfig,
+    cache: &mut Option<FieldCache>,
+    cancelled: &dyn Fn() -> bool,
+) -> Option<PlanOutcome> {
+    let status = |s, at| Some(PlanOutcome::status_only(s, at));
     if !(goal[0].is_finite() && goal[1].is_finite()) {
-        return PlanOutcome::status_only(PathStatus::GoalOutsideMap, goal);
+        return status(PathStatus::GoalOutsideMap, goal);
     }
     let (goal_cell, goal_pt) = match place_end(cs, goal, cfg.goal_snap_m) {
         Ok(v) => v,
-        Err(false) => return PlanOutcome::status_only(PathStatus::GoalOutsideMap, goal),
-        Err(true) => return PlanOutcome::status_only(PathStatus::GoalInObstacle, goal),
+        Err(false) => return status(PathStatus::GoalOutsideMap, goal),
+        Err(true) => return status(PathStatus::GoalInObstacle, goal),
     };
     if !(start[0].is_finite() && start[1].is_finite()) {
-        return PlanOutcome::status_only(PathStatus::StartInObstacle, goal_pt);
+        return status(PathStatus::StartInObstacle, goal_pt);
     }
     let (start_cell, start_pt) = match place_end(cs, start, cfg.start_snap_m) {
         Ok(v) => v,
-        Err(_) => return PlanOutcome::status_only(PathStatus::StartInObstacle, goal_pt),
+        Err(_) => return status(PathStatus::StartInObstacle, goal_pt),
     };
     let same_goal = cache.as_ref().is_some_and(|c| {
         c.potential.goal == goal_cell
@@ -293,13 +325,19 @@ pub fn plan_path(
         out.reused_field = true;
         out.converged = true;
     } else {
+        // The field's domain is the goal's component: a closed room is told at once (a flood
+        // fill, milliseconds), not after a whole solve.
+        if !cs.connected(goal_cell, start_cell) {
+            out.status = PathStatus::Unreachable;
+            return Some(out);
+        }
         let warm = if same_goal {
             cache.as_ref().map(|c| &c.potential)
         } else {
             None
         };
         let t0 = Instant::now();
-        let potential = harmonic::solve(cs, goal_cell, &cfg.solver(), warm);
+        let potential = harmonic::solve_unless(cs, goal_cell, &cfg.solver(), warm, cancelled)?;
         out.solve_ms = t0.elapsed().as_secs_f64() * 1e3;
         out.sweeps = potential.sweeps;
         out.cycles = potential.cycles;
@@ -313,7 +351,7 @@ pub fn plan_path(
     let pot = &cache.as_ref().expect("field just stored").potential;
     if !pot.reaches(start_cell.0 as i64, start_cell.1 as i64) {
         out.status = PathStatus::Unreachable;
-        return out;
+        return Some(out);
     }
     let pc = cfg.path();
     let (gcx, gcy) = cs.grid.center_of(goal_cell.0, goal_cell.1);
@@ -333,11 +371,11 @@ pub fn plan_path(
     if !path::is_safe(cs, &points) || points.len() > PATH_CAPACITY {
         // Never publish a path into a wall; this is a bug if it ever happens.
         out.status = PathStatus::Unreachable;
-        return out;
+        return Some(out);
     }
     out.length_m = path::length_m(&points);
     out.points = points;
-    out
+    Some(out)
 }
 
 /// Counters the service publishes in `Health::counters` (documented in the README).
@@ -359,6 +397,15 @@ pub struct PlannerStats {
     pub refused_goals: u64,
     /// Plans that ended in a status other than ok or no_goal.
     pub failed_plans: u64,
+    /// New grid versions that left the path ahead clear (kept for the next plan; no rebuild,
+    /// no replan). Logged, not in `Health`.
+    pub clear_grids: u64,
+    /// Configuration spaces built (a new map geometry, a blocked path, a plan on a newer map).
+    pub cspace_builds: u64,
+    /// Replans because the chair was farther than `off_path_m` from its path. Logged.
+    pub off_path_replans: u64,
+    /// Solves abandoned for a newer goal. Logged.
+    pub superseded_solves: u64,
 }
 
 impl PlannerStats {
@@ -401,7 +448,25 @@ pub struct ActiveGoal {
     pub y: f64,
 }
 
+/// What [`Planner::plan_unless`] did.
+#[derive(Clone, Debug)]
+pub enum Planning {
+    /// An outcome to publish (a path, or the status that says why there is none).
+    Done(PlanOutcome),
+    /// A goal is active but no pose has arrived yet: plan when it does.
+    WaitingForPose,
+    /// No goal is active.
+    NoGoal,
+    /// The solve was abandoned for newer input (see [`plan_path_unless`]).
+    Superseded,
+}
+
 /// The replanning state machine: keeps the latest map, pose and goal, and decides when to plan.
+///
+/// It plans once per goal and keeps that path. It plans again only when a new map blocks the
+/// part of the path ahead of the chair ([`Planner::on_map`]), when the chair is farther than
+/// `off_path_m` from it ([`Planner::on_pose`]), when the goal changes, when a goal without a
+/// path is retried (`retry_period_s`), or on the optional clock (`replan_period_s`).
 pub struct Planner {
     cfg: PlannerConfig,
     cspace: Option<ConfigSpace>,
@@ -412,6 +477,10 @@ pub struct Planner {
     cache: Option<FieldCache>,
     last_plan_ns: Option<u64>,
     last_path: Option<PlanOutcome>,
+    /// The cells that can block `last_path` in maps of the configuration space's geometry.
+    corridor: Corridor,
+    /// The newest map, when it is not the one `cspace` was built from (same geometry).
+    pending: Option<GridMap>,
     /// Counters for `Health`.
     pub stats: PlannerStats,
 }
@@ -429,6 +498,8 @@ impl Planner {
             cache: None,
             last_plan_ns: None,
             last_path: None,
+            corridor: Corridor::default(),
+            pending: None,
             stats: PlannerStats::default(),
         }
     }
@@ -448,22 +519,92 @@ impl Planner {
         self.pose
     }
 
+    /// The configuration.
+    pub fn config(&self) -> &PlannerConfig {
+        &self.cfg
+    }
+
+    /// The index of the path segment nearest to the latest pose: where the path ahead begins.
+    fn segment_ahead(&self) -> usize {
+        match (&self.last_path, self.pose) {
+            (Some(p), Some(q)) => path::nearest_on(&p.points, q).map_or(0, |(_, k)| k),
+            _ => 0,
+        }
+    }
+
+    /// Builds the configuration space of `map`, a new generation.
+    fn build(&mut self, map: &GridMap) {
+        let cs = ConfigSpace::build(map, self.cfg.robot_radius_m, self.cfg.unknown_is_obstacle);
+        self.generation += 1;
+        self.stats.cspace_builds += 1;
+        if let Some(p) = self
+            .last_path
+            .as_ref()
+            .filter(|p| p.status == PathStatus::Ok)
+        {
+            self.corridor = cs.corridor(&p.points);
+        }
+        self.cspace = Some(cs);
+    }
+
     /// Takes a new map (a static map file or a grid message copied to the heap). Returns true
-    /// when the current path crosses a cell the new map blocks, so the caller replans now.
-    pub fn on_map(&mut self, map: &GridMap, version: u64) -> bool {
+    /// when the path ahead of the chair crosses a cell the new map blocks, so the caller
+    /// replans now.
+    ///
+    /// A map of the geometry in use is checked against the path's [`Corridor`] only (a few
+    /// thousand cells) and kept for the next plan; the configuration space is rebuilt (a
+    /// distance transform of the whole floor, ~100 ms at 1.7 M cells) only when the map
+    /// blocks the path or a plan needs the newer map. The mapper publishes twice a second,
+    /// and in a lived-in building nearly every grid moves some cells.
+    pub fn on_map(&mut self, map: GridMap, version: u64) -> bool {
         if self.map_version == Some(version) && self.cspace.is_some() {
             return false;
         }
         self.map_version = Some(version);
-        let cs = ConfigSpace::build(map, self.cfg.robot_radius_m, self.cfg.unknown_is_obstacle);
-        self.generation += 1;
-        let blocked = match (&self.last_path, self.goal) {
-            (Some(p), Some(_)) if p.status == PathStatus::Ok => !path::is_safe(&cs, &p.points),
-            _ => false,
-        };
-        self.cspace = Some(cs);
+        let has_path = self.goal.is_some()
+            && self
+                .last_path
+                .as_ref()
+                .is_some_and(|p| p.status == PathStatus::Ok);
+        let same_geometry = self.cspace.as_ref().is_some_and(|cs| {
+            let g = &cs.grid;
+            (g.width, g.height, g.resolution, g.origin_x, g.origin_y)
+                == (
+                    map.width,
+                    map.height,
+                    map.resolution,
+                    map.origin_x,
+                    map.origin_y,
+                )
+        });
+        if !same_geometry {
+            self.pending = None;
+            self.build(&map);
+            let ahead = self.segment_ahead();
+            let blocked = has_path
+                && self.last_path.as_ref().is_some_and(|p| {
+                    !path::is_safe(
+                        self.cspace.as_ref().expect("just built"),
+                        &p.points[ahead..],
+                    )
+                });
+            if blocked {
+                self.stats.blocked_replans += 1;
+            }
+            return blocked;
+        }
+        let unknown = self.cfg.unknown_is_obstacle;
+        let blocked = has_path
+            && self
+                .corridor
+                .blocked_in(&map, unknown, self.segment_ahead());
         if blocked {
+            self.pending = None;
+            self.build(&map);
             self.stats.blocked_replans += 1;
+        } else {
+            self.pending = Some(map);
+            self.stats.clear_grids += 1;
         }
         blocked
     }
@@ -473,14 +614,29 @@ impl Planner {
         if self.map_version == Some(grid.version) && self.cspace.is_some() {
             return false;
         }
-        self.on_map(&GridMap::from_msg(grid), grid.version)
+        self.on_map(GridMap::from_msg(grid), grid.version)
     }
 
-    /// Takes the latest pose (map frame, metres).
-    pub fn on_pose(&mut self, x: f64, y: f64) {
-        if x.is_finite() && y.is_finite() {
-            self.pose = Some([x, y]);
+    /// Takes the latest pose (map frame, metres). Returns true when the chair is farther than
+    /// `off_path_m` from the current path, so the caller replans from where it is.
+    pub fn on_pose(&mut self, x: f64, y: f64) -> bool {
+        if !(x.is_finite() && y.is_finite()) {
+            return false;
         }
+        self.pose = Some([x, y]);
+        let off = self.cfg.off_path_m;
+        let off_path = off > 0.0
+            && self.goal.is_some()
+            && self
+                .last_path
+                .as_ref()
+                .filter(|p| p.status == PathStatus::Ok)
+                .and_then(|p| path::nearest_on(&p.points, [x, y]))
+                .is_some_and(|(d, _)| d > off);
+        if off_path {
+            self.stats.off_path_replans += 1;
+        }
+        off_path
     }
 
     /// Takes a goal message.
@@ -505,42 +661,79 @@ impl Planner {
             return GoalAction::Unchanged;
         }
         self.goal = Some(g);
+        self.last_path = None;
         GoalAction::Accepted
     }
 
-    /// Whether a periodic replan is due at `now_ns` (a goal is active and the period elapsed).
+    /// Whether a replan is due at `now_ns` without new input: the goal has no path yet and
+    /// `retry_period_s` has passed, or the optional `replan_period_s` clock ran out.
     pub fn replan_due(&self, now_ns: u64) -> bool {
-        if self.goal.is_none() || self.cfg.replan_period_s <= 0.0 {
+        if self.goal.is_none() {
             return false;
         }
-        match self.last_plan_ns {
-            None => true,
-            Some(t) => now_ns.saturating_sub(t) as f64 * 1e-9 >= self.cfg.replan_period_s,
-        }
+        let Some(t) = self.last_plan_ns else {
+            return true;
+        };
+        let since = now_ns.saturating_sub(t) as f64 * 1e-9;
+        let failed = self
+            .last_path
+            .as_ref()
+            .is_none_or(|p| p.status != PathStatus::Ok);
+        let retry = self.cfg.retry_period_s;
+        let period = self.cfg.replan_period_s;
+        failed && retry > 0.0 && since >= retry || period > 0.0 && since >= period
     }
 
     /// Plans for the active goal from the latest pose. `None` when there is no goal, or no pose
     /// yet (the plan follows when the first pose arrives).
     pub fn plan(&mut self, now_ns: u64) -> Option<PlanOutcome> {
-        let goal = self.goal?;
-        let Some(cs) = self.cspace.as_ref() else {
+        match self.plan_unless(now_ns, &|| false) {
+            Planning::Done(out) => Some(out),
+            _ => None,
+        }
+    }
+
+    /// [`Planner::plan`], abandoned at the next multigrid cycle once `cancelled()` says so.
+    pub fn plan_unless(&mut self, now_ns: u64, cancelled: &dyn Fn() -> bool) -> Planning {
+        let Some(goal) = self.goal else {
+            return Planning::NoGoal;
+        };
+        if self.cspace.is_none() {
             self.last_plan_ns = Some(now_ns);
             self.stats.failed_plans += 1;
-            return Some(PlanOutcome::status_only(
+            return Planning::Done(PlanOutcome::status_only(
                 PathStatus::NoMap,
                 [goal.x, goal.y],
             ));
+        }
+        let Some(start) = self.pose else {
+            return Planning::WaitingForPose;
         };
-        let start = self.pose?;
-        self.last_plan_ns = Some(now_ns);
-        let out = plan_path(
+        // Plan on the newest map; rebuild only if its obstacles differ from the space's.
+        if let Some(m) = self.pending.take() {
+            let unknown = self.cfg.unknown_is_obstacle;
+            if !self
+                .cspace
+                .as_ref()
+                .is_some_and(|cs| cs.same_obstacles(&m, unknown))
+            {
+                self.build(&m);
+            }
+        }
+        let cs = self.cspace.as_ref().expect("a map has arrived");
+        let Some(out) = plan_path_unless(
             cs,
             self.generation,
             start,
             [goal.x, goal.y],
             &self.cfg,
             &mut self.cache,
-        );
+            cancelled,
+        ) else {
+            self.stats.superseded_solves += 1;
+            return Planning::Superseded;
+        };
+        self.last_plan_ns = Some(now_ns);
         if !out.reused_field && out.sweeps > 0 || out.solve_ms > 0.0 {
             if out.warm_started {
                 self.stats.warm_solves += 1;
@@ -552,9 +745,12 @@ impl Planner {
         }
         if out.status != PathStatus::Ok {
             self.stats.failed_plans += 1;
+            self.corridor = Corridor::default();
+        } else {
+            self.corridor = cs.corridor(&out.points);
         }
         self.last_path = Some(out.clone());
-        Some(out)
+        Planning::Done(out)
     }
 
     /// Counts one published path.
@@ -578,7 +774,7 @@ mod tests {
             .lines()
             .filter(|l| !l.trim_start().starts_with('#') && l.contains(" = "))
             .count();
-        assert_eq!(keys, 13, "one line per field of PlannerConfig");
+        assert_eq!(keys, 15, "one line per field of PlannerConfig");
     }
 
     #[test]
@@ -628,37 +824,98 @@ mod tests {
     }
 
     #[test]
-    fn replanning_follows_goals_map_changes_and_the_period() {
+    fn replanning_follows_goals_map_changes_and_the_chair_not_a_clock() {
+        const S: u64 = 1_000_000_000;
         let mut p = Planner::new(PlannerConfig::default());
         assert_eq!(p.on_goal(&goal(1, 3.0, 1.5, 0)), GoalAction::Accepted);
-        // No map yet.
-        p.on_pose(0.8, 1.5);
+        // No map yet: no_map, retried after retry_period_s (2 s).
+        assert!(!p.on_pose(0.8, 1.5));
         assert_eq!(p.plan(0).unwrap().status, PathStatus::NoMap);
+        assert!(!p.replan_due(S) && p.replan_due(2 * S + 1));
         let map = open_room();
-        assert!(!p.on_map(&map, 1));
-        let out = p.plan(1).unwrap();
+        assert!(!p.on_map(map.clone(), 1));
+        let out = p.plan(3 * S).unwrap();
         assert_eq!(out.status, PathStatus::Ok);
-        assert!(!p.replan_due(500_000_000) && p.replan_due(1_000_000_001));
-        // A wall across the room blocks the path: replan now, and the answer is unreachable.
-        let mut walled = map.clone();
+        // A good path is kept: no clock replans it.
+        assert!(!p.replan_due(3 * S + 600 * S));
+        // A new grid version with the same obstacles changes nothing.
+        assert!(!p.on_map(map.clone(), 2));
+        assert_eq!(p.stats.clear_grids, 1);
+        assert_eq!(
+            p.stats.cspace_builds, 1,
+            "a grid that blocks nothing builds nothing"
+        );
+        // The chair 0.3 m off the path: kept; 0.7 m off (more than off_path_m): replan.
+        assert!(!p.on_pose(1.5, 1.8));
+        assert!(p.on_pose(1.5, 2.2));
+        assert_eq!(p.stats.off_path_replans, 1);
+        let out = p.plan(4 * S).unwrap();
+        assert_eq!(out.status, PathStatus::Ok);
+        assert!(out.reused_field, "same map, same goal: no solve");
+        // The chair 70 % of the way along; a box on the path 10 % along (behind it) blocks
+        // nothing ahead, the same box 90 % along does.
+        let at = |f: f64| out.points[((out.points.len() - 1) as f64 * f) as usize];
+        let [x, y] = at(0.7);
+        assert!(!p.on_pose(x, y));
+        let boxed = |c: [f64; 2]| {
+            let mut m = map.clone();
+            let (i, j) = m.cell_of(c[0], c[1]).unwrap();
+            let k = m.index(i, j);
+            m.cells[k] = CELL_MAX;
+            m
+        };
+        let behind = boxed(at(0.1));
+        assert!(!p.on_map(behind.clone(), 3), "an obstacle behind the chair");
+        let mut ahead = Planner::new(PlannerConfig::default());
+        ahead.on_goal(&goal(1, 3.0, 1.5, 0));
+        ahead.on_map(map.clone(), 1);
+        ahead.on_pose(0.8, 1.5);
+        let first = ahead.plan(0).unwrap().points;
+        ahead.on_pose(first[0][0], first[0][1]);
+        let late = first[((first.len() - 1) as f64 * 0.9) as usize];
+        let mut m = map.clone();
+        let (i, j) = m.cell_of(late[0], late[1]).unwrap();
+        let k = m.index(i, j);
+        m.cells[k] = CELL_MAX;
+        assert!(ahead.on_map(m, 2), "an obstacle on the path ahead");
+        // A wall across the room ahead blocks the path: replan now, and it is unreachable.
+        let mut walled = behind.clone();
         for j in 0..60 {
             let k = walled.index(40, j);
             walled.cells[k] = CELL_MAX;
         }
-        assert!(p.on_map(&walled, 2));
+        assert!(!p.on_pose(1.5, 2.2), "back at the path's start");
+        assert!(p.on_map(walled.clone(), 4));
         assert_eq!(p.stats.blocked_replans, 1);
-        assert_eq!(p.plan(2).unwrap().status, PathStatus::Unreachable);
+        let out = p.plan(5 * S).unwrap();
+        assert_eq!(out.status, PathStatus::Unreachable);
+        assert_eq!(out.sweeps, 0, "the flood fill tells, no solve");
+        // A goal without a path is retried.
+        assert!(!p.replan_due(6 * S) && p.replan_due(7 * S + 1));
         // The same version again is skipped.
-        assert!(!p.on_map(&walled, 2));
+        assert!(!p.on_map(walled.clone(), 4));
         assert_eq!(
             p.on_goal(&goal(2, f64::INFINITY, 0.0, 0)),
             GoalAction::Refused
         );
         assert_eq!(p.stats.refused_goals, 1);
-        assert!(p.plan(3).is_none(), "no goal after a refusal");
+        assert!(p.plan(8 * S).is_none(), "no goal after a refusal");
         assert_eq!(p.on_goal(&goal(3, 1.0, 1.0, 0)), GoalAction::Accepted);
         assert_eq!(p.on_goal(&goal(3, 1.0, 1.0, 0)), GoalAction::Unchanged);
         assert_eq!(p.on_goal(&goal(3, 0.0, 0.0, 1)), GoalAction::Cancelled);
         assert!(p.goal().is_none() && !p.replan_due(u64::MAX));
+    }
+
+    #[test]
+    fn the_optional_clock_still_replans_when_set() {
+        let mut p = Planner::new(PlannerConfig {
+            replan_period_s: 1.0,
+            ..Default::default()
+        });
+        p.on_goal(&goal(1, 3.0, 1.5, 0));
+        p.on_pose(0.8, 1.5);
+        p.on_map(open_room(), 1);
+        assert_eq!(p.plan(0).unwrap().status, PathStatus::Ok);
+        assert!(!p.replan_due(500_000_000) && p.replan_due(1_000_000_001));
     }
 }
