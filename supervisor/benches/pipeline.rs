@@ -7,8 +7,15 @@
 //! ```text
 //! cargo build --release --workspace --bins
 //! cargo bench -p wheelchair --bench pipeline [-- --seconds 60]
+//! cargo bench -p wheelchair --bench pipeline -- --warehouse [--seconds 180]
 //! cargo bench -p wheelchair --bench pipeline -- --host-only --seconds 60   # the probe alone
 //! ```
+//!
+//! `--warehouse` drives back and forth along a 44 m trip of nav2's warehouse map
+//! (`tests/data/maps/warehouse.yaml`, 1006 x 1674 cells; a new goal and a whole-floor solve at
+//! every leg) and also prints the planner's share of a core and its longest Health gap (its loop
+//! stalls), against the targets for a building-sized map: planner at most 5 %, the six at most
+//! 15 %, no Health gap of 200 ms.
 //!
 //! It runs the real binaries (the supervisor finds the services next to itself), so build them
 //! first. The mission report is kept in `target/pipeline-bench.json`. The load average is
@@ -32,10 +39,14 @@ use wheelchair::service::Service;
 fn main() {
     let mut seconds = 60.0f64;
     let mut host_only = false;
+    let mut warehouse = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         if a == "--host-only" {
             host_only = true;
+        }
+        if a == "--warehouse" {
+            warehouse = true;
         }
         if a == "--seconds" {
             seconds = args
@@ -77,11 +88,32 @@ fn main() {
     }
     let report = dir.join("../pipeline-bench.json");
     let run_dir = std::env::temp_dir().join(format!("wheelchair-pipeline-{}", std::process::id()));
-    eprintln!("pipeline: {seconds} s simulated mission on the default world ...");
+    let world =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/maps/warehouse.yaml");
+    let world_args: Vec<String> = if warehouse {
+        [
+            "--world",
+            world.to_str().expect("UTF-8 path"),
+            "--start=-12,-22,1.5708",
+            "--goal=0,16",
+        ]
+        .map(String::from)
+        .to_vec()
+    } else {
+        Vec::new()
+    };
+    let name = if warehouse {
+        "the warehouse"
+    } else {
+        "the default world"
+    };
+    eprintln!("pipeline: {seconds} s simulated mission on {name} ...");
     let load_before = load_average();
     let (status, host, steal) = while_probing(|| {
         Command::new(&exe)
-            .args(["sim", "--laps", "1000", "--timeout"])
+            .arg("sim")
+            .args(&world_args)
+            .args(["--laps", "1000", "--timeout"])
             .arg(seconds.to_string())
             .arg("--report")
             .arg(&report)
@@ -112,10 +144,25 @@ fn main() {
     }
     let six = f("cpu_percent_six_services");
     let p99_ms = f("e2e_latency_p99_us") / 1e3;
+    let six_target = if warehouse { 15.0 } else { 10.0 };
     println!(
-        "    {:<11} {six:>6.2}   target <= 10: {}",
+        "    {:<11} {six:>6.2}   target <= {six_target}: {}",
         "six",
-        verdict(six <= 10.0)
+        verdict(six <= six_target)
+    );
+    let planner = r["cpu_percent"]["planner"].as_f64().unwrap_or(f64::NAN);
+    let gap = r["longest_health_gap_ms"]["planner"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
+    if warehouse {
+        println!(
+            "  planner {planner:.2} % of a core   target <= 5: {}",
+            verdict(planner <= 5.0)
+        );
+    }
+    println!(
+        "  planner's longest Health gap {gap:.1} ms (published every 100 ms)   target < 200 ms: {}",
+        verdict(gap < 200.0)
     );
     println!(
         "  e2e scan -> wheel command: p50 {:.2} ms, p99 {p99_ms:.2} ms   target p99 <= 5 ms: {}",
