@@ -173,8 +173,10 @@ pub fn describe_path(p: &Path) -> Result<String, String> {
             ))
         }
         other => Err(format!(
-            "no path to ({:.2}, {:.2}): the planner says {other:?}",
-            p.goal_x, p.goal_y
+            "no path to ({:.2}, {:.2}): the planner says {}",
+            p.goal_x,
+            p.goal_y,
+            other.name()
         )),
     }
 }
@@ -213,7 +215,9 @@ mod tests {
             "path to (3.00, 4.00): 3 waypoints, 7.00 m"
         );
         p.status = PathStatus::GoalInObstacle as u8;
-        assert!(describe_path(&p).unwrap_err().contains("GoalInObstacle"));
+        assert!(describe_path(&p)
+            .unwrap_err()
+            .ends_with("the planner says goal_in_obstacle"));
     }
 
     #[test]

@@ -192,3 +192,119 @@ fn check_config_accepts_the_fragment_and_names_a_bad_key() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("sor_omega"));
 }
+
+/// On nav2's warehouse (1006 x 1674 cells, a whole-floor solve of most of a second) the
+/// planner's loop keeps publishing Health, saying `planning`, while the worker solves; and the
+/// goals that can have no path are answered through `wheelchair goal` with their status: one in
+/// a closed room (`unreachable`, by the flood fill, no solve), one on a wall
+/// (`goal_in_obstacle`), one off the map (`goal_outside_map`).
+#[test]
+fn on_the_warehouse_health_flows_while_solving_and_bad_goals_get_their_status() {
+    let mut env = TestEnv::new("plan_wh");
+    let rt = env.runtime("planner_test");
+    let grid_pub = rt.publisher(&topics::GRID).unwrap();
+    let pose_pub = rt.publisher(&topics::POSE).unwrap();
+    let goal_pub = rt.publisher(&topics::GOAL).unwrap();
+    let path_sub = rt.subscriber(&topics::PATH).unwrap();
+    let health = rt.subscriber(&topics::health("planner")).unwrap();
+    env.spawn("planner", "wheelchair-planner", &["run"]);
+
+    let mut map = GridMap::load_yaml(data_dir().join("maps/warehouse.yaml")).unwrap();
+    // A closed 2 m room of walls on the open floor round (-12, -15).
+    let (ci, cj) = map.cell_of(-12.0, -15.0).unwrap();
+    for j in cj - 33..=cj + 33 {
+        for i in ci - 33..=ci + 33 {
+            if j.abs_diff(cj) == 33 || i.abs_diff(ci) == 33 {
+                let k = map.index(i, j);
+                map.cells[k] = shared_types::msg::CELL_MAX;
+            }
+        }
+    }
+    let feed = || {
+        grid_pub
+            .publish(None, monotonic_ns(), |g| {
+                map.write_into(g).unwrap();
+                g.version = 1;
+            })
+            .unwrap();
+        pose_pub
+            .publish(None, monotonic_ns(), |p| {
+                p.x = -12.0;
+                p.y = -22.0;
+                p.status = PoseStatus::Tracking as u8;
+            })
+            .unwrap();
+    };
+    // The planner may connect after the first send: feed until it reports a map.
+    wait_for(WAIT, "the planner to take the warehouse map", || {
+        feed();
+        std::thread::sleep(Duration::from_millis(100));
+        let mut running = None;
+        while let Some(h) = health.take().unwrap() {
+            running = (h.state() == shared_types::ServiceState::Running).then_some(());
+        }
+        running
+    });
+    // Until the path comes: every Health's send time, and whether one said "planning". The
+    // goal, the grid and the pose go out every half second (the same goal and grid version
+    // again are no-ops for the planner) in case a subscriber connected after the first send.
+    let (mut last_sent, mut longest_gap_ns, mut said_planning) = (0u64, 0u64, false);
+    let mut goal_sent: Option<std::time::Instant> = None;
+    let status = wait_for(Duration::from_secs(60), "the path to (0, 16)", || {
+        if goal_sent.is_none_or(|t| t.elapsed() > Duration::from_millis(500)) {
+            feed();
+            goal_pub
+                .publish(None, monotonic_ns(), |g| {
+                    g.goal_id = 1;
+                    g.x = 0.0;
+                    g.y = 16.0;
+                })
+                .unwrap();
+            goal_sent = Some(std::time::Instant::now());
+        }
+        while let Some(h) = health.take().unwrap() {
+            if last_sent > 0 {
+                longest_gap_ns = longest_gap_ns.max(h.header.sent_ns.saturating_sub(last_sent));
+            }
+            last_sent = h.header.sent_ns;
+            said_planning |= shared_types::msg::read_str(&h.text) == "planning";
+        }
+        let mut found = None;
+        while let Some(p) = path_sub.take().unwrap() {
+            if p.goal_id == 1 {
+                found = Some(p.status());
+            }
+        }
+        found
+    });
+    assert_eq!(status, PathStatus::Ok, "{}", env.stderr("planner"));
+    assert!(said_planning, "Health never said planning during the solve");
+    // The supervisor kills a planner that is silent for 1 s; its loop publishes every 100 ms.
+    assert!(
+        longest_gap_ns < 1_000_000_000,
+        "Health paused for {} ms during the solve",
+        longest_gap_ns / 1_000_000
+    );
+    for (x, y, says) in [
+        ("-12", "-15", "unreachable"),
+        ("-12", "-14.005", "goal_in_obstacle"),
+        ("100", "100", "goal_outside_map"),
+    ] {
+        let out = env
+            .command("wheelchair")
+            .args(["goal", "--", x, y])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "goal ({x}, {y}) has no path");
+        assert!(
+            err.contains(&format!("the planner says {says}")),
+            "goal ({x}, {y}): {err}"
+        );
+    }
+    assert!(
+        env.child("planner").try_wait().unwrap().is_none(),
+        "planner died: {}",
+        env.stderr("planner")
+    );
+}
