@@ -7,11 +7,14 @@
 //!   `WHEELCHAIR_NS` namespace prefix so parallel runs never see each other.
 //! * [`map`]: the ROS `map_server` map format (PGM + YAML) to and from [`map::GridMap`] and the
 //!   [`msg::OccupancyGrid`] message.
+//! * [`carmen`]: CARMEN text logs (`FLASER`, `ODOM`), the one reader and the one beam-angle
+//!   rule the mapper, the localizer and the sensor's replay share.
 //! * [`time`]: `CLOCK_MONOTONIC` nanoseconds, the one clock all processes on the host share.
 //!
 //! Units are SI throughout (metres, radians, seconds); ranges on the wire are millimetres as
 //! `u16`, like the sensor sends them.
 
+pub mod carmen;
 pub mod geometry;
 pub mod map;
 pub mod msg;

@@ -2,8 +2,9 @@
 //! mapper's builder, evaluation on the odd scans, config as TOML in `TUNE`; `SAVE=path.yaml`
 //! also writes the map for `wheelchair-localizer eval`.
 
+use shared_types::carmen::read_flaser;
 use wheelchair_localizer::eval::{evaluate, EvalOptions, ScanSelection};
-use wheelchair_localizer::{carmen, LocalizerConfig};
+use wheelchair_localizer::LocalizerConfig;
 
 const LOG: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
@@ -13,7 +14,7 @@ const LOG: &str = concat!(
 fn main() {
     let text = std::env::var("TUNE").unwrap_or_default();
     let cfg: LocalizerConfig = toml::from_str(&text).expect("TUNE is a [localizer] TOML body");
-    let records = wheelchair_mapper::carmen::read_flaser(std::path::Path::new(LOG)).unwrap();
+    let records = read_flaser(std::path::Path::new(LOG)).unwrap();
     let even: Vec<_> = records.iter().step_by(2).cloned().collect();
     let mapper = wheelchair_mapper::build::build_from_records(
         &even,
@@ -23,7 +24,7 @@ fn main() {
     if let Ok(p) = std::env::var("SAVE") {
         map.save_yaml(&p).unwrap();
     }
-    let log = carmen::read_log(LOG).unwrap();
+    let log = read_flaser(std::path::Path::new(LOG)).unwrap();
     let global = std::env::var("GLOBAL").is_ok();
     for seed in 1..=std::env::var("SEEDS")
         .ok()

@@ -2,13 +2,14 @@
 //! derived from the reference pose increments plus seeded motion-model noise, the localizer runs
 //! on the selected scans, and its published poses are compared with the reference.
 
-use crate::carmen::CarmenScan;
 use crate::config::LocalizerConfig;
 use crate::localizer::Localizer;
+use crate::measurement::ScanBeams;
 use crate::motion::{perturb, MotionNoise, OdometryIncrement};
 use crate::pose::{wrap_angle, Pose};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use shared_types::carmen::{Flaser, DEFAULT_FOV_DEG};
 use shared_types::map::GridMap;
 use shared_types::PoseStatus;
 use std::time::Instant;
@@ -72,14 +73,25 @@ pub struct EvalReport {
     pub mean_fit: f64,
 }
 
+/// The reference pose of a record (the laser's, which these logs' corrected poses are).
+pub fn reference_pose(f: &Flaser) -> Pose {
+    Pose::new(f.pose[0], f.pose[1], f.pose[2])
+}
+
+/// A record's scan as the filter's beams, over the logs' 180 degrees by the shared rule
+/// ([`shared_types::carmen::beam_angles`]), through the wire scan the live service gets.
+pub fn beams_of(f: &Flaser) -> ScanBeams {
+    ScanBeams::from_laser_scan(&f.to_scan(DEFAULT_FOV_DEG.to_radians()))
+}
+
 /// Runs the localizer over `log` in `map`.
 pub fn evaluate(
     map: GridMap,
-    log: &[CarmenScan],
+    log: &[Flaser],
     cfg: &LocalizerConfig,
     opts: &EvalOptions,
 ) -> Result<EvalReport, crate::measurement::FieldError> {
-    let scans: Vec<&CarmenScan> = log
+    let scans: Vec<&Flaser> = log
         .iter()
         .enumerate()
         .filter(|(i, _)| opts.scans.includes(*i))
@@ -87,7 +99,7 @@ pub fn evaluate(
         .collect();
     let mut cfg = cfg.clone();
     cfg.initial_pose = match (opts.global, scans.first()) {
-        (false, Some(s)) => Some([s.pose.x, s.pose.y, s.pose.theta]),
+        (false, Some(s)) => Some(s.pose),
         _ => None,
     };
     cfg.seed = opts.seed;
@@ -95,7 +107,7 @@ pub fn evaluate(
     loc.set_map(map)?;
     let noise = MotionNoise::from_array(opts.odom_noise);
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0x0D0_5EED);
-    let mut odom = scans.first().map(|s| s.pose).unwrap_or_default();
+    let mut odom = scans.first().map(|s| reference_pose(s)).unwrap_or_default();
     let mut prev: Option<Pose> = None;
     let (mut se_pos, mut se_ang, mut max_err) = (0.0, 0.0, 0.0f64);
     let mut durations = Vec::new();
@@ -103,12 +115,13 @@ pub fn evaluate(
     let mut fit_sum = 0.0;
     let (mut diverged, mut tracking) = (0usize, 0usize);
     for s in &scans {
+        let truth = reference_pose(s);
         if let Some(p) = prev {
-            let u = OdometryIncrement::between(&p, &s.pose);
+            let u = OdometryIncrement::between(&p, &truth);
             odom = perturb(&odom, &u, &noise, &mut rng);
         }
-        prev = Some(s.pose);
-        let beams = s.beams();
+        prev = Some(truth);
+        let beams = beams_of(s);
         let t0 = Instant::now();
         let Some(out) = loc.on_beams(&beams, odom) else {
             continue;
@@ -118,8 +131,8 @@ pub fn evaluate(
             particles += out.particles;
             fit_sum += u.fit;
         }
-        let e = out.pose.distance(&s.pose);
-        let a = wrap_angle(out.pose.theta - s.pose.theta);
+        let e = out.pose.distance(&truth);
+        let a = wrap_angle(out.pose.theta - truth.theta);
         se_pos += e * e;
         se_ang += a * a;
         max_err = max_err.max(e);

@@ -16,7 +16,8 @@
 //! * [`localizer`]: the service logic — filter update after a configured travel or rotation,
 //!   the published pose propagated with odometry in between, status
 //!   (initializing / global / tracking / lost), initial and restored poses.
-//! * [`eval`], [`carmen`]: `wheelchair-localizer eval` on CARMEN logs with reference poses.
+//! * [`eval`]: `wheelchair-localizer eval` on CARMEN logs with reference poses (read by
+//!   [`shared_types::carmen`]).
 //! * [`sim`]: a synthetic building, drive, laser and odometry for tests and benchmarks.
 //!
 //! Run: `wheelchair-localizer run --config deploy/config/sim.toml`;
@@ -46,7 +47,6 @@
 //! odometry, implausible odometry readings (faster than `odom_max_speed_m_s` /
 //! `odom_max_rate_rad_s`, or a jump; the scans then carry the pose alone), and failed map loads.
 
-pub mod carmen;
 pub mod config;
 pub mod eval;
 pub mod filter;

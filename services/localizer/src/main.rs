@@ -18,7 +18,7 @@ use std::time::Duration;
 use wheelchair_localizer::eval::{evaluate, EvalOptions, ScanSelection};
 use wheelchair_localizer::measurement::ModelKind;
 use wheelchair_localizer::state::SavedPose;
-use wheelchair_localizer::{carmen, FieldBuilder, Localizer, LocalizerConfig, Pose};
+use wheelchair_localizer::{FieldBuilder, Localizer, LocalizerConfig, Pose};
 use wheelchair_runtime::config::{load_section, resolve, ConfigError};
 use wheelchair_runtime::{exit_code, Cycle, Flow, Runtime, UsageError, Wake};
 
@@ -145,7 +145,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 };
             }
             let grid = load_map(&map)?;
-            let records = carmen::read_log(&log).map_err(|e| UsageError(e.to_string()))?;
+            let records =
+                shared_types::carmen::read_flaser(&log).map_err(|e| UsageError(e.to_string()))?;
             if records.is_empty() {
                 return Err(UsageError(format!("{}: no FLASER lines", log.display())).into());
             }

@@ -3,10 +3,10 @@
 //! localizer then runs on the odd-numbered scans with odometry made from the reference pose
 //! increments plus seeded noise, and is compared with the reference poses.
 
+use shared_types::carmen::read_flaser;
 use wheelchair_localizer::eval::{evaluate, EvalOptions, ScanSelection};
-use wheelchair_localizer::{carmen, LocalizerConfig};
+use wheelchair_localizer::LocalizerConfig;
 use wheelchair_mapper::build::build_from_records;
-use wheelchair_mapper::carmen::read_flaser;
 use wheelchair_mapper::MapperConfig;
 
 const LOG: &str = concat!(
@@ -35,7 +35,7 @@ fn even_map() -> shared_types::map::GridMap {
 #[test]
 fn odd_scans_localize_within_10_cm_in_a_map_of_the_even_scans() {
     let map = even_map();
-    let log = carmen::read_log(LOG).unwrap();
+    let log = read_flaser(std::path::Path::new(LOG)).unwrap();
     // A real map fits worse than the simulated building (mean per-beam fit 0.3 instead of 0.9),
     // so "lost" needs a lower absolute threshold; correlated real beams want a flatter product.
     let cfg = LocalizerConfig {

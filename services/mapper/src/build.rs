@@ -1,10 +1,11 @@
 //! Offline map building from a log that carries poses (CARMEN corrected logs), and a PNG
 //! rendering of a map for people to look at.
 
-use crate::carmen::{read_flaser, CarmenError, FlaserRecord};
 use crate::config::MapperConfig;
 use crate::grid::OccupancyMap;
+use crate::insert::Pose2;
 use crate::mapper::Mapper;
+use shared_types::carmen::{read_flaser, CarmenError, Flaser, DEFAULT_FOV_DEG};
 use shared_types::map::GridMap;
 use shared_types::CELL_UNKNOWN;
 use std::path::{Path, PathBuf};
@@ -22,9 +23,17 @@ pub enum BuildError {
     Map(#[from] shared_types::map::MapError),
 }
 
+/// The field of view of the logs' lasers (CARMEN does not store it).
+const FOV: f64 = DEFAULT_FOV_DEG * std::f64::consts::PI / 180.0;
+
+/// The laser pose of a record.
+fn pose_of(r: &Flaser) -> Pose2 {
+    Pose2::new(r.pose[0], r.pose[1], r.pose[2])
+}
+
 /// Fuses every record, in order, at its logged pose (the laser's pose: CARMEN logs store it, so
 /// the mounting offset is taken as zero). Returns the mapper so callers can inspect the grid.
-pub fn build_from_records(records: &[FlaserRecord], cfg: &MapperConfig) -> Mapper {
+pub fn build_from_records(records: &[Flaser], cfg: &MapperConfig) -> Mapper {
     let cfg = MapperConfig {
         laser_x_m: 0.0,
         laser_y_m: 0.0,
@@ -33,16 +42,13 @@ pub fn build_from_records(records: &[FlaserRecord], cfg: &MapperConfig) -> Mappe
     };
     let mut mapper = Mapper::new(&cfg, OccupancyMap::blank(cfg.resolution_m, cfg.clamp()));
     for r in records {
-        mapper.insert_at(&r.to_scan(), &r.pose);
+        mapper.insert_at(&r.to_scan(FOV), &pose_of(r));
     }
     mapper
 }
 
 /// Reads a CARMEN log and builds its map.
-pub fn build_from_log(
-    log: &Path,
-    cfg: &MapperConfig,
-) -> Result<(Mapper, Vec<FlaserRecord>), BuildError> {
+pub fn build_from_log(log: &Path, cfg: &MapperConfig) -> Result<(Mapper, Vec<Flaser>), BuildError> {
     let records = read_flaser(log)?;
     if records.is_empty() {
         return Err(BuildError::Empty {
@@ -80,14 +86,15 @@ pub fn write_png(map: &GridMap, path: &Path) -> Result<(), BuildError> {
 
 /// Fraction of the records' hit endpoints (readings below the no-return code) that fall in a
 /// cell `map` marks occupied: a measure of how consistent, thin and sharp the walls are.
-pub fn endpoint_hit_fraction(map: &GridMap, records: &[FlaserRecord]) -> (usize, usize) {
+pub fn endpoint_hit_fraction(map: &GridMap, records: &[Flaser]) -> (usize, usize) {
     let (mut on, mut total) = (0, 0);
     for r in records {
-        let scan = r.to_scan();
+        let scan = r.to_scan(FOV);
+        let p = pose_of(r);
         for i in 0..scan.ranges().len() {
             let Some(d) = scan.range_m(i) else { continue };
-            let a = r.pose.theta + scan.angle(i) as f64;
-            let (x, y) = (r.pose.x + d as f64 * a.cos(), r.pose.y + d as f64 * a.sin());
+            let a = p.theta + scan.angle(i) as f64;
+            let (x, y) = (p.x + d as f64 * a.cos(), p.y + d as f64 * a.sin());
             total += 1;
             if let Some((ci, cj)) = map.cell_of(x, y) {
                 on += GridMap::is_occupied_value(map.get(ci, cj)) as usize;

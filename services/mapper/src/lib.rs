@@ -9,7 +9,8 @@
 //! * [`mapper`]: the live mapper: scans matched to the localizer's poses by time stamp, the
 //!   mapping and navigation modes, when to save.
 //! * [`persist`]: atomic save (PGM + YAML for map_server, plus raw log-odds) and reload.
-//! * [`carmen`], [`build`]: offline map building from CARMEN corrected logs, PNG rendering.
+//! * [`build`]: offline map building from CARMEN corrected logs (read by
+//!   [`shared_types::carmen`]), PNG rendering.
 //!
 //! Inputs: `scan` (LaserScan) and `pose` (PoseEstimate). Output: `grid` (OccupancyGrid, 2 Hz,
 //! written in place, `version` bumped when cells change). Run it as
@@ -17,7 +18,6 @@
 //! `wheelchair-mapper build --log LOG --out MAP.yaml [--png MAP.png]`.
 
 pub mod build;
-pub mod carmen;
 pub mod config;
 pub mod grid;
 pub mod insert;

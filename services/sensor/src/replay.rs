@@ -16,10 +16,10 @@
 //! range); values below 20 mm are error codes. Odometry is dead-reckoned from the ticks with the
 //! publishers' constants (configurable, see [`ReplayConfig`]).
 
-use flate2::read::MultiGzDecoder;
 use serde::Deserialize;
+use shared_types::carmen;
 use shared_types::{LaserScan, Odometry, SCAN_CAPACITY};
-use std::io::{BufRead, BufReader, Read};
+use std::io::BufRead;
 use std::path::Path;
 
 /// `[sensor.replay]` configuration.
@@ -35,8 +35,8 @@ pub struct ReplayConfig {
     /// With speed 0, the gap between two records, ms (the publisher cannot see its consumers'
     /// queues, so this bounds the rate). Default 2.
     pub fast_gap_ms: f64,
-    /// CARMEN `FLASER`: field of view, degrees (beams spread evenly over it, first at
-    /// -fov/2). Default 180.
+    /// CARMEN `FLASER`: field of view, degrees; the beams' angles follow the shared rule
+    /// ([`shared_types::carmen::beam_angles`]: first at -fov/2). Default 180.
     pub carmen_fov_deg: f64,
     /// CARMEN: longest valid range, m (the Intel log's SICK reports 81.83 m for no return).
     /// Default 50.
@@ -191,26 +191,21 @@ pub struct RecordedLog {
     pub records: Vec<LogRecord>,
 }
 
-fn open_maybe_gzip(path: &Path) -> Result<Box<dyn BufRead>, std::io::Error> {
-    let mut f = std::fs::File::open(path)?;
-    let mut magic = [0u8; 2];
-    let n = f.read(&mut magic)?;
-    let f = std::fs::File::open(path)?;
-    if n == 2 && magic == [0x1f, 0x8b] {
-        Ok(Box::new(BufReader::new(MultiGzDecoder::new(f))))
-    } else {
-        Ok(Box::new(BufReader::new(f)))
-    }
-}
-
 impl RecordedLog {
     /// Loads a log: `.dat` files as BreezySLAM, anything else as CARMEN (gzip detected by its
     /// magic bytes).
     pub fn load(path: &Path, cfg: &ReplayConfig) -> Result<Self, ReplayError> {
         let name = path.display().to_string();
-        let reader = open_maybe_gzip(path).map_err(|source| ReplayError::Io {
-            path: name.clone(),
-            source,
+        let reader = carmen::open(path).map_err(|e| match e {
+            carmen::CarmenError::Io { source, .. } => ReplayError::Io {
+                path: name.clone(),
+                source,
+            },
+            other => ReplayError::Parse {
+                path: name.clone(),
+                line: 0,
+                reason: other.to_string(),
+            },
         })?;
         let log = if path.extension().is_some_and(|e| e == "dat") {
             Self::parse_dat(reader, cfg, &name)?
@@ -240,49 +235,37 @@ impl RecordedLog {
                 line: k + 1,
                 reason: reason.into(),
             };
-            let f: Vec<&str> = line.split_whitespace().collect();
-            let num = |i: usize, what: &str| -> Result<f64, ReplayError> {
-                f.get(i)
-                    .and_then(|s| s.parse::<f64>().ok())
-                    .filter(|v| v.is_finite())
-                    .ok_or_else(|| perr(&format!("{what} (field {i}) is not a number")))
-            };
-            match f.first().copied() {
-                Some("FLASER") => {
-                    let n = num(1, "beam count")? as usize;
-                    if n == 0 || n > SCAN_CAPACITY {
-                        return Err(perr("beam count out of range"));
-                    }
-                    // n ranges, 6 pose values, then timestamp
-                    let time_s = num(2 + n + 6, "timestamp")?;
-                    let mut ranges_mm = Vec::with_capacity(n);
-                    for i in 0..n {
-                        let r = num(2 + i, "range")?;
-                        ranges_mm.push(((r * 1000.0).round().clamp(0.0, u16::MAX as f64)) as u16);
-                    }
-                    let fov = cfg.carmen_fov_deg.to_radians();
+            match carmen::parse_line(&line).map_err(|r| perr(&r))? {
+                Some(carmen::Record::Flaser(f)) => {
+                    let ranges_mm = f
+                        .ranges_m
+                        .iter()
+                        .map(|&r| ((r as f64 * 1000.0).round().clamp(0.0, u16::MAX as f64)) as u16)
+                        .collect();
+                    let (angle_min, step) =
+                        carmen::beam_angles(f.ranges_m.len(), cfg.carmen_fov_deg.to_radians());
                     records.push(LogRecord::Scan(LogScan {
-                        time_s,
+                        time_s: f.timestamp_s,
                         ranges_mm,
-                        angle_min: (-fov / 2.0) as f32,
-                        angle_increment: (fov / n as f64) as f32,
+                        angle_min: angle_min as f32,
+                        angle_increment: step as f32,
                         range_min_m: 0.0,
                         range_max_m: cfg.carmen_range_max_m as f32,
                         scan_time_s: 0.0,
                     }));
                 }
-                Some("ODOM") => {
+                Some(carmen::Record::Odom(o)) => {
                     records.push(LogRecord::Odom(LogOdom {
-                        x: num(1, "x")?,
-                        y: num(2, "y")?,
-                        theta: num(3, "theta")?,
-                        v: num(4, "tv")?,
-                        omega: num(5, "rv")?,
-                        time_s: num(7, "timestamp")?,
+                        x: o.pose[0],
+                        y: o.pose[1],
+                        theta: o.pose[2],
+                        v: o.tv,
+                        omega: o.rv,
+                        time_s: o.timestamp_s,
                         wheel_angle: [0.0; 2],
                     }));
                 }
-                _ => {}
+                None => {}
             }
         }
         records.sort_by(|a, b| a.time_s().total_cmp(&b.time_s()));
