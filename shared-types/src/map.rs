@@ -29,6 +29,8 @@ pub enum MapError {
     },
     #[error("{path}: not a map_server image: {reason}")]
     Image { path: PathBuf, reason: String },
+    #[error("grid message refused: {0}")]
+    BadMessage(String),
     #[error("map of {width} x {height} cells exceeds the message capacity of {max_w} x {max_h}")]
     TooLarge {
         width: u32,
@@ -210,16 +212,38 @@ impl GridMap {
         Ok(())
     }
 
-    /// Copies a message's meaningful cells onto the heap.
-    pub fn from_msg(msg: &OccupancyGrid) -> Self {
-        Self {
-            width: msg.width,
-            height: msg.height,
+    /// Copies a message's meaningful cells onto the heap, after checking that its geometry is
+    /// one a map can have: a size within the message's capacity (a larger one would make every
+    /// reader index past its cells), a finite positive resolution, a finite origin. A message
+    /// from another process is input like any other; a bad one is refused, never used.
+    pub fn from_msg(msg: &OccupancyGrid) -> Result<Self, MapError> {
+        let bad = |why: String| Err(MapError::BadMessage(why));
+        let (w, h) = (msg.width, msg.height);
+        if w == 0 || h == 0 || w > GRID_MAX_WIDTH || h > GRID_MAX_HEIGHT {
+            return bad(format!(
+                "size {w} x {h} is outside 1..={GRID_MAX_WIDTH} x 1..={GRID_MAX_HEIGHT}"
+            ));
+        }
+        if !(msg.resolution.is_finite() && msg.resolution > 0.0) {
+            return bad(format!(
+                "resolution {} is not a positive length",
+                msg.resolution
+            ));
+        }
+        if !(msg.origin_x.is_finite() && msg.origin_y.is_finite()) {
+            return bad(format!(
+                "origin ({}, {}) is not finite",
+                msg.origin_x, msg.origin_y
+            ));
+        }
+        Ok(Self {
+            width: w,
+            height: h,
             resolution: msg.resolution,
             origin_x: msg.origin_x,
             origin_y: msg.origin_y,
             cells: msg.cells().to_vec(),
-        }
+        })
     }
 }
 
@@ -248,6 +272,7 @@ enum Mode {
     Raw,
 }
 
+#[derive(Debug)]
 struct MapMeta {
     image: String,
     resolution: f64,
@@ -325,6 +350,22 @@ impl MapMeta {
         } else {
             FREE_THRESHOLD
         };
+        // Thresholds outside [0, 1] (or crossed) classify every wall as free or every cell as
+        // a wall: `occupied_thresh: 2.0` would let a planner drive through the building.
+        for (key, v) in [
+            ("occupied_thresh", occupied_thresh),
+            ("free_thresh", free_thresh),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(key_err(key, format!("{v} is outside [0, 1]")));
+            }
+        }
+        if free_thresh >= occupied_thresh {
+            return Err(key_err(
+                "free_thresh",
+                format!("{free_thresh} is not below occupied_thresh {occupied_thresh}"),
+            ));
+        }
         let mode = match kv.get("mode").map(|s| s.as_str()) {
             None | Some("trinary") => Mode::Trinary,
             Some("scale") => Mode::Scale,
@@ -417,23 +458,38 @@ fn parse_pgm(path: &Path, bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), MapError>
         return Err(bad("image larger than 65536 pixels on a side"));
     }
     let n = w as usize * h as usize;
-    let scale = |v: u32| ((v * 255) / maxval).min(255) as u8;
+    // A pixel above maxval is a broken file, not a bright pixel: clamping it to white would
+    // turn a wall drawn that way into free floor.
+    let scale = |v: u32| -> Result<u8, String> {
+        if v > maxval {
+            Err(format!("pixel value {v} above maxval {maxval}"))
+        } else {
+            Ok(((v * 255) / maxval) as u8)
+        }
+    };
     let pixels = match magic {
         "P5" => {
             pos += 1; // the single whitespace after maxval
             let data = bytes
                 .get(pos..pos + n)
                 .ok_or_else(|| bad("pixel data shorter than width x height"))?;
-            data.iter().map(|&v| scale(v as u32)).collect()
+            data.iter()
+                .map(|&v| scale(v as u32))
+                .collect::<Result<_, _>>()
+                .map_err(|e| bad(&e))?
         }
         "P2" => {
             let text = String::from_utf8_lossy(&bytes[pos..]);
             let vals: Vec<u8> = text
                 .split_ascii_whitespace()
                 .take(n)
-                .map(|t| t.parse::<u32>().map(scale))
+                .map(|t| {
+                    t.parse::<u32>()
+                        .map_err(|_| format!("non-numeric pixel {t:?}"))
+                        .and_then(scale)
+                })
                 .collect::<Result<_, _>>()
-                .map_err(|_| bad("non-numeric pixel"))?;
+                .map_err(|e| bad(&e))?;
             if vals.len() != n {
                 return Err(bad("pixel data shorter than width x height"));
             }
@@ -544,11 +600,58 @@ mod tests {
     }
 
     #[test]
+    fn a_pixel_above_maxval_and_thresholds_outside_0_1_are_refused() {
+        let p = Path::new("x.pgm");
+        // A wall drawn as 300 in a maxval-255 file would read as white (free) if clamped.
+        let e = parse_pgm(p, b"P2\n2 1\n255\n0 300\n").unwrap_err();
+        assert!(
+            e.to_string().contains("pixel value 300 above maxval 255"),
+            "{e}"
+        );
+        let e = parse_pgm(p, b"P5\n1 1\n100\n\xc8").unwrap_err();
+        assert!(e.to_string().contains("above maxval 100"), "{e}");
+        assert!(parse_pgm(p, b"P2\n2 1\n255\n0 255\n").is_ok());
+        let y = Path::new("m.yaml");
+        let head = "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n";
+        for (tail, key) in [
+            (
+                "occupied_thresh: 2.0\nfree_thresh: 0.196\n",
+                "occupied_thresh",
+            ),
+            ("occupied_thresh: 0.65\nfree_thresh: -0.1\n", "free_thresh"),
+            ("occupied_thresh: 0.3\nfree_thresh: 0.5\n", "free_thresh"),
+        ] {
+            let e = MapMeta::parse(y, &format!("{head}{tail}"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key), "{tail}: {e}");
+        }
+        // nav2's speed masks use the whole range.
+        assert!(MapMeta::parse(
+            y,
+            &format!("{head}occupied_thresh: 1.0\nfree_thresh: 0.0\n")
+        )
+        .is_ok());
+    }
+
+    #[test]
     fn message_round_trip() {
         let m = GridMap::load_yaml(data("tb3_map.yaml")).unwrap();
         let mut msg: Box<OccupancyGrid> = bytemuck::zeroed_box();
         m.write_into(&mut msg).unwrap();
-        assert_eq!(GridMap::from_msg(&msg), m);
+        assert_eq!(GridMap::from_msg(&msg).unwrap(), m);
+        // A message claiming more cells than it holds, or a broken geometry, is refused.
+        for (w, h, res) in [
+            (4096, 4096, 0.05),
+            (0, 10, 0.05),
+            (10, 10, f64::NAN),
+            (10, 10, -1.0),
+        ] {
+            msg.width = w;
+            msg.height = h;
+            msg.resolution = res;
+            assert!(GridMap::from_msg(&msg).is_err(), "{w} x {h} at {res}");
+        }
         let big = GridMap::unknown(4096, 10, 0.05, 0.0, 0.0);
         assert!(big.write_into(&mut msg).is_err());
     }

@@ -552,6 +552,7 @@ fn monitor(
     let mut last_line = 0u64;
     let mut last_goal_send = 0u64;
     let mut answered_ok = false;
+    let mut planned_goal: Option<[f64; 2]> = None;
     let mut speed = 0.0;
     let mut failure: Option<String> = None;
     let startup_limit = 90_000_000_000u64;
@@ -585,7 +586,9 @@ fn monitor(
                 verdict = *v;
             }
             if let Some(g) = grid_in.latest()? {
-                grid = Some(GridMap::from_msg(&g));
+                if let Ok(m) = GridMap::from_msg(&g) {
+                    grid = Some(m);
+                }
             }
             if let Some(s) = status_in.latest()? {
                 if phase == Phase::Navigating {
@@ -607,6 +610,7 @@ fn monitor(
                         target = [g.x, g.y];
                         path_status = "sent".into();
                         answered_ok = false;
+                        planned_goal = None;
                         reached = false;
                         phase = Phase::Navigating;
                         eprintln!("\nnew goal ({:.2}, {:.2}) from outside", g.x, g.y);
@@ -618,7 +622,12 @@ fn monitor(
                     path_status = p.status().name().to_string();
                     log.on_path(&p);
                     match p.status() {
-                        shared_types::PathStatus::Ok => answered_ok = true,
+                        shared_types::PathStatus::Ok => {
+                            answered_ok = true;
+                            // The planner moves a goal in the dilation zone to the nearest free
+                            // cell (up to goal_snap_m): the chair ends there, not on the click.
+                            planned_goal = Some([p.goal_x, p.goal_y]);
+                        }
                         // The planner has no grid yet: ask again.
                         shared_types::PathStatus::NoMap => path_status = "-".into(),
                         // A first answer that is not ok is final (the goal is bad); after a
@@ -649,7 +658,8 @@ fn monitor(
                     // The controller steers the point P_l, `lookahead` ahead of the axle.
                     let at_goal = log.truth.last().is_some_and(|t| {
                         let (px, py) = (t.1 + plan.lookahead * t.3.cos(), t.2 + plan.lookahead * t.3.sin());
-                        (px - target[0]).hypot(py - target[1]) < 0.25
+                        let goal = planned_goal.unwrap_or(target);
+                        (px - goal[0]).hypot(py - goal[1]) < 0.25
                     });
                     if at_goal && leg + 1 < laps {
                         leg += 1;
@@ -657,6 +667,7 @@ fn monitor(
                         goal_id = now;
                         path_status = "-".into();
                         answered_ok = false;
+                        planned_goal = None;
                         last_goal_send = 0;
                         eprintln!("\nleg {} of {laps} reached; now to ({:.2}, {:.2})", leg, target[0], target[1]);
                     } else if at_goal && interactive {

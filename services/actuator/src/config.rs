@@ -25,9 +25,11 @@ pub struct ActuatorConfig {
     /// Deadman: no valid wheel command for this long ramps the wheels to zero (and engages the
     /// brakes), s. Default 0.1; at most 0.2 (DESIGN.md's stop rule).
     pub deadman_timeout_s: f64,
-    /// Duration of the set-point ramp to zero (deadman, stop, shutdown), s. Default 0.03.
+    /// Duration of the set-point ramp to zero (deadman, stop, shutdown), s. Default 0.03; at
+    /// most 0.1.
     pub stop_ramp_s: f64,
-    /// Set-point limit per wheel, rad/s. Default 10 (1.6 m/s with 0.16 m wheels).
+    /// Set-point limit per wheel, rad/s. Default 10 (1.6 m/s with 0.16 m wheels); at most the
+    /// wheel's no-load speed at the voltage limit (15.2 rad/s for the default motor).
     pub max_wheel_speed_rad_s: f64,
     /// Slew limit of followed set-points, rad/s²; 0 = none. Default 5.
     pub max_accel_rad_s2: f64,
@@ -44,7 +46,8 @@ pub struct ActuatorConfig {
     /// their motion; longer ones resync.
     pub encoder_max_accel_rad_s2: f64,
     /// While the wheel speed is unknown after a resync (speed window refilling), hold the last
-    /// voltages for at most this long, then 0 V until it is measured again, s. Default 0.01.
+    /// voltages for at most this long, then 0 V until it is measured again, s. Default 0.01; at
+    /// most 0.05.
     pub speed_hold_s: f64,
     /// Odometry publication rate, Hz. Default 50.
     pub odometry_rate_hz: f64,
@@ -174,6 +177,27 @@ impl ActuatorConfig {
                 why: "must be <= 0.2 (DESIGN.md: the wheels stop when no valid command came for 200 ms)",
             });
         }
+        // Upper bounds of the keys whose large values would switch the stop rule off: a ramp
+        // or a hold longer than the deadman itself keeps the wheels driven after the commands
+        // stopped.
+        for (key, value, hi, why) in [
+            (
+                "stop_ramp_s",
+                self.stop_ramp_s,
+                0.1,
+                "must be <= 0.1 (the wheels must be at rest within 300 ms of the deadman)",
+            ),
+            (
+                "speed_hold_s",
+                self.speed_hold_s,
+                0.05,
+                "must be <= 0.05 (voltages held on an unknown wheel speed)",
+            ),
+        ] {
+            if value > hi {
+                return Err(ConfigValueError::Range { key, value, why });
+            }
+        }
         if self.period_s > 0.02 {
             return Err(ConfigValueError::Range {
                 key: "period_s",
@@ -198,6 +222,18 @@ impl ActuatorConfig {
             },
             GainSet::Loaded => loaded_gains(&self.chair, self.loaded_bandwidth_rad_s, period_s)?,
         };
+        // A set-point the motors cannot reach keeps the PI saturated at the voltage limit: no
+        // speed control at all, and no limit on the speed.
+        let no_load = self
+            .chair
+            .no_load_wheel_speed_rad_s(pi::DesignSpec::SEED.voltage_limit);
+        if self.max_wheel_speed_rad_s > no_load {
+            return Err(ConfigValueError::Range {
+                key: "max_wheel_speed_rad_s",
+                value: self.max_wheel_speed_rad_s,
+                why: "must not exceed the wheel's no-load speed at the voltage limit",
+            });
+        }
         Ok(LoopConfig {
             chair: self.chair,
             gains,
@@ -254,6 +290,38 @@ mod tests {
         assert!((w - 22.77).abs() < 0.01, "{w}");
         // Above the commandable 10 rad/s, below the 31-186 rad/s garbage of the recorded runs.
         assert!(w > lc.deadman.max_wheel_speed_rad_s && w < 31.0);
+    }
+
+    #[test]
+    fn values_that_would_switch_the_stop_rule_off_are_refused() {
+        for (cfg, key) in [
+            (
+                ActuatorConfig {
+                    stop_ramp_s: 1000.0,
+                    ..Default::default()
+                },
+                "stop_ramp_s",
+            ),
+            (
+                ActuatorConfig {
+                    speed_hold_s: 1e6,
+                    ..Default::default()
+                },
+                "speed_hold_s",
+            ),
+            (
+                ActuatorConfig {
+                    max_wheel_speed_rad_s: 1e6,
+                    ..Default::default()
+                },
+                "max_wheel_speed_rad_s",
+            ),
+        ] {
+            match cfg.loop_config() {
+                Err(ConfigValueError::Range { key: k, .. }) => assert_eq!(k, key),
+                other => panic!("{key}: {other:?}"),
+            }
+        }
     }
 
     #[test]

@@ -178,10 +178,15 @@ fn serve(cfg: ConsoleConfig) -> anyhow::Result<()> {
         |_| {
             let now = monotonic_ns();
             if let Some(g) = grid.latest()? {
-                let map = GridMap::from_msg(&g);
-                if state.on_grid(map, g.version) {
-                    let png = Arc::new(grid_png(state.map.as_ref().expect("just set")));
-                    hub.state.lock().expect("hub").map_png = png;
+                // A malformed grid is logged and never drawn (the last good one stays).
+                match GridMap::from_msg(&g) {
+                    Ok(map) => {
+                        if state.on_grid(map, g.version) {
+                            let png = Arc::new(grid_png(state.map.as_ref().expect("just set")));
+                            hub.state.lock().expect("hub").map_png = png;
+                        }
+                    }
+                    Err(e) => tracing::warn!(version = g.version, "{e}"),
                 }
             }
             while let Some(p) = pose.take()? {

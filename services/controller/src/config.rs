@@ -73,10 +73,10 @@ pub struct ControllerConfig {
     pub max_reverse_speed_m_s: f64,
 
     // --- safety ---------------------------------------------------------------------------
-    /// Command zero when the newest localizer pose is older than this, ms (default 300).
+    /// Command zero when the newest localizer pose is older than this, ms (default 300; 1 to
+    /// 1000).
     pub pose_timeout_ms: u64,
-    /// Command zero when the newest scan is older than this, ms (default 500; 0 disables the
-    /// check, for offline runs without a laser).
+    /// Command zero when the newest scan is older than this, ms (default 500; 1 to 2000).
     pub scan_timeout_ms: u64,
     /// Odometry kept for carrying a delayed pose forward, s (default 2.0).
     pub odometry_buffer_s: f64,
@@ -244,11 +244,18 @@ impl ControllerConfig {
             key: "chair",
             reason: e.to_string(),
         })?;
-        if self.pose_timeout_ms == 0 {
-            return Err(ConfigError {
-                key: "pose_timeout_ms",
-                reason: "must be positive".into(),
-            });
+        // Both are safety checks: 0 would switch the scan check off, and a huge value wraps
+        // when turned into nanoseconds (or never fires).
+        for (key, v, hi) in [
+            ("pose_timeout_ms", self.pose_timeout_ms, 1000),
+            ("scan_timeout_ms", self.scan_timeout_ms, 2000),
+        ] {
+            if !(1..=hi).contains(&v) {
+                return Err(ConfigError {
+                    key,
+                    reason: format!("{v} ms is outside 1..={hi}"),
+                });
+            }
         }
         Ok(())
     }
@@ -282,6 +289,24 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(c.validate().unwrap_err().key, "poles");
+        for (c, key) in [
+            (
+                ControllerConfig {
+                    scan_timeout_ms: 0,
+                    ..Default::default()
+                },
+                "scan_timeout_ms",
+            ),
+            (
+                ControllerConfig {
+                    pose_timeout_ms: i64::MAX as u64,
+                    ..Default::default()
+                },
+                "pose_timeout_ms",
+            ),
+        ] {
+            assert_eq!(c.validate().unwrap_err().key, key);
+        }
         let e = toml::from_str::<ControllerConfig>("max_sped_m_s = 1.0").unwrap_err();
         assert!(e.to_string().contains("max_sped_m_s"), "{e}");
     }

@@ -239,6 +239,11 @@ impl Controller {
     /// immediate recomputation.
     pub fn on_pose(&mut self, pose: &PoseEstimate) {
         self.counters[counter::POSES] += 1;
+        if !(pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite()) {
+            // Never used: the previous pose ages out and the chair stops on it.
+            tracing::warn!("pose with a non-finite coordinate refused");
+            return;
+        }
         self.pose_status = pose.status();
         self.pose_header = Some(pose.header);
         self.dr.on_pose(
@@ -361,7 +366,10 @@ impl Controller {
         let Some(stamp) = self.dr.pose_stamp_ns() else {
             return Some(StopReason::NoPose);
         };
-        if now_ns.saturating_sub(stamp) > self.cfg.pose_timeout_ms * 1_000_000 {
+        // A pose stamped in the future (a clock gone wrong, a malformed message) would never
+        // age: it counts as stale. 50 ms of slack for the stamps' own jitter.
+        let timeout_ns = self.cfg.pose_timeout_ms * 1_000_000;
+        if now_ns.saturating_sub(stamp) > timeout_ns || stamp > now_ns + 50_000_000 {
             return Some(StopReason::PoseStale);
         }
         match self.pose_status {
@@ -1104,6 +1112,36 @@ mod tests {
             ..cfg
         };
         assert_eq!(pivot_rate(&off, &at, [1.0, 3.0], &[]), None);
+    }
+
+    #[test]
+    fn a_pose_from_the_future_counts_as_stale_and_a_nan_pose_is_never_used() {
+        let (mut c, t) = ready();
+        assert_eq!(drive(&mut c, t, 5).reason, None);
+        // Stamped 10 s ahead: it would never age under a plain `now - stamp`.
+        c.on_pose(&pose(
+            t + 10_000 * MS,
+            -0.27,
+            0.0,
+            0.0,
+            PoseStatus::Tracking,
+        ));
+        assert_eq!(c.tick(t + 120 * MS).reason, Some(StopReason::PoseStale));
+        let (mut c, t) = ready();
+        assert_eq!(drive(&mut c, t, 5).reason, None);
+        c.on_pose(&pose(
+            t + 110 * MS,
+            f64::NAN,
+            0.0,
+            0.0,
+            PoseStatus::Tracking,
+        ));
+        assert!(
+            c.pose().is_some_and(|(_, p)| p.x.is_finite()),
+            "the NaN pose was used"
+        );
+        // The last good pose ages out: the chair stops on it.
+        assert_eq!(c.tick(t + 600 * MS).reason, Some(StopReason::PoseStale));
     }
 
     #[test]

@@ -16,7 +16,16 @@ pub enum CurveError {
     /// A waypoint coordinate was NaN or infinite.
     #[error("path waypoint {0} is not finite")]
     NotFinite(usize),
+    /// The path is longer than any building the grid message can hold.
+    #[error("path is {0:.0} m long, more than the {MAX_PATH_M} m any map can hold")]
+    TooLong(f64),
 }
+
+/// The longest path accepted, m: the diagonal of the largest grid (2048 x 2048 cells) at
+/// 0.2 m cells is 580 m, and a path may wind; 5 km leaves room for that and for coarse maps,
+/// and stops a malformed message (waypoints 1e12 m apart) from being resampled into an
+/// allocation the size of the universe.
+pub const MAX_PATH_M: f64 = 5000.0;
 
 /// Position, unit tangent and signed curvature at one arc length.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -97,6 +106,10 @@ impl Curve {
             .position(|p| !(p[0].is_finite() && p[1].is_finite()))
         {
             return Err(CurveError::NotFinite(i));
+        }
+        let length: f64 = points.windows(2).map(|w| dist(w[0], w[1])).sum();
+        if length > MAX_PATH_M {
+            return Err(CurveError::TooLong(length));
         }
         let mut pts = resample(points, spacing);
         for _ in 0..passes {
@@ -378,6 +391,21 @@ mod tests {
         let s = c.project([1.0, 0.0], 0.0, f64::INFINITY);
         let p = c.at(s).p;
         assert!(dist(p, [1.0, 0.0]) < 0.10, "{p:?}");
+    }
+
+    #[test]
+    fn a_path_no_building_can_hold_is_refused_before_it_is_resampled() {
+        let far = [[0.0, 0.0], [1e12, 0.0]];
+        assert!(matches!(
+            Curve::from_points(&far, 0.05, 0),
+            Err(CurveError::TooLong(_))
+        ));
+        let nan = [[0.0, 0.0], [f64::NAN, 0.0]];
+        assert!(matches!(
+            Curve::from_points(&nan, 0.05, 0),
+            Err(CurveError::NotFinite(1))
+        ));
+        assert!(Curve::from_points(&[[0.0, 0.0], [100.0, 0.0]], 0.05, 0).is_ok());
     }
 
     #[test]

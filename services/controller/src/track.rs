@@ -206,9 +206,17 @@ pub fn track(
     if points.len() < 2 || points.len() > PATH_CAPACITY {
         return Err(TrackError::PathSize(points.len()));
     }
-    let mut cfg = cfg.clone();
-    cfg.scan_timeout_ms = 0; // no laser in this loop
+    let cfg = cfg.clone();
     let mut ctl = Controller::new(cfg.clone(), *chair)?;
+    // No laser in this loop: every tick sees an empty room (every beam without a return), so
+    // the scan check stays on and never stops the run.
+    let mut clear: shared_types::LaserScan = bytemuck::Zeroable::zeroed();
+    clear.count = 181;
+    clear.angle_min = -std::f32::consts::FRAC_PI_2;
+    clear.angle_increment = std::f32::consts::PI / 180.0;
+    clear.range_min_m = 0.02;
+    clear.range_max_m = 5.6;
+    clear.ranges_mm[..181].fill(5600);
     let offset = ctl.linearization().offset_m;
 
     // The geometry of the path, for the heading check (same curve as the controller's).
@@ -317,6 +325,8 @@ pub fn track(
                 theta: odom[2],
                 ..Default::default()
             });
+            clear.header.stamp_ns = t;
+            ctl.on_scan(&clear);
             let cmd = ctl.tick(t);
             if cmd.reason == Some(StopReason::GoalReached) {
                 reached = true;

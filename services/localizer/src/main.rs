@@ -393,12 +393,14 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                         if cfg.map.is_none() && changed && due && !builder.busy() {
                             last_grid_version = Some(g.version);
                             last_rebuild_ns = now;
-                            // Built on a worker thread; installed by the poll below.
-                            builder.start(
-                                g.version,
-                                GridMap::from_msg(&g),
-                                loc.measurement_params(),
-                            );
+                            // Built on a worker thread; installed by the poll below. A
+                            // malformed grid is logged and never used.
+                            match GridMap::from_msg(&g) {
+                                Ok(map) => {
+                                    builder.start(g.version, map, loc.measurement_params());
+                                }
+                                Err(e) => tracing::warn!(version = g.version, "{e}"),
+                            }
                         }
                     }
                 }

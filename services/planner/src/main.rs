@@ -212,6 +212,7 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
     let worker = PlanWorker::spawn(cfg)?;
     let mut origin: Option<Header> = None;
     let mut grid_version: Option<u64> = None;
+    let mut bad_grids = 0u64;
     rt.set_text("no goal");
     rt.run(
         Cycle::every(Duration::from_millis(100))
@@ -222,7 +223,13 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
             if let Some(g) = grids.latest()? {
                 if grid_version != Some(g.version) {
                     grid_version = Some(g.version);
-                    worker.send_map(GridMap::from_msg(&g), g.version);
+                    match GridMap::from_msg(&g) {
+                        Ok(map) => worker.send_map(map, g.version),
+                        Err(e) => {
+                            bad_grids += 1;
+                            tracing::warn!(version = g.version, "{e}");
+                        }
+                    }
                 }
             }
             if let Some(p) = poses.latest()? {
@@ -241,7 +248,7 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
                 rt.set_counter(i, v);
             }
             rt.set_text(&st.text);
-            rt.set_errors(grids.errors() + poses.errors() + goals.errors());
+            rt.set_errors(grids.errors() + poses.errors() + goals.errors() + bad_grids);
             rt.set_state(if st.has_map {
                 ServiceState::Running
             } else {

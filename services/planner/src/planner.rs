@@ -614,7 +614,11 @@ impl Planner {
         if self.map_version == Some(grid.version) && self.cspace.is_some() {
             return false;
         }
-        self.on_map(GridMap::from_msg(grid), grid.version)
+        match GridMap::from_msg(grid) {
+            Ok(map) => self.on_map(map, grid.version),
+            // A malformed grid is not a map: the one in use stays.
+            Err(_) => false,
+        }
     }
 
     /// Takes the latest pose (map frame, metres). Returns true when the chair is farther than

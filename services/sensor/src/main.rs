@@ -146,9 +146,12 @@ fn validate(cfg: &SensorConfig, path: Option<&Path>) -> anyhow::Result<()> {
     cfg.sim
         .validate()
         .map_err(|e| config_error(path, "sim", &e.to_string()))?;
-    if !(cfg.replay.speed >= 0.0 && cfg.replay.speed.is_finite()) {
-        return Err(config_error(path, "replay.speed", "must be 0 or positive"));
-    }
+    cfg.replay
+        .validate()
+        .map_err(|(key, why)| config_error(path, &format!("replay.{key}"), &why))?;
+    cfg.urg
+        .validate()
+        .map_err(|(key, why)| config_error(path, &format!("urg.{key}"), &why))?;
     match backend {
         Backend::Sim => {
             load_map(cfg, path)?;

@@ -75,6 +75,54 @@ impl Default for ReplayConfig {
     }
 }
 
+impl ReplayConfig {
+    /// Checks the ranges serde cannot (a NaN gap, a negative pace, a field of view of 0).
+    /// `Err((key, why))`.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let check = |key: &'static str, v: f64, ok: bool, why: &str| {
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err((key, format!("{v}: {why}")))
+            }
+        };
+        check(
+            "speed",
+            self.speed,
+            self.speed >= 0.0 && self.speed <= 1000.0,
+            "must be in [0, 1000]",
+        )?;
+        check(
+            "fast_gap_ms",
+            self.fast_gap_ms,
+            (0.1..=1000.0).contains(&self.fast_gap_ms),
+            "must be in [0.1, 1000] ms",
+        )?;
+        check(
+            "carmen_fov_deg",
+            self.carmen_fov_deg,
+            self.carmen_fov_deg > 0.0 && self.carmen_fov_deg <= 360.0,
+            "must be in (0, 360]",
+        )?;
+        for (key, v) in [
+            ("carmen_range_max_m", self.carmen_range_max_m),
+            ("dat_range_max_m", self.dat_range_max_m),
+            ("dat_ticks_per_rev", self.dat_ticks_per_rev),
+            ("dat_forward_m_per_rad", self.dat_forward_m_per_rad),
+            ("dat_heading_gain", self.dat_heading_gain),
+        ] {
+            check(key, v, v > 0.0, "must be positive")?;
+        }
+        check(
+            "dat_odometry_shift_s",
+            self.dat_odometry_shift_s,
+            self.dat_odometry_shift_s.abs() <= 10.0,
+            "must be within ±10 s",
+        )?;
+        Ok(())
+    }
+}
+
 /// Errors reading a log.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -810,6 +858,50 @@ mod tests {
             (gain - 1.0).abs() < 0.1,
             "distance constant off: ratio {gain}"
         );
+    }
+
+    #[test]
+    fn replay_settings_that_would_panic_or_stall_are_refused_by_name() {
+        assert!(ReplayConfig::default().validate().is_ok());
+        for (cfg, key) in [
+            (
+                ReplayConfig {
+                    fast_gap_ms: f64::NAN,
+                    ..Default::default()
+                },
+                "fast_gap_ms",
+            ),
+            (
+                ReplayConfig {
+                    fast_gap_ms: 0.0,
+                    ..Default::default()
+                },
+                "fast_gap_ms",
+            ),
+            (
+                ReplayConfig {
+                    speed: -1.0,
+                    ..Default::default()
+                },
+                "speed",
+            ),
+            (
+                ReplayConfig {
+                    carmen_fov_deg: 0.0,
+                    ..Default::default()
+                },
+                "carmen_fov_deg",
+            ),
+            (
+                ReplayConfig {
+                    dat_range_max_m: f64::INFINITY,
+                    ..Default::default()
+                },
+                "dat_range_max_m",
+            ),
+        ] {
+            assert_eq!(cfg.validate().unwrap_err().0, key);
+        }
     }
 
     #[test]

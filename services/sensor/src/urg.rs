@@ -86,6 +86,42 @@ impl Default for UrgConfig {
 }
 
 impl UrgConfig {
+    /// Checks the ranges serde cannot: every timeout and count that a value of 0 (or a huge
+    /// one) would switch off. `Err((key, why))`.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let within = |key: &'static str, v: u64, lo: u64, hi: u64| {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err((key, format!("{v} is outside {lo}..={hi}")))
+            }
+        };
+        // A read that never times out blocks the loop; one of 0 ms makes every read fail.
+        within("read_timeout_ms", self.read_timeout_ms, 1, 1000)?;
+        within("reply_timeout_ms", self.reply_timeout_ms, 1, 10_000)?;
+        // The sensor is declared gone (and the controller stops on stale scans) within this.
+        within("scan_timeout_ms", self.scan_timeout_ms, 100, 5000)?;
+        // 0 would never reconnect however many bad scans came.
+        within(
+            "max_consecutive_errors",
+            self.max_consecutive_errors as u64,
+            1,
+            1000,
+        )?;
+        within("backoff_initial_ms", self.backoff_initial_ms, 1, 60_000)?;
+        within(
+            "backoff_max_ms",
+            self.backoff_max_ms,
+            self.backoff_initial_ms,
+            60_000,
+        )?;
+        within("clock_window", self.clock_window as u64, 1, 10_000)?;
+        if self.baud == 0 || self.baud_rates.contains(&0) {
+            return Err(("baud", "bit rates must be positive".into()));
+        }
+        Ok(())
+    }
+
     /// Whether the link is RS-232 (explicitly, or by the device name when `auto`).
     pub fn is_rs232(&self) -> bool {
         match self.link {
@@ -707,6 +743,50 @@ fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn timeouts_and_counts_that_switch_the_checks_off_are_refused_by_name() {
+        assert!(UrgConfig::default().validate().is_ok());
+        for (cfg, key) in [
+            (
+                UrgConfig {
+                    read_timeout_ms: 0,
+                    ..Default::default()
+                },
+                "read_timeout_ms",
+            ),
+            (
+                UrgConfig {
+                    max_consecutive_errors: 0,
+                    ..Default::default()
+                },
+                "max_consecutive_errors",
+            ),
+            (
+                UrgConfig {
+                    scan_timeout_ms: u64::MAX,
+                    ..Default::default()
+                },
+                "scan_timeout_ms",
+            ),
+            (
+                UrgConfig {
+                    backoff_max_ms: 10,
+                    ..Default::default()
+                },
+                "backoff_max_ms",
+            ),
+            (
+                UrgConfig {
+                    baud_rates: vec![0],
+                    ..Default::default()
+                },
+                "baud",
+            ),
+        ] {
+            assert_eq!(cfg.validate().unwrap_err().0, key);
+        }
+    }
 
     #[test]
     fn clock_offset_is_the_minimum_delay() {
