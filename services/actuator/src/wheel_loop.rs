@@ -867,14 +867,14 @@ mod tests {
         }
     }
 
-    /// The recorded runaway (services/localizer/README.md, runs b2 and c4) reproduced on the
-    /// virtual clock: a chair cruising at 5 rad/s (0.8 m/s), the host stalls for 30 ms (no encoder
-    /// reads: 196 ticks, beyond the ±127 of the signed 8-bit difference), then a loaded host delivers one read whose
-    /// stamp is 8 ms later than the counter (the old sim backend stamped a stale report with
-    /// its receive time) and the next one on time. Before the fix: the two reads after the
-    /// resync were differenced over the 0.5 ms between their stamps (55 ticks: ~85 rad/s), that
-    /// speed shrank the gap limit below the read period, every later read resynced, odometry
-    /// froze and the PI drove the wheels backwards on the frozen 85 rad/s.
+    /// A recorded runaway reproduced on the virtual clock: a chair cruising at 5 rad/s
+    /// (0.8 m/s), the host stalls for 30 ms (no encoder reads: 196 ticks, beyond the ±127 of the
+    /// signed 8-bit difference), then a loaded host delivers one read whose stamp is 8 ms later
+    /// than the counter (a stale report stamped with its receive time) and the next one on
+    /// time. Differencing the two reads after the resync over the 0.5 ms between their stamps
+    /// would give 55 ticks (~85 rad/s); that speed would shrink the gap limit below the read
+    /// period, every later read would resync, odometry would freeze and the PI would drive the
+    /// wheels backwards on the frozen 85 rad/s. The test holds that none of that happens.
     #[test]
     fn a_stall_and_a_mis_stamped_read_do_not_freeze_odometry_or_run_the_chair_away() {
         let mut r = Rig::cruising(5.0);

@@ -21,6 +21,7 @@
 //!   a path is retried), with the `[planner]` config section.
 //! * [`worker`] — the thread that runs the state machine and every solve, so the service loop
 //!   never waits for one; a newer goal supersedes a running solve at its next cycle.
+//! * [`config`] — the `[planner]` section: keys, defaults, ranges.
 //! * [`render`] — PNG of map, configuration space, potential and path.
 //! * [`synthetic`] — corridors, mazes and office floors for tests and benchmarks.
 //!
@@ -32,6 +33,7 @@
 //! `wheelchair-planner plan --map MAP.yaml --start X,Y --goal X,Y --json [--png OUT.png]`.
 
 pub mod astar;
+pub mod config;
 pub mod cspace;
 pub mod harmonic;
 pub mod multigrid;
