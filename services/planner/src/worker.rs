@@ -181,6 +181,9 @@ impl Drop for PlanWorker {
 /// when it says so, report.
 fn work(shared: &Shared, mut planner: Planner, reports: &Sender<Report>) {
     let mut waiting_for_pose = false;
+    // A solve abandoned for newer input is owed: whatever superseded it (a goal, or a grid of
+    // another geometry) is taken first, then the goal in force is planned.
+    let mut superseded = false;
     let set_text = |t: &str| lock(&shared.state).text = t.to_string();
     let report = |planner: &mut Planner, outcome: PlanOutcome, goal_id: u64| {
         planner.note_published();
@@ -207,7 +210,7 @@ fn work(shared: &Shared, mut planner: Planner, reports: &Sender<Report>) {
             )
         };
         let now = monotonic_ns();
-        let mut plan_now = false;
+        let mut plan_now = std::mem::take(&mut superseded);
         if let Some((m, version)) = map {
             if planner.on_map(m, version) {
                 tracing::info!(version, "new grid blocks the path ahead: replanning");
@@ -286,6 +289,7 @@ fn work(shared: &Shared, mut planner: Planner, reports: &Sender<Report>) {
                 Planning::NoGoal => set_text("no goal"),
                 Planning::Superseded => {
                     tracing::info!("solve superseded by a newer goal or map");
+                    superseded = true;
                     set_text("planning");
                 }
             }
@@ -389,6 +393,42 @@ mod tests {
             "{:?}",
             st.stats
         );
+    }
+
+    #[test]
+    fn a_grid_of_another_size_supersedes_a_solve_and_the_goal_is_planned_on_it() {
+        let w = PlanWorker::spawn(PlannerConfig::default()).unwrap();
+        w.send_map(open_room(1600, 1200), 1);
+        w.send_pose(1.0, 1.0);
+        w.send_goal(goal(4, 78.0, 58.0));
+        let t0 = Instant::now();
+        while w.state().planning != Some(4) {
+            assert!(
+                t0.elapsed() < Duration::from_secs(30),
+                "never started planning"
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // The mapper grew its map: the goal is now answered on the new one (off it here).
+        w.send_map(open_room(400, 300), 2);
+        let r = wait_for(&w, |r| r.goal_id == 4);
+        let st = w.state();
+        if st.stats.superseded_solves == 1 {
+            assert_eq!(
+                r.outcome.status,
+                PathStatus::GoalOutsideMap,
+                "planned on the new map"
+            );
+        } else {
+            // The solve ended before the grid came: its path, and then the new map's answer.
+            let r2 = wait_for(&w, |r| r.goal_id == 4);
+            assert_eq!(
+                r2.outcome.status,
+                PathStatus::GoalOutsideMap,
+                "{:?}",
+                st.stats
+            );
+        }
     }
 
     #[test]
