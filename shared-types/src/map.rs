@@ -31,6 +31,10 @@ pub enum MapError {
     Image { path: PathBuf, reason: String },
     #[error("grid message refused: {0}")]
     BadMessage(String),
+    /// A grid of 0 x 0 cells: a mapper that has fused nothing yet (a blank start). Not
+    /// malformed, but no map to use either.
+    #[error("the grid is empty (0 x 0 cells): no map yet")]
+    Empty,
     #[error("map of {width} x {height} cells exceeds the message capacity of {max_w} x {max_h}")]
     TooLarge {
         width: u32,
@@ -219,6 +223,9 @@ impl GridMap {
     pub fn from_msg(msg: &OccupancyGrid) -> Result<Self, MapError> {
         let bad = |why: String| Err(MapError::BadMessage(why));
         let (w, h) = (msg.width, msg.height);
+        if w == 0 && h == 0 {
+            return Err(MapError::Empty);
+        }
         if w == 0 || h == 0 || w > GRID_MAX_WIDTH || h > GRID_MAX_HEIGHT {
             return bad(format!(
                 "size {w} x {h} is outside 1..={GRID_MAX_WIDTH} x 1..={GRID_MAX_HEIGHT}"
@@ -650,8 +657,15 @@ mod tests {
             msg.width = w;
             msg.height = h;
             msg.resolution = res;
-            assert!(GridMap::from_msg(&msg).is_err(), "{w} x {h} at {res}");
+            let e = GridMap::from_msg(&msg).expect_err("refused");
+            assert!(
+                matches!(e, MapError::BadMessage(_)),
+                "{w} x {h} at {res}: {e}"
+            );
         }
+        // A 0 x 0 grid is a blank start, told apart from a malformed one.
+        (msg.width, msg.height, msg.resolution) = (0, 0, 0.05);
+        assert!(matches!(GridMap::from_msg(&msg), Err(MapError::Empty)));
         let big = GridMap::unknown(4096, 10, 0.05, 0.0, 0.0);
         assert!(big.write_into(&mut msg).is_err());
     }

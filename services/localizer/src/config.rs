@@ -86,6 +86,11 @@ pub struct LocalizerConfig {
     pub update_min_d_m: f64,
     /// ... or this much rotation, rad. Default 0.1.
     pub update_min_a_rad: f64,
+    /// ... or when this long passed since the last update while scans keep coming, s: the
+    /// scans are checked against the pose even when the odometry says the chair stands (a
+    /// frozen encoder must not leave a fresh, "tracking" pose of a chair that moves). Default
+    /// 1; in (0, 5].
+    pub update_max_interval_s: f64,
     /// Long-term fit average smoothing (augmented MCL). Default 0.001.
     pub alpha_slow: f64,
     /// Short-term fit average smoothing (augmented MCL). Default 0.2 (a kidnapping is noticed
@@ -169,6 +174,7 @@ impl Default for LocalizerConfig {
             range_noise_fraction: 0.0,
             update_min_d_m: 0.05,
             update_min_a_rad: 0.1,
+            update_max_interval_s: 1.0,
             alpha_slow: f.alpha_slow,
             alpha_fast: f.alpha_fast,
             max_injection: f.max_injection,
@@ -268,6 +274,12 @@ impl LocalizerConfig {
         }
         if self.update_min_d_m < 0.0 || self.update_min_a_rad < 0.0 {
             return bad("update_min_d_m", "update thresholds must be >= 0");
+        }
+        if !(self.update_max_interval_s > 0.0 && self.update_max_interval_s <= 5.0) {
+            return bad(
+                "update_max_interval_s",
+                "must be in (0, 5]: a standing chair's scans must still be checked",
+            );
         }
         if !(0.0..=1.0).contains(&self.alpha_slow) || !(0.0..=1.0).contains(&self.alpha_fast) {
             return bad("alpha_fast", "alpha_slow and alpha_fast must be in [0, 1]");

@@ -164,6 +164,11 @@ pub struct Localizer {
     /// `lost_fit_min` (see [`LOST_RECOVER_UPDATES`]).
     recover_streak: u32,
     first_update_due: bool,
+    /// The scan being handled came `update_max_interval_s` or more after the last update.
+    update_overdue: bool,
+    /// The grid received so far is blank (no free or no occupied cell: a mapper that has
+    /// fused nothing yet). See [`Localizer::set_blank_map`].
+    blank: bool,
     estimate: Estimate,
     beams: ScanBeams,
     prepared: PreparedScan,
@@ -192,6 +197,8 @@ impl Localizer {
             settling_updates: 0,
             recover_streak: 0,
             first_update_due: true,
+            blank: false,
+            update_overdue: false,
             estimate: Estimate::default(),
             beams: ScanBeams::default(),
             prepared: PreparedScan::default(),
@@ -227,7 +234,36 @@ impl Localizer {
         self.field = Some(field);
         if self.filter.is_empty() {
             self.initialize();
+            if std::mem::take(&mut self.blank) {
+                // The carried pose belongs to the odometry of the last scan: the first update
+                // applies the motion since then.
+                self.last_update_odom = self.prev_scan_odom;
+            }
         }
+    }
+
+    /// The grid on the topic is blank ([`FieldError::is_blank`]): a blank start, where the
+    /// mapper builds the first map from the poses this localizer publishes. Until a grid with
+    /// walls arrives, each scan publishes the initial pose (the configured or restored one,
+    /// else the origin, which then defines the map frame) carried by the odometry, with status
+    /// [`PoseStatus::Initializing`] (the controller does not drive on it); the first real
+    /// grid starts tracking around that carried pose. Ignored once a map is installed: a map
+    /// that was seen is not given up for a blank one.
+    pub fn set_blank_map(&mut self) {
+        if self.field.is_some() {
+            return;
+        }
+        self.blank = true;
+        if self.pending_pose.is_none() {
+            let (sxy, st) = (self.cfg.initial_std[0], self.cfg.initial_std[1]);
+            self.pending_pose = Some((Pose::default(), sxy, st));
+        }
+    }
+
+    /// Whether the localizer is publishing dead-reckoned poses on a blank grid
+    /// ([`Localizer::set_blank_map`]).
+    pub fn mapping_from_blank(&self) -> bool {
+        self.blank && self.field.is_none()
     }
 
     /// The measurement parameters a field for this localizer must be built with.
@@ -435,6 +471,9 @@ impl Localizer {
         } else {
             ((stamp - self.last_update_stamp) as f64 * 1e-9).clamp(0.01, 1.0)
         };
+        let max_ns = (self.cfg.update_max_interval_s * 1e9) as u64;
+        self.update_overdue =
+            self.last_update_stamp != 0 && stamp > self.last_update_stamp.saturating_add(max_ns);
         let mut beams = std::mem::take(&mut self.beams);
         beams.fill_from(scan);
         let out = self.handle(&beams, odom, troubled.then_some(dt));
@@ -463,8 +502,7 @@ impl Localizer {
     ) -> Option<LocalizerOutput> {
         self.counters.scans += 1;
         let Some(field) = self.field.as_mut() else {
-            self.counters.scans_skipped += 1;
-            return None;
+            return self.dead_reckon(odom);
         };
         let moved = match self.last_update_odom {
             None => true,
@@ -492,7 +530,10 @@ impl Localizer {
         if fallback_dt.is_some() {
             self.counters.scans_without_odometry_motion += 1;
         }
-        if moved || self.first_update_due || converging || fallback_dt.is_some() {
+        // Overdue: the odometry says the chair stands, but the scans are still checked
+        // against the pose every `update_max_interval_s`.
+        let overdue = std::mem::take(&mut self.update_overdue);
+        if moved || self.first_update_due || converging || overdue || fallback_dt.is_some() {
             field.ensure_range(beams.range_max_m);
             self.prepared.prepare(beams, &self.mount, field.params());
             if self.prepared.is_empty() {
@@ -571,6 +612,25 @@ impl Localizer {
             status: self.status,
             particles: self.filter.len(),
             update,
+        })
+    }
+
+    /// A scan with no map: on a blank grid the pending pose carried by the odometry since the
+    /// previous scan ([`Localizer::set_blank_map`]); `None` (skipped) while no grid came yet.
+    fn dead_reckon(&mut self, odom: Pose) -> Option<LocalizerOutput> {
+        let prev = self.prev_scan_odom.replace(odom);
+        let (Some((pose, sxy, st)), true) = (self.pending_pose, self.blank) else {
+            self.counters.scans_skipped += 1;
+            return None;
+        };
+        let carried = prev.map_or(pose, |l| pose.compose(&l.between(&odom)));
+        self.pending_pose = Some((carried, sxy, st));
+        Some(LocalizerOutput {
+            pose: carried,
+            covariance: [sxy * sxy, 0.0, 0.0, 0.0, sxy * sxy, 0.0, 0.0, 0.0, st * st],
+            status: PoseStatus::Initializing,
+            particles: 0,
+            update: None,
         })
     }
 
@@ -724,6 +784,112 @@ mod tests {
             Some(LOST_RECOVER_UPDATES as u64),
             "lost updates {lost_updates}; decision: {:?}",
             loc.last_decision()
+        );
+    }
+
+    #[test]
+    fn a_blank_start_carries_the_origin_by_odometry_then_tracks_on_the_first_map() {
+        let world = crate::sim::building();
+        let mut loc = Localizer::new(&LocalizerConfig::default());
+        let laser = crate::sim::LaserSim::default();
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(4);
+        // The chair starts at the building's (2, 2, 0.3): a scan at odometry pose o is taken
+        // at start * o. With no initial pose the map frame of a blank start is the odometry's.
+        let start = Pose::new(2.0, 2.0, 0.3);
+        let mut scan = |o: Pose, k: u64| {
+            let truth = start.compose(&o);
+            ScanBeams::from_laser_scan(&laser.scan(&world, &truth, k * 100_000_000, &mut rng))
+        };
+        // No grid yet: nothing to publish (no pose the mapper could fuse at).
+        assert!(loc
+            .on_beams(&scan(Pose::default(), 0), Pose::default())
+            .is_none());
+        assert!(!loc.mapping_from_blank());
+        // A blank grid: the pose is the origin carried by the odometry, not confirmed.
+        loc.set_blank_map();
+        assert!(loc.mapping_from_blank());
+        for k in 1..=10u64 {
+            let o = Pose::new(0.05 * k as f64, 0.0, 0.01 * k as f64);
+            let out = loc.on_beams(&scan(o, k), o).expect("a dead-reckoned pose");
+            assert_eq!(out.status, PoseStatus::Initializing);
+            assert!(out.update.is_none());
+            assert!(out.pose.distance(&o) < 1e-9 && (out.pose.theta - o.theta).abs() < 1e-9);
+        }
+        // With an initial pose (the building's frame), the same start carries that pose; the
+        // first map starts tracking around the carried pose and the next scans confirm it.
+        let cfg = LocalizerConfig {
+            initial_pose: Some([start.x, start.y, start.theta]),
+            ..Default::default()
+        };
+        let mut loc = Localizer::new(&cfg);
+        loc.set_blank_map();
+        // The initial pose is the chair's at the first scan (odometry zero here).
+        for k in 0..=10u64 {
+            let o = Pose::new(0.05 * k as f64, 0.0, 0.01 * k as f64);
+            let truth = start.compose(&o);
+            let out = loc.on_beams(&scan(o, k), o).unwrap();
+            assert!(
+                out.pose.distance(&truth) < 1e-9,
+                "carried from the initial pose"
+            );
+        }
+        loc.set_map(world.clone()).unwrap();
+        assert!(!loc.mapping_from_blank());
+        assert_eq!(loc.status(), PoseStatus::Tracking);
+        let mut err = f64::INFINITY;
+        for k in 11..=30u64 {
+            let o = Pose::new(0.05 * k as f64, 0.0, 0.01 * k as f64);
+            let truth = start.compose(&o);
+            let out = loc.on_beams(&scan(o, k), o).unwrap();
+            err = out.pose.distance(&truth);
+        }
+        assert_eq!(loc.status(), PoseStatus::Tracking);
+        assert!(err < 0.1, "tracking {err:.3} m off after the first map");
+        // A blank grid after a real one is ignored: the map that was seen is kept.
+        loc.set_blank_map();
+        assert!(!loc.mapping_from_blank());
+    }
+
+    /// Scans of the building every 100 ms with the odometry frozen at zero, the chair standing
+    /// at `start` for 1 s and then moving ahead at `speed`; returns the statuses and the
+    /// number of filter updates.
+    fn frozen_odometry_run(speed: f64) -> (Vec<PoseStatus>, u64) {
+        let world = crate::sim::building();
+        let start = Pose::new(2.0, 2.0, 0.3);
+        let cfg = LocalizerConfig {
+            initial_pose: Some([start.x, start.y, start.theta]),
+            ..Default::default()
+        };
+        let mut loc = Localizer::new(&cfg);
+        loc.set_map(world.clone()).unwrap();
+        let laser = crate::sim::LaserSim::default();
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(6);
+        let mut statuses = Vec::new();
+        for k in 0..80u64 {
+            let stamp = 1_000_000_000 + k * 100_000_000;
+            let d = speed * (k.saturating_sub(10) as f64 * 0.1);
+            let truth = start.compose(&Pose::new(d, 0.0, 0.0));
+            loc.on_odometry(stamp, Pose::default());
+            let scan = laser.scan(&world, &truth, stamp, &mut rng);
+            if let Some(out) = loc.on_scan(&scan) {
+                statuses.push(out.status);
+            }
+        }
+        (statuses, loc.counters().updates)
+    }
+
+    #[test]
+    fn a_frozen_odometry_under_a_moving_chair_turns_lost_on_the_time_based_updates() {
+        // Standing still with still odometry: checked every update_max_interval_s, tracking.
+        let (statuses, updates) = frozen_odometry_run(0.0);
+        assert!(updates >= 6, "{updates} updates in 8 s of standing");
+        assert_eq!(statuses.last(), Some(&PoseStatus::Tracking), "{statuses:?}");
+        // Moving at 0.3 m/s while the odometry says it stands: lost within the 7 s.
+        let (statuses, _) = frozen_odometry_run(0.3);
+        assert!(
+            statuses.contains(&PoseStatus::Lost),
+            "still {:?} after 2 m of travel the odometry did not see",
+            statuses.last()
         );
     }
 

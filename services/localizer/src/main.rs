@@ -8,7 +8,7 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use shared_types::map::GridMap;
+use shared_types::map::{GridMap, MapError};
 use shared_types::msg::ServiceState;
 use shared_types::time::monotonic_ns;
 use shared_types::{topics, PoseStatus};
@@ -283,6 +283,16 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                         loc.set_field(field);
                         tracing::info!(version, "map from the grid topic");
                     }
+                    Err(e) if e.is_blank() => {
+                        if !loc.mapping_from_blank() {
+                            tracing::info!(
+                                version,
+                                "grid version {version}: {e}: a blank start; the pose is the \
+                                 initial pose carried by the odometry until the map has walls"
+                            );
+                        }
+                        loc.set_blank_map();
+                    }
                     Err(e) => {
                         map_errors += 1;
                         tracing::warn!("grid version {version}: {e}");
@@ -387,9 +397,11 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                 Wake::Input(2) => {
                     if let Some(g) = grid.latest()? {
                         let changed = last_grid_version != Some(g.version);
+                        // A blank start takes the first grid with walls at once.
                         let due = now.saturating_sub(last_rebuild_ns) as f64
                             >= cfg.grid_rebuild_s * 1e9
-                            || last_grid_version.is_none();
+                            || last_grid_version.is_none()
+                            || loc.mapping_from_blank();
                         if cfg.map.is_none() && changed && due && !builder.busy() {
                             last_grid_version = Some(g.version);
                             last_rebuild_ns = now;
@@ -398,6 +410,17 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                             match GridMap::from_msg(&g) {
                                 Ok(map) => {
                                     builder.start(g.version, map, loc.measurement_params());
+                                }
+                                Err(MapError::Empty) => {
+                                    if !loc.mapping_from_blank() {
+                                        tracing::info!(
+                                            version = g.version,
+                                            "the grid is empty: a blank start; the pose is the \
+                                             initial pose carried by the odometry until the \
+                                             map has walls"
+                                        );
+                                    }
+                                    loc.set_blank_map();
                                 }
                                 Err(e) => tracing::warn!(version = g.version, "{e}"),
                             }
@@ -449,18 +472,26 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                     + scans.errors()
                     + odom.errors(),
             );
+            // Waiting for a map is degraded, not starting: the loop runs and answers, it has
+            // no pose to give yet (Starting would read as a start that never finishes, and the
+            // supervisor kills a service that stays in it).
             let degraded = silent.iter().any(|&s| s) || loc.status() != PoseStatus::Tracking;
-            rt.set_state(if loc.field().is_none() {
-                ServiceState::Starting
-            } else if degraded {
+            rt.set_state(if degraded {
                 ServiceState::Degraded
             } else {
                 ServiceState::Running
             });
             let st = loc.last_update();
+            let status = if loc.mapping_from_blank() {
+                "mapping from a blank grid (pose from odometry)"
+            } else if loc.field().is_none() {
+                "waiting for a map"
+            } else {
+                loc.status().name()
+            };
             rt.set_text(&format!(
                 "{} {} particles fit {:.2} dropped {} no-odom {}",
-                loc.status().name(),
+                status,
                 loc.filter().len(),
                 st.w_fast,
                 scans_dropped,

@@ -141,6 +141,14 @@ pub enum FieldError {
     BuildFailed,
 }
 
+impl FieldError {
+    /// Whether the grid was blank (no free or no occupied cell): a map still to be built, not
+    /// a broken one.
+    pub fn is_blank(&self) -> bool {
+        matches!(self, Self::NoFreeSpace | Self::NoObstacles)
+    }
+}
+
 impl MapField {
     /// Precomputes the signed distance field and the likelihood curve of `map`.
     pub fn new(map: GridMap, params: MeasurementParams) -> Result<Self, FieldError> {

@@ -73,7 +73,8 @@ pub struct MapperConfig {
     /// How long a scan waits for a pose at least as new as itself before the nearest older
     /// pose is used (or the scan dropped), seconds. Default 0.3.
     pub pose_wait_s: f64,
-    /// Skip scans whose pose the localizer reports as `lost`. Default true.
+    /// Skip scans whose pose the localizer reports as `lost` or still searching (`global`).
+    /// Default true.
     pub skip_lost_poses: bool,
     /// Extra room added around the needed region each time the grid grows, metres. Default 5.
     pub growth_margin_m: f64,

@@ -101,14 +101,16 @@ impl Mapper {
         self.counters
     }
 
-    /// A pose from the localizer. Poses arriving out of order are ignored; a `lost` pose is
-    /// remembered as a gap (scans near it are dropped) when `skip_lost_poses` is set.
+    /// A pose from the localizer. Poses arriving out of order are ignored; a `lost` pose, or
+    /// one of global localization (the mean of a cloud spread over the map), is remembered as
+    /// a gap (scans near it are dropped) when `skip_lost_poses` is set. Tracked poses and the
+    /// dead-reckoned `initializing` poses of a blank start are fused.
     pub fn on_pose(&mut self, p: &PoseEstimate) -> bool {
         let stamp_ns = p.header.stamp_ns;
         if self.poses.back().is_some_and(|b| b.stamp_ns >= stamp_ns) {
             return false;
         }
-        if self.skip_lost && p.status() == PoseStatus::Lost {
+        if self.skip_lost && matches!(p.status(), PoseStatus::Lost | PoseStatus::Global) {
             // Forget the history: no scan may be matched across a lost stretch.
             self.poses.clear();
             return false;
@@ -258,6 +260,28 @@ impl Mapper {
 mod tests {
     use super::*;
     use crate::logodds::quantize;
+
+    #[test]
+    fn lost_and_searching_poses_are_never_fused_at_but_a_blank_starts_dead_reckoning_is() {
+        let cfg = MapperConfig::default();
+        let mut m = Mapper::new(&cfg, OccupancyMap::blank(0.05, cfg.clamp()));
+        let pose = |stamp_ns: u64, status: PoseStatus| {
+            let mut p: PoseEstimate = bytemuck::Zeroable::zeroed();
+            p.header.stamp_ns = stamp_ns;
+            p.status = status as u8;
+            p
+        };
+        for (k, status) in [PoseStatus::Lost, PoseStatus::Global]
+            .into_iter()
+            .enumerate()
+        {
+            assert!(!m.on_pose(&pose(k as u64 + 1, status)), "{status:?}");
+        }
+        assert!(m.poses.is_empty());
+        assert!(m.on_pose(&pose(10, PoseStatus::Initializing)));
+        assert!(m.on_pose(&pose(20, PoseStatus::Tracking)));
+        assert_eq!(m.poses.len(), 2);
+    }
 
     #[test]
     fn saves_fall_due_by_period_or_by_growth() {

@@ -2,7 +2,7 @@
 //! space. Thin wiring; the algorithms live in the library (see its crate doc).
 
 use clap::{Parser, Subcommand};
-use shared_types::map::GridMap;
+use shared_types::map::{GridMap, MapError};
 use shared_types::msg::{Header, PathStatus, ServiceState};
 use shared_types::time::monotonic_ns;
 use shared_types::{topics, Path as PathMsg};
@@ -225,6 +225,8 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
                     grid_version = Some(g.version);
                     match GridMap::from_msg(&g) {
                         Ok(map) => worker.send_map(map, g.version),
+                        // A blank start: no map to plan on yet (goals are refused as such).
+                        Err(MapError::Empty) => {}
                         Err(e) => {
                             bad_grids += 1;
                             tracing::warn!(version = g.version, "{e}");
