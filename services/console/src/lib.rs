@@ -6,9 +6,13 @@
 //! This library is the pure part: parsing and checking what the page sends ([`parse_goal`],
 //! [`check_goal`], [`parse_stop`]), building the JSON snapshot pushed to the page
 //! ([`ConsoleState`]), and encoding the grid as a PNG ([`grid_png`]). `main.rs` wires it to
-//! the topics and to the HTTP server. The page can only write two things: a goal and a stop.
+//! the topics and to the HTTP server. The page can only write two things: a goal and a stop;
+//! [`guard`] decides which requests are answered at all (host, origin, content type, a cap on
+//! connections).
 //!
 //! Run: `wheelchair-console run [--listen 127.0.0.1:8080]`, then open the address.
+
+pub mod guard;
 
 use serde::Serialize;
 use shared_types::map::GridMap;

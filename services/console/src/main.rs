@@ -5,7 +5,7 @@
 
 use clap::{Parser, Subcommand};
 use serde::Deserialize;
-use shared_types::map::GridMap;
+use shared_types::map::{GridMap, MapError};
 use shared_types::msg::{Goal, StopRequest};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
@@ -15,6 +15,7 @@ use std::process::ExitCode;
 use std::sync::mpsc;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
+use wheelchair_console::guard::{ConnectionLimit, Guard, Refusal, RequestHeaders};
 use wheelchair_console::{check_goal, grid_png, parse_goal, parse_stop, ConsoleState};
 use wheelchair_runtime::{config, Cycle, Flow, Runtime};
 
@@ -69,6 +70,11 @@ struct ConsoleConfig {
     laser_offset_x: f64,
     /// How long to wait for the planner's answer to a goal, s. Default 2.0.
     goal_reply_timeout_s: f64,
+    /// Host names the console answers to besides `localhost` and IP addresses (the chair's
+    /// name on the network the page is opened from). Default none.
+    allowed_hosts: Vec<String>,
+    /// Requests in flight at most, open event streams included (503 beyond). Default 32.
+    max_connections: usize,
 }
 
 impl Default for ConsoleConfig {
@@ -78,6 +84,8 @@ impl Default for ConsoleConfig {
             push_hz: 5.0,
             laser_offset_x: 0.0,
             goal_reply_timeout_s: 2.0,
+            allowed_hosts: Vec::new(),
+            max_connections: 32,
         }
     }
 }
@@ -113,13 +121,9 @@ fn run(cmd: Cmd) -> anyhow::Result<()> {
     match cmd {
         Cmd::CheckConfig { config: path } => {
             let c: ConsoleConfig = config::load_section(Some(&path), "console")?;
-            if c.push_hz <= 0.0 || !c.push_hz.is_finite() {
-                return Err(config::ConfigError(format!(
-                    "config {}: [console] push_hz must be > 0",
-                    path.display()
-                ))
-                .into());
-            }
+            c.validate().map_err(|e| {
+                config::ConfigError(format!("config {}: [console] {e}", path.display()))
+            })?;
             Ok(())
         }
         Cmd::Run {
@@ -130,8 +134,34 @@ fn run(cmd: Cmd) -> anyhow::Result<()> {
             if let Some(l) = listen {
                 cfg.listen = l;
             }
+            cfg.validate().map_err(|e| {
+                let file = path
+                    .as_ref()
+                    .map_or("built-in defaults".into(), |p| p.display().to_string());
+                config::ConfigError(format!("config {file}: [console] {e}"))
+            })?;
             serve(cfg)
         }
+    }
+}
+
+impl ConsoleConfig {
+    /// The listening port (`listen` must be an `address:port`), or what is wrong with a key.
+    fn validate(&self) -> Result<u16, String> {
+        if !(self.push_hz.is_finite() && self.push_hz > 0.0 && self.push_hz <= 100.0) {
+            return Err(format!("push_hz = {}: must be in (0, 100]", self.push_hz));
+        }
+        if !(1..=1024).contains(&self.max_connections) {
+            return Err(format!(
+                "max_connections = {}: must be in 1..=1024",
+                self.max_connections
+            ));
+        }
+        let addr: std::net::SocketAddr = self
+            .listen
+            .parse()
+            .map_err(|e| format!("listen = {:?}: not an address:port ({e})", self.listen))?;
+        Ok(addr.port())
     }
 }
 
@@ -142,12 +172,26 @@ fn serve(cfg: ConsoleConfig) -> anyhow::Result<()> {
     })?;
     tracing::info!("console at http://{}/", cfg.listen);
     let hub = Arc::new(Hub::default());
+    let limit = ConnectionLimit::new(cfg.max_connections);
     {
         let hub = hub.clone();
+        let guard = Guard::new(
+            cfg.validate().map_err(anyhow::Error::msg)?,
+            &cfg.allowed_hosts,
+        );
+        let limit = limit.clone();
         std::thread::spawn(move || {
             for req in server.incoming_requests() {
-                let hub = hub.clone();
-                std::thread::spawn(move || handle(req, &hub));
+                match limit.enter() {
+                    Ok(slot) => {
+                        let (hub, guard) = (hub.clone(), guard.clone());
+                        std::thread::spawn(move || {
+                            handle(req, &hub, &guard);
+                            drop(slot);
+                        });
+                    }
+                    Err(e) => refuse(req, &e),
+                }
             }
         });
     }
@@ -186,6 +230,8 @@ fn serve(cfg: ConsoleConfig) -> anyhow::Result<()> {
                             hub.state.lock().expect("hub").map_png = png;
                         }
                     }
+                    // A blank start: nothing to draw yet.
+                    Err(MapError::Empty) => {}
                     Err(e) => tracing::warn!(version = g.version, "{e}"),
                 }
             }
@@ -253,6 +299,7 @@ fn serve(cfg: ConsoleConfig) -> anyhow::Result<()> {
                 }
             }
             rt.set_counter(0, requests_seen);
+            rt.set_counter(1, limit.open() as u64);
             if now - last_push >= push_every_ns {
                 last_push = now;
                 let snap = state.snapshot(now).to_string();
@@ -276,10 +323,34 @@ fn header(k: &str, v: &str) -> tiny_http::Header {
     tiny_http::Header::from_bytes(k.as_bytes(), v.as_bytes()).expect("static header")
 }
 
-fn handle(mut req: tiny_http::Request, hub: &Hub) {
+/// Answers a request the guard refused, and logs why.
+fn refuse(req: tiny_http::Request, e: &Refusal) {
+    tracing::warn!(url = req.url(), "http request refused: {e}");
+    let body = serde_json::json!({"status": e.status(), "message": e.to_string()}).to_string();
+    if let Err(e) = req.respond(json_response(e.code(), body)) {
+        tracing::debug!("http: {e}");
+    }
+}
+
+fn handle(mut req: tiny_http::Request, hub: &Hub, guard: &Guard) {
     use tiny_http::Method;
     let url = req.url().split('?').next().unwrap_or("").to_string();
     let method = req.method().clone();
+    let value = |name: &'static str| {
+        req.headers()
+            .iter()
+            .find(|h| h.field.equiv(name))
+            .map(|h| h.value.as_str().to_string())
+    };
+    let (host, origin, content_type) = (value("Host"), value("Origin"), value("Content-Type"));
+    let headers = RequestHeaders {
+        host: host.as_deref(),
+        origin: origin.as_deref(),
+        content_type: content_type.as_deref(),
+    };
+    if let Err(e) = guard.check(method == Method::Post, headers) {
+        return refuse(req, &e);
+    }
     let result = match (method, url.as_str()) {
         (Method::Get, "/") => req.respond(
             tiny_http::Response::from_string(PAGE)
