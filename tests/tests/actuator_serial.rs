@@ -1,6 +1,7 @@
 //! `wheelchair-actuator run --backend serial:DEVICE` as a process against a board emulated on
 //! the master side of a pseudo-terminal: it connects with a Stop, polls the encoders, drives the
-//! board once it has a speed, and on SIGTERM exits 0 with a Stop frame as the last thing sent.
+//! board once it has a speed, latches a runaway fault on a wheel that braking does not slow, and
+//! on SIGTERM exits 0 with a Stop frame as the last thing sent.
 //!
 //! The frames are the crate's documented protocol (start 0xA5, type, seq, len, payload,
 //! CRC-16/CCITT-FALSE big-endian); this test speaks it from the outside, as a board would.
@@ -172,17 +173,32 @@ fn serial_backend_connects_drives_and_stops_on_sigterm() {
         &board.types[..first_drive]
     );
     // No command was ever sent: the take-over starts at the measured speed (5 ticks per request),
-    // and 100 ms later the deadman ramps the set-point to zero, so the loop brakes the (emulated,
-    // ever-turning) wheel: after 300 periods no drive pushes it on, and nearly all brake. (A
-    // late encoder read on a loaded host makes the speed unknown for a moment; the loop then
-    // holds, and past `speed_hold_s` sends 0 V rather than act on a stale speed.)
-    let tail = &board.drive_mv[board.drive_mv.len() - 50..];
-    let braking = tail.iter().filter(|v| v[0] < 0 && v[1] < 0).count();
+    // and 100 ms later the deadman ramps the set-point to zero, so the loop brakes the wheel.
+    // This emulated wheel turns on whatever it is told: braked at the voltage limit it neither
+    // slows nor turns the braked way, a wheel that does not answer its voltage (the stall rule;
+    // the runaway rule says the same a block later). Within two blocks of `fault_time_s`
+    // (0.4 s) the actuator latches 0 V with the brakes and says so. No drive ever pushes the
+    // wheel on.
+    let braked = board
+        .drive_mv
+        .iter()
+        .filter(|v| v[0] < 0 && v[1] < 0)
+        .count();
+    assert!(braked >= 10, "never braked: {braked} negative Drive frames");
     assert!(
-        tail.iter().all(|v| v[0] <= 0 && v[1] <= 0) && braking >= 40,
-        "not braking ({braking} of 50 negative): {tail:?}"
+        board.drive_mv.iter().all(|v| v[0] <= 0 && v[1] <= 0),
+        "a Drive frame pushed the wheel on"
     );
-
+    let tail = &board.drive_mv[board.drive_mv.len() - 50..];
+    assert!(
+        tail.iter().all(|v| *v == [0, 0]),
+        "not latched at 0 V: {tail:?}"
+    );
+    let err = env.stderr("actuator");
+    assert!(
+        err.contains("FAULT: left wheel") || err.contains("FAULT: right wheel"),
+        "no wheel fault logged: {err}"
+    );
     env.signal("actuator", libc::SIGTERM);
     let t1 = Instant::now();
     let status = loop {

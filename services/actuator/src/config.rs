@@ -1,6 +1,7 @@
 //! The `[actuator]` configuration section (documented key by key in `services/actuator/config.toml`).
 
 use crate::deadman::DeadmanConfig;
+use crate::fault::FaultConfig;
 use crate::serial::SerialConfig;
 use crate::wheel_loop::{loaded_gains, GainSet, LoopConfig, LoopGains};
 use serde::{Deserialize, Serialize};
@@ -49,6 +50,17 @@ pub struct ActuatorConfig {
     /// voltages for at most this long, then 0 V until it is measured again, s. Default 0.01; at
     /// most 0.05.
     pub speed_hold_s: f64,
+    /// Stall detection: a wheel driven at this voltage or more must turn, V. Default 6 (half
+    /// the 12 V limit); at most 0.9 x the limit (above the limit it would never trigger).
+    pub stall_volts: f64,
+    /// Stall and runaway detection: length of a judged block, s. Default 0.2; at most 0.3.
+    pub fault_time_s: f64,
+    /// Stall and runaway detection: the weakest acceleration a driven or braked wheel shows,
+    /// rad/s². Default 0.25 (a tenth of what 12 V gives the loaded wheel); in (0, 2.5].
+    pub fault_min_accel_rad_s2: f64,
+    /// Runaway detection: the measured speed beyond the set-point by more than this (or a
+    /// quarter of the set-point) is a runaway unless it comes back, rad/s. Default 1; in (0, 3].
+    pub runaway_margin_rad_s: f64,
     /// Odometry publication rate, Hz. Default 50.
     pub odometry_rate_hz: f64,
     /// MotorState publication rate, Hz. Default 50.
@@ -86,6 +98,10 @@ impl Default for ActuatorConfig {
             encoder_max_speed_rad_s: 0.0,
             encoder_max_accel_rad_s2: 30.0,
             speed_hold_s: 0.01,
+            stall_volts: FaultConfig::default().stall_volts,
+            fault_time_s: FaultConfig::default().time_s,
+            fault_min_accel_rad_s2: FaultConfig::default().min_accel_rad_s2,
+            runaway_margin_rad_s: FaultConfig::default().runaway_margin_rad_s,
             odometry_rate_hz: 50.0,
             motor_state_rate_hz: 50.0,
             shutdown_brake_s: 0.5,
@@ -123,6 +139,9 @@ impl ActuatorConfig {
             ("max_wheel_speed_rad_s", self.max_wheel_speed_rad_s),
             ("speed_window_s", self.speed_window_s),
             ("encoder_max_accel_rad_s2", self.encoder_max_accel_rad_s2),
+            ("fault_time_s", self.fault_time_s),
+            ("fault_min_accel_rad_s2", self.fault_min_accel_rad_s2),
+            ("runaway_margin_rad_s", self.runaway_margin_rad_s),
             ("odometry_rate_hz", self.odometry_rate_hz),
             ("motor_state_rate_hz", self.motor_state_rate_hz),
             ("loaded_bandwidth_rad_s", self.loaded_bandwidth_rad_s),
@@ -193,6 +212,24 @@ impl ActuatorConfig {
                 0.05,
                 "must be <= 0.05 (voltages held on an unknown wheel speed)",
             ),
+            (
+                "fault_time_s",
+                self.fault_time_s,
+                0.3,
+                "must be <= 0.3 (a frozen encoder must stop the chair within 0.5 s)",
+            ),
+            (
+                "fault_min_accel_rad_s2",
+                self.fault_min_accel_rad_s2,
+                2.5,
+                "must be <= 2.5 (what 12 V gives the loaded wheel: more flags every start)",
+            ),
+            (
+                "runaway_margin_rad_s",
+                self.runaway_margin_rad_s,
+                3.0,
+                "must be <= 3 (a wider margin lets a runaway wheel go unnoticed)",
+            ),
         ] {
             if value > hi {
                 return Err(ConfigValueError::Range { key, value, why });
@@ -234,6 +271,17 @@ impl ActuatorConfig {
                 why: "must not exceed the wheel's no-load speed at the voltage limit",
             });
         }
+        let limit = pi::DesignSpec::SEED.voltage_limit;
+        if !(self.stall_volts.is_finite()
+            && self.stall_volts > 0.0
+            && self.stall_volts <= 0.9 * limit)
+        {
+            return Err(ConfigValueError::Range {
+                key: "stall_volts",
+                value: self.stall_volts,
+                why: "must be in (0, 0.9 x the voltage limit] (10.8 V at 12 V): higher never triggers",
+            });
+        }
         Ok(LoopConfig {
             chair: self.chair,
             gains,
@@ -253,6 +301,12 @@ impl ActuatorConfig {
             },
             max_wheel_accel_rad_s2: self.encoder_max_accel_rad_s2,
             speed_hold_s: self.speed_hold_s,
+            faults: FaultConfig {
+                stall_volts: self.stall_volts,
+                time_s: self.fault_time_s,
+                min_accel_rad_s2: self.fault_min_accel_rad_s2,
+                runaway_margin_rad_s: self.runaway_margin_rad_s,
+            },
         })
     }
 }

@@ -60,6 +60,7 @@
 
 pub mod config;
 pub mod deadman;
+pub mod fault;
 pub mod protocol;
 pub mod sched;
 pub mod serial;

@@ -292,6 +292,8 @@ struct Service {
     reply_timeout_ns: u64,
     link_timeout_ns: u64,
     last_read_ns: u64,
+    /// The latched wheel fault has been logged.
+    fault_logged: bool,
 }
 
 impl Service {
@@ -343,9 +345,15 @@ impl Service {
             self.started = true;
         }
         let volts = self.lp.control(now_ns);
+        let fault = self.lp.fault();
+        if let (Some(f), false) = (fault, self.fault_logged) {
+            tracing::error!("{f}");
+            self.fault_logged = true;
+        }
         if !ex.down && !ex.reconnected {
-            // Any hold (start-up, deadman, stop request, shutdown) engages the brakes.
-            let brake = self.lp.deadman.hold_reason().is_some();
+            // Any hold (start-up, deadman, stop request, shutdown) and a wheel fault engage
+            // the brakes.
+            let brake = self.lp.deadman.hold_reason().is_some() || fault.is_some();
             self.boards.send(volts, brake, now_ns)?;
         }
         self.publish(now_ns)
@@ -394,10 +402,12 @@ impl Service {
                 + l.late
                 + l.disconnects
                 + g.encoder_gaps
-                + g.implausible_reads,
+                + g.implausible_reads
+                + self.lp.fault().is_some() as u64,
         );
         let down = self.boards.is_down();
-        rt.set_state(if down {
+        let fault = self.lp.fault();
+        rt.set_state(if down || fault.is_some() {
             ServiceState::Degraded
         } else {
             ServiceState::Running
@@ -410,8 +420,9 @@ impl Service {
             Some(wheelchair_actuator::deadman::HoldReason::Shutdown) => "shutdown",
         };
         let v = self.lp.volts();
+        let fault = fault.map_or(String::new(), |f| format!("{f}; "));
         rt.set_text(&format!(
-            "{hold}; boards {}; {:+.1} V {:+.1} V; gaps {}/{}/{} rc {}",
+            "{fault}{hold}; boards {}; {:+.1} V {:+.1} V; gaps {}/{}/{} rc {}",
             if down { "DOWN" } else { "up" },
             v[0],
             v[1],
@@ -493,6 +504,7 @@ fn run(path: Option<&Path>, backend: Option<Backend>) -> anyhow::Result<()> {
         reply_timeout_ns: s_ns(cfg.serial.reply_timeout_s).max(3 * period.as_nanos() as u64),
         link_timeout_ns: s_ns(cfg.serial.link_timeout_s),
         last_read_ns: 0,
+        fault_logged: false,
     };
     let mut n = 0u64;
     let result = rt.run(Cycle::every(period), |wake| {

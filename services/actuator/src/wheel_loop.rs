@@ -6,6 +6,7 @@
 //! to [`WheelLoop::on_command`] whenever they arrive. Everything takes the caller's clock.
 
 use crate::deadman::{CommandVerdict, Deadman, DeadmanConfig};
+use crate::fault::{FaultConfig, FaultMonitor, WheelFault};
 use serde::{Deserialize, Serialize};
 use shared_types::msg::{MotorState, Odometry, WheelCommand};
 use std::collections::VecDeque;
@@ -117,6 +118,8 @@ pub struct LoopConfig {
     /// the last voltages for at most this long, then 0 V until the speed is measured again, s
     /// (`speed_hold_s`, default 0.01: 5 periods).
     pub speed_hold_s: f64,
+    /// Stall and runaway detection ([`crate::fault`]).
+    pub faults: FaultConfig,
 }
 
 /// Largest uncertainty of a predicted tick delta, ticks, for which the 8-bit counter is still
@@ -246,6 +249,8 @@ pub struct WheelLoop {
     odom: OdometryState,
     volts: [f64; 2],
     setpoint: [f64; 2],
+    /// Stall and runaway detection; a fault holds 0 V until the loop is made anew.
+    monitor: FaultMonitor,
     /// Counters.
     pub counters: LoopCounters,
 }
@@ -283,6 +288,7 @@ impl WheelLoop {
             odom: OdometryState::default(),
             volts: [0.0; 2],
             setpoint: [0.0; 2],
+            monitor: FaultMonitor::new(cfg.faults),
             counters: LoopCounters::default(),
             cfg,
         }
@@ -483,6 +489,14 @@ impl WheelLoop {
     /// voltage applied. Each such episode counts in [`LoopCounters::speed_holds`].
     pub fn control(&mut self, now_ns: u64) -> [f64; 2] {
         self.setpoint = self.deadman.setpoint(now_ns);
+        if self.monitor.fault().is_some() {
+            // Latched: 0 V (the boards' brake) whatever is commanded.
+            for p in &mut self.pis {
+                p.reset();
+            }
+            self.volts = [0.0; 2];
+            return self.volts;
+        }
         let hold_ns = (self.cfg.speed_hold_s * 1e9) as u64;
         let stale = self
             .last_read_ns
@@ -520,7 +534,26 @@ impl WheelLoop {
                 u
             };
         }
+        let o = &self.odom;
+        if self
+            .monitor
+            .step(
+                now_ns,
+                self.volts,
+                o.wheel_angle,
+                o.wheel_speed,
+                self.setpoint,
+            )
+            .is_some()
+        {
+            self.volts = [0.0; 2];
+        }
         self.volts
+    }
+
+    /// The latched stall or runaway fault, if any ([`crate::fault`]).
+    pub fn fault(&self) -> Option<WheelFault> {
+        self.monitor.fault()
     }
 
     /// Bumpless take-over at `now_ns` of a chair the boards drive with `volts` (what they last
@@ -651,6 +684,7 @@ mod tests {
             max_plausible_speed_rad_s: 1.5 * chair.no_load_wheel_speed_rad_s(12.0),
             max_wheel_accel_rad_s2: 30.0,
             speed_hold_s: 0.01,
+            faults: FaultConfig::default(),
         }
     }
 
@@ -714,6 +748,61 @@ mod tests {
         );
         assert!(o.y.abs() < 0.002 && o.theta.abs() < 0.01, "{o:?}");
         assert!((o.v - plant.v()).abs() < 0.02, "v {} vs {}", o.v, plant.v());
+    }
+
+    #[test]
+    fn a_frozen_encoder_at_speed_latches_a_stall_and_0_v_and_normal_driving_never_does() {
+        let c = cfg();
+        let mut lp = WheelLoop::new(c);
+        let mut plant = Plant::new(c.chair, SlipParams::default(), 3).unwrap();
+        let mut enc = [Encoder::new(8192, 0.0, 1), Encoder::new(8192, 0.0, 2)];
+        let mut t = 0;
+        // Start, turn, stop hard and start again: no fault (the monitor's false-alarm side).
+        for (secs, l, r) in [
+            (3.0, 6.0, 6.0),
+            (1.0, 2.0, 6.0),
+            (1.0, 0.0, 0.0),
+            (3.0, 8.0, 8.0),
+        ] {
+            run(&mut lp, &mut plant, &mut enc, &mut t, secs, |lp, _, now| {
+                lp.on_command(&cmd(l, r), now);
+            });
+            assert_eq!(lp.fault(), None, "{l} / {r} rad/s");
+        }
+        assert!(plant.wheel_speeds()[0] > 6.0, "{:?}", plant.wheel_speeds());
+        // The left counter freezes at over 6 rad/s (1 m/s): the board still answers.
+        let frozen = plant.wheel_angles()[0];
+        let t_freeze = t;
+        let period = lp.config().gains.period_s;
+        let mut fault_at = None;
+        for _ in 0..(1.0 / period) as usize {
+            lp.on_command(&cmd(8.0, 8.0), t);
+            let a = plant.wheel_angles();
+            lp.on_encoders([enc[0].read(frozen), enc[1].read(a[1])], t);
+            let u = lp.control(t);
+            if lp.fault().is_some() {
+                fault_at.get_or_insert(t);
+                assert_eq!(u, [0.0; 2], "a latched fault applies 0 V");
+            }
+            plant.step(period, u);
+            t += (period * 1e9) as u64;
+        }
+        let at = fault_at.expect("the frozen encoder was not detected");
+        let after_s = (at - t_freeze) as f64 * 1e-9;
+        eprintln!("frozen encoder detected {after_s:.3} s after the freeze");
+        // Two blocks of fault_time_s at most: the PI winds up within a few periods.
+        assert!(
+            after_s <= 2.0 * c.faults.time_s,
+            "detected {after_s:.3} s after the freeze"
+        );
+        assert!(
+            matches!(lp.fault(), Some(WheelFault::Stall { wheel: 0, .. })),
+            "{:?}",
+            lp.fault()
+        );
+        // Latched whatever is commanded next.
+        lp.on_command(&cmd(1.0, 1.0), t);
+        assert_eq!(lp.control(t), [0.0; 2]);
     }
 
     #[test]
