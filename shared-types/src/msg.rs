@@ -439,6 +439,21 @@ pub struct EncoderTicks {
 }
 assert_layout!(EncoderTicks, 48, 8);
 
+/// Simulation only: faults the world injects into its own hardware, for fault tests. The
+/// newest message says which faults hold: a frozen encoder keeps reporting its last count
+/// while its wheel turns on (the board still answers), as a broken encoder disc or a loose
+/// magnet would.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, ZeroCopySend)]
+#[type_name("wheelchair::WorldFault")]
+pub struct WorldFault {
+    pub header: Header,
+    /// Left, right: 1 = the encoder counter is frozen, 0 = it counts.
+    pub freeze_encoder: [u8; 2],
+    pub _pad: [u8; 6],
+}
+assert_layout!(WorldFault, 48, 8);
+
 /// Simulation only: the world's running verdict on the mission (judged from the true pose).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, ZeroCopySend)]
@@ -604,6 +619,7 @@ message!(
     TruthPose,
     MotorDrive,
     EncoderTicks,
+    WorldFault,
     RunVerdict,
     StopRequest,
     Health,

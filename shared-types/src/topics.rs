@@ -144,6 +144,8 @@ pub const TRUTH_POSE: Topic<TruthPose> = Topic::new("sim/truth_pose", Qos::state
 pub const MOTOR_DRIVE: Topic<MotorDrive> = Topic::new("sim/motor_drive", Qos::stream(4));
 /// Simulation: encoder counters from the simulated motor boards.
 pub const ENCODER_TICKS: Topic<EncoderTicks> = Topic::new("sim/encoder_ticks", Qos::stream(8));
+/// Simulation: faults injected into the simulated hardware (fault tests).
+pub const WORLD_FAULT: Topic<WorldFault> = Topic::new("sim/world_fault", Qos::state(1));
 /// Simulation: the world's running verdict (collisions, clearance).
 pub const RUN_VERDICT: Topic<RunVerdict> = Topic::new("sim/verdict", Qos::state(2));
 

@@ -14,7 +14,12 @@
 //! A second mission swaps the sensor's backend while running: the rider stops the chair, the
 //! laser is swapped to a replay of a log just recorded from it (`wheelchair restart sensor
 //! --backend replay:LOG`) and back to the simulated laser, the rider resumes, and the goal is
-//! reached with no other service restarted. The two missions run one after the other.
+//! reached with no other service restarted.
+//!
+//! A third mission freezes the left encoder (the world's injected fault) at cruise: the
+//! actuator's stall detection must have the chair at rest within 0.5 s, each wheel travelling
+//! at most 0.5 m after the fault, and its Health must name the fault. The missions run one
+//! after the other.
 
 use shared_types::msg::{read_str, LaserScan, StopRequest, TruthPose};
 use shared_types::supervisor::{self as sv, SupervisedState, SupervisorStatus};
@@ -493,4 +498,116 @@ fn the_laser_is_swapped_to_a_replay_and_back_while_the_mission_runs() {
     }
     // The sensor's: the two swaps, plus a restart of the replay when its 3 s log ran out.
     assert!(r["restarts"].as_u64().is_some_and(|n| n >= 2), "{r}");
+}
+
+/// The drive wheel radius of the simulated chair (`[world.chair] wheel_radius_m` in
+/// deploy/config/sim.toml), m.
+fn sim_wheel_radius_m() -> f64 {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/config/sim.toml");
+    let cfg: toml::Value = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    cfg["world"]["chair"]["wheel_radius_m"].as_float().unwrap()
+}
+
+#[test]
+fn a_frozen_encoder_mid_mission_stops_the_chair_within_half_a_second() {
+    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
+    let mut env = TestEnv::new("frozen");
+    let run_dir = env.dir.path().join("run");
+    env.spawn(
+        "sim",
+        "wheelchair",
+        &[
+            "sim",
+            "--timeout",
+            "240",
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+        ],
+    );
+    let rt = env.runtime("frozen-probe");
+    let mut p = Probe {
+        truth: rt.subscriber(&topics::TRUTH_POSE).unwrap(),
+        status: rt.subscriber(&sv::STATUS).unwrap(),
+        last_truth: None,
+        last_status: None,
+    };
+    let health = rt.subscriber(&topics::health("actuator")).unwrap();
+    let verdict = rt.subscriber(&topics::RUN_VERDICT).unwrap();
+    let fault = rt.publisher(&topics::WORLD_FAULT).unwrap();
+    assert!(
+        p.wait(Duration::from_secs(90), moving).is_some(),
+        "the chair never started moving: {}",
+        env.stderr("sim")
+    );
+    // At cruise (the top speed the sim config allows), the left encoder freezes.
+    std::thread::sleep(Duration::from_secs(2));
+    p.poll();
+    let v_before = p.speed().unwrap().0;
+    let r = sim_wheel_radius_m();
+    let t_fault = monotonic_ns();
+    let mut f: shared_types::msg::WorldFault = bytemuck::Zeroable::zeroed();
+    f.freeze_encoder = [1, 0];
+    fault.send_copy(None, t_fault, &f).unwrap();
+    // 3 s of the true motion: each wheel's travel, and when the chair came to rest for good.
+    let mut travel = [0.0f64; 2];
+    let mut last: Option<TruthPose> = None;
+    let mut still_since: Option<u64> = None;
+    let mut fault_text = None;
+    let end = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < end {
+        while let Ok(Some(t)) = p.truth.take() {
+            if t.header.stamp_ns >= t_fault {
+                if let Some(prev) = last.filter(|l| l.header.stamp_ns >= t_fault) {
+                    let dt = (t.header.stamp_ns - prev.header.stamp_ns) as f64 * 1e-9;
+                    for (d, w) in travel.iter_mut().zip(t.wheel_speed) {
+                        *d += w.abs() * r * dt;
+                    }
+                }
+                let at_rest = t.v.abs() < STILL && t.omega.abs() < STILL;
+                still_since = match (at_rest, still_since) {
+                    (true, None) => Some(t.header.stamp_ns),
+                    (true, s) => s,
+                    (false, _) => None,
+                };
+            }
+            last = Some(*t);
+        }
+        while let Ok(Some(h)) = health.take() {
+            let text = read_str(&h.text).to_string();
+            if text.starts_with("FAULT") {
+                fault_text = Some(text);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let at_rest_s = still_since.map(|t| t.saturating_sub(t_fault) as f64 * 1e-9);
+    eprintln!(
+        "frozen left encoder at {v_before:.2} m/s: at rest {at_rest_s:?} s after the fault, \
+         wheel travel {:.3} / {:.3} m",
+        travel[0], travel[1]
+    );
+    let fault_text = fault_text.unwrap_or_else(|| {
+        panic!(
+            "the actuator's Health never named a fault; sim stderr: {}",
+            env.stderr("sim")
+        )
+    });
+    assert!(fault_text.contains("left wheel"), "{fault_text}");
+    // The issue's bounds: at rest within 0.5 s of the fault and for good (latched), each
+    // wheel's travel after it at most 0.5 m.
+    let at_rest_s = at_rest_s.expect("the chair was not at rest at the end");
+    assert!(
+        at_rest_s <= 0.5,
+        "at rest only {at_rest_s:.3} s after the fault"
+    );
+    assert!(
+        travel.iter().all(|&d| d <= 0.5),
+        "wheel travel after the fault {travel:?} m"
+    );
+    let v = verdict.latest().unwrap().map(|v| *v);
+    let collisions = v.map_or(0, |v| v.collisions);
+    assert_eq!(collisions, 0, "collided after the fault");
+    drop((p, health, verdict, fault, rt));
+    env.signal("sim", libc::SIGTERM);
+    env.wait_exit("sim", Duration::from_secs(30));
 }

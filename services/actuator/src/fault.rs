@@ -7,8 +7,9 @@
 //!   accelerates at full voltage. Rule: over a block of `fault_time_s` in which the voltage
 //!   stayed at or above `stall_volts` with one sign, the wheel turned less in that direction
 //!   than a wheel at the weakest plausible acceleration `fault_min_accel_rad_s2` would from
-//!   rest (`½·a·T²`), and its measured speed did not fall by `a·T` either (which tells a stall
-//!   from braking: a braking wheel turns against the voltage and slows down).
+//!   rest (`½·a·T²`), unless it was braking: turning against the voltage and slowing by `a·T`
+//!   or more. (A wheel that reads slower while driven forward at that voltage is not braking:
+//!   a frozen counter shows exactly that.)
 //! * **Runaway**: a board that drives the wheel whatever it is told, or an encoder read with the
 //!   wrong sign. Rule: over a block of `fault_time_s` the measured speed stayed beyond the
 //!   set-point by more than `runaway_margin_rad_s` (or a quarter of the set-point, if larger):
@@ -163,8 +164,10 @@ impl FaultMonitor {
                 Some(b) if driving && b.sign == sign => {
                     if now_ns.saturating_sub(b.t0_ns) >= t_ns {
                         let turned = sign * (angle[k] - b.angle0);
-                        let slowed = b.speed0.abs() - speed[k].abs() >= a_t;
-                        if turned < creep && !slowed {
+                        // Braking: the voltage against the motion, and the wheel slowing.
+                        let braking =
+                            sign * b.speed0 < 0.0 && b.speed0.abs() - speed[k].abs() >= a_t;
+                        if turned < creep && !braking {
                             self.fault = Some(WheelFault::Stall {
                                 wheel: k,
                                 volts: volts[k],

@@ -15,6 +15,10 @@ pub struct MotorBoards {
     /// Brakes asked for by the latest drive command.
     brake_requested: bool,
     encoders: [Encoder; 2],
+    /// Injected fault: these encoders report their last count whatever the wheel does.
+    freeze: [bool; 2],
+    /// The count each frozen encoder keeps reporting.
+    frozen: [Option<u8>; 2],
     /// Drive commands accepted.
     pub commands: u64,
     /// Drive commands rejected (NaN or infinite voltage).
@@ -43,6 +47,8 @@ impl MotorBoards {
                 Encoder::new(ticks_per_rev, noise_ticks, seed),
                 Encoder::new(ticks_per_rev, noise_ticks, seed.wrapping_add(1)),
             ],
+            freeze: [false; 2],
+            frozen: [None; 2],
             commands: 0,
             rejected: 0,
             watchdog_trips: 0,
@@ -100,12 +106,25 @@ impl MotorBoards {
         }
     }
 
-    /// The input board's counters for wheel angles `[left, right]` rad.
+    /// The input board's counters for wheel angles `[left, right]` rad; a frozen encoder
+    /// reports the count it had when it froze.
     pub fn read_encoders(&mut self, wheel_angles: [f64; 2]) -> [u8; 2] {
-        [
-            self.encoders[0].read(wheel_angles[0]),
-            self.encoders[1].read(wheel_angles[1]),
-        ]
+        let mut c = [0u8; 2];
+        for k in 0..2 {
+            let live = self.encoders[k].read(wheel_angles[k]);
+            c[k] = if self.freeze[k] {
+                *self.frozen[k].get_or_insert(live)
+            } else {
+                self.frozen[k] = None;
+                live
+            };
+        }
+        c
+    }
+
+    /// Injects (or clears) a frozen encoder per wheel `[left, right]`.
+    pub fn set_frozen_encoders(&mut self, freeze: [bool; 2]) {
+        self.freeze = freeze;
     }
 }
 
@@ -137,6 +156,22 @@ mod tests {
             b.applied(301 * MS),
             [1.0, 1.0],
             "a new command drives again"
+        );
+    }
+
+    #[test]
+    fn a_frozen_encoder_keeps_its_count_while_the_wheel_turns_and_counts_again_when_cleared() {
+        let mut b = MotorBoards::new(100 * MS, 12.0, 8192, 0.0, 0);
+        let before = b.read_encoders([0.1, 0.1]);
+        b.set_frozen_encoders([true, false]);
+        let frozen = b.read_encoders([0.2, 0.2]);
+        assert_eq!(frozen[0], b.read_encoders([0.3, 0.3])[0], "left frozen");
+        assert_ne!(frozen[1], before[1], "right counts");
+        b.set_frozen_encoders([false, false]);
+        assert_ne!(
+            b.read_encoders([0.4, 0.4])[0],
+            frozen[0],
+            "left counts again"
         );
     }
 

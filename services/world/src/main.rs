@@ -153,6 +153,7 @@ fn load(path: Option<&Path>) -> anyhow::Result<(WorldConfig, Option<GridMap>)> {
 fn run(cfg: WorldConfig, map: Option<GridMap>, config_path: Option<&Path>) -> anyhow::Result<()> {
     let rt = Runtime::new(SERVICE)?;
     let drive = rt.subscriber(&topics::MOTOR_DRIVE)?;
+    let faults = rt.subscriber(&topics::WORLD_FAULT)?;
     let ticks_out = rt.publisher(&topics::ENCODER_TICKS)?;
     let truth_out = rt.publisher(&topics::TRUTH_POSE)?;
     let verdict_out = rt.publisher(&topics::RUN_VERDICT)?;
@@ -198,6 +199,11 @@ fn run(cfg: WorldConfig, map: Option<GridMap>, config_path: Option<&Path>) -> an
     };
 
     rt.run(Cycle::every(wake).input(&drive, None), |w| {
+        while let Some(f) = faults.take()? {
+            let freeze = f.freeze_encoder.map(|v| v != 0);
+            tracing::warn!(?freeze, "injected fault: frozen encoders");
+            world.set_frozen_encoders(freeze);
+        }
         match w {
             Wake::Input(_) => {
                 while let Some(cmd) = drive.take()? {

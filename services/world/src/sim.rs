@@ -138,15 +138,22 @@ impl World {
         })
     }
 
-    /// A MotorDrive command taking effect at `at_ns`: the plant first runs up to `at_ns` with the
-    /// old voltages (so the new ones take effect exactly then). If the world has already
-    /// integrated past `at_ns`, the command takes effect at the world's current time.
-    /// Returns what became due.
-    /// Sets the brake request of the drive commands that follow (see [`Boards::set_brake_request`]).
+    /// Sets the brake request of the drive commands that follow (see
+    /// [`MotorBoards::set_brake_request`]).
     pub fn set_brake_request(&mut self, brake: bool) {
         self.boards.set_brake_request(brake);
     }
 
+    /// Injects (or clears) frozen encoders `[left, right]` (see
+    /// [`MotorBoards::set_frozen_encoders`]), for fault tests.
+    pub fn set_frozen_encoders(&mut self, freeze: [bool; 2]) {
+        self.boards.set_frozen_encoders(freeze);
+    }
+
+    /// A MotorDrive command taking effect at `at_ns`: the plant first runs up to `at_ns` with the
+    /// old voltages (so the new ones take effect exactly then). If the world has already
+    /// integrated past `at_ns`, the command takes effect at the world's current time.
+    /// Returns what became due.
     pub fn on_drive(&mut self, volts: [f64; 2], at_ns: u64) -> Due {
         let at = at_ns.max(self.sim_ns);
         let due = self.advance_to(at);
