@@ -1,6 +1,6 @@
 //! The actuator's deadman and take-over with real processes: `wheelchair-world` (the simulated
 //! chair and its boards), `wheelchair-actuator run --backend sim`, and `wheelchair-actuator jog`
-//! standing in for the controller.
+//! standing in for the controller (a second jog plays a leftover commander).
 //!
 //! Physics sets the bounds. The chair (115 kg on 0.16 m wheels, the seed's 12 V motors with
 //! Km = 0.78, Rm = 2.42 Ω) carries J = 0.0103 + 0.04 + 115·0.16²/2 = 1.52 kg·m² per wheel, so at
@@ -404,6 +404,59 @@ fn sigterm_brakes_and_exits_zero() {
     assert!(
         t.wheel_speed[0] < OMEGA - 0.3,
         "did not brake on SIGTERM: {:?}",
+        t.wheel_speed
+    );
+}
+
+#[test]
+fn a_second_commander_cannot_drive_the_chair_nor_inherit_it() {
+    let mut env = TestEnv::new("act_two");
+    let cfg = world_config(&env);
+    let rt = env.runtime("act_test");
+    let truth = rt.subscriber(&topics::TRUTH_POSE).unwrap();
+    let health = rt.subscriber(&topics::health("actuator")).unwrap();
+    start_chair(&mut env, &cfg);
+    wait_at_speed(&truth);
+    // A second jog asks for a spin the other way; the first stays the commander.
+    env.spawn(
+        "jog2",
+        "wheelchair-actuator",
+        &["jog", "--omega", "-1.0,1.0"],
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    let t: TruthPose = *truth.latest().unwrap().expect("TruthPose");
+    assert!(
+        t.wheel_speed.iter().all(|w| (w - OMEGA).abs() < 0.05),
+        "the second commander moved the wheels: {:?}",
+        t.wheel_speed
+    );
+    let foreign = wait_for(
+        Duration::from_secs(5),
+        "the foreign count in Health",
+        || {
+            let mut text = None;
+            while let Some(h) = health.take().unwrap() {
+                text = Some(shared_types::msg::read_str(&h.text).to_string());
+            }
+            text.filter(|t| !t.ends_with("foreign 0"))
+        },
+    );
+    assert!(foreign.contains("foreign"), "{foreign}");
+    // The first commander dies: the second, which was sending all along, does not inherit the
+    // chair; the wheels stop.
+    env.signal("jog", libc::SIGKILL);
+    wait_for(Duration::from_secs(3), "the chair at rest", || {
+        truth
+            .latest()
+            .unwrap()
+            .filter(|t| t.wheel_speed.iter().all(|w| w.abs() < QUANTUM_RAD_S))
+            .map(|_| ())
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    let t: TruthPose = *truth.latest().unwrap().expect("TruthPose");
+    assert!(
+        t.wheel_speed.iter().all(|w| w.abs() < QUANTUM_RAD_S),
+        "the leftover commander drove the chair: {:?}",
         t.wheel_speed
     );
 }

@@ -9,7 +9,15 @@
 //! * no valid command for `timeout_s` (100 ms by default: five periods of the 50 Hz controller,
 //!   half of DESIGN.md's 200 ms bound) ramps to zero (a deadman activation is counted once per
 //!   silence) until the next valid command;
-//! * [`Deadman::shutdown`] ramps to zero for good.
+//! * [`Deadman::shutdown`] ramps to zero for good;
+//! * **one commander**: drive commands are followed from one publisher only, the one whose
+//!   valid commands keep coming (another takes over only after the first fell silent for
+//!   `timeout_s`, and not one that was sending drive commands meanwhile: a leftover jog does
+//!   not inherit the chair when the controller dies); a second publisher's drive commands are
+//!   ignored and counted
+//!   ([`DeadmanCounters::foreign`]), and do not feed the deadman. A stop from anyone is
+//!   followed, and a stop from another publisher than the commander (the supervisor, a
+//!   leftover jog) holds the chair for [`FOREIGN_STOP_HOLD_S`] whatever the commander sends.
 //!
 //! Ramps are linear in time from the set-point held when the stop began to zero over `ramp_s`,
 //! so the stop always completes within `ramp_s` whatever the speed. The motors' ±12 V and the
@@ -17,6 +25,13 @@
 
 use serde::{Deserialize, Serialize};
 use shared_types::msg::WheelCommand;
+
+/// How long a stop from another publisher than the commander holds the chair, s: the
+/// commander's next drive command does not undo it.
+pub const FOREIGN_STOP_HOLD_S: f64 = 1.0;
+
+/// Second publishers remembered at once (a topic allows 4 publishers).
+const MAX_FOREIGN_TRACKED: usize = 8;
 
 /// Settings of the deadman (part of `[actuator]`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -71,6 +86,10 @@ pub enum CommandVerdict {
     Stop,
     /// Rejected: a speed was NaN or infinite.
     Rejected,
+    /// Ignored: a drive command from a second publisher while the commander is live.
+    Foreign,
+    /// The commander's drive command, not followed: another publisher's stop holds.
+    Held,
     /// Ignored: the actuator is shutting down.
     Ignored,
 }
@@ -86,6 +105,8 @@ pub struct DeadmanCounters {
     pub clamped: u64,
     /// Times the deadman fired (one per silence, not per cycle).
     pub activations: u64,
+    /// Drive commands ignored because they came from a second publisher.
+    pub foreign: u64,
 }
 
 /// The guard. Feed it commands with [`Deadman::on_command`] and ask for the set-point once per loop
@@ -102,6 +123,12 @@ pub struct Deadman {
     /// The set-point returned last, and when.
     last: [f64; 2],
     last_ns: Option<u64>,
+    /// The commander (publisher id) and when its latest valid command came.
+    owner: Option<(u128, u64)>,
+    /// Drive commands are not followed before this: another publisher's stop holds.
+    foreign_stop_until_ns: u64,
+    /// Publishers whose drive commands were ignored within the last `timeout_s`, and when.
+    foreign_seen: Vec<(u128, u64)>,
     /// Counters.
     pub counters: DeadmanCounters,
 }
@@ -117,6 +144,9 @@ impl Deadman {
             ramp_from: None,
             last: [0.0; 2],
             last_ns: None,
+            owner: None,
+            foreign_stop_until_ns: 0,
+            foreign_seen: Vec::with_capacity(MAX_FOREIGN_TRACKED),
             counters: DeadmanCounters::default(),
         }
     }
@@ -126,8 +156,20 @@ impl Deadman {
         &self.cfg
     }
 
-    /// Takes one wheel command received at `now_ns`.
+    /// Takes one wheel command received at `now_ns` from the one publisher there is (see
+    /// [`Deadman::on_command_from`]).
     pub fn on_command(&mut self, cmd: &WheelCommand, now_ns: u64) -> CommandVerdict {
+        self.on_command_from(cmd, 0, now_ns)
+    }
+
+    /// Takes one wheel command received at `now_ns` from publisher `source` (see the module
+    /// documentation: one commander, a stop from anyone).
+    pub fn on_command_from(
+        &mut self,
+        cmd: &WheelCommand,
+        source: u128,
+        now_ns: u64,
+    ) -> CommandVerdict {
         if self.hold == Some(HoldReason::Shutdown) {
             return CommandVerdict::Ignored;
         }
@@ -135,12 +177,45 @@ impl Deadman {
             self.counters.rejected += 1;
             return CommandVerdict::Rejected;
         }
-        self.counters.accepted += 1;
-        self.last_valid_ns = Some(now_ns);
+        let timeout_ns = (self.cfg.timeout_s * 1e9) as u64;
+        self.foreign_seen
+            .retain(|&(_, t)| now_ns.saturating_sub(t) < timeout_ns);
+        let commander = match self.owner {
+            Some((id, t)) if now_ns.saturating_sub(t) < timeout_ns => id == source,
+            // No live commander: this publisher becomes it, unless it was sending drive
+            // commands while another commanded (a leftover jog must not inherit the chair
+            // when the controller dies; it may only after falling silent itself).
+            _ => !self.foreign_seen.iter().any(|&(id, _)| id == source),
+        };
         if cmd.stop != 0 {
+            self.counters.accepted += 1;
+            self.last_valid_ns = Some(now_ns);
+            if commander {
+                self.owner = Some((source, now_ns));
+            } else {
+                self.foreign_stop_until_ns =
+                    now_ns.saturating_add((FOREIGN_STOP_HOLD_S * 1e9) as u64);
+            }
             self.begin_hold(HoldReason::StopRequested, now_ns);
             self.target = [0.0; 2];
             return CommandVerdict::Stop;
+        }
+        if !commander {
+            self.counters.foreign += 1;
+            self.foreign_seen.retain(|&(id, _)| id != source);
+            if self.foreign_seen.len() < MAX_FOREIGN_TRACKED {
+                self.foreign_seen.push((source, now_ns));
+            }
+            return CommandVerdict::Foreign;
+        }
+        self.counters.accepted += 1;
+        self.last_valid_ns = Some(now_ns);
+        self.owner = Some((source, now_ns));
+        if now_ns < self.foreign_stop_until_ns {
+            // The commander is alive (it feeds the deadman) but another's stop holds.
+            self.begin_hold(HoldReason::StopRequested, now_ns);
+            self.target = [0.0; 2];
+            return CommandVerdict::Held;
         }
         let lim = self.cfg.max_wheel_speed_rad_s;
         let clamped = cmd.omega.map(|w| w.clamp(-lim, lim));
@@ -271,6 +346,66 @@ mod tests {
             omega: [l, r],
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn one_commander_is_followed_and_a_stop_from_anyone_holds() {
+        let mut d = Deadman::new(instant());
+        let (controller, jog, supervisor, restarted) = (7u128, 8u128, 9u128, 10u128);
+        let stop = WheelCommand {
+            stop: 1,
+            ..cmd(0.0, 0.0)
+        };
+        // The controller drives; a leftover jog's drive commands are ignored and counted.
+        let v = d.on_command_from(&cmd(2.0, 2.0), controller, 0);
+        assert_eq!(v, CommandVerdict::Accepted);
+        let v = d.on_command_from(&cmd(9.0, -9.0), jog, 5 * MS);
+        assert_eq!(v, CommandVerdict::Foreign);
+        assert_eq!(d.setpoint(10 * MS), [2.0, 2.0]);
+        assert_eq!(d.counters.foreign, 1);
+        // The controller dies at 0 ms; the jog that keeps sending neither feeds the deadman
+        // nor inherits the chair.
+        for k in 1..10u64 {
+            let v = d.on_command_from(&cmd(9.0, -9.0), jog, 20 * k * MS);
+            assert_eq!(v, CommandVerdict::Foreign, "at {} ms", 20 * k);
+        }
+        d.setpoint(200 * MS); // the silence is noticed, the ramp (ramp_s) begins
+        d.setpoint(200 * MS + (d.config().ramp_s * 1e9) as u64);
+        assert!(
+            d.at_rest(),
+            "the jog drove the chair after the controller died"
+        );
+        assert_eq!(d.hold_reason(), Some(HoldReason::Silence));
+        // A restarted controller (a new publisher) takes over; the jog stays ignored.
+        let v = d.on_command_from(&cmd(1.0, 1.0), restarted, 215 * MS);
+        assert_eq!(v, CommandVerdict::Accepted);
+        let v = d.on_command_from(&cmd(2.0, 2.0), jog, 220 * MS);
+        assert_eq!(v, CommandVerdict::Foreign);
+        // A stop from another publisher wins for FOREIGN_STOP_HOLD_S over the commander.
+        let v = d.on_command_from(&stop, supervisor, 230 * MS);
+        assert_eq!(v, CommandVerdict::Stop);
+        let hold_ns = (FOREIGN_STOP_HOLD_S * 1e9) as u64;
+        let mut t = 240 * MS;
+        while t < 230 * MS + hold_ns {
+            let v = d.on_command_from(&cmd(1.0, 1.0), restarted, t);
+            assert_eq!(v, CommandVerdict::Held, "at {} ms", t / MS);
+            t += 20 * MS;
+        }
+        d.setpoint(t);
+        assert!(d.at_rest(), "held at rest through the foreign stop");
+        assert_eq!(
+            d.hold_reason(),
+            Some(HoldReason::StopRequested),
+            "and not silent"
+        );
+        let v = d.on_command_from(&cmd(1.0, 1.0), restarted, t + 20 * MS);
+        assert_eq!(v, CommandVerdict::Accepted);
+        assert_eq!(d.setpoint(t + 30 * MS), [1.0, 1.0]);
+        // The commander's own stop lasts only until its next drive command.
+        let v = d.on_command_from(&stop, restarted, t + 40 * MS);
+        assert_eq!(v, CommandVerdict::Stop);
+        let v = d.on_command_from(&cmd(1.0, 1.0), restarted, t + 60 * MS);
+        assert_eq!(v, CommandVerdict::Accepted);
     }
 
     #[test]

@@ -300,7 +300,8 @@ impl Service {
     /// One loop period at `now_ns`.
     fn period(&mut self, now_ns: u64) -> anyhow::Result<()> {
         while let Some(cmd) = self.cmds.take()? {
-            self.lp.on_command(&cmd, cmd.received_ns);
+            self.lp
+                .on_command_from(&cmd, cmd.publisher_id(), cmd.received_ns);
         }
         let ex = self
             .boards
@@ -397,6 +398,7 @@ impl Service {
         rt.set_counter(c::SPEED_HOLDS, g.speed_holds);
         rt.set_errors(
             d.rejected
+                + d.foreign
                 + l.timeouts
                 + l.garbled
                 + l.late
@@ -422,7 +424,7 @@ impl Service {
         let v = self.lp.volts();
         let fault = fault.map_or(String::new(), |f| format!("{f}; "));
         rt.set_text(&format!(
-            "{fault}{hold}; boards {}; {:+.1} V {:+.1} V; gaps {}/{}/{} rc {}",
+            "{fault}{hold}; boards {}; {:+.1} V {:+.1} V; gaps {}/{}/{} rc {} foreign {}",
             if down { "DOWN" } else { "up" },
             v[0],
             v[1],
@@ -430,6 +432,7 @@ impl Service {
             g.gaps_bridged,
             g.implausible_reads,
             l.reconnects,
+            d.foreign,
         ));
     }
 }

@@ -304,6 +304,16 @@ impl WheelLoop {
         self.deadman.on_command(cmd, now_ns)
     }
 
+    /// Takes a wheel command from publisher `source` (see [`Deadman::on_command_from`]).
+    pub fn on_command_from(
+        &mut self,
+        cmd: &WheelCommand,
+        source: u128,
+        now_ns: u64,
+    ) -> CommandVerdict {
+        self.deadman.on_command_from(cmd, source, now_ns)
+    }
+
     /// Takes the boards' counters `[left, right]` read at `now_ns`: updates wheel angles, speeds
     /// and the odometry (midpoint integration of `q̇ = S(q)·η`, eq. 6.10, over the read interval).
     ///

@@ -214,6 +214,12 @@ impl<T: Message> Received<T> {
     pub fn header(&self) -> &Header {
         self.sample.payload().header()
     }
+
+    /// The id of the publisher that sent it (iceoryx2's unique publisher id): tells two
+    /// commanders on one topic apart.
+    pub fn publisher_id(&self) -> u128 {
+        self.sample.header().publisher_id().value()
+    }
 }
 
 /// Something a [`crate::Cycle`] can wait on.
