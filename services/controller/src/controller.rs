@@ -154,6 +154,10 @@ pub struct Controller {
     pose_status: PoseStatus,
     path: PathState,
     scan: Option<ScanPoints>,
+    /// The wheel odometry's forward speed, |m/s| (0 until the first reading): the obstacle
+    /// corridor is sized for the larger of it and the commanded speed, so a chair that runs
+    /// faster than asked (a board driving on its own) looks far enough ahead.
+    measured_speed: f64,
     stop_requested: bool,
     goal_reached_id: Option<u64>,
     /// Body-speed set-point η = (v, ω), the integral of u.
@@ -210,6 +214,7 @@ impl Controller {
             pose_status: PoseStatus::Initializing,
             path: PathState::None,
             scan: None,
+            measured_speed: 0.0,
             stop_requested: false,
             goal_reached_id: None,
             eta: [0.0; 2],
@@ -259,6 +264,12 @@ impl Controller {
     /// Wheel odometry (odom frame), used to carry the pose forward.
     pub fn on_odometry(&mut self, odom: &Odometry) {
         self.counters[counter::ODOMETRY] += 1;
+        // A non-finite speed is no measurement: the commanded speed alone sizes the corridor.
+        self.measured_speed = if odom.v.is_finite() {
+            odom.v.abs()
+        } else {
+            0.0
+        };
         let resets = self.dr.odometry_resets;
         self.dr.on_odometry(
             odom.header.stamp_ns,
@@ -554,7 +565,7 @@ impl Controller {
             let speed = if self.obstacle_latched {
                 self.cfg.max_speed_m_s
             } else {
-                eta[0].abs()
+                eta[0].abs().max(self.measured_speed)
             };
             let forward = eta[0] >= 0.0;
             let kappa = if eta[0].abs() > 0.05 {
@@ -1000,6 +1011,28 @@ mod tests {
         assert_eq!(c.tick(t + 60 * MS).reason, Some(StopReason::Obstacle));
         c.on_scan(&scan(t + 80 * MS, Some((0.0, 0.90 - laser_x))));
         assert_eq!(c.tick(t + 80 * MS).reason, None);
+    }
+
+    #[test]
+    fn the_corridor_is_sized_for_the_measured_speed_when_the_chair_runs_faster_than_asked() {
+        let (mut c, t) = ready();
+        let laser_x = c.config().laser_x_m;
+        // Starting from rest the commanded speed is small: an object 0.70 m from the axle is
+        // outside the corridor (0.55 m at rest).
+        c.on_scan(&scan(t, Some((0.0, 0.70 - laser_x))));
+        assert_eq!(c.tick(t).reason, None);
+        // The odometry says the chair rolls at 0.5 m/s (a board driving on its own): the
+        // corridor is 0.55 + 0.5^2 / (2 * 0.5) = 0.80 m long, and the object is in it.
+        let rolling = Odometry {
+            header: Header {
+                stamp_ns: t + 10 * MS,
+                ..Default::default()
+            },
+            v: 0.5,
+            ..Default::default()
+        };
+        c.on_odometry(&rolling);
+        assert_eq!(c.tick(t + 20 * MS).reason, Some(StopReason::Obstacle));
     }
 
     #[test]
