@@ -225,7 +225,7 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
     let mut pending_restore: Option<SavedPose> = None;
     if let Some(p) = &state_path {
         match SavedPose::load(p) {
-            Ok(Some(s)) if s.age_s() <= cfg.restore_max_age_s => {
+            Ok(Some(s)) if s.usable(cfg.restore_max_age_s).is_ok() => {
                 tracing::info!(
                     x = s.x,
                     y = s.y,
@@ -237,7 +237,11 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                     pending_restore = Some(s);
                 }
             }
-            Ok(_) => {}
+            Ok(Some(s)) => {
+                let why = s.usable(cfg.restore_max_age_s).unwrap_err();
+                tracing::info!("state file {}: {why}; not restoring", p.display());
+            }
+            Ok(None) => {}
             Err(e) => tracing::warn!("{e}; not restoring"),
         }
     }
@@ -431,7 +435,12 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                     while let Some(p) = restore.take()? {
                         let sent_before_us = p.header().sent_ns < start_ns;
                         let fresh = now.saturating_sub(p.header().sent_ns) <= restore_max_age_ns;
-                        let usable = matches!(p.status(), PoseStatus::Tracking | PoseStatus::Lost);
+                        // Only a tracked pose: one that was lost never comes back as
+                        // tracking through a restart.
+                        let usable = p.status() == PoseStatus::Tracking
+                            && p.x.is_finite()
+                            && p.y.is_finite()
+                            && p.theta.is_finite();
                         if restoring && sent_before_us && fresh && usable {
                             tracing::info!(
                                 x = p.x,

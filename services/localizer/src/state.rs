@@ -94,6 +94,25 @@ impl SavedPose {
         now_unix_s() - self.saved_unix_s
     }
 
+    /// Whether the record may be restored: a finite pose, saved at most `max_age_s` ago and not
+    /// in the future (beyond 5 s of clock slack: a clock set back, or a file from another
+    /// machine, says nothing about where the chair is now). `Err` says why not.
+    pub fn usable(&self, max_age_s: f64) -> Result<(), String> {
+        if !(self.x.is_finite() && self.y.is_finite() && self.theta.is_finite()) {
+            return Err("the saved pose is not finite".into());
+        }
+        let age = self.age_s();
+        if !age.is_finite() || age < -5.0 {
+            return Err(format!("saved {:.0} s in the future", -age));
+        }
+        if age > max_age_s {
+            return Err(format!(
+                "saved {age:.0} s ago, older than restore_max_age_s = {max_age_s}"
+            ));
+        }
+        Ok(())
+    }
+
     /// Writes the file atomically (temporary file and rename).
     pub fn save(&self, path: &Path) -> Result<(), StateError> {
         let text = serde_json::to_string(self)
@@ -138,6 +157,21 @@ mod tests {
         let old: SavedPose =
             serde_json::from_str(r#"{"x":1.0,"y":2.0,"theta":0.5,"saved_unix_s":3.0}"#).unwrap();
         assert_eq!(old.odom, None);
+    }
+
+    #[test]
+    fn a_record_from_the_future_too_old_or_not_finite_is_not_restored() {
+        let mut s = SavedPose::now(Pose::new(1.0, 2.0, 0.5));
+        assert_eq!(s.usable(60.0), Ok(()));
+        s.saved_unix_s += 3600.0;
+        assert!(s.usable(60.0).unwrap_err().contains("future"));
+        s.saved_unix_s -= 2.0 * 3600.0;
+        assert!(s.usable(60.0).unwrap_err().contains("older"));
+        let nan = SavedPose {
+            x: f64::NAN,
+            ..SavedPose::now(Pose::default())
+        };
+        assert!(nan.usable(60.0).unwrap_err().contains("finite"));
     }
 
     #[test]
