@@ -3,6 +3,17 @@
 
 use crate::map::GridMap;
 
+/// Wraps an angle into (−π, π] (the one angle wrap of the workspace: poses, odometry, the
+/// world's truth and the controller all use it).
+pub fn wrap_angle(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let mut r = a.rem_euclid(t);
+    if r > std::f64::consts::PI {
+        r -= t;
+    }
+    r
+}
+
 /// Every cell a ray from `(x0, y0)` to `(x1, y1)` (world metres) crosses, in order, each once,
 /// with no gaps: the exact traversal of Amanatides and Woo (1987). Cells outside the map are
 /// skipped; traversal stops at the map edge.
@@ -216,6 +227,24 @@ pub fn obstacle_distance_m(map: &GridMap) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wrap_angle_lands_in_minus_pi_exclusive_to_pi_inclusive() {
+        use std::f64::consts::{PI, TAU};
+        for (a, want) in [
+            (0.0, 0.0),
+            (PI, PI),
+            (-PI, PI),
+            (3.0 * PI, PI),
+            (TAU + 0.5, 0.5),
+            (-TAU - 0.5, -0.5),
+            (1e6, 1e6f64.rem_euclid(TAU) - TAU),
+        ] {
+            let w = wrap_angle(a);
+            assert!((w - want).abs() < 1e-9, "{a} -> {w}, want {want}");
+            assert!(w > -PI && w <= PI, "{a} -> {w}");
+        }
+    }
     use crate::msg::CELL_MAX;
 
     fn room(w: u32, h: u32) -> GridMap {

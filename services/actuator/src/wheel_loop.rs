@@ -665,15 +665,8 @@ impl WheelLoop {
     }
 }
 
-/// Wraps an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let mut r = a.rem_euclid(t);
-    if r > std::f64::consts::PI {
-        r -= t;
-    }
-    r
-}
+/// Angle wrapping into (−π, π]: the workspace's one definition.
+pub use shared_types::geometry::wrap_angle;
 
 #[cfg(test)]
 mod tests {

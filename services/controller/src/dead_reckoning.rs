@@ -45,16 +45,8 @@ impl Pose2 {
     }
 }
 
-/// Wraps an angle into (-π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let w =
-        (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
-    if w <= -std::f64::consts::PI {
-        w + 2.0 * std::f64::consts::PI
-    } else {
-        w
-    }
-}
+/// Angle wrapping into (−π, π]: the workspace's one definition.
+pub use shared_types::geometry::wrap_angle;
 
 /// Newest localizer pose plus buffered odometry.
 #[derive(Clone, Debug)]

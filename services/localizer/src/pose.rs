@@ -8,14 +8,8 @@ pub struct Pose {
     pub theta: f64,
 }
 
-/// Wraps an angle into `(-pi, pi]`.
-pub fn wrap_angle(a: f64) -> f64 {
-    let mut r = a.rem_euclid(std::f64::consts::TAU);
-    if r > std::f64::consts::PI {
-        r -= std::f64::consts::TAU;
-    }
-    r
-}
+/// Angle wrapping into (−π, π]: the workspace's one definition.
+pub use shared_types::geometry::wrap_angle;
 
 impl Pose {
     /// A pose from its components.

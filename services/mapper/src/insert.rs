@@ -49,16 +49,8 @@ impl Pose2 {
     }
 }
 
-/// Wraps an angle into (-pi, pi].
-pub fn wrap_angle(a: f64) -> f64 {
-    let mut a = a % std::f64::consts::TAU;
-    if a > std::f64::consts::PI {
-        a -= std::f64::consts::TAU;
-    } else if a <= -std::f64::consts::PI {
-        a += std::f64::consts::TAU;
-    }
-    a
-}
+/// Angle wrapping into (−π, π]: the workspace's one definition.
+pub use shared_types::geometry::wrap_angle;
 
 /// Parameters of the inverse sensor model.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -284,16 +284,8 @@ fn next_after(prev: u64, period: u64, now: u64) -> u64 {
     }
 }
 
-/// Wraps an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let w = a - t * (a / t).round();
-    if w <= -std::f64::consts::PI {
-        w + t
-    } else {
-        w
-    }
-}
+/// Angle wrapping into (−π, π]: the workspace's one definition.
+pub use shared_types::geometry::wrap_angle;
 
 #[cfg(test)]
 mod tests {
@@ -427,11 +419,5 @@ mod tests {
         w.advance_to(T0 + 10_000 * MS);
         assert_eq!(w.counters().lag_skips, 1);
         assert!(w.plant().time_s() < 0.02, "sim time {}", w.plant().time_s());
-    }
-
-    #[test]
-    fn wrap_angle_range() {
-        assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
-        assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-15);
     }
 }
