@@ -152,12 +152,18 @@ impl GridMap {
         Ok(map)
     }
 
-    /// Writes `<stem>.pgm` and `<stem>.yaml` (trinary, map_saver's pixel values: free 254,
-    /// occupied 0, unknown 205), each atomically (write to a temporary file, then rename), so a
-    /// crash never leaves a half-written map behind.
+    /// Writes `<stem>.<hash>.pgm` and `<stem>.yaml` (trinary, map_saver's pixel values: free
+    /// 254, occupied 0, unknown 205), each atomically (write to a temporary file, then rename),
+    /// and the YAML last: it names its image, whose name carries a hash of the pixels, so a
+    /// crash at any point leaves the old pair or the new pair, each whole (an old YAML never
+    /// describes a new image of another size or origin). Older `<stem>.<hash>.pgm` images are
+    /// removed after the YAML is written.
     pub fn save_yaml(&self, yaml_path: impl AsRef<Path>) -> Result<(), MapError> {
         let yaml_path = yaml_path.as_ref();
-        let pgm_path = yaml_path.with_extension("pgm");
+        let stem = yaml_path
+            .file_stem()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let mut pgm = format!(
             "P5\n# wheelchair map\n{} {}\n255\n",
             self.width, self.height
@@ -176,16 +182,28 @@ impl GridMap {
                 });
             }
         }
+        let image = format!("{stem}.{:08x}.pgm", image_hash(&pgm));
+        let pgm_path = yaml_path.with_file_name(&image);
         write_atomic(&pgm_path, &pgm)?;
-        let image = pgm_path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
         let yaml = format!(
             "image: {image}\nresolution: {:.6}\norigin: [{:.6}, {:.6}, 0.000000]\nnegate: 0\noccupied_thresh: {OCCUPIED_THRESHOLD}\nfree_thresh: {FREE_THRESHOLD}\n",
             self.resolution, self.origin_x, self.origin_y
         );
-        write_atomic(yaml_path, yaml.as_bytes())
+        write_atomic(yaml_path, yaml.as_bytes())?;
+        // The pair is committed: the images of older saves are not referred to any more.
+        let dir = match yaml_path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => std::path::PathBuf::from("."),
+        };
+        if let Ok(entries) = std::fs::read_dir(&dir) {
+            for e in entries.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name != image && is_saved_image(&name, &stem) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Copies this map into a message (in place, e.g. into a loaned sample).
@@ -252,6 +270,24 @@ impl GridMap {
             cells: msg.cells().to_vec(),
         })
     }
+}
+
+/// FNV-1a of an image's bytes, folded to 32 bits: names a saved image after its pixels.
+fn image_hash(bytes: &[u8]) -> u32 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    (h ^ (h >> 32)) as u32
+}
+
+/// Whether `name` is an image [`GridMap::save_yaml`] wrote for `stem`: `<stem>.<8 hex>.pgm`.
+fn is_saved_image(name: &str, stem: &str) -> bool {
+    name.strip_prefix(stem)
+        .and_then(|r| r.strip_prefix('.'))
+        .and_then(|r| r.strip_suffix(".pgm"))
+        .is_some_and(|h| h.len() == 8 && h.bytes().all(|b| b.is_ascii_hexdigit()))
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
@@ -639,6 +675,44 @@ mod tests {
             &format!("{head}occupied_thresh: 1.0\nfree_thresh: 0.0\n")
         )
         .is_ok());
+    }
+
+    #[test]
+    fn a_save_commits_the_image_and_yaml_pair_with_the_yaml_and_removes_older_images() {
+        let dir = tempfile::tempdir().unwrap();
+        let yaml = dir.path().join("live.yaml");
+        let images = || {
+            let mut v: Vec<String> = std::fs::read_dir(dir.path())
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .filter(|n| n.ends_with(".pgm"))
+                .collect();
+            v.sort();
+            v
+        };
+        let mut a = GridMap::unknown(4, 3, 0.05, 1.0, 2.0);
+        a.cells[0] = 0;
+        a.save_yaml(&yaml).unwrap();
+        let first = images();
+        assert_eq!(first.len(), 1, "{first:?}");
+        assert!(is_saved_image(&first[0], "live"), "{first:?}");
+        // The map grew (another size and origin): a new image, the YAML names it, the old
+        // image is gone.
+        let b = GridMap::unknown(6, 5, 0.05, 0.5, 1.5);
+        b.save_yaml(&yaml).unwrap();
+        let second = images();
+        assert_eq!(second.len(), 1, "{second:?}");
+        assert_ne!(second, first);
+        assert_eq!(GridMap::load_yaml(&yaml).unwrap(), b);
+        // A crash after the image and before the YAML: the old pair still loads whole.
+        std::fs::write(dir.path().join("live.0badcafe.pgm"), b"P5\n1 1\n255\n\x00").unwrap();
+        assert_eq!(GridMap::load_yaml(&yaml).unwrap(), b);
+        // A file of the user's that is not one of ours stays.
+        std::fs::write(dir.path().join("live.pgm"), b"mine").unwrap();
+        a.save_yaml(&yaml).unwrap();
+        assert!(dir.path().join("live.pgm").exists());
+        assert!(!dir.path().join("live.0badcafe.pgm").exists());
+        assert_eq!(GridMap::load_yaml(&yaml).unwrap(), a);
     }
 
     #[test]

@@ -2,10 +2,11 @@
 //!
 //! A save writes three files, each atomically (temporary file, fsync, rename):
 //! `<stem>.lodds` (the raw log-odds, so a reload keeps every cell's probability, not just the
-//! trinary class), then `<stem>.pgm` and `<stem>.yaml` (ROS `map_server` format, through
-//! [`GridMap::save_yaml`]). The log-odds file is self-contained (it carries its own geometry),
-//! so a kill between the writes leaves either the old or the new map, never a mix: reload
-//! prefers the log-odds file and falls back to the PGM + YAML.
+//! trinary class), then `<stem>.<hash>.pgm` and `<stem>.yaml` (ROS `map_server` format,
+//! through [`GridMap::save_yaml`]; the YAML, written last, names the image). The log-odds file
+//! is self-contained (it carries its own geometry) and the YAML commits its pair, so a kill
+//! between the writes leaves either the old or the new map, never a mix: reload prefers the
+//! log-odds file and falls back to the PGM + YAML.
 //!
 //! Log-odds file layout (little-endian): magic `WCLODDS1` (8 bytes), width u32, height u32,
 //! resolution f64, origin_x f64, origin_y f64, grid version u64, then `width * height` i16
