@@ -171,6 +171,9 @@ ROBOT = {
     ("actuator", "backend"): '"serial"',
     ("actuator.serial", "output_port"): '"/dev/wheelchair-motor-out"',
     ("actuator.serial", "input_port"): '"/dev/wheelchair-motor-in"',
+    # SCHED_FIFO for the 2 ms loop: the deadman and stop-budget figures assume it is scheduled
+    # on time (the unit's LimitRTPRIO=50 allows it without privileges).
+    ("actuator", "realtime_priority"): "50",
     # The unit's StateDirectory (writable; /etc is read-only to the service).
     ("mapper", "save_path"): '"/var/lib/wheelchair/live_map.yaml"',
     ("localizer", "state_file"): '"/var/lib/wheelchair/localizer-pose.json"',

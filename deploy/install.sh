@@ -5,14 +5,16 @@
 #   - installs the configs to $CONFDIR/config (default /etc/wheelchair/config) and the worlds
 #     to $CONFDIR/worlds; an existing robot.toml or sim.toml is kept (robot-specific edits),
 #     the new one is written next to it as *.toml.new,
-#   - installs the systemd unit, the udev rules and the service user (sysusers.d), and checks
-#     the unit with `systemd-analyze verify`.
+#   - installs the systemd unit, the udev rules, the service user (sysusers.d) and
+#     /etc/profile.d/wheelchair.sh (where the `wheelchair` commands find the unit's IPC files),
+#     and checks the unit with `systemd-analyze verify`.
 #
 # Usage: deploy/install.sh [--no-build] [--bin-dir DIR]
 #   --no-build     do not build; take the binaries from target/release (or --bin-dir)
 #   --bin-dir DIR  take the binaries from DIR
 # Environment: PREFIX (/usr/local), CONFDIR (/etc/wheelchair), UNITDIR (/etc/systemd/system),
-#   UDEVDIR (/etc/udev/rules.d), SYSUSERSDIR (/usr/lib/sysusers.d), DESTDIR (a staging root:
+#   UDEVDIR (/etc/udev/rules.d), SYSUSERSDIR (/usr/lib/sysusers.d), PROFILEDIR
+#   (/etc/profile.d), DESTDIR (a staging root:
 #   files go below it and nothing on the running system is touched: no users, no udev reload,
 #   no daemon-reload).
 set -eu
@@ -23,6 +25,7 @@ CONFDIR=${CONFDIR:-/etc/wheelchair}
 UNITDIR=${UNITDIR:-/etc/systemd/system}
 UDEVDIR=${UDEVDIR:-/etc/udev/rules.d}
 SYSUSERSDIR=${SYSUSERSDIR:-/usr/lib/sysusers.d}
+PROFILEDIR=${PROFILEDIR:-/etc/profile.d}
 DESTDIR=${DESTDIR:-}
 build=1
 bindir=""
@@ -74,7 +77,7 @@ done
 echo "installing the unit, udev rules, service user and docs"
 unit="$DESTDIR$UNITDIR/wheelchair.service"
 install -d "$DESTDIR$UNITDIR" "$DESTDIR$UDEVDIR" "$DESTDIR$SYSUSERSDIR" \
-    "$DESTDIR$PREFIX/share/doc/wheelchair"
+    "$DESTDIR$PREFIX/share/doc/wheelchair" "$DESTDIR$PROFILEDIR"
 # The unit names the default paths; follow PREFIX and CONFDIR when they differ.
 sed -e "s#/usr/local/bin/#$PREFIX/bin/#g" -e "s#/etc/wheelchair/#$CONFDIR/#g" \
     "$repo/deploy/systemd/wheelchair.service" > "$unit"
@@ -82,6 +85,7 @@ chmod 0644 "$unit"
 install -m 0644 "$repo/deploy/udev/99-wheelchair.rules" "$DESTDIR$UDEVDIR/99-wheelchair.rules"
 install -m 0644 "$repo/deploy/sysusers/wheelchair.conf" "$DESTDIR$SYSUSERSDIR/wheelchair.conf"
 install -m 0644 "$repo/deploy/README.md" "$DESTDIR$PREFIX/share/doc/wheelchair/README.md"
+install -m 0644 "$repo/deploy/profile.d/wheelchair.sh" "$DESTDIR$PROFILEDIR/wheelchair.sh"
 
 echo "checking the unit with systemd-analyze verify"
 if command -v systemd-analyze >/dev/null 2>&1; then

@@ -134,3 +134,89 @@ fn foreign_origins_hosts_and_form_posts_are_refused_and_connections_are_capped()
         "the console exited"
     );
 }
+
+/// A non-loopback IPv4 address of this machine, if it has one.
+fn outside_address() -> Option<std::net::Ipv4Addr> {
+    let mut found = None;
+    // SAFETY: getifaddrs fills a list we walk read-only and free with freeifaddrs.
+    unsafe {
+        let mut list: *mut libc::ifaddrs = std::ptr::null_mut();
+        if libc::getifaddrs(&mut list) != 0 {
+            return None;
+        }
+        let mut p = list;
+        while !p.is_null() {
+            let a = (*p).ifa_addr;
+            if !a.is_null() && (*a).sa_family as i32 == libc::AF_INET {
+                let sin = &*(a as *const libc::sockaddr_in);
+                let ip = std::net::Ipv4Addr::from(u32::from_be(sin.sin_addr.s_addr));
+                if !ip.is_loopback() {
+                    found = Some(ip);
+                    break;
+                }
+            }
+            p = (*p).ifa_next;
+        }
+        libc::freeifaddrs(list);
+    }
+    found
+}
+
+#[test]
+fn a_console_open_to_the_network_asks_other_machines_for_its_token() {
+    let Some(ip) = outside_address() else {
+        wheelchair_tests::cannot_check(
+            "a_console_open_to_the_network_asks_other_machines_for_its_token",
+            "this machine has no non-loopback IPv4 address to connect from",
+        );
+        return;
+    };
+    let env = TestEnv::new("con_tok");
+    let port = free_port();
+    let listen = format!("0.0.0.0:{port}");
+    let token = "0123456789abcdef0123";
+    let mut cmd = env.command("wheelchair-console");
+    cmd.args(["run", "--listen", &listen])
+        .env("WHEELCHAIR_CONSOLE_TOKEN", token)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    let mut child = cmd.spawn().expect("start the console");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while TcpStream::connect((ip, port)).is_err() {
+        assert!(
+            Instant::now() < deadline,
+            "the console did not listen within 10 s"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let get = |from: std::net::IpAddr, head: &str| {
+        let mut s = TcpStream::connect((from, port)).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        write!(s, "{head}\r\nConnection: close\r\n\r\n").unwrap();
+        let mut out = String::new();
+        let _ = s.read_to_string(&mut out);
+        out.split_whitespace()
+            .nth(1)
+            .and_then(|c| c.parse::<u16>().ok())
+    };
+    let host = format!("Host: {ip}:{port}");
+    let outside = std::net::IpAddr::V4(ip);
+    let result = std::panic::catch_unwind(|| {
+        assert_eq!(
+            get(outside, &format!("GET / HTTP/1.1\r\n{host}")),
+            Some(401)
+        );
+        let bearer = format!("GET / HTTP/1.1\r\n{host}\r\nAuthorization: Bearer {token}");
+        assert_eq!(get(outside, &bearer), Some(200));
+        let query = format!("GET /map.png?v=1&token={token} HTTP/1.1\r\n{host}");
+        assert_eq!(get(outside, &query), Some(200));
+        // The chair's own screen needs no token.
+        let local = format!("GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}");
+        assert_eq!(get(std::net::Ipv4Addr::LOCALHOST.into(), &local), Some(200));
+    });
+    let _ = child.kill();
+    let _ = child.wait();
+    if let Err(e) = result {
+        std::panic::resume_unwind(e);
+    }
+}

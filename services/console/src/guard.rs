@@ -9,6 +9,10 @@
 //!   from another site cannot send it without a CORS preflight, which the console never
 //!   grants), and an `Origin`, when the browser sends one, equal to `http://<Host>` (403
 //!   otherwise). Clients that are not browsers send no `Origin` and are judged by the rest.
+//! * **Token** (a console listening beyond localhost): every request from another machine
+//!   must carry the console's token (`Authorization: Bearer <token>`, or `token=<token>` in
+//!   the query, which the page takes from the address it was opened with): else 401. Requests
+//!   from this machine need none.
 //! * **Connections**: at most `max_connections` requests in flight, the page's open event
 //!   streams included (503 beyond), so idle clients cannot pile up threads.
 
@@ -26,6 +30,8 @@ pub enum Refusal {
     ContentType(String),
     #[error("{0} requests already open")]
     Busy(usize),
+    #[error("a request from another machine needs the console's token")]
+    Token,
 }
 
 impl Refusal {
@@ -35,6 +41,7 @@ impl Refusal {
             Self::Host(_) | Self::Origin(_) => 403,
             Self::ContentType(_) => 415,
             Self::Busy(_) => 503,
+            Self::Token => 401,
         }
     }
 
@@ -45,6 +52,7 @@ impl Refusal {
             Self::Origin(_) => "forbidden_origin",
             Self::ContentType(_) => "unsupported_media_type",
             Self::Busy(_) => "busy",
+            Self::Token => "token_required",
         }
     }
 }
@@ -55,6 +63,12 @@ pub struct RequestHeaders<'a> {
     pub host: Option<&'a str>,
     pub origin: Option<&'a str>,
     pub content_type: Option<&'a str>,
+    /// The `Authorization` header.
+    pub authorization: Option<&'a str>,
+    /// The request's query string (after `?`).
+    pub query: Option<&'a str>,
+    /// The peer is on this machine (a loopback address).
+    pub local: bool,
 }
 
 /// The request guard of a console listening on `port` (see the module documentation).
@@ -62,6 +76,7 @@ pub struct RequestHeaders<'a> {
 pub struct Guard {
     port: u16,
     allowed_hosts: Vec<String>,
+    token: Option<String>,
 }
 
 impl Guard {
@@ -74,7 +89,14 @@ impl Guard {
                 .iter()
                 .map(|h| h.to_ascii_lowercase())
                 .collect(),
+            token: None,
         }
+    }
+
+    /// The same guard, asking requests from other machines for `token`.
+    pub fn with_token(mut self, token: &str) -> Self {
+        self.token = Some(token.to_string());
+        self
     }
 
     /// Checks a request's headers; `post` for the methods that change something.
@@ -82,6 +104,19 @@ impl Guard {
         let host = h.host.unwrap_or("").trim();
         if !self.host_ok(host) {
             return Err(Refusal::Host(host.into()));
+        }
+        if let (Some(token), false) = (&self.token, h.local) {
+            let bearer = h
+                .authorization
+                .and_then(|a| a.trim().strip_prefix("Bearer "))
+                .map(str::trim);
+            let query = h
+                .query
+                .and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("token=")));
+            let given = bearer.or(query).unwrap_or("");
+            if !same_secret(given.as_bytes(), token.as_bytes()) {
+                return Err(Refusal::Token);
+            }
         }
         if !post {
             return Ok(());
@@ -117,6 +152,19 @@ impl Guard {
             || self.allowed_hosts.contains(&name);
         !name.is_empty() && port_ok && name_ok
     }
+}
+
+/// Compares two secrets in time independent of where they differ.
+fn same_secret(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |d, (x, y)| d | (x ^ y)) == 0
+}
+
+/// A fresh console token: 16 random bytes from the kernel as 32 hex digits.
+pub fn new_token() -> std::io::Result<String> {
+    use std::io::Read;
+    let mut b = [0u8; 16];
+    std::fs::File::open("/dev/urandom")?.read_exact(&mut b)?;
+    Ok(b.iter().map(|x| format!("{x:02x}")).collect())
 }
 
 /// `name[:port]` or `[v6][:port]` -> (name, port).
@@ -187,7 +235,33 @@ mod tests {
             host: Some(host),
             origin,
             content_type: ct,
+            local: true,
+            ..Default::default()
         }
+    }
+
+    #[test]
+    fn beyond_localhost_every_request_needs_the_token() {
+        let g = Guard::new(8080, &[]).with_token("s3cret");
+        let remote = |authorization, query| RequestHeaders {
+            host: Some("192.168.1.20:8080"),
+            authorization,
+            query,
+            local: false,
+            ..Default::default()
+        };
+        let refused = |a, q| g.check(false, remote(a, q)) == Err(Refusal::Token);
+        assert!(refused(None, None));
+        assert!(refused(Some("Bearer wrong"), None));
+        assert!(refused(None, Some("token=s3cre")));
+        assert!(!refused(Some("Bearer s3cret"), None));
+        assert!(!refused(None, Some("v=3&token=s3cret")));
+        assert_eq!(Refusal::Token.code(), 401);
+        // The chair's own screen needs none.
+        assert_eq!(g.check(false, req("127.0.0.1:8080", None, None)), Ok(()));
+        let t = new_token().unwrap();
+        assert_eq!(t.len(), 32);
+        assert_ne!(t, new_token().unwrap());
     }
 
     const JSON: Option<&str> = Some("application/json");

@@ -75,6 +75,11 @@ struct ConsoleConfig {
     allowed_hosts: Vec<String>,
     /// Requests in flight at most, open event streams included (503 beyond). Default 32.
     max_connections: usize,
+    /// The token requests from other machines must carry (`Authorization: Bearer`, or
+    /// `?token=` in the page's address). Default "": a fresh one at each start, logged, when
+    /// `listen` is not a loopback address; `WHEELCHAIR_CONSOLE_TOKEN` in the environment
+    /// overrides. Requests from this machine need none.
+    token: String,
 }
 
 impl Default for ConsoleConfig {
@@ -86,6 +91,7 @@ impl Default for ConsoleConfig {
             goal_reply_timeout_s: 2.0,
             allowed_hosts: Vec::new(),
             max_connections: 32,
+            token: String::new(),
         }
     }
 }
@@ -175,10 +181,13 @@ fn serve(cfg: ConsoleConfig) -> anyhow::Result<()> {
     let limit = ConnectionLimit::new(cfg.max_connections);
     {
         let hub = hub.clone();
-        let guard = Guard::new(
+        let mut guard = Guard::new(
             cfg.validate().map_err(anyhow::Error::msg)?,
             &cfg.allowed_hosts,
         );
+        if let Some(token) = console_token(&cfg)? {
+            guard = guard.with_token(&token);
+        }
         let limit = limit.clone();
         std::thread::spawn(move || {
             for req in server.incoming_requests() {
@@ -323,6 +332,39 @@ fn header(k: &str, v: &str) -> tiny_http::Header {
     tiny_http::Header::from_bytes(k.as_bytes(), v.as_bytes()).expect("static header")
 }
 
+/// The token requests from other machines need, when the console listens beyond loopback:
+/// `WHEELCHAIR_CONSOLE_TOKEN`, else `[console] token`, else a fresh one, logged with the
+/// address to open.
+fn console_token(cfg: &ConsoleConfig) -> anyhow::Result<Option<String>> {
+    let addr: std::net::SocketAddr = cfg.listen.parse()?;
+    if addr.ip().is_loopback() {
+        return Ok(None);
+    }
+    let token = match std::env::var("WHEELCHAIR_CONSOLE_TOKEN") {
+        Ok(t) if !t.is_empty() => t,
+        _ if !cfg.token.is_empty() => cfg.token.clone(),
+        _ => {
+            let t = wheelchair_console::guard::new_token().map_err(|e| {
+                anyhow::anyhow!("cannot draw a console token from /dev/urandom: {e}")
+            })?;
+            tracing::warn!(
+                "console open to the network on {}: open http://<this machine>:{}/?token={t} \
+                 (requests from other machines need this token)",
+                cfg.listen,
+                addr.port()
+            );
+            t
+        }
+    };
+    if token.len() < 16 || !token.bytes().all(|b| b.is_ascii_alphanumeric()) {
+        return Err(config::ConfigError(
+            "[console] token (or WHEELCHAIR_CONSOLE_TOKEN): at least 16 letters or digits".into(),
+        )
+        .into());
+    }
+    Ok(Some(token))
+}
+
 /// Answers a request the guard refused, and logs why.
 fn refuse(req: tiny_http::Request, e: &Refusal) {
     tracing::warn!(url = req.url(), "http request refused: {e}");
@@ -343,10 +385,15 @@ fn handle(mut req: tiny_http::Request, hub: &Hub, guard: &Guard) {
             .map(|h| h.value.as_str().to_string())
     };
     let (host, origin, content_type) = (value("Host"), value("Origin"), value("Content-Type"));
+    let authorization = value("Authorization");
+    let query = req.url().split_once('?').map(|(_, q)| q.to_string());
     let headers = RequestHeaders {
         host: host.as_deref(),
         origin: origin.as_deref(),
         content_type: content_type.as_deref(),
+        authorization: authorization.as_deref(),
+        query: query.as_deref(),
+        local: req.remote_addr().is_some_and(|a| a.ip().is_loopback()),
     };
     if let Err(e) = guard.check(method == Method::Post, headers) {
         return refuse(req, &e);

@@ -1,6 +1,7 @@
 //! iceoryx2 set-up per namespace.
 //!
-//! Each namespace gets its own iceoryx2 root directory (`/tmp/iceoryx2/wc/<ns>/`) and
+//! Each namespace gets its own iceoryx2 root directory (`$WHEELCHAIR_IPC_DIR/<ns>/`, by default
+//! `/tmp/iceoryx2/wc/<ns>/`; the robot's unit puts it in its runtime directory) and
 //! its own file prefix (`w<ns>.`; namespaces never contain a dot, so no prefix is the start of
 //! another), kept short because iceoryx2 builds Unix socket paths (108 bytes at most) from both, so nodes, services and `/dev/shm` files of
 //! parallel runs are fully separate, a supervisor only ever cleans up its own namespace, and a
@@ -9,9 +10,48 @@
 use iceoryx2::prelude::*;
 use std::path::PathBuf;
 
-/// iceoryx2 root directory of namespace `ns`.
+/// The environment variable naming the directory under which each namespace's iceoryx2 root
+/// lies (the robot's unit sets it to its `RuntimeDirectory`, which only the service user can
+/// write, rather than world-writable `/tmp`, where another local user could create it first).
+pub const IPC_DIR_ENV: &str = "WHEELCHAIR_IPC_DIR";
+/// The directory used when `WHEELCHAIR_IPC_DIR` is unset.
+pub const DEFAULT_IPC_DIR: &str = "/tmp/iceoryx2/wc";
+/// Longest `WHEELCHAIR_IPC_DIR`, bytes: iceoryx2 builds Unix socket paths (108 bytes at most)
+/// from the root, the prefix and its own names.
+pub const MAX_IPC_DIR_LEN: usize = 40;
+
+/// Checks a `WHEELCHAIR_IPC_DIR` value: an absolute path of at most [`MAX_IPC_DIR_LEN`] bytes
+/// of letters, digits and `/._-`.
+pub fn validate_ipc_dir(dir: &str) -> Result<(), String> {
+    let ok_chars = dir
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || b"/._-".contains(&b));
+    if !dir.starts_with('/') || dir.len() > MAX_IPC_DIR_LEN || !ok_chars || dir.contains("..") {
+        return Err(format!(
+            "{IPC_DIR_ENV}={dir:?}: must be an absolute path of at most {MAX_IPC_DIR_LEN} \
+             letters, digits and /._- (no ..)"
+        ));
+    }
+    Ok(())
+}
+
+/// The directory of every namespace's iceoryx2 root: `WHEELCHAIR_IPC_DIR`, else
+/// [`DEFAULT_IPC_DIR`].
+pub fn ipc_dir() -> Result<String, String> {
+    match std::env::var(IPC_DIR_ENV) {
+        Ok(d) if !d.is_empty() => {
+            validate_ipc_dir(&d)?;
+            Ok(d.trim_end_matches('/').to_string())
+        }
+        _ => Ok(DEFAULT_IPC_DIR.to_string()),
+    }
+}
+
+/// iceoryx2 root directory of namespace `ns` (under [`ipc_dir`]; a bad `WHEELCHAIR_IPC_DIR`
+/// falls back to the default here, and [`config`] refuses it with the variable named).
 pub fn root_dir(ns: &str) -> String {
-    format!("/tmp/iceoryx2/wc/{ns}/")
+    let dir = ipc_dir().unwrap_or_else(|_| DEFAULT_IPC_DIR.to_string());
+    format!("{dir}/{ns}/")
 }
 
 /// Prefix of every iceoryx2 file (shared memory included) of namespace `ns`.
@@ -22,6 +62,7 @@ pub fn file_prefix(ns: &str) -> String {
 /// The iceoryx2 configuration of namespace `ns`.
 pub fn config(ns: &str) -> anyhow::Result<Config> {
     shared_types::topics::validate_namespace(ns).map_err(anyhow::Error::msg)?;
+    ipc_dir().map_err(anyhow::Error::msg)?;
     let mut cfg = Config::default();
     let root = root_dir(ns);
     cfg.global.set_root_path(
@@ -88,4 +129,24 @@ pub fn remove_namespace_files(ns: &str) {
         let _ = std::fs::remove_file(f);
     }
     let _ = std::fs::remove_dir_all(root_dir(ns));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ipc_dir_must_be_a_short_absolute_plain_path() {
+        assert!(validate_ipc_dir("/run/wheelchair/ipc").is_ok());
+        for bad in [
+            "run/x",
+            "/tmp/a b",
+            "/tmp/../etc",
+            "/x/$HOME",
+            &format!("/{}", "a".repeat(40)),
+        ] {
+            let e = validate_ipc_dir(bad).unwrap_err();
+            assert!(e.contains(IPC_DIR_ENV), "{e}");
+        }
+    }
 }
