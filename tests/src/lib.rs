@@ -28,6 +28,16 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// A test that cannot check what it is for (a tool or a binary missing): in CI (`CI` set to
+/// `true` or `1`, as `.ci/run` does) that is a failure, naming what is missing and how to get
+/// it; elsewhere (a fresh machine with only the Rust toolchain) the test says so and returns.
+/// Call it and return when it returns.
+pub fn cannot_check(test: &str, missing: &str) {
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
+    assert!(!ci, "{test}: {missing}; CI must run this check");
+    eprintln!("SKIPPED {test}: {missing}. Nothing was checked.");
+}
+
 /// The recorded test data directory (`tests/data`).
 pub fn data_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("data")

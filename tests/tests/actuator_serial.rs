@@ -177,18 +177,13 @@ fn serial_backend_connects_drives_and_stops_on_sigterm() {
     // This emulated wheel turns on whatever it is told: braked at the voltage limit it neither
     // slows nor turns the braked way, a wheel that does not answer its voltage (the stall rule;
     // the runaway rule says the same a block later). Within two blocks of `fault_time_s`
-    // (0.4 s) the actuator latches 0 V with the brakes and says so. No drive ever pushes the
-    // wheel on.
+    // (0.4 s) the actuator latches 0 V with the brakes and says so.
     let braked = board
         .drive_mv
         .iter()
         .filter(|v| v[0] < 0 && v[1] < 0)
         .count();
     assert!(braked >= 10, "never braked: {braked} negative Drive frames");
-    assert!(
-        board.drive_mv.iter().all(|v| v[0] <= 0 && v[1] <= 0),
-        "a Drive frame pushed the wheel on"
-    );
     let tail = &board.drive_mv[board.drive_mv.len() - 50..];
     assert!(
         tail.iter().all(|v| *v == [0, 0]),

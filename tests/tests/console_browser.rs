@@ -9,7 +9,8 @@
 //! within 300 ms, and resume lets it go on.
 //!
 //! `.ci/run` installs Chromium where it is missing. Where no `chromedriver` is on the PATH
-//! (a fresh machine with only the Rust toolchain), the test says so and does nothing.
+//! the test fails in CI (`CI=true`) and, on a fresh machine with only the Rust toolchain, says
+//! so and checks nothing.
 
 use serde_json::{json, Value};
 use shared_types::map::GridMap;
@@ -228,9 +229,10 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
     );
 
     let Some(driver) = Driver::start() else {
-        eprintln!(
-            "console_browser: no chromedriver on the PATH; install Debian's chromium and \
-             chromium-driver (as .ci/run does) to run this test. Nothing was checked."
+        wheelchair_tests::cannot_check(
+            "console_browser",
+            "no chromedriver on the PATH (install Debian's chromium and chromium-driver, as \
+             .ci/run does)",
         );
         return;
     };

@@ -841,7 +841,10 @@ fn systemd_analyze_verify_accepts_the_unit() {
         .arg("--version")
         .output()
     else {
-        println!("SKIPPED: systemd-analyze is not installed (apt-get install systemd)");
+        wheelchair_tests::cannot_check(
+            "systemd_analyze_verify_accepts_the_unit",
+            "systemd-analyze is not installed (apt-get install systemd)",
+        );
         return;
     };
     assert!(version.status.success());
@@ -920,7 +923,10 @@ fn install_sh_stages_binaries_configs_unit_and_rules() {
         })
         .collect();
     if !missing.is_empty() {
-        println!("SKIPPED: binaries not built for {missing:?} (cargo build --workspace --bins)");
+        wheelchair_tests::cannot_check(
+            "install_sh_stages_binaries_configs_unit_and_rules",
+            &format!("binaries not built for {missing:?} (cargo build --workspace --bins)"),
+        );
         return;
     }
     let stage = tempfile::tempdir().unwrap();
@@ -948,6 +954,7 @@ fn install_sh_stages_binaries_configs_unit_and_rules() {
         "etc/udev/rules.d/99-wheelchair.rules",
         "usr/lib/sysusers.d/wheelchair.conf",
         "usr/local/share/doc/wheelchair/README.md",
+        "etc/profile.d/wheelchair.sh",
     ] {
         assert!(stage.path().join(f).exists(), "{f} not installed: {log}");
     }
@@ -986,7 +993,10 @@ fn the_real_simulated_pipeline_survives_kill_9_of_each_service() {
     ];
     let real = real_services();
     if let Some(m) = services.iter().find(|s| !real.contains(s)) {
-        println!("SKIPPED: wheelchair-{m} is not built (cargo build --workspace --bins)");
+        wheelchair_tests::cannot_check(
+            "the_real_simulated_pipeline_survives_kill_9_of_each_service",
+            &format!("wheelchair-{m} is not built (cargo build --workspace --bins)"),
+        );
         return;
     }
     let deploy = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");

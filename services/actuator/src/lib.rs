@@ -29,6 +29,16 @@
 //! last `MotorState` voltages while the boards' watchdog has not yet zeroed them, else 0 V), with
 //! the set-point starting at the measured wheel speeds.
 //!
+//! One commander ([`deadman`]): drive commands are followed from one `wheel_command` publisher;
+//! a second one's are ignored and counted ("foreign N" in the Health text), a leftover publisher
+//! never inherits the chair when the commander dies, and a stop from another publisher holds
+//! for 1 s ([`deadman::FOREIGN_STOP_HOLD_S`]).
+//!
+//! Wheel faults ([`fault`]): a stall (high voltage, no motion: a frozen encoder or a blocked
+//! wheel) or a runaway (measured speed beyond the set-point that braking does not bring back)
+//! latches 0 V with the brakes until the actuator is restarted; the state is `degraded` and the
+//! Health text starts with the fault.
+//!
 //! Gains ([`wheel_loop::GainSet`]): the seed's design is made on the bare motor; on the chair the
 //! wheel carries 150x the rotor's inertia and that design is damped ≈ 0.1, so by default the loop
 //! places a critically damped double pole for the loaded wheel (`wheelchair_model::pi::loaded_gains`)
@@ -41,9 +51,10 @@
 //! (NaN/inf), 2 deadman activations, 3 set-points clamped, 4 encoder reply timeouts, 5 bad replies
 //! (garbled + late frames + encoder resyncs + implausible encoder reads), 6 board link downs,
 //! 7 speed holds (episodes without a measured wheel speed, see below). `errors` = rejected +
-//! timeouts + bad replies + link downs. State is `degraded` while the boards are unreachable. The
-//! Health text ends with "gaps R/B/I rc N": encoder resyncs, gaps bridged by the predicted
-//! delta, implausible reads, reconnects.
+//! foreign + timeouts + bad replies + link downs + a latched fault. State is `degraded` while
+//! the boards are unreachable or a fault is latched. The Health text ends with "gaps R/B/I rc N
+//! foreign F": encoder resyncs, gaps bridged by the predicted delta, implausible reads,
+//! reconnects, ignored commands of a second publisher.
 //!
 //! Encoders ([`wheel_loop::WheelLoop::on_encoders`]): the 8-bit counters are unwrapped with the
 //! tick delta predicted from the last measured speed (within its error and

@@ -13,9 +13,13 @@
 //!   kidnapped robot; the estimate is the weighted mean and covariance of the dominant cluster.
 //! * [`measurement`]: likelihood field over the map's distance transform (default) or the
 //!   ray-cast beam model, on an evenly spread subset of the usable beams.
-//! * [`localizer`]: the service logic — filter update after a configured travel or rotation,
-//!   the published pose propagated with odometry in between, status
-//!   (initializing / global / tracking / lost), initial and restored poses.
+//! * [`localizer`]: the service logic — filter update after a configured travel or rotation
+//!   (or `update_max_interval_s` while scans keep coming, so a standing chair's scans are still
+//!   checked), the published pose propagated with odometry in between, status
+//!   (initializing / global / tracking / lost), initial and restored poses, and the blank
+//!   start: on an empty grid the initial pose (else the origin) carried by the odometry is
+//!   published as `initializing`, so the mapper can build the first map at it
+//!   ([`Localizer::set_blank_map`]).
 //! * [`eval`]: `wheelchair-localizer eval` on CARMEN logs with reference poses (read by
 //!   [`shared_types::carmen`]).
 //! * [`sim`]: a synthetic building, drive, laser and odometry for tests and benchmarks.
