@@ -95,6 +95,27 @@ fn foreign_origins_hosts_and_form_posts_are_refused_and_connections_are_capped()
         assert_eq!(code, 200, "{origin}: {body}");
         assert!(body.contains("\"stopped\":true"), "{body}");
     }
+    // An event stream delivers snapshots as they are pushed (5 Hz), not when a buffer fills:
+    // the first `data:` line within 3 s.
+    let mut events = TcpStream::connect(("127.0.0.1", port)).unwrap();
+    write!(events, "GET /events HTTP/1.1\r\n{host}\r\n\r\n").unwrap();
+    events
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let (t0, mut got) = (Instant::now(), String::new());
+    while !got.contains("\ndata: {") {
+        let mut buf = [0u8; 4096];
+        if let Ok(n) = events.read(&mut buf) {
+            got.push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(3),
+            "no snapshot on the event stream within 3 s: {got:?}"
+        );
+    }
+    assert!(got.starts_with("HTTP/1.1 200"), "{got}");
+    assert!(got.contains("text/event-stream"), "{got}");
+    drop(events);
     // Four idle event streams fill the cap (the console counts its open requests in Health
     // counter 1); the fifth request gets 503; closing one frees its place.
     let rt = env.runtime("test");

@@ -411,24 +411,7 @@ fn handle(mut req: tiny_http::Request, hub: &Hub, guard: &Guard) {
                     .with_header(header("Cache-Control", "no-store")),
             )
         }
-        (Method::Get, "/events") => {
-            let reader = SseReader {
-                hub,
-                seq: 0,
-                buf: Vec::new(),
-                pos: 0,
-            };
-            req.respond(tiny_http::Response::new(
-                tiny_http::StatusCode(200),
-                vec![
-                    header("Content-Type", "text/event-stream"),
-                    header("Cache-Control", "no-store"),
-                ],
-                reader,
-                None,
-                None,
-            ))
-        }
+        (Method::Get, "/events") => stream_events(req, hub),
         (Method::Post, "/goal") | (Method::Post, "/stop") => {
             let mut body = String::new();
             let _ = req.as_reader().take(4096).read_to_string(&mut body);
@@ -463,35 +446,34 @@ fn handle(mut req: tiny_http::Request, hub: &Hub, guard: &Guard) {
     }
 }
 
-/// Streams snapshots as server-sent events, one `data:` line per snapshot, with a comment
-/// line every 15 s of silence so proxies and browsers keep the connection.
-struct SseReader<'a> {
-    hub: &'a Hub,
-    seq: u64,
-    buf: Vec<u8>,
-    pos: usize,
-}
-
-impl Read for SseReader<'_> {
-    fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
-        if self.pos >= self.buf.len() {
-            let guard = self.hub.state.lock().expect("hub");
-            let (guard, timeout) = self
-                .hub
+/// Streams snapshots as server-sent events on the raw connection, one `data:` line per
+/// snapshot, flushed at once (a buffered response would hold small snapshots back for seconds
+/// and notice a closed page only when its buffer filled), with a comment line every 15 s of
+/// silence so proxies and browsers keep the connection. Returns when the page has gone.
+fn stream_events(req: tiny_http::Request, hub: &Hub) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut w = req.into_writer();
+    w.write_all(
+        b"HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-store\r\n\
+          Connection: close\r\n\r\n",
+    )?;
+    w.flush()?;
+    let mut seq = 0u64;
+    loop {
+        let event = {
+            let guard = hub.state.lock().expect("hub");
+            let (guard, timeout) = hub
                 .changed
-                .wait_timeout_while(guard, Duration::from_secs(15), |s| s.seq == self.seq)
+                .wait_timeout_while(guard, Duration::from_secs(15), |s| s.seq == seq)
                 .expect("hub");
-            self.buf = if timeout.timed_out() {
+            if timeout.timed_out() {
                 b": keep-alive\n\n".to_vec()
             } else {
-                self.seq = guard.seq;
+                seq = guard.seq;
                 format!("data: {}\n\n", guard.snapshot).into_bytes()
-            };
-            self.pos = 0;
-        }
-        let n = out.len().min(self.buf.len() - self.pos);
-        out[..n].copy_from_slice(&self.buf[self.pos..self.pos + n]);
-        self.pos += n;
-        Ok(n)
+            }
+        };
+        w.write_all(&event)?;
+        w.flush()?;
     }
 }
