@@ -439,10 +439,11 @@ pub struct EncoderTicks {
 }
 assert_layout!(EncoderTicks, 48, 8);
 
-/// Simulation only: faults the world injects into its own hardware, for fault tests. The
-/// newest message says which faults hold: a frozen encoder keeps reporting its last count
-/// while its wheel turns on (the board still answers), as a broken encoder disc or a loose
-/// magnet would.
+/// Simulation only: faults injected into the simulated hardware, for fault tests. The newest
+/// message says which faults hold: a frozen encoder keeps reporting its last count while its
+/// wheel turns on (the board still answers), as a broken encoder disc or a loose magnet would
+/// (applied by `wheelchair-world`); a blind laser reads every beam as an error code, as a
+/// covered window would (applied by the sensor's `sim` backend).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, ZeroCopySend)]
 #[type_name("wheelchair::WorldFault")]
@@ -450,7 +451,9 @@ pub struct WorldFault {
     pub header: Header,
     /// Left, right: 1 = the encoder counter is frozen, 0 = it counts.
     pub freeze_encoder: [u8; 2],
-    pub _pad: [u8; 6],
+    /// 1 = the simulated laser is covered: every beam reads as an error code.
+    pub blind_laser: u8,
+    pub _pad: [u8; 5],
 }
 assert_layout!(WorldFault, 48, 8);
 

@@ -16,10 +16,11 @@
 //! --backend replay:LOG`) and back to the simulated laser, the rider resumes, and the goal is
 //! reached with no other service restarted.
 //!
-//! A third mission freezes the left encoder (the world's injected fault) at cruise: the
-//! actuator's stall detection must have the chair at rest within 0.5 s, each wheel travelling
-//! at most 0.5 m after the fault, and its Health must name the fault. The missions run one
-//! after the other.
+//! Two more missions inject a hardware fault at cruise (sim/world_fault): a frozen left
+//! encoder (the actuator's stall detection must have the chair at rest within 0.5 s, each wheel
+//! travelling at most 0.5 m after the fault, and its Health must name the fault) and a covered
+//! laser (the controller must read it as an obstacle and stop). The missions run one after the
+//! other.
 
 use shared_types::msg::{read_str, LaserScan, StopRequest, TruthPose};
 use shared_types::supervisor::{self as sv, SupervisedState, SupervisorStatus};
@@ -508,10 +509,28 @@ fn sim_wheel_radius_m() -> f64 {
     cfg["world"]["chair"]["wheel_radius_m"].as_float().unwrap()
 }
 
-#[test]
-fn a_frozen_encoder_mid_mission_stops_the_chair_within_half_a_second() {
-    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
-    let mut env = TestEnv::new("frozen");
+/// What a hardware fault injected at cruise did: when the chair came to rest for good after
+/// it, each wheel's travel after it, the Health text of `service` that named it, collisions.
+struct FaultOutcome {
+    v_before: f64,
+    at_rest_s: Option<f64>,
+    travel_m: [f64; 2],
+    text: Option<String>,
+    collisions: u32,
+    /// Errors the watched service counted in Health after the injection.
+    new_errors: u64,
+}
+
+/// Runs the default mission, calls `inject` 2 s into the cruise (publishing a fault from the
+/// test's own node), watches the true motion for 3 s and the Health of `service` for a text
+/// starting with `prefix` (and its largest error count), then stops the mission.
+fn fault_at_cruise(
+    tag: &str,
+    inject: impl FnOnce(&wheelchair_runtime::Runtime, u64),
+    service: &str,
+    prefix: &str,
+) -> FaultOutcome {
+    let mut env = TestEnv::new(tag);
     let run_dir = env.dir.path().join("run");
     env.spawn(
         "sim",
@@ -524,42 +543,42 @@ fn a_frozen_encoder_mid_mission_stops_the_chair_within_half_a_second() {
             run_dir.to_str().unwrap(),
         ],
     );
-    let rt = env.runtime("frozen-probe");
+    let rt = env.runtime("fault-probe");
     let mut p = Probe {
         truth: rt.subscriber(&topics::TRUTH_POSE).unwrap(),
         status: rt.subscriber(&sv::STATUS).unwrap(),
         last_truth: None,
         last_status: None,
     };
-    let health = rt.subscriber(&topics::health("actuator")).unwrap();
+    let health = rt.subscriber(&topics::health(service)).unwrap();
     let verdict = rt.subscriber(&topics::RUN_VERDICT).unwrap();
-    let fault = rt.publisher(&topics::WORLD_FAULT).unwrap();
     assert!(
         p.wait(Duration::from_secs(90), moving).is_some(),
         "the chair never started moving: {}",
         env.stderr("sim")
     );
-    // At cruise (the top speed the sim config allows), the left encoder freezes.
     std::thread::sleep(Duration::from_secs(2));
     p.poll();
     let v_before = p.speed().unwrap().0;
     let r = sim_wheel_radius_m();
+    let mut errors_before = 0;
+    while let Ok(Some(h)) = health.take() {
+        errors_before = h.errors;
+    }
     let t_fault = monotonic_ns();
-    let mut f: shared_types::msg::WorldFault = bytemuck::Zeroable::zeroed();
-    f.freeze_encoder = [1, 0];
-    fault.send_copy(None, t_fault, &f).unwrap();
-    // 3 s of the true motion: each wheel's travel, and when the chair came to rest for good.
-    let mut travel = [0.0f64; 2];
+    inject(&rt, t_fault);
+    let mut errors_after = errors_before;
+    let mut travel_m = [0.0f64; 2];
     let mut last: Option<TruthPose> = None;
     let mut still_since: Option<u64> = None;
-    let mut fault_text = None;
+    let mut text = None;
     let end = Instant::now() + Duration::from_secs(3);
     while Instant::now() < end {
         while let Ok(Some(t)) = p.truth.take() {
             if t.header.stamp_ns >= t_fault {
                 if let Some(prev) = last.filter(|l| l.header.stamp_ns >= t_fault) {
                     let dt = (t.header.stamp_ns - prev.header.stamp_ns) as f64 * 1e-9;
-                    for (d, w) in travel.iter_mut().zip(t.wheel_speed) {
+                    for (d, w) in travel_m.iter_mut().zip(t.wheel_speed) {
                         *d += w.abs() * r * dt;
                     }
                 }
@@ -573,41 +592,135 @@ fn a_frozen_encoder_mid_mission_stops_the_chair_within_half_a_second() {
             last = Some(*t);
         }
         while let Ok(Some(h)) = health.take() {
-            let text = read_str(&h.text).to_string();
-            if text.starts_with("FAULT") {
-                fault_text = Some(text);
+            let t = read_str(&h.text).to_string();
+            if t.starts_with(prefix) {
+                text = Some(t);
             }
+            errors_after = errors_after.max(h.errors);
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    let at_rest_s = still_since.map(|t| t.saturating_sub(t_fault) as f64 * 1e-9);
-    eprintln!(
-        "frozen left encoder at {v_before:.2} m/s: at rest {at_rest_s:?} s after the fault, \
-         wheel travel {:.3} / {:.3} m",
-        travel[0], travel[1]
-    );
-    let fault_text = fault_text.unwrap_or_else(|| {
-        panic!(
-            "the actuator's Health never named a fault; sim stderr: {}",
+    let collisions = verdict.latest().unwrap().map_or(0, |v| v.collisions);
+    if text.is_none() {
+        eprintln!(
+            "{service} never said {prefix:?}; sim stderr: {}",
             env.stderr("sim")
-        )
-    });
-    assert!(fault_text.contains("left wheel"), "{fault_text}");
+        );
+    }
+    drop((p, health, verdict, rt));
+    env.signal("sim", libc::SIGTERM);
+    env.wait_exit("sim", Duration::from_secs(30));
+    FaultOutcome {
+        v_before,
+        at_rest_s: still_since.map(|t| t.saturating_sub(t_fault) as f64 * 1e-9),
+        travel_m,
+        text,
+        collisions,
+        new_errors: errors_after.saturating_sub(errors_before),
+    }
+}
+
+/// Publishes a simulated hardware fault.
+fn world_fault(f: shared_types::msg::WorldFault) -> impl FnOnce(&wheelchair_runtime::Runtime, u64) {
+    move |rt, now| {
+        let faults = rt.publisher(&topics::WORLD_FAULT).unwrap();
+        faults.send_copy(None, now, &f).unwrap();
+        // A publisher's samples go with it: kept until the subscribers have taken them.
+        std::thread::sleep(Duration::from_millis(300));
+    }
+}
+
+#[test]
+fn a_frozen_encoder_mid_mission_stops_the_chair_within_half_a_second() {
+    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
+    let mut f: shared_types::msg::WorldFault = bytemuck::Zeroable::zeroed();
+    f.freeze_encoder = [1, 0];
+    let o = fault_at_cruise("frozen", world_fault(f), "actuator", "FAULT");
+    eprintln!(
+        "frozen left encoder at {:.2} m/s: at rest {:?} s after the fault, wheel travel \
+         {:.3} / {:.3} m",
+        o.v_before, o.at_rest_s, o.travel_m[0], o.travel_m[1]
+    );
+    let text = o.text.expect("the actuator's Health never named a fault");
+    assert!(text.contains("left wheel"), "{text}");
     // The issue's bounds: at rest within 0.5 s of the fault and for good (latched), each
     // wheel's travel after it at most 0.5 m.
-    let at_rest_s = at_rest_s.expect("the chair was not at rest at the end");
+    let at_rest_s = o.at_rest_s.expect("the chair was not at rest at the end");
     assert!(
         at_rest_s <= 0.5,
         "at rest only {at_rest_s:.3} s after the fault"
     );
     assert!(
-        travel.iter().all(|&d| d <= 0.5),
-        "wheel travel after the fault {travel:?} m"
+        o.travel_m.iter().all(|&d| d <= 0.5),
+        "wheel travel after the fault {:?} m",
+        o.travel_m
     );
-    let v = verdict.latest().unwrap().map(|v| *v);
-    let collisions = v.map_or(0, |v| v.collisions);
-    assert_eq!(collisions, 0, "collided after the fault");
-    drop((p, health, verdict, fault, rt));
-    env.signal("sim", libc::SIGTERM);
-    env.wait_exit("sim", Duration::from_secs(30));
+    assert_eq!(o.collisions, 0, "collided after the fault");
+}
+
+#[test]
+fn a_covered_laser_mid_mission_stops_the_chair() {
+    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
+    let mut f: shared_types::msg::WorldFault = bytemuck::Zeroable::zeroed();
+    f.blind_laser = 1;
+    let o = fault_at_cruise(
+        "blind",
+        world_fault(f),
+        "controller",
+        "stopped: laser blind",
+    );
+    eprintln!(
+        "covered laser at {:.2} m/s: at rest {:?} s after the fault, wheel travel {:.3} / \
+         {:.3} m",
+        o.v_before, o.at_rest_s, o.travel_m[0], o.travel_m[1]
+    );
+    assert!(
+        o.text.is_some(),
+        "the controller's Health never said the laser is blind"
+    );
+    // Bound: blind_scans (3) scans at 10 Hz to notice, then the stop budget of DESIGN.md
+    // (300 ms) to be at rest.
+    let at_rest_s = o.at_rest_s.expect("the chair was not at rest at the end");
+    assert!(
+        at_rest_s <= 0.3 + 0.3,
+        "at rest only {at_rest_s:.3} s after the fault"
+    );
+    assert_eq!(o.collisions, 0, "collided while blind");
+}
+
+#[test]
+fn malformed_messages_mid_mission_are_refused_and_counted() {
+    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
+    // From the test's own node: a pose with a NaN coordinate and a path whose waypoints are
+    // 1e12 m apart, both on the topics the controller listens to.
+    let inject = |rt: &wheelchair_runtime::Runtime, now: u64| {
+        let poses = rt.publisher(&topics::POSE).unwrap();
+        let mut p: shared_types::msg::PoseEstimate = bytemuck::Zeroable::zeroed();
+        p.x = f64::NAN;
+        p.status = shared_types::PoseStatus::Tracking as u8;
+        poses.send_copy(None, now, &p).unwrap();
+        let paths = rt.publisher(&topics::PATH).unwrap();
+        paths
+            .publish(None, now, |m: &mut shared_types::msg::Path| {
+                m.goal_id = u64::MAX;
+                m.status = shared_types::msg::PathStatus::Ok as u8;
+                m.count = 2;
+                m.points[0] = [0.0, 0.0];
+                m.points[1] = [1e12, 0.0];
+            })
+            .unwrap();
+        // A publisher's samples go with it: kept until the controller has taken them.
+        std::thread::sleep(Duration::from_millis(300));
+    };
+    let o = fault_at_cruise("badmsg", inject, "controller", "");
+    eprintln!(
+        "malformed messages at {:.2} m/s: {} refused by the controller, collisions {}",
+        o.v_before, o.new_errors, o.collisions
+    );
+    assert!(
+        o.new_errors >= 2,
+        "the controller counted {} refusals",
+        o.new_errors
+    );
+    assert_eq!(o.collisions, 0, "collided after the malformed messages");
 }

@@ -78,6 +78,15 @@ pub struct ControllerConfig {
     pub pose_timeout_ms: u64,
     /// Command zero when the newest scan is older than this, ms (default 500; 1 to 2000).
     pub scan_timeout_ms: u64,
+    /// A scan in which fewer than this fraction of the beams within ±60° of ahead returned
+    /// anything (a distance, or no echo within range) is blind: a covered window, error codes,
+    /// non-finite angles (default 0.02; 0.005 to 0.5). The URG-04LX reports "no echo" as an
+    /// error code too, so in a real room that fraction dips to 0.03 (exp1.dat); a covered
+    /// laser gives 0.
+    pub blind_min_fraction: f64,
+    /// Consecutive blind scans that count as an obstacle in the direction of travel (default 3,
+    /// 0.3 s at 10 Hz; 1 to 10).
+    pub blind_scans: u32,
     /// Odometry kept for carrying a delayed pose forward, s (default 2.0).
     pub odometry_buffer_s: f64,
     /// Goal reached when P_l is this close to the path's goal, m (default 0.10).
@@ -142,6 +151,8 @@ impl Default for ControllerConfig {
             max_reverse_speed_m_s: 0.05,
             pose_timeout_ms: 300,
             scan_timeout_ms: 500,
+            blind_min_fraction: 0.02,
+            blind_scans: 3,
             odometry_buffer_s: 2.0,
             goal_tolerance_m: 0.10,
             braking_decel_m_s2: 0.5,
@@ -256,6 +267,19 @@ impl ControllerConfig {
                     reason: format!("{v} ms is outside 1..={hi}"),
                 });
             }
+        }
+        // The blind-laser check: neither bound may switch it off.
+        if !(0.005..=0.5).contains(&self.blind_min_fraction) {
+            return Err(ConfigError {
+                key: "blind_min_fraction",
+                reason: format!("{} is outside 0.005..=0.5", self.blind_min_fraction),
+            });
+        }
+        if !(1..=10).contains(&self.blind_scans) {
+            return Err(ConfigError {
+                key: "blind_scans",
+                reason: format!("{} is outside 1..=10", self.blind_scans),
+            });
         }
         Ok(())
     }

@@ -43,6 +43,9 @@ pub enum StopReason {
     GoalReached,
     /// No scan within `scan_timeout_ms`: the obstacle check would be blind.
     ScanStale,
+    /// `blind_scans` scans in a row saw almost nothing ahead (`blind_min_fraction`): a covered
+    /// or failing laser reads as an obstacle.
+    LaserBlind,
     /// The scan shows an obstacle inside the stopping distance in the direction of travel.
     Obstacle,
 }
@@ -60,6 +63,7 @@ impl StopReason {
             Self::GoalReached => 7,
             Self::ScanStale => 8,
             Self::Obstacle => 9,
+            Self::LaserBlind => 10,
         }
     }
 
@@ -74,6 +78,7 @@ impl StopReason {
             Self::NoPath(_) => "no valid path",
             Self::GoalReached => "goal reached",
             Self::ScanStale => "scan stale",
+            Self::LaserBlind => "laser blind",
             Self::Obstacle => "obstacle",
         }
     }
@@ -83,7 +88,7 @@ impl StopReason {
     pub fn is_safety_stop(self) -> bool {
         matches!(
             self,
-            Self::PoseStale | Self::Lost | Self::ScanStale | Self::Obstacle
+            Self::PoseStale | Self::Lost | Self::ScanStale | Self::Obstacle | Self::LaserBlind
         ) || matches!(self, Self::NoPath(s) if s != PathStatus::NoGoal)
     }
 }
@@ -158,6 +163,10 @@ pub struct Controller {
     /// corridor is sized for the larger of it and the commanded speed, so a chair that runs
     /// faster than asked (a board driving on its own) looks far enough ahead.
     measured_speed: f64,
+    /// Consecutive blind scans (see [`StopReason::LaserBlind`]).
+    blind_scans: u32,
+    /// Messages refused as input (a non-finite pose, a path no map can hold): Health errors.
+    refused: u64,
     stop_requested: bool,
     goal_reached_id: Option<u64>,
     /// Body-speed set-point η = (v, ω), the integral of u.
@@ -215,6 +224,8 @@ impl Controller {
             path: PathState::None,
             scan: None,
             measured_speed: 0.0,
+            blind_scans: 0,
+            refused: 0,
             stop_requested: false,
             goal_reached_id: None,
             eta: [0.0; 2],
@@ -247,6 +258,7 @@ impl Controller {
         if !(pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite()) {
             // Never used: the previous pose ages out and the chair stops on it.
             tracing::warn!("pose with a non-finite coordinate refused");
+            self.refused += 1;
             return;
         }
         self.pose_status = pose.status();
@@ -286,7 +298,13 @@ impl Controller {
 
     /// The newest scan (replaces the previous one for the obstacle check).
     pub fn on_scan(&mut self, scan: &LaserScan) {
-        self.scan = Some(ScanPoints::from_scan(scan, &self.cfg));
+        let points = ScanPoints::from_scan(scan, &self.cfg);
+        self.blind_scans = if points.seeing_fraction < self.cfg.blind_min_fraction {
+            self.blind_scans.saturating_add(1)
+        } else {
+            0
+        };
+        self.scan = Some(points);
     }
 
     /// The rider's stop (1) or resume (0) request.
@@ -326,6 +344,7 @@ impl Controller {
             Ok(c) => c,
             Err(e) => {
                 tracing::warn!("path for goal {} refused: {e}", path.goal_id);
+                self.refused += 1;
                 self.path = PathState::Invalid(PathStatus::Unreachable);
                 return;
             }
@@ -404,6 +423,9 @@ impl Controller {
             if !fresh {
                 return Some(StopReason::ScanStale);
             }
+        }
+        if self.blind_scans >= self.cfg.blind_scans {
+            return Some(StopReason::LaserBlind);
         }
         None
     }
@@ -685,6 +707,11 @@ impl Controller {
     /// Health counters (see [`counter`] and the crate docs).
     pub fn counters(&self) -> [u64; 8] {
         self.counters
+    }
+
+    /// Input messages refused so far (non-finite poses, paths no map can hold).
+    pub fn refused_inputs(&self) -> u64 {
+        self.refused
     }
 
     /// Health flags: [`HEALTH_FLAG_GOAL_REACHED`] while the current goal is reached.

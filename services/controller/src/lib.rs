@@ -35,8 +35,10 @@
 //!    no pose; pose older than `pose_timeout_ms` (300); localizer lost (or not yet localized);
 //!    no valid path (status ≠ Ok); goal reached (P_l within `goal_tolerance_m` = 0.10 m of the
 //!    goal with the reference at rest at the end, held until a path with a new goal id); scan
-//!    older than `scan_timeout_ms`; an obstacle of the newest scan inside the corridor the chair
-//!    sweeps along its current arc before it could stop ([`obstacle`]; a point beside the
+//!    older than `scan_timeout_ms`; a blind laser (`blind_scans` scans in a row in which fewer
+//!    than `blind_min_fraction` of the beams ahead returned anything); an obstacle of the
+//!    newest scan inside the corridor the chair sweeps along its current arc before it could
+//!    stop, sized for the larger of the commanded and the odometry's speed ([`obstacle`]; a point beside the
 //!    body in the outer half of the side margin counts only for an arc that brings the body
 //!    nearer to it). Any stop sends
 //!    `stop = 1` with zero speeds, zeroes η and freezes the reference; on resume the reference
@@ -80,12 +82,12 @@
 //! | i | meaning |
 //! |---|---|
 //! | 0 | ticks: wheel commands computed |
-//! | 1 | stop reason of the newest command: 0 moving, 1 stop requested, 2 no pose, 3 pose stale, 4 localizer lost, 5 not localized, 6 no valid path, 7 goal reached, 8 scan stale, 9 obstacle |
+//! | 1 | stop reason of the newest command: 0 moving, 1 stop requested, 2 no pose, 3 pose stale, 4 localizer lost, 5 not localized, 6 no valid path, 7 goal reached, 8 scan stale, 9 obstacle, 10 laser blind |
 //! | 2 | tracking error \|y_ref − y\| of P_l at the newest moving tick, mm |
 //! | 3 | localizer poses received |
 //! | 4 | odometry messages received |
 //! | 5 | paths received (any status) |
-//! | 6 | safety stops begun (moving → stale pose, lost, failed path, scan stale, obstacle) |
+//! | 6 | safety stops begun (moving → stale pose, lost, failed path, scan stale, laser blind, obstacle) |
 //! | 7 | ticks whose set-point hit `max_wheel_speed_rad_s` |
 //!
 //! `Health::flags` has [`HEALTH_FLAG_GOAL_REACHED`](shared_types::msg::HEALTH_FLAG_GOAL_REACHED)

@@ -162,6 +162,7 @@ fn report(rt: &Runtime, ctl: &Controller) {
         rt.set_counter(i, *v);
     }
     rt.set_flags(ctl.flags());
+    rt.set_errors(ctl.refused_inputs());
     rt.set_text(&ctl.status_text());
     rt.set_state(if ctl.degraded() {
         ServiceState::Degraded

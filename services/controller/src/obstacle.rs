@@ -15,6 +15,9 @@
 use crate::config::ControllerConfig;
 use shared_types::msg::LaserScan;
 
+/// Half width of the sector ahead whose beams judge whether the laser sees, rad (60°).
+pub const SEEING_SECTOR_RAD: f64 = std::f64::consts::FRAC_PI_3;
+
 /// Scan points in the base frame, from the newest scan.
 #[derive(Clone, Debug, Default)]
 pub struct ScanPoints {
@@ -22,15 +25,28 @@ pub struct ScanPoints {
     pub stamp_ns: u64,
     /// Valid returns as (x forward, y left), m.
     pub points: Vec<[f64; 2]>,
+    /// Fraction of the beams within [`SEEING_SECTOR_RAD`] of ahead that returned something:
+    /// a distance, or no echo within range (0 when the angles are not finite or no beam looks
+    /// ahead). A blind laser (covered, all error codes) gives 0.
+    pub seeing_fraction: f64,
 }
 
 impl ScanPoints {
     /// Converts the valid beams of `scan` with the laser mounting of `cfg`.
     pub fn from_scan(scan: &LaserScan, cfg: &ControllerConfig) -> Self {
         let mut points = Vec::with_capacity(scan.ranges().len());
-        for i in 0..scan.ranges().len() {
+        let (mut ahead, mut seen) = (0usize, 0usize);
+        for (i, &mm) in scan.ranges().iter().enumerate() {
+            let a = scan.angle(i) as f64 + cfg.laser_yaw_rad;
+            if !a.is_finite() {
+                continue;
+            }
+            if shared_types::geometry::wrap_angle(a).abs() <= SEEING_SECTOR_RAD {
+                ahead += 1;
+                let m = mm as f32 * 1e-3;
+                seen += (mm != shared_types::RANGE_INVALID && m >= scan.range_min_m) as usize;
+            }
             if let Some(r) = scan.range_m(i) {
-                let a = scan.angle(i) as f64 + cfg.laser_yaw_rad;
                 let r = r as f64;
                 points.push([cfg.laser_x_m + r * a.cos(), cfg.laser_y_m + r * a.sin()]);
             }
@@ -38,6 +54,11 @@ impl ScanPoints {
         Self {
             stamp_ns: scan.header.stamp_ns,
             points,
+            seeing_fraction: if ahead == 0 {
+                0.0
+            } else {
+                seen as f64 / ahead as f64
+            },
         }
     }
 }

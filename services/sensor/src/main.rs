@@ -316,8 +316,10 @@ fn extrapolate(t: &TruthPose, now_ns: u64) -> (f64, f64, f64) {
 fn run_sim(mut laser: SimLaser, cfg: &SensorConfig) -> anyhow::Result<()> {
     let rt = Runtime::new(SERVICE)?;
     let truth_in = rt.subscriber(&topics::TRUTH_POSE)?;
+    let faults = rt.subscriber(&topics::WORLD_FAULT)?;
     let scans_out = rt.publisher(&topics::SCAN)?;
     let period = Duration::from_secs_f64(1.0 / cfg.sim.rate_hz);
+    let mut blind = false;
     let max_age = cfg.sim.max_pose_age_ms * 1_000_000;
     let mut truth: Option<TruthPose> = None;
     let (mut published, mut dropped, mut stale_events) = (0u64, 0u64, 0u64);
@@ -326,6 +328,10 @@ fn run_sim(mut laser: SimLaser, cfg: &SensorConfig) -> anyhow::Result<()> {
     rt.run(Cycle::every(period).input(&truth_in, None), |wake| {
         if let Some(t) = truth_in.latest()? {
             truth = Some(*t);
+        }
+        if let Some(f) = faults.latest()? {
+            blind = f.blind_laser != 0;
+            tracing::warn!(blind, "injected fault: laser covered");
         }
         if wake != Wake::Tick {
             return Ok(Flow::Continue);
@@ -340,7 +346,10 @@ fn run_sim(mut laser: SimLaser, cfg: &SensorConfig) -> anyhow::Result<()> {
                 // publishing period.
                 let (x, y, theta) = extrapolate(&t, now);
                 scans_out.publish(None, now, |m: &mut LaserScan| {
-                    laser.scan(x, y, theta, now, m)
+                    laser.scan(x, y, theta, now, m);
+                    if blind {
+                        m.ranges_mm[..m.count as usize].fill(shared_types::RANGE_INVALID);
+                    }
                 })?;
                 published += 1;
                 rt.set_state(ServiceState::Running);

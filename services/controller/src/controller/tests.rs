@@ -179,6 +179,87 @@ fn stops_without_a_valid_path() {
 }
 
 #[test]
+fn a_blind_laser_stops_the_chair_after_blind_scans_in_a_row() {
+    let (mut c, t) = ready();
+    assert_eq!(drive(&mut c, t, 2).reason, None);
+    // Every beam an error code (a covered window): blind, but only after blind_scans in a row.
+    let mut blind = scan(t, None);
+    let n = blind.count as usize;
+    blind.ranges_mm[..n].fill(RANGE_INVALID);
+    let k = c.config().blind_scans as u64;
+    for i in 1..k {
+        c.on_scan(&LaserScan {
+            header: Header {
+                stamp_ns: t + i * 100 * MS,
+                ..blind.header
+            },
+            ..blind
+        });
+        assert_eq!(c.tick(t + i * 100 * MS).reason, None, "scan {i} of {k}");
+        c.on_pose(&pose(
+            t + i * 100 * MS,
+            -0.27,
+            0.0,
+            0.0,
+            PoseStatus::Tracking,
+        ));
+    }
+    let tk = t + k * 100 * MS;
+    c.on_pose(&pose(tk, -0.27, 0.0, 0.0, PoseStatus::Tracking));
+    c.on_scan(&LaserScan {
+        header: Header {
+            stamp_ns: tk,
+            ..blind.header
+        },
+        ..blind
+    });
+    let out = c.tick(tk);
+    assert_eq!(out.reason, Some(StopReason::LaserBlind));
+    assert!(out.stop && out.omega == [0.0; 2]);
+    // Non-finite angles are blind too.
+    let mut nan = scan(tk, None);
+    nan.angle_min = f32::NAN;
+    c.on_scan(&nan);
+    assert_eq!(c.tick(tk + 10 * MS).reason, Some(StopReason::LaserBlind));
+    // A scan that sees again lifts it at once.
+    c.on_scan(&scan(tk + 20 * MS, None));
+    assert_eq!(c.tick(tk + 20 * MS).reason, None);
+}
+
+#[test]
+fn the_real_urg_drive_never_reads_as_blind() {
+    // exp1.dat: a real URG-04LX in a lab room, 756 scans; "no echo" is an error code there,
+    // so the share of beams ahead that return is often small, but never below the default
+    // blind_min_fraction (0.02; the drive's smallest is 0.029).
+    let cfg = ControllerConfig::default();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/exp1.dat");
+    let text = std::fs::read_to_string(path).unwrap();
+    let (mut n, mut smallest) = (0, f64::INFINITY);
+    for line in text.lines() {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let mut s: LaserScan = bytemuck::Zeroable::zeroed();
+        s.count = 682;
+        s.angle_increment = (240.0f32 / 682.0).to_radians();
+        s.angle_min = -(120.0f32).to_radians() + 0.5 * s.angle_increment;
+        s.range_min_m = 0.02;
+        s.range_max_m = 5.6;
+        for i in 0..682 {
+            let mm: u16 = f[24 + i].parse().unwrap();
+            s.ranges_mm[i] = if mm < 20 { RANGE_INVALID } else { mm };
+        }
+        let p = ScanPoints::from_scan(&s, &cfg);
+        smallest = smallest.min(p.seeing_fraction);
+        n += 1;
+    }
+    assert_eq!(n, 756);
+    assert!(
+        smallest >= cfg.blind_min_fraction,
+        "a real scan read as blind: {smallest:.3}"
+    );
+    eprintln!("exp1.dat: smallest share of beams ahead returning {smallest:.3}");
+}
+
+#[test]
 fn stops_for_an_obstacle_inside_the_stopping_distance_ahead() {
     let (mut c, t) = ready();
     let laser_x = c.config().laser_x_m;
@@ -361,6 +442,11 @@ fn a_pose_from_the_future_counts_as_stale_and_a_nan_pose_is_never_used() {
     assert!(
         c.pose().is_some_and(|(_, p)| p.x.is_finite()),
         "the NaN pose was used"
+    );
+    assert_eq!(
+        c.refused_inputs(),
+        1,
+        "the refusal is counted (Health errors)"
     );
     // The last good pose ages out: the chair stops on it.
     assert_eq!(c.tick(t + 600 * MS).reason, Some(StopReason::PoseStale));
