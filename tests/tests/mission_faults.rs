@@ -724,3 +724,34 @@ fn malformed_messages_mid_mission_are_refused_and_counted() {
     );
     assert_eq!(o.collisions, 0, "collided after the malformed messages");
 }
+
+#[test]
+fn a_second_commander_mid_mission_is_ignored() {
+    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
+    // A leftover commander from the test's own node: a spin on the spot, at 50 Hz for 1 s.
+    let inject = |rt: &wheelchair_runtime::Runtime, _now: u64| {
+        let wheels = rt.publisher(&topics::WHEEL_COMMAND).unwrap();
+        for _ in 0..50 {
+            let cmd = shared_types::msg::WheelCommand {
+                omega: [-1.5, 1.5],
+                ..bytemuck::Zeroable::zeroed()
+            };
+            wheels.send_copy(None, monotonic_ns(), &cmd).unwrap();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    let o = fault_at_cruise("second", inject, "actuator", "");
+    eprintln!(
+        "a second commander at {:.2} m/s: {} of its 50 commands ignored by the actuator, \
+         collisions {}",
+        o.v_before, o.new_errors, o.collisions
+    );
+    // Every one of its commands is ignored and counted (a few may still be queued when the
+    // Health is read).
+    assert!(
+        o.new_errors >= 40,
+        "the actuator ignored only {}",
+        o.new_errors
+    );
+    assert_eq!(o.collisions, 0, "collided with a second commander");
+}
