@@ -3,6 +3,66 @@
 
 use crate::map::GridMap;
 
+/// A planar pose `(x, y, θ)`, metres and radians: the one SE(2) type of the workspace (the
+/// localizer's particles and estimates, the mapper's laser poses, the controller's dead
+/// reckoning). The methods take the other pose by value or by reference.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Pose2 {
+    /// m
+    pub x: f64,
+    /// m
+    pub y: f64,
+    /// rad
+    pub theta: f64,
+}
+
+impl Pose2 {
+    /// A pose from its components.
+    pub const fn new(x: f64, y: f64, theta: f64) -> Self {
+        Self { x, y, theta }
+    }
+
+    /// `self ⊕ d`: the pose `d`, given in this pose's frame, expressed in the parent frame.
+    pub fn compose(&self, d: impl core::borrow::Borrow<Pose2>) -> Pose2 {
+        let d = d.borrow();
+        let (s, c) = self.theta.sin_cos();
+        Pose2::new(
+            self.x + c * d.x - s * d.y,
+            self.y + s * d.x + c * d.y,
+            wrap_angle(self.theta + d.theta),
+        )
+    }
+
+    /// `self⁻¹`, so that `self.inverse().compose(self)` is the identity.
+    pub fn inverse(&self) -> Pose2 {
+        let (s, c) = self.theta.sin_cos();
+        Pose2::new(
+            -c * self.x - s * self.y,
+            s * self.x - c * self.y,
+            wrap_angle(-self.theta),
+        )
+    }
+
+    /// `self⁻¹ ⊕ other`: `other` seen from this pose (the odometry increment between two
+    /// readings).
+    pub fn between(&self, other: impl core::borrow::Borrow<Pose2>) -> Pose2 {
+        let o = other.borrow();
+        let (s, c) = self.theta.sin_cos();
+        let (dx, dy) = (o.x - self.x, o.y - self.y);
+        Pose2::new(
+            c * dx + s * dy,
+            -s * dx + c * dy,
+            wrap_angle(o.theta - self.theta),
+        )
+    }
+
+    /// Euclidean distance of the positions, m.
+    pub fn distance(&self, other: impl core::borrow::Borrow<Pose2>) -> f64 {
+        let o = other.borrow();
+        (self.x - o.x).hypot(self.y - o.y)
+    }
+}
+
 /// Wraps an angle into (−π, π] (the one angle wrap of the workspace: poses, odometry, the
 /// world's truth and the controller all use it).
 pub fn wrap_angle(a: f64) -> f64 {
@@ -227,6 +287,25 @@ pub fn obstacle_distance_m(map: &GridMap) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn compose_between_and_inverse_agree() {
+        let a = Pose2::new(1.0, -2.0, 0.7);
+        let b = Pose2::new(-0.3, 4.0, -2.9);
+        let d = a.between(b);
+        let back = a.compose(d);
+        assert!(
+            back.distance(b) < 1e-12 && (back.theta - b.theta).abs() < 1e-12,
+            "{back:?}"
+        );
+        let via_inverse = a.inverse().compose(b);
+        assert!(via_inverse.distance(d) < 1e-12 && (via_inverse.theta - d.theta).abs() < 1e-12);
+        let id = a.inverse().compose(a);
+        assert!(
+            id.distance(Pose2::default()) < 1e-12 && id.theta.abs() < 1e-12,
+            "{id:?}"
+        );
+    }
 
     #[test]
     fn wrap_angle_lands_in_minus_pi_exclusive_to_pi_inclusive() {

@@ -10,40 +10,8 @@
 
 use std::collections::VecDeque;
 
-/// A planar pose (x, y, θ).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Pose2 {
-    /// m
-    pub x: f64,
-    /// m
-    pub y: f64,
-    /// rad
-    pub theta: f64,
-}
-
-impl Pose2 {
-    /// `self ⊕ rel`: `rel` expressed in this pose's frame.
-    pub fn compose(self, rel: Pose2) -> Pose2 {
-        let (s, c) = self.theta.sin_cos();
-        Pose2 {
-            x: self.x + c * rel.x - s * rel.y,
-            y: self.y + s * rel.x + c * rel.y,
-            theta: wrap_angle(self.theta + rel.theta),
-        }
-    }
-
-    /// `self⁻¹ ⊕ other`: `other` seen from this pose.
-    pub fn between(self, other: Pose2) -> Pose2 {
-        let (s, c) = self.theta.sin_cos();
-        let dx = other.x - self.x;
-        let dy = other.y - self.y;
-        Pose2 {
-            x: c * dx + s * dy,
-            y: -s * dx + c * dy,
-            theta: wrap_angle(other.theta - self.theta),
-        }
-    }
-}
+/// The workspace's SE(2) type.
+pub use shared_types::geometry::Pose2;
 
 /// Angle wrapping into (−π, π]: the workspace's one definition.
 pub use shared_types::geometry::wrap_angle;
@@ -159,22 +127,6 @@ mod tests {
         (a.x - b.x).abs() < tol
             && (a.y - b.y).abs() < tol
             && wrap_angle(a.theta - b.theta).abs() < tol
-    }
-
-    #[test]
-    fn compose_and_between_are_inverse() {
-        let a = Pose2 {
-            x: 1.0,
-            y: -2.0,
-            theta: 2.5,
-        };
-        let b = Pose2 {
-            x: -0.3,
-            y: 0.7,
-            theta: -3.0,
-        };
-        assert!(close(a.compose(a.between(b)), b, 1e-12));
-        assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
     }
 
     #[test]

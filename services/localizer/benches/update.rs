@@ -45,7 +45,7 @@ fn bench(c: &mut Criterion) {
     // its 30 000-particle buffers exhausts memory): alternate a 5 cm step forward, weighted with
     // the scan taken there, and the step back, weighted with the scan at `truth`, so the set
     // stays where the scans are however many iterations criterion runs.
-    let ahead = truth.compose(&Pose::new(0.05, 0.0, 0.0));
+    let ahead = truth.compose(Pose::new(0.05, 0.0, 0.0));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
     let next_scan =
         ScanBeams::from_laser_scan(&LaserSim::default().scan(&field.map, &ahead, 0, &mut rng));

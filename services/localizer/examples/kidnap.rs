@@ -40,7 +40,7 @@ fn main() {
             let o = odom.step(&truth);
             let scan = laser.scan(&world, &truth, k as u64 * 100_000_000, &mut rng);
             let out = loc.on_beams(&ScanBeams::from_laser_scan(&scan), o).unwrap();
-            let e = out.pose.distance(&truth);
+            let e = out.pose.distance(truth);
             let a = wrap_angle(out.pose.theta - truth.theta).to_degrees();
             if k >= 40 {
                 if e <= 0.25 && a.abs() <= 10.0 {

@@ -100,8 +100,8 @@ fn main() -> anyhow::Result<()> {
                 let Some(tp) = truth_at(&truth, s.header.stamp_ns) else {
                     continue;
                 };
-                let e = out.pose.distance(&tp);
-                let d = tp.between(&out.pose);
+                let e = out.pose.distance(tp);
+                let d = tp.between(out.pose);
                 let moving = truth
                     .iter()
                     .rev()
@@ -120,7 +120,7 @@ fn main() -> anyhow::Result<()> {
                     .iter()
                     .find(|p| p.header.stamp_ns == s.header.stamp_ns)
                     .map(|p| Pose::new(p.x, p.y, p.theta));
-                let el = lp.map(|p| p.distance(&tp)).unwrap_or(f64::NAN);
+                let el = lp.map(|p| p.distance(tp)).unwrap_or(f64::NAN);
                 if el.is_finite() {
                     se_live += el * el;
                     n_live += 1;

@@ -46,14 +46,14 @@ fn main() {
             let o = odom.step(&truth);
             let scan = laser.scan(&world, &truth, k as u64, &mut rng);
             let out = loc.on_beams(&ScanBeams::from_laser_scan(&scan), o).unwrap();
-            let e = out.pose.distance(&truth);
+            let e = out.pose.distance(truth);
             let a = wrap_angle(out.pose.theta - truth.theta).to_degrees();
             if e < 0.25 && a.abs() < 10.0 {
                 conv.get_or_insert(k);
             } else {
                 conv = None;
             }
-            let d = truth.between(&out.pose);
+            let d = truth.between(out.pose);
             sal += d.x * d.x;
             scr += d.y * d.y;
             mal += d.x;

@@ -131,7 +131,7 @@ pub fn evaluate(
             particles += out.particles;
             fit_sum += u.fit;
         }
-        let e = out.pose.distance(&truth);
+        let e = out.pose.distance(truth);
         let a = wrap_angle(out.pose.theta - truth.theta);
         se_pos += e * e;
         se_ang += a * a;

@@ -378,7 +378,7 @@ impl Localizer {
         let jump_ok = self.odom.back().is_none_or(|last| {
             let dt = (stamp_ns - last.stamp_ns) as f64 * 1e-9;
             // 2 cm and 0.05 rad of slack for quantization and a late stamp.
-            last.pose.distance(&pose) <= vmax * dt + 0.02
+            last.pose.distance(pose) <= vmax * dt + 0.02
                 && wrap_angle(pose.theta - last.pose.theta).abs() <= wmax * dt + 0.05
         });
         let plausible = finite && vel_ok && jump_ok;
@@ -507,7 +507,7 @@ impl Localizer {
         let moved = match self.last_update_odom {
             None => true,
             Some(l) => {
-                l.distance(&odom) >= self.cfg.update_min_d_m
+                l.distance(odom) >= self.cfg.update_min_d_m
                     || wrap_angle(odom.theta - l.theta).abs() >= self.cfg.update_min_a_rad
             }
         };
@@ -521,7 +521,7 @@ impl Localizer {
         // neither stand nor move, and a lost localizer would never update again; seen in the
         // fault-injection mission.)
         let standing = self.prev_scan_odom.is_some_and(|l| {
-            l.distance(&odom) < 1e-3 && wrap_angle(odom.theta - l.theta).abs() < 1e-3
+            l.distance(odom) < 1e-3 && wrap_angle(odom.theta - l.theta).abs() < 1e-3
         });
         self.prev_scan_odom = Some(odom);
         // The same for a cloud around a given pose that is still settling.
@@ -603,7 +603,7 @@ impl Localizer {
             }
         }
         let pose = match self.last_update_odom {
-            Some(l) => self.estimate.pose.compose(&l.between(&odom)),
+            Some(l) => self.estimate.pose.compose(l.between(odom)),
             None => self.estimate.pose,
         };
         Some(LocalizerOutput {
@@ -623,7 +623,7 @@ impl Localizer {
             self.counters.scans_skipped += 1;
             return None;
         };
-        let carried = prev.map_or(pose, |l| pose.compose(&l.between(&odom)));
+        let carried = prev.map_or(pose, |l| pose.compose(l.between(odom)));
         self.pending_pose = Some((carried, sxy, st));
         Some(LocalizerOutput {
             pose: carried,

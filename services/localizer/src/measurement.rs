@@ -433,7 +433,7 @@ impl PreparedScan {
             let range = r.unwrap_or(f64::INFINITY);
             let (s, c) = a.sin_cos();
             let (ex, ey) = if range.is_finite() {
-                let e = mount.compose(&Pose::new(range * c, range * s, 0.0));
+                let e = mount.compose(Pose::new(range * c, range * s, 0.0));
                 (e.x, e.y)
             } else {
                 (0.0, 0.0)
@@ -547,7 +547,7 @@ impl PreparedScan {
             p.sigma_hit_m
         };
         let zmax = self.range_max_m.max(0.1);
-        let lo = pose.compose(&self.laser);
+        let lo = pose.compose(self.laser);
         let norm_hit = 1.0 / ((2.0 * std::f64::consts::PI).sqrt() * sigma);
         let rand = p.z_rand / zmax;
         let peak = p.z_hit * norm_hit + rand;

@@ -147,7 +147,7 @@ mod tests {
             assert!(u.rot1.abs() <= std::f64::consts::FRAC_PI_2 + 1e-12);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
             let c = sample_motion_model_odometry(&a, &u, (0.0, 0.0, 0.0), &mut rng);
-            assert!(c.distance(&b) < 1e-9, "{b:?} -> {c:?}");
+            assert!(c.distance(b) < 1e-9, "{b:?} -> {c:?}");
             assert!(wrap_angle(c.theta - b.theta).abs() < 1e-9);
         }
     }

@@ -256,7 +256,7 @@ impl LaserSim {
         s.scan_time_s = 0.1;
         let n = self.beams.min(SCAN_CAPACITY);
         s.count = n as u32;
-        let lp = pose.compose(&self.mount);
+        let lp = pose.compose(self.mount);
         for i in 0..n {
             // The wire angles are f32; cast along the angle the receiver will compute.
             let a = s.angle(i) as f64;

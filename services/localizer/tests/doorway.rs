@@ -86,7 +86,7 @@ fn drive(cfg: &LocalizerConfig, freeze: Option<(usize, usize)>, seed: u64) -> Ou
         if k % SCAN_EVERY == 0 {
             let scan = laser.scan(&world, &truth, stamp, &mut rng);
             let out = loc.on_scan(&scan).expect("map is set");
-            let e = out.pose.distance(&truth);
+            let e = out.pose.distance(truth);
             se += e * e;
             n += 1;
             max_e = max_e.max(e);

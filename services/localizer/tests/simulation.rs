@@ -70,7 +70,7 @@ fn run(
             .on_beams(&ScanBeams::from_laser_scan(&scan), o)
             .expect("map is set");
         r.errors.push((
-            out.pose.distance(&truth),
+            out.pose.distance(truth),
             wrap_angle(out.pose.theta - truth.theta).to_degrees(),
         ));
         r.statuses.push(out.status);
@@ -231,13 +231,13 @@ fn the_published_pose_follows_odometry_between_updates() {
     let mut last = start;
     for k in 0..100 {
         let truth = drive.step();
-        odom_pose = odom_pose.compose(&last.between(&truth)); // exact odometry
+        odom_pose = odom_pose.compose(last.between(truth)); // exact odometry
         last = truth;
         let scan = laser.scan(&world, &truth, k * 100_000_000, &mut rng);
         let out = loc
             .on_beams(&ScanBeams::from_laser_scan(&scan), odom_pose)
             .unwrap();
-        let e = out.pose.distance(&truth);
+        let e = out.pose.distance(truth);
         if out.update.is_some() {
             updated.push(e)
         } else {

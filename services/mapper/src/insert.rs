@@ -23,31 +23,8 @@ use shared_types::geometry::traverse;
 use shared_types::map::GridMap;
 use shared_types::{LaserScan, RANGE_INVALID};
 
-/// A pose in the plane: position in metres, heading in radians.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Pose2 {
-    pub x: f64,
-    pub y: f64,
-    pub theta: f64,
-}
-
-impl Pose2 {
-    /// A pose.
-    pub const fn new(x: f64, y: f64, theta: f64) -> Self {
-        Self { x, y, theta }
-    }
-
-    /// `self ⊕ other`: `other` (given in this pose's frame) expressed in the parent frame; used
-    /// to apply the laser's mounting offset to the robot's pose.
-    pub fn compose(&self, other: &Pose2) -> Pose2 {
-        let (s, c) = self.theta.sin_cos();
-        Pose2 {
-            x: self.x + c * other.x - s * other.y,
-            y: self.y + s * other.x + c * other.y,
-            theta: wrap_angle(self.theta + other.theta),
-        }
-    }
-}
+/// The laser's pose: the workspace's SE(2) type.
+pub use shared_types::geometry::Pose2;
 
 /// Angle wrapping into (−π, π]: the workspace's one definition.
 pub use shared_types::geometry::wrap_angle;
@@ -307,7 +284,7 @@ mod tests {
     #[test]
     fn mounting_offset_composes_like_a_rigid_transform() {
         let robot = Pose2::new(1.0, 2.0, std::f64::consts::FRAC_PI_2);
-        let laser = robot.compose(&Pose2::new(0.3, 0.0, 0.0));
+        let laser = robot.compose(Pose2::new(0.3, 0.0, 0.0));
         assert!((laser.x - 1.0).abs() < 1e-12 && (laser.y - 2.3).abs() < 1e-12);
         assert!((laser.theta - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);

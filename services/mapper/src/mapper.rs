@@ -205,7 +205,7 @@ impl Mapper {
     /// Fuses `scan` taken with the robot (base frame) at `robot` in the map frame: applies the
     /// laser's mounting offset, grows the grid if the scan reaches its edge, inserts.
     pub fn insert_at(&mut self, scan: &LaserScan, robot: &Pose2) -> InsertStats {
-        let laser = robot.compose(&self.laser_offset);
+        let laser = robot.compose(self.laser_offset);
         let (x0, y0, x1, y1) = self.inserter.reach(scan, &laser);
         let res = self.map.view().resolution;
         self.map

@@ -53,9 +53,9 @@ fn a_lost_localizer_that_stopped_short_of_an_update_keeps_updating_and_recovers(
         if out.status == PoseStatus::Tracking && first_tracking.is_none() {
             first_tracking = Some(k);
             assert!(
-                out.pose.distance(&truth) < 0.1,
+                out.pose.distance(truth) < 0.1,
                 "tracking again {:.3} m off",
-                out.pose.distance(&truth)
+                out.pose.distance(truth)
             );
         }
     }
@@ -79,7 +79,7 @@ fn a_blank_start_carries_the_origin_by_odometry_then_tracks_on_the_first_map() {
     // at start * o. With no initial pose the map frame of a blank start is the odometry's.
     let start = Pose::new(2.0, 2.0, 0.3);
     let mut scan = |o: Pose, k: u64| {
-        let truth = start.compose(&o);
+        let truth = start.compose(o);
         ScanBeams::from_laser_scan(&laser.scan(&world, &truth, k * 100_000_000, &mut rng))
     };
     // No grid yet: nothing to publish (no pose the mapper could fuse at).
@@ -95,7 +95,7 @@ fn a_blank_start_carries_the_origin_by_odometry_then_tracks_on_the_first_map() {
         let out = loc.on_beams(&scan(o, k), o).expect("a dead-reckoned pose");
         assert_eq!(out.status, PoseStatus::Initializing);
         assert!(out.update.is_none());
-        assert!(out.pose.distance(&o) < 1e-9 && (out.pose.theta - o.theta).abs() < 1e-9);
+        assert!(out.pose.distance(o) < 1e-9 && (out.pose.theta - o.theta).abs() < 1e-9);
     }
     // With an initial pose (the building's frame), the same start carries that pose; the
     // first map starts tracking around the carried pose and the next scans confirm it.
@@ -108,10 +108,10 @@ fn a_blank_start_carries_the_origin_by_odometry_then_tracks_on_the_first_map() {
     // The initial pose is the chair's at the first scan (odometry zero here).
     for k in 0..=10u64 {
         let o = Pose::new(0.05 * k as f64, 0.0, 0.01 * k as f64);
-        let truth = start.compose(&o);
+        let truth = start.compose(o);
         let out = loc.on_beams(&scan(o, k), o).unwrap();
         assert!(
-            out.pose.distance(&truth) < 1e-9,
+            out.pose.distance(truth) < 1e-9,
             "carried from the initial pose"
         );
     }
@@ -121,9 +121,9 @@ fn a_blank_start_carries_the_origin_by_odometry_then_tracks_on_the_first_map() {
     let mut err = f64::INFINITY;
     for k in 11..=30u64 {
         let o = Pose::new(0.05 * k as f64, 0.0, 0.01 * k as f64);
-        let truth = start.compose(&o);
+        let truth = start.compose(o);
         let out = loc.on_beams(&scan(o, k), o).unwrap();
-        err = out.pose.distance(&truth);
+        err = out.pose.distance(truth);
     }
     assert_eq!(loc.status(), PoseStatus::Tracking);
     assert!(err < 0.1, "tracking {err:.3} m off after the first map");
@@ -150,7 +150,7 @@ fn frozen_odometry_run(speed: f64) -> (Vec<PoseStatus>, u64) {
     for k in 0..80u64 {
         let stamp = 1_000_000_000 + k * 100_000_000;
         let d = speed * (k.saturating_sub(10) as f64 * 0.1);
-        let truth = start.compose(&Pose::new(d, 0.0, 0.0));
+        let truth = start.compose(Pose::new(d, 0.0, 0.0));
         loc.on_odometry(stamp, Pose::default());
         let scan = laser.scan(&world, &truth, stamp, &mut rng);
         if let Some(out) = loc.on_scan(&scan) {
