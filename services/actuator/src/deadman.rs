@@ -17,7 +17,9 @@
 //!   ignored and counted
 //!   ([`DeadmanCounters::foreign`]), and do not feed the deadman. A stop from anyone is
 //!   followed, and a stop from another publisher than the commander (the supervisor, a
-//!   leftover jog) holds the chair for [`FOREIGN_STOP_HOLD_S`] whatever the commander sends.
+//!   leftover jog) holds the chair for [`FOREIGN_STOP_HOLD_S`] whatever the commander sends; a
+//!   stop never makes its sender the commander (the supervisor stopping the wheels while the
+//!   controller restarts must not lock the restarted controller out).
 //!
 //! Ramps are linear in time from the set-point held when the stop began to zero over `ramp_s`,
 //! so the stop always completes within `ramp_s` whatever the speed. The motors' ±12 V and the
@@ -190,7 +192,12 @@ impl Deadman {
         if cmd.stop != 0 {
             self.counters.accepted += 1;
             self.last_valid_ns = Some(now_ns);
-            if commander {
+            // A stop never makes its sender the commander: the supervisor stopping the wheels
+            // while the controller restarts must not lock the restarted controller out.
+            let own = self
+                .owner
+                .is_some_and(|(id, t)| id == source && now_ns.saturating_sub(t) < timeout_ns);
+            if own {
                 self.owner = Some((source, now_ns));
             } else {
                 self.foreign_stop_until_ns =
@@ -401,10 +408,33 @@ mod tests {
         let v = d.on_command_from(&cmd(1.0, 1.0), restarted, t + 20 * MS);
         assert_eq!(v, CommandVerdict::Accepted);
         assert_eq!(d.setpoint(t + 30 * MS), [1.0, 1.0]);
+        // The controller dies; the supervisor stops the wheels until the restarted one runs
+        // (every 50 ms). The restarted controller, whose first command comes right after the
+        // supervisor's last stop, is held for FOREIGN_STOP_HOLD_S and then followed: a stop
+        // never makes its sender the commander.
+        let (sup_t, new_ctl) = (t + 2_000 * MS, 11u128);
+        for k in 0..4u64 {
+            let v = d.on_command_from(&stop, supervisor, sup_t + 50 * k * MS);
+            assert_eq!(v, CommandVerdict::Stop);
+        }
+        let last_stop = sup_t + 150 * MS;
+        let mut u = last_stop + 10 * MS;
+        while u < last_stop + hold_ns {
+            let v = d.on_command_from(&cmd(1.0, 1.0), new_ctl, u);
+            assert_eq!(v, CommandVerdict::Held, "at {} ms", (u - last_stop) / MS);
+            u += 20 * MS;
+        }
+        let v = d.on_command_from(&cmd(1.0, 1.0), new_ctl, u);
+        assert_eq!(
+            v,
+            CommandVerdict::Accepted,
+            "the restarted controller was locked out"
+        );
+        let t = u;
         // The commander's own stop lasts only until its next drive command.
-        let v = d.on_command_from(&stop, restarted, t + 40 * MS);
+        let v = d.on_command_from(&stop, new_ctl, t + 40 * MS);
         assert_eq!(v, CommandVerdict::Stop);
-        let v = d.on_command_from(&cmd(1.0, 1.0), restarted, t + 60 * MS);
+        let v = d.on_command_from(&cmd(1.0, 1.0), new_ctl, t + 60 * MS);
         assert_eq!(v, CommandVerdict::Accepted);
     }
 
