@@ -17,7 +17,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 use wheelchair_localizer::eval::{evaluate, EvalOptions, ScanSelection};
 use wheelchair_localizer::measurement::ModelKind;
-use wheelchair_localizer::state::SavedPose;
+use wheelchair_localizer::state::{topic_pose_restorable, SavedPose, StateSaver};
 use wheelchair_localizer::{FieldBuilder, Localizer, LocalizerConfig, Pose};
 use wheelchair_runtime::config::{load_section, resolve, ConfigError};
 use wheelchair_runtime::{exit_code, Cycle, Flow, Runtime, UsageError, Wake};
@@ -433,15 +433,8 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                 }
                 Wake::Input(_) => {
                     while let Some(p) = restore.take()? {
-                        let sent_before_us = p.header().sent_ns < start_ns;
-                        let fresh = now.saturating_sub(p.header().sent_ns) <= restore_max_age_ns;
-                        // Only a tracked pose: one that was lost never comes back as
-                        // tracking through a restart.
-                        let usable = p.status() == PoseStatus::Tracking
-                            && p.x.is_finite()
-                            && p.y.is_finite()
-                            && p.theta.is_finite();
-                        if restoring && sent_before_us && fresh && usable {
+                        if restoring && topic_pose_restorable(&p, start_ns, now, restore_max_age_ns)
+                        {
                             tracing::info!(
                                 x = p.x,
                                 y = p.y,
@@ -511,44 +504,4 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
     )
     .context("localizer loop")?;
     Ok(())
-}
-
-/// Writes the state file on its own thread. The write is atomic and synced (a crash never
-/// leaves a torn file), and a sync can take tens of milliseconds on a busy disk: done in the
-/// loop it held up the next scan (80 ms stalls measured by `wheelchair trace`). A record
-/// offered while the previous one is still being written is dropped; the next comes one save
-/// period later.
-struct StateSaver {
-    tx: std::sync::mpsc::SyncSender<SavedPose>,
-    errors: std::sync::Arc<std::sync::atomic::AtomicU64>,
-}
-
-impl StateSaver {
-    fn spawn(path: PathBuf) -> Self {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<SavedPose>(1);
-        let errors = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-        let counted = errors.clone();
-        std::thread::Builder::new()
-            .name("state-save".into())
-            .spawn(move || {
-                for rec in rx {
-                    if let Err(e) = rec.save(&path) {
-                        counted.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        tracing::warn!("{e}");
-                    }
-                }
-            })
-            .expect("cannot start the state file thread");
-        Self { tx, errors }
-    }
-
-    /// Queues `rec` unless a write is in progress.
-    fn offer(&self, rec: SavedPose) {
-        let _ = self.tx.try_send(rec);
-    }
-
-    /// Failed writes so far.
-    fn errors(&self) -> u64 {
-        self.errors.load(std::sync::atomic::Ordering::Relaxed)
-    }
 }

@@ -134,6 +134,66 @@ impl SavedPose {
     }
 }
 
+/// Whether a pose found on the `pose` topic at start-up (`now_ns`) is this localizer's to
+/// restore: sent before this process started (`start_ns`: the history of the localizer it
+/// replaces, not a live one's output), at most `max_age_ns` old, finite, and tracked (a pose
+/// that was lost never comes back as tracking through a restart).
+pub fn topic_pose_restorable(
+    p: &shared_types::PoseEstimate,
+    start_ns: u64,
+    now_ns: u64,
+    max_age_ns: u64,
+) -> bool {
+    let sent = p.header.sent_ns;
+    sent < start_ns
+        && now_ns.saturating_sub(sent) <= max_age_ns
+        && p.status() == shared_types::PoseStatus::Tracking
+        && p.x.is_finite()
+        && p.y.is_finite()
+        && p.theta.is_finite()
+}
+
+/// Writes the state file on its own thread. The write is atomic and synced (a crash never
+/// leaves a torn file), and a sync can take tens of milliseconds on a busy disk: done in the
+/// loop it held up the next scan (80 ms stalls measured by `wheelchair trace`). A record
+/// offered while the previous one is still being written is dropped; the next comes one save
+/// period later.
+pub struct StateSaver {
+    tx: std::sync::mpsc::SyncSender<SavedPose>,
+    errors: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl StateSaver {
+    /// Starts the writer thread for the file at `path`.
+    pub fn spawn(path: std::path::PathBuf) -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<SavedPose>(1);
+        let errors = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let counted = errors.clone();
+        std::thread::Builder::new()
+            .name("state-save".into())
+            .spawn(move || {
+                for rec in rx {
+                    if let Err(e) = rec.save(&path) {
+                        counted.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        tracing::warn!("{e}");
+                    }
+                }
+            })
+            .expect("cannot start the state file thread");
+        Self { tx, errors }
+    }
+
+    /// Queues `rec` unless a write is in progress.
+    pub fn offer(&self, rec: SavedPose) {
+        let _ = self.tx.try_send(rec);
+    }
+
+    /// Failed writes so far.
+    pub fn errors(&self) -> u64 {
+        self.errors.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,6 +232,49 @@ mod tests {
             ..SavedPose::now(Pose::default())
         };
         assert!(nan.usable(60.0).unwrap_err().contains("finite"));
+    }
+
+    #[test]
+    fn only_a_tracked_finite_recent_pose_of_the_previous_localizer_is_restored() {
+        let s = 1_000_000_000u64;
+        let mut p: shared_types::PoseEstimate = bytemuck::Zeroable::zeroed();
+        p.header.sent_ns = 9 * s;
+        p.status = shared_types::PoseStatus::Tracking as u8;
+        let (start, now, max) = (10 * s, 11 * s, 5 * s);
+        assert!(topic_pose_restorable(&p, start, now, max));
+        let lost = shared_types::PoseEstimate {
+            status: shared_types::PoseStatus::Lost as u8,
+            ..p
+        };
+        assert!(!topic_pose_restorable(&lost, start, now, max), "lost");
+        let nan = shared_types::PoseEstimate { x: f64::NAN, ..p };
+        assert!(!topic_pose_restorable(&nan, start, now, max), "not finite");
+        assert!(
+            !topic_pose_restorable(&p, 8 * s, now, max),
+            "a live localizer's"
+        );
+        assert!(!topic_pose_restorable(&p, start, 20 * s, max), "too old");
+    }
+
+    #[test]
+    fn the_saver_writes_offered_records_off_the_caller_s_thread() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("pose.json");
+        let saver = StateSaver::spawn(path.clone());
+        saver.offer(SavedPose::now(Pose::new(1.0, 2.0, 0.5)));
+        let t0 = std::time::Instant::now();
+        while !path.exists() {
+            assert!(
+                t0.elapsed() < std::time::Duration::from_secs(5),
+                "not written in 5 s"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert_eq!(
+            SavedPose::load(&path).unwrap().unwrap().pose(),
+            Pose::new(1.0, 2.0, 0.5)
+        );
+        assert_eq!(saver.errors(), 0);
     }
 
     #[test]
