@@ -116,6 +116,7 @@ pub mod dead_reckoning;
 pub mod linearization;
 pub mod obstacle;
 pub mod reference;
+pub mod stop;
 pub mod track;
 
 pub use config::ControllerConfig;
