@@ -192,16 +192,20 @@ impl Deadman {
         if cmd.stop != 0 {
             self.counters.accepted += 1;
             self.last_valid_ns = Some(now_ns);
-            // A stop never makes its sender the commander: the supervisor stopping the wheels
-            // while the controller restarts must not lock the restarted controller out.
-            let own = self
+            // A stop never makes its sender the commander (the supervisor stopping the wheels
+            // while the controller restarts must not lock the restarted controller out). From
+            // the commander it refreshes it; from another publisher while a commander drives
+            // it holds over the commander; with no live commander it is just a stop.
+            let live = self
                 .owner
-                .is_some_and(|(id, t)| id == source && now_ns.saturating_sub(t) < timeout_ns);
-            if own {
-                self.owner = Some((source, now_ns));
-            } else {
-                self.foreign_stop_until_ns =
-                    now_ns.saturating_add((FOREIGN_STOP_HOLD_S * 1e9) as u64);
+                .filter(|&(_, t)| now_ns.saturating_sub(t) < timeout_ns);
+            match live {
+                Some((id, _)) if id == source => self.owner = Some((source, now_ns)),
+                Some(_) => {
+                    self.foreign_stop_until_ns =
+                        now_ns.saturating_add((FOREIGN_STOP_HOLD_S * 1e9) as u64)
+                }
+                None => {}
             }
             self.begin_hold(HoldReason::StopRequested, now_ns);
             self.target = [0.0; 2];
@@ -409,21 +413,15 @@ mod tests {
         assert_eq!(v, CommandVerdict::Accepted);
         assert_eq!(d.setpoint(t + 30 * MS), [1.0, 1.0]);
         // The controller dies; the supervisor stops the wheels until the restarted one runs
-        // (every 50 ms). The restarted controller, whose first command comes right after the
-        // supervisor's last stop, is held for FOREIGN_STOP_HOLD_S and then followed: a stop
-        // never makes its sender the commander.
+        // (every 50 ms). With no live commander those stops neither hold nor make the
+        // supervisor the commander: the restarted controller, whose first command comes right
+        // after the supervisor's last stop, is followed.
         let (sup_t, new_ctl) = (t + 2_000 * MS, 11u128);
         for k in 0..4u64 {
             let v = d.on_command_from(&stop, supervisor, sup_t + 50 * k * MS);
             assert_eq!(v, CommandVerdict::Stop);
         }
-        let last_stop = sup_t + 150 * MS;
-        let mut u = last_stop + 10 * MS;
-        while u < last_stop + hold_ns {
-            let v = d.on_command_from(&cmd(1.0, 1.0), new_ctl, u);
-            assert_eq!(v, CommandVerdict::Held, "at {} ms", (u - last_stop) / MS);
-            u += 20 * MS;
-        }
+        let u = sup_t + 160 * MS;
         let v = d.on_command_from(&cmd(1.0, 1.0), new_ctl, u);
         assert_eq!(
             v,
