@@ -145,12 +145,17 @@ fn serial_backend_connects_drives_and_stops_on_sigterm() {
 
     // Connect (Stop first), encoder polling, then Drive frames once a speed window is full.
     let t0 = Instant::now();
-    while board.drive_mv.len() < 300 {
+    // At least 300 Drive frames, and until the wheel fault below has latched 0 V for 50 frames
+    // (its moment depends on when the take-over and the deadman happened).
+    let latched =
+        |mv: &[[i16; 2]]| mv.len() >= 50 && mv[mv.len() - 50..].iter().all(|v| *v == [0, 0]);
+    while board.drive_mv.len() < 300 || !latched(&board.drive_mv) {
         board.poll();
         assert!(
             t0.elapsed() < Duration::from_secs(20),
-            "only {} Drive frames after 20 s (frames {:?}...); stderr: {}",
+            "{} Drive frames after 20 s, 0 V latched: {} (frames {:?}...); stderr: {}",
             board.drive_mv.len(),
+            latched(&board.drive_mv),
             &board.types[..board.types.len().min(20)],
             env.stderr("actuator")
         );
