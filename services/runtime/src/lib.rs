@@ -25,6 +25,7 @@
 //! # Ok(()) }
 //! ```
 
+pub mod cli;
 pub mod config;
 pub mod exit;
 pub mod latency;
