@@ -131,7 +131,29 @@ pub enum ConfigValueError {
     Model(#[from] ModelError),
 }
 
+impl ConfigValueError {
+    /// The error inside the `[actuator]` section, for a caller that names the file and the
+    /// section itself (`wheelchair_runtime::cli::load_checked`): `key = value: why`, or
+    /// `chair: ...` for `[actuator.chair]`.
+    pub fn in_section(&self) -> String {
+        match self {
+            ConfigValueError::Range { key, value, why } => format!("{key} = {value}: {why}"),
+            ConfigValueError::Model(e) => format!("chair: {e}"),
+        }
+    }
+}
+
 impl ActuatorConfig {
+    /// Checks every key (the loop's settings, then the backend) as `run`, `check-config` and
+    /// `design` do; the error is phrased inside the section ([`ConfigValueError::in_section`]).
+    pub fn validate(&self) -> Result<(), String> {
+        self.loop_config().map_err(|e| e.in_section())?;
+        self.backend
+            .parse::<crate::Backend>()
+            .map_err(|e| format!("backend: {e}"))?;
+        Ok(())
+    }
+
     /// Checks every key and builds the loop's settings.
     pub fn loop_config(&self) -> Result<LoopConfig, ConfigValueError> {
         let positive = [
@@ -376,6 +398,30 @@ mod tests {
                 other => panic!("{key}: {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn validate_phrases_the_error_inside_the_section() {
+        assert_eq!(ActuatorConfig::default().validate(), Ok(()));
+        let cfg = ActuatorConfig {
+            deadman_timeout_s: -1.0,
+            ..Default::default()
+        };
+        let e = cfg.validate().unwrap_err();
+        assert!(e.starts_with("deadman_timeout_s = -1: "), "{e}");
+        let mut cfg = ActuatorConfig::default();
+        cfg.chair.wheel_radius_m = f64::NAN;
+        let e = cfg.validate().unwrap_err();
+        assert!(
+            e.starts_with("chair: ") && e.contains("wheel_radius_m"),
+            "{e}"
+        );
+        let cfg = ActuatorConfig {
+            backend: "can".into(),
+            ..Default::default()
+        };
+        let e = cfg.validate().unwrap_err();
+        assert!(e.starts_with("backend: unknown backend"), "{e}");
     }
 
     #[test]

@@ -13,7 +13,8 @@
 //!   supported by replacing that one module. [`serial`] reconnects with backoff and sends a Stop
 //!   first after every (re)connect.
 //! * `--backend sim`: `MotorDrive` out and `EncoderTicks` in, to and from `wheelchair-world`'s
-//!   simulated boards (which have the real boards' 100 ms watchdog).
+//!   simulated boards (which have the real boards' 100 ms watchdog); [`sim_link`] judges that
+//!   link by the age of the last report, with the serial backend's timeouts.
 //!
 //! Safety ([`deadman`]): zero at start-up until the first valid command; no valid command for
 //! 100 ms (`deadman_timeout_s`, at most DESIGN.md's 200 ms) ramps the set-points to zero (over
@@ -27,7 +28,8 @@
 //! sends 0 V and (serial) a Stop frame. A restarted actuator reads the encoders for one speed window
 //! without driving, then takes over bumplessly from what the boards apply (the previous actuator's
 //! last `MotorState` voltages while the boards' watchdog has not yet zeroed them, else 0 V), with
-//! the set-point starting at the measured wheel speeds.
+//! the set-point starting at the measured wheel speeds ([`takeover`]). The loop on the topics,
+//! its Health and the shutdown braking are in [`service`].
 //!
 //! One commander ([`deadman`]): drive commands are followed from one `wheel_command` publisher;
 //! a second one's are ignored and counted ("foreign N" in the Health text), a leftover publisher
@@ -69,12 +71,16 @@
 //! serial backend against an emulated board on a pseudo-terminal); process tests in
 //! `tests/tests/actuator_*.rs`; jitter benchmark: `cargo bench -p wheelchair-actuator`.
 
+pub mod boards;
 pub mod config;
 pub mod deadman;
 pub mod fault;
 pub mod protocol;
 pub mod sched;
 pub mod serial;
+pub mod service;
+pub mod sim_link;
+pub mod takeover;
 pub mod wheel_loop;
 
 use serde::Serialize;
@@ -175,6 +181,28 @@ pub struct DesignReport {
     pub running: RunningGains,
 }
 
+impl DesignReport {
+    /// The two lines `design` prints without `--json`: the seed design, then the running gains.
+    pub fn text(&self) -> String {
+        format!(
+            "seed design: open-loop poles {:.4} {:.4} rad/s, Kp {:.4} V/(rad/s), Ti {:.5} s, T {:.5} s, \
+             rise {:.4} s, settling {:.4} s (measured on the discretized loop)\n\
+             loop ({}): Kp {:.3} V/(rad/s), Ti {:.4} s, T {:.5} s",
+            self.open_loop_poles[0],
+            self.open_loop_poles[1],
+            self.kp,
+            self.ti_s,
+            self.sample_period_s,
+            self.rise_time_s,
+            self.settling_time_s,
+            self.running.gains,
+            self.running.kp,
+            self.running.ti_s,
+            self.running.period_s
+        )
+    }
+}
+
 /// Builds the [`DesignReport`] for a config.
 pub fn design_report(
     cfg: &config::ActuatorConfig,
@@ -248,6 +276,14 @@ mod tests {
         );
         assert!((r.sample_period_s - 0.002).abs() < 0.05 * 0.002);
         let j = serde_json::to_value(&r).unwrap();
+        let text = r.text();
+        assert_eq!(text.lines().count(), 2, "{text}");
+        assert!(text.starts_with("seed design: open-loop poles -25.4056 -872.7764 rad/s"));
+        assert!(text
+            .lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("loop (loaded): Kp "));
         for k in [
             "open_loop_poles",
             "kp",
