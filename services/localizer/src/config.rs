@@ -4,6 +4,7 @@ use crate::filter::FilterParams;
 use crate::measurement::{MeasurementParams, ModelKind};
 use crate::motion::MotionNoise;
 use serde::Deserialize;
+use std::path::Path;
 
 /// `[localizer]` section of the robot or simulation config.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -207,7 +208,18 @@ fn positive(v: f64) -> bool {
     v > 0.0
 }
 
+/// The section's name in a config file.
+pub const SECTION: &str = "localizer";
+
 impl LocalizerConfig {
+    /// Reads the `[localizer]` section of the config at `path` (built-in defaults without one)
+    /// and validates it: an error names the file, the section and the key (exit code 2).
+    pub fn load(path: Option<&Path>) -> Result<Self, wheelchair_runtime::config::ConfigError> {
+        wheelchair_runtime::cli::load_checked(path, SECTION, |c: &Self| {
+            c.validate().map_err(|e| format!("{}: {}", e.key, e.reason))
+        })
+    }
+
     /// Checks ranges that serde cannot.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |key, reason: &str| {

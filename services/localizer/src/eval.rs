@@ -12,7 +12,9 @@ use rand_chacha::ChaCha8Rng;
 use shared_types::carmen::{Flaser, DEFAULT_FOV_DEG};
 use shared_types::map::GridMap;
 use shared_types::PoseStatus;
+use std::path::PathBuf;
 use std::time::Instant;
+use wheelchair_runtime::UsageError;
 
 /// Which scans of the log to run on (by 0-based index in the log).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -161,4 +163,189 @@ pub fn evaluate(
         tracking_fraction: tracking as f64 / n,
         mean_fit: fit_sum / durations.len().max(1) as f64,
     })
+}
+
+/// The `eval` subcommand: run the localizer offline on a CARMEN log with reference poses
+/// (FLASER lines; .gz accepted). Odometry is the reference pose increments plus seeded
+/// motion-model noise; prints position and heading RMSE, the largest error, the mean particle
+/// count and the update time against the reference poses.
+#[derive(Clone, Debug, PartialEq, clap::Args)]
+pub struct EvalCommand {
+    /// The map (map_server YAML).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// The CARMEN log with reference poses.
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Which scans to run on, by index in the log (map from even, evaluate on odd).
+    #[arg(long, value_enum, default_value = "all")]
+    pub scans: ScanSelection,
+    /// Odometry noise alpha1,alpha2,alpha3,alpha4 added to the reference increments.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.0, 0.0, 0.0])]
+    pub odom_noise: Vec<f64>,
+    /// Seed of the odometry noise and the filter.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Start without the first reference pose (global localization).
+    #[arg(long)]
+    pub global: bool,
+    /// Config file with a [localizer] section (default: built-in defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override `beams` (beams scored per scan, 0 = all).
+    #[arg(long)]
+    pub beams: Option<usize>,
+    /// Override `model`.
+    #[arg(long, value_enum)]
+    pub model: Option<crate::measurement::ModelKind>,
+    /// Print the result as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl EvalCommand {
+    /// The configuration the run uses: the config file's section with the command line's
+    /// `--beams` and `--model` over it.
+    pub fn config(&self) -> anyhow::Result<LocalizerConfig> {
+        let mut cfg = LocalizerConfig::load(self.config.as_deref())?;
+        if let Some(b) = self.beams {
+            cfg.beams = b;
+        }
+        if let Some(m) = self.model {
+            cfg.model = m;
+        }
+        Ok(cfg)
+    }
+
+    /// The run's options; `--odom-noise` must have exactly four values (a usage error names
+    /// how many it got).
+    pub fn options(&self) -> Result<EvalOptions, UsageError> {
+        let noise: [f64; 4] = self.odom_noise.as_slice().try_into().map_err(|_| {
+            UsageError(format!(
+                "--odom-noise takes 4 comma-separated values, got {}",
+                self.odom_noise.len()
+            ))
+        })?;
+        Ok(EvalOptions {
+            scans: self.scans,
+            odom_noise: noise,
+            seed: self.seed,
+            global: self.global,
+        })
+    }
+
+    /// Loads the config, the map and the log, runs the evaluation and returns what the command
+    /// prints: one JSON object with `--json`, else one summary line. A bad map, log or option
+    /// is a usage error naming it.
+    pub fn run(&self) -> anyhow::Result<String> {
+        let cfg = self.config()?;
+        let grid = crate::service::load_map(&self.map)?;
+        let records =
+            shared_types::carmen::read_flaser(&self.log).map_err(|e| UsageError(e.to_string()))?;
+        if records.is_empty() {
+            return Err(UsageError(format!("{}: no FLASER lines", self.log.display())).into());
+        }
+        let opts = self.options()?;
+        let r = evaluate(grid, &records, &cfg, &opts)
+            .map_err(|e| UsageError(format!("{}: {e}", self.map.display())))?;
+        Ok(if self.json {
+            serde_json::to_string(&r)?
+        } else {
+            r.summary()
+        })
+    }
+}
+
+impl EvalReport {
+    /// The one-line text summary `eval` prints without `--json`.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} scans: position RMSE {:.3} m, heading RMSE {:.2} deg, max error {:.3} m, {:.0} particles, update {:.0} us p50 / {:.0} us p99, tracking {:.0} %",
+            self.scans,
+            self.rmse_m,
+            self.rmse_deg,
+            self.max_error_m,
+            self.mean_particles,
+            self.update_us_p50,
+            self.update_us_p99,
+            100.0 * self.tracking_fraction
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        eval: EvalCommand,
+    }
+
+    fn parse(args: &[&str]) -> EvalCommand {
+        let mut all = vec!["eval", "--map", "m.yaml", "--log", "l.log"];
+        all.extend_from_slice(args);
+        Cli::try_parse_from(all).unwrap().eval
+    }
+
+    #[test]
+    fn options_take_exactly_four_noise_values() {
+        let c = parse(&["--odom-noise", "0.1,0.2,0.3,0.4", "--seed", "7", "--global"]);
+        assert_eq!(
+            c.options().unwrap(),
+            EvalOptions {
+                scans: ScanSelection::All,
+                odom_noise: [0.1, 0.2, 0.3, 0.4],
+                seed: 7,
+                global: true,
+            }
+        );
+        assert_eq!(parse(&[]).options().unwrap().odom_noise, [0.0; 4]);
+        let e = parse(&["--odom-noise", "0.1,0.2"]).options().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "--odom-noise takes 4 comma-separated values, got 2"
+        );
+    }
+
+    #[test]
+    fn command_line_overrides_beams_and_model_of_the_config() {
+        let c = parse(&["--beams", "12", "--model", "beam", "--scans", "odd"]);
+        let cfg = c.config().unwrap();
+        assert_eq!(
+            (cfg.beams, cfg.model),
+            (12, crate::measurement::ModelKind::Beam)
+        );
+        assert_eq!(c.scans, ScanSelection::Odd);
+        let d = parse(&["--model", "likelihood-field"]).config().unwrap();
+        assert_eq!(
+            (d.beams, d.model),
+            (
+                LocalizerConfig::default().beams,
+                crate::measurement::ModelKind::LikelihoodField
+            )
+        );
+    }
+
+    #[test]
+    fn a_missing_map_or_a_log_without_scans_is_a_usage_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = parse(&[]);
+        let e = c.run().unwrap_err();
+        assert!(e.is::<UsageError>(), "{e:#}");
+        assert!(e.to_string().starts_with("[localizer] map:"), "{e:#}");
+        // A real map and a log without FLASER lines.
+        let log = dir.path().join("empty.log");
+        std::fs::write(&log, "# a comment\n").unwrap();
+        let c = EvalCommand {
+            map: concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/data/tb3_map.yaml").into(),
+            log: log.clone(),
+            ..c
+        };
+        let e = c.run().unwrap_err();
+        assert!(e.is::<UsageError>(), "{e:#}");
+        assert_eq!(e.to_string(), format!("{}: no FLASER lines", log.display()));
+    }
 }

@@ -20,6 +20,9 @@
 //!   start: on an empty grid the initial pose (else the origin) carried by the odometry is
 //!   published as `initializing`, so the mapper can build the first map at it
 //!   ([`Localizer::set_blank_map`]).
+//! * [`service`]: the service around the localizer — static or `grid` map, pose restore at
+//!   start-up ([`state`]), the newest-scan policy, state file saves and the Health report;
+//!   `main.rs` only moves messages between the topics and [`service::LocalizerService`].
 //! * [`eval`]: `wheelchair-localizer eval` on CARMEN logs with reference poses (read by
 //!   [`shared_types::carmen`]).
 //! * [`sim`]: a synthetic building, drive, laser and odometry for tests and benchmarks.
@@ -59,6 +62,7 @@ pub mod localizer;
 pub mod measurement;
 pub mod motion;
 pub mod pose;
+pub mod service;
 pub mod sim;
 pub mod state;
 

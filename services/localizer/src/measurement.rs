@@ -20,8 +20,10 @@ use rand::Rng;
 use shared_types::geometry::{obstacle_distance_m, raycast, squared_distance_transform};
 use shared_types::map::GridMap;
 
-/// Which measurement model weights the particles.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+/// Which measurement model weights the particles (`model` in the config, `--model` of `eval`).
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelKind {
     /// Likelihood field over the distance transform (fast, smooth; the default).
