@@ -18,6 +18,44 @@ macro_rules! assert_layout {
 }
 pub(crate) use assert_layout;
 
+/// A one-byte enum on the wire: `#[repr(u8)]` with its values, `from_u8` (an unknown byte, from
+/// a newer or a corrupt sender, decodes as the named safe variant, never as an error the reader
+/// could ignore) and `name` (the lower-case spelling logs, JSON and the CLI use).
+macro_rules! wire_enum {
+    (
+        $(#[$meta:meta])*
+        pub enum $name:ident {
+            $( $(#[$vmeta:meta])* $variant:ident = $value:literal => $text:literal, )+
+        }
+        unknown => $fallback:ident ($why:literal)
+    ) => {
+        $(#[$meta])*
+        #[repr(u8)]
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        pub enum $name {
+            $( $(#[$vmeta])* $variant = $value, )+
+        }
+
+        impl $name {
+            #[doc = concat!("Decodes the wire value; an unknown value reads as `",
+                stringify!($fallback), "` (", $why, ").")]
+            pub fn from_u8(v: u8) -> Self {
+                match v {
+                    $( $value => Self::$variant, )+
+                    _ => Self::$fallback,
+                }
+            }
+            /// Lower-case name for logs, JSON and the command line.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $( Self::$variant => $text, )+
+                }
+            }
+        }
+    };
+}
+pub(crate) use wire_enum;
+
 /// Writes `text` into a fixed, NUL-padded byte field (truncated at a UTF-8 boundary).
 pub fn write_str(field: &mut [u8], text: &str) {
     field.fill(0);
@@ -143,35 +181,15 @@ pub struct Odometry {
 }
 assert_layout!(Odometry, 112, 8);
 
-/// Localization state reported by the localizer.
-#[repr(u8)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PoseStatus {
-    Initializing = 0,
-    Global = 1,
-    Tracking = 2,
-    Lost = 3,
-}
-
-impl PoseStatus {
-    /// Decodes the wire value; unknown values read as `Lost` (the safe interpretation).
-    pub fn from_u8(v: u8) -> Self {
-        match v {
-            0 => Self::Initializing,
-            1 => Self::Global,
-            2 => Self::Tracking,
-            _ => Self::Lost,
-        }
+wire_enum! {
+    /// Localization state reported by the localizer.
+    pub enum PoseStatus {
+        Initializing = 0 => "initializing",
+        Global = 1 => "global",
+        Tracking = 2 => "tracking",
+        Lost = 3 => "lost",
     }
-    /// Lower-case name for logs and JSON.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Initializing => "initializing",
-            Self::Global => "global",
-            Self::Tracking => "tracking",
-            Self::Lost => "lost",
-        }
-    }
+    unknown => Lost ("the safe interpretation: the controller does not drive")
 }
 
 /// The robot's pose in the `map` frame with its uncertainty.
@@ -254,45 +272,19 @@ impl OccupancyGrid {
     }
 }
 
-/// Outcome of a planning request.
-#[repr(u8)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum PathStatus {
-    Ok = 0,
-    GoalOutsideMap = 1,
-    GoalInObstacle = 2,
-    StartInObstacle = 3,
-    Unreachable = 4,
-    NoMap = 5,
-    /// No goal yet, or the goal was cancelled.
-    NoGoal = 6,
-}
-
-impl PathStatus {
-    /// Decodes the wire value; unknown values read as `Unreachable` (never followed).
-    pub fn from_u8(v: u8) -> Self {
-        match v {
-            0 => Self::Ok,
-            1 => Self::GoalOutsideMap,
-            2 => Self::GoalInObstacle,
-            3 => Self::StartInObstacle,
-            5 => Self::NoMap,
-            6 => Self::NoGoal,
-            _ => Self::Unreachable,
-        }
+wire_enum! {
+    /// Outcome of a planning request.
+    pub enum PathStatus {
+        Ok = 0 => "ok",
+        GoalOutsideMap = 1 => "goal_outside_map",
+        GoalInObstacle = 2 => "goal_in_obstacle",
+        StartInObstacle = 3 => "start_in_obstacle",
+        Unreachable = 4 => "unreachable",
+        NoMap = 5 => "no_map",
+        /// No goal yet, or the goal was cancelled.
+        NoGoal = 6 => "no_goal",
     }
-    /// Snake-case name for logs and JSON.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Ok => "ok",
-            Self::GoalOutsideMap => "goal_outside_map",
-            Self::GoalInObstacle => "goal_in_obstacle",
-            Self::StartInObstacle => "start_in_obstacle",
-            Self::Unreachable => "unreachable",
-            Self::NoMap => "no_map",
-            Self::NoGoal => "no_goal",
-        }
-    }
+    unknown => Unreachable ("a path that is never followed")
 }
 
 /// Waypoints a [`Path`] can hold.
@@ -489,39 +481,17 @@ pub struct StopRequest {
 }
 assert_layout!(StopRequest, 48, 8);
 
-/// Life-cycle state a service reports in [`Health`].
-#[repr(u8)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ServiceState {
-    Starting = 0,
-    Running = 1,
-    /// Running, but an input is silent or an error rate is up.
-    Degraded = 2,
-    Stopping = 3,
-    Failed = 4,
-}
-
-impl ServiceState {
-    /// Decodes the wire value; unknown values read as `Failed`.
-    pub fn from_u8(v: u8) -> Self {
-        match v {
-            0 => Self::Starting,
-            1 => Self::Running,
-            2 => Self::Degraded,
-            3 => Self::Stopping,
-            _ => Self::Failed,
-        }
+wire_enum! {
+    /// Life-cycle state a service reports in [`Health`].
+    pub enum ServiceState {
+        Starting = 0 => "starting",
+        Running = 1 => "running",
+        /// Running, but an input is silent or an error rate is up.
+        Degraded = 2 => "degraded",
+        Stopping = 3 => "stopping",
+        Failed = 4 => "failed",
     }
-    /// Lower-case name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Starting => "starting",
-            Self::Running => "running",
-            Self::Degraded => "degraded",
-            Self::Stopping => "stopping",
-            Self::Failed => "failed",
-        }
-    }
+    unknown => Failed ("a service that is not known to be well")
 }
 
 /// `Health::flags` bit: the controller has reached its goal.
@@ -632,6 +602,24 @@ message!(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wire_enums_round_trip_and_read_unknown_bytes_as_the_safe_variant() {
+        for s in [
+            PoseStatus::Initializing,
+            PoseStatus::Global,
+            PoseStatus::Tracking,
+            PoseStatus::Lost,
+        ] {
+            assert_eq!(PoseStatus::from_u8(s as u8), s);
+        }
+        assert_eq!(PoseStatus::from_u8(200), PoseStatus::Lost);
+        assert_eq!(PathStatus::from_u8(99), PathStatus::Unreachable);
+        assert_eq!(PathStatus::from_u8(6), PathStatus::NoGoal);
+        assert_eq!(ServiceState::from_u8(5), ServiceState::Failed);
+        assert_eq!(PathStatus::GoalInObstacle.name(), "goal_in_obstacle");
+        assert_eq!(PoseStatus::Tracking.name(), "tracking");
+    }
 
     #[test]
     fn cell_quantization_round_trips_within_half_a_step() {

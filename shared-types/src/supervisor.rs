@@ -4,7 +4,7 @@
 //! with another backend). Same rules as [`crate::msg`]: `#[repr(C)]`, plain old data, fixed
 //! capacity, explicit padding, a size assertion for each.
 
-use crate::msg::{assert_layout, Header, Message};
+use crate::msg::{assert_layout, wire_enum, Header, Message};
 use crate::topics::{Qos, Topic};
 use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
@@ -15,90 +15,42 @@ pub const MAX_SUPERVISED: usize = 8;
 /// Bytes of a backend spec (`replay:/var/log/wheelchair/run.log`), NUL-padded.
 pub const BACKEND_CAPACITY: usize = 120;
 
-/// What the supervisor is doing with one service.
-#[repr(u8)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SupervisedState {
-    /// Not launched (`enabled = false`).
-    Disabled = 0,
-    /// Waiting for the services before it in the start order.
-    Waiting = 1,
-    /// Started, no `Health` from it yet.
-    Starting = 2,
-    /// Publishing `Health`.
-    Running = 3,
-    /// Exited or killed; restarts after the back-off delay.
-    Backoff = 4,
-    /// Being stopped (restart request, hung, shutdown); waiting for it to exit.
-    Stopping = 5,
-    /// Restarted too often within the window (or `restart = "never"`); left down.
-    Failed = 6,
-    /// Exited with status 0 under `restart = "on-failure"`; left down.
-    Exited = 7,
-    /// Stopped by the supervisor's shutdown.
-    Stopped = 8,
+wire_enum! {
+    /// What the supervisor is doing with one service.
+    pub enum SupervisedState {
+        /// Not launched (`enabled = false`).
+        Disabled = 0 => "disabled",
+        /// Waiting for the services before it in the start order.
+        Waiting = 1 => "waiting",
+        /// Started, no `Health` from it yet.
+        Starting = 2 => "starting",
+        /// Publishing `Health`.
+        Running = 3 => "running",
+        /// Exited or killed; restarts after the back-off delay.
+        Backoff = 4 => "backoff",
+        /// Being stopped (restart request, hung, shutdown); waiting for it to exit.
+        Stopping = 5 => "stopping",
+        /// Restarted too often within the window (or `restart = "never"`); left down.
+        Failed = 6 => "failed",
+        /// Exited with status 0 under `restart = "on-failure"`; left down.
+        Exited = 7 => "exited",
+        /// Stopped by the supervisor's shutdown.
+        Stopped = 8 => "stopped",
+    }
+    unknown => Failed ("a service that is not known to be up")
 }
 
-impl SupervisedState {
-    /// Decodes the wire value; unknown values read as `Failed`.
-    pub fn from_u8(v: u8) -> Self {
-        match v {
-            0 => Self::Disabled,
-            1 => Self::Waiting,
-            2 => Self::Starting,
-            3 => Self::Running,
-            4 => Self::Backoff,
-            5 => Self::Stopping,
-            7 => Self::Exited,
-            8 => Self::Stopped,
-            _ => Self::Failed,
-        }
+wire_enum! {
+    /// The supervisor's life-cycle phase.
+    pub enum SupervisorPhase {
+        /// Starting services in dependency order.
+        Starting = 0 => "starting",
+        /// Every enabled service has been started once; supervising.
+        Running = 1 => "running",
+        /// Shutting down (SIGTERM/SIGINT).
+        Stopping = 2 => "stopping",
     }
-    /// Lower-case name, as `wheelchair status` prints it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Disabled => "disabled",
-            Self::Waiting => "waiting",
-            Self::Starting => "starting",
-            Self::Running => "running",
-            Self::Backoff => "backoff",
-            Self::Stopping => "stopping",
-            Self::Failed => "failed",
-            Self::Exited => "exited",
-            Self::Stopped => "stopped",
-        }
-    }
-}
-
-/// The supervisor's life-cycle phase.
-#[repr(u8)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SupervisorPhase {
-    /// Starting services in dependency order.
-    Starting = 0,
-    /// Every enabled service has been started once; supervising.
-    Running = 1,
-    /// Shutting down (SIGTERM/SIGINT).
-    Stopping = 2,
-}
-
-impl SupervisorPhase {
-    /// Decodes the wire value; unknown values read as `Stopping`.
-    pub fn from_u8(v: u8) -> Self {
-        match v {
-            0 => Self::Starting,
-            1 => Self::Running,
-            _ => Self::Stopping,
-        }
-    }
-    /// Lower-case name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Starting => "starting",
-            Self::Running => "running",
-            Self::Stopping => "stopping",
-        }
-    }
+    unknown => Stopping ("a supervisor that is not known to supervise")
 }
 
 /// One row of the status table: one supervised service.
