@@ -7,13 +7,18 @@
 //! the linearizing law (eq. 7.27), integrates u into the body-speed set-point, limits it, and
 //! checks the swept corridor against the scan. Any stop zeroes the set-point and freezes the
 //! reference; on resume the reference restarts from rest at the chair's projection on the path.
+//! What the newest command did is one [`Mode`]; the moves that replace the law's arc when it is
+//! blocked or leads off backwards are in [`crate::recovery`].
 
 use crate::config::ControllerConfig;
 use crate::curve::Curve;
 use crate::dead_reckoning::{DeadReckoning, Pose2};
 use crate::linearization::Linearization;
-use crate::obstacle::{
-    detour_kappa, swept_blocking_point, Corridor, ScanPoints, CRAWL_M_S, TIGHT_KAPPA,
+use crate::mode::{Mode, Move};
+use crate::obstacle::{swept_blocking_point, Corridor, ScanPoints};
+use crate::recovery::{
+    crawl_speed, heading_error, in_base_frame, log_still_blocked, needs_aligning, way_round,
+    Blockage, WayRound, PIVOT_LOOK_AHEAD_M,
 };
 use crate::reference::Reference;
 use shared_types::msg::{
@@ -23,6 +28,7 @@ use shared_types::msg::{
 use wheelchair_model::kinematics::wheel_speeds;
 use wheelchair_model::ChairParams;
 
+pub use crate::recovery::pivot_rate;
 pub use crate::stop::StopReason;
 
 /// What one tick asks of the wheels.
@@ -104,17 +110,10 @@ pub struct Controller {
     /// Body-speed set-point η = (v, ω), the integral of u.
     eta: [f64; 2],
     last_tick_ns: Option<u64>,
-    moving: bool,
-    obstacle_latched: bool,
-    /// Turning on the spot because the way ahead is blocked (see [`pivot_rate`]).
-    pivoting: bool,
-    /// Blocked ahead and taking a clear arc round (see [`detour_kappa`]).
-    detouring: bool,
-    /// Consecutive ticks stopped for an obstacle with no turn and no arc allowed.
-    blocked_ticks: u64,
-    /// Turning on the spot to face the path before moving off.
-    aligning: bool,
-    last_reason: Option<StopReason>,
+    /// What the newest command does.
+    mode: Mode,
+    /// The obstacle latch, while the swept corridor stays blocked.
+    blockage: Option<Blockage>,
     counters: [u64; 8],
 }
 
@@ -162,13 +161,8 @@ impl Controller {
             goal_reached_id: None,
             eta: [0.0; 2],
             last_tick_ns: None,
-            moving: false,
-            obstacle_latched: false,
-            pivoting: false,
-            detouring: false,
-            blocked_ticks: 0,
-            aligning: false,
-            last_reason: None,
+            mode: Mode::Starting,
+            blockage: None,
             counters: [0; 8],
         })
     }
@@ -295,11 +289,12 @@ impl Controller {
             None => (
                 self.current_output(),
                 self.eta[0].max(0.0),
-                self.moving && self.current_output().is_some(),
+                self.mode.is_moving() && self.current_output().is_some(),
             ),
         };
         let s0 = anchor.map_or(0.0, |q| curve.project(q, 0.0, 2.0));
-        let reference = Reference::new(curve, &self.cfg, s0, if self.moving { v0 } else { 0.0 });
+        let v0 = if self.mode.is_moving() { v0 } else { 0.0 };
+        let reference = Reference::new(curve, &self.cfg, s0, v0);
         self.path = PathState::Active(Box::new(ActivePath {
             goal_id: path.goal_id,
             goal: [path.goal_x, path.goal_y],
@@ -372,29 +367,21 @@ impl Controller {
         self.last_tick_ns = Some(now_ns);
         let origin = self.pose_header;
 
-        let mut reason = self.precondition(now_ns);
-        let mut tracking_error = 0.0;
-        let mut wheels = [0.0; 2];
-        if reason.is_none() {
-            match self.motion(dt) {
-                Ok((w, err)) => {
-                    wheels = w;
-                    tracking_error = err;
-                }
-                Err(r) => reason = Some(r),
-            }
-        }
+        let outcome = match self.precondition(now_ns) {
+            Some(r) => Err(r),
+            None => self.motion(dt),
+        };
 
-        let out = match reason {
-            Some(r) => {
-                if self.moving && r.is_safety_stop() {
+        let out = match outcome {
+            Err(r) => {
+                if self.mode.is_moving() && r.is_safety_stop() {
                     self.counters[counter::SAFETY_STOPS] += 1;
                 }
-                if self.last_reason != Some(r) {
+                if self.mode.reason() != Some(r) {
                     tracing::info!("stop: {}", r.name());
                 }
                 self.eta = [0.0; 2];
-                self.moving = false;
+                self.mode = self.mode.stopped(r);
                 WheelCommandOut {
                     omega: [0.0; 2],
                     stop: true,
@@ -404,8 +391,8 @@ impl Controller {
                     tracking_error_m: 0.0,
                 }
             }
-            None => {
-                self.moving = true;
+            Ok((wheels, tracking_error, how)) => {
+                self.mode = Mode::moving(how);
                 self.counters[counter::TRACKING_ERROR_MM] = (tracking_error * 1e3).round() as u64;
                 WheelCommandOut {
                     omega: wheels,
@@ -417,17 +404,17 @@ impl Controller {
                 }
             }
         };
-        self.counters[counter::STOP_REASON] = reason.map_or(0, StopReason::code);
-        self.last_reason = reason;
+        self.counters[counter::STOP_REASON] = self.mode.reason().map_or(0, StopReason::code);
         out
     }
 
     /// The moving branch of [`Controller::tick`]: reference, law, limits, goal and obstacle
-    /// checks. Returns the wheel set-points and the tracking error, or why it must stop.
-    fn motion(&mut self, dt: f64) -> Result<([f64; 2], f64), StopReason> {
+    /// checks. Returns the wheel set-points, the tracking error and the move, or why it must
+    /// stop.
+    fn motion(&mut self, dt: f64) -> Result<([f64; 2], f64, Move), StopReason> {
         let (_, pose) = self.dr.current().ok_or(StopReason::NoPose)?;
         let y = self.lin.output(pose.x, pose.y, pose.theta);
-        let was_moving = self.moving;
+        let was_moving = self.mode.is_moving();
         let PathState::Active(active) = &mut self.path else {
             return Err(StopReason::NoPath(PathStatus::NoGoal));
         };
@@ -452,25 +439,27 @@ impl Controller {
             .at(active.reference.s() + PIVOT_LOOK_AHEAD_M)
             .p;
         // Moving off with the path far to the side or behind (a new leg that turns back):
-        // face it on the spot first rather than reverse or sweep a wide arc past the walls.
-        if !was_moving {
-            self.aligning = heading_error(&pose, ahead).abs() > self.cfg.align_first_rad;
-        }
-        let align = if self.aligning {
+        // face it on the spot first rather than reverse or sweep a wide arc past the walls,
+        // and go on turning until it faces the path.
+        let aligning = if was_moving {
+            self.mode.is_aligning()
+        } else {
+            needs_aligning(&self.cfg, &pose, ahead)
+        };
+        let align = if aligning {
             self.scan
                 .as_ref()
                 .and_then(|scan| pivot_rate(&self.cfg, &pose, ahead, &scan.points))
         } else {
             None
         };
-        if self.aligning && align.is_none() {
+        if aligning && align.is_none() {
             // Facing the path now: move off from rest at the chair's projection on it.
             let s = active.reference.s();
             let s_here = active.reference.curve().project(y, s - 0.5, s + 2.0);
             active.reference.restart_at(s_here);
             self.eta = [0.0; 2];
         }
-        self.aligning = align.is_some();
 
         // Tracking error before advancing: the reference waits while the chair lags (and
         // while it turns to face the path).
@@ -482,7 +471,7 @@ impl Controller {
         let r = active.reference.sample();
         let err = (r.y[0] - y[0]).hypot(r.y[1] - y[1]);
         if let Some(omega) = align {
-            return Ok((self.turn_on_the_spot(omega), err));
+            return Ok((self.turn_on_the_spot(omega), err, Move::Aligning { omega }));
         }
 
         // Goal: the reference has come to rest at the end of the path and P_l is close to
@@ -516,7 +505,7 @@ impl Controller {
         }
 
         if let Some(scan) = &self.scan {
-            let speed = if self.obstacle_latched {
+            let speed = if self.blockage.is_some() {
                 self.cfg.max_speed_m_s
             } else {
                 eta[0].abs().max(self.measured_speed)
@@ -532,7 +521,7 @@ impl Controller {
             if let Some((along, point)) =
                 swept_blocking_point(&scan.points, forward, kappa, eta[0], corridor, turn_radius)
             {
-                if !self.obstacle_latched {
+                if self.blockage.is_none() {
                     tracing::info!(
                         "obstacle at ({:.2}, {:.2}) m in the base frame, {along:.2} m along the \
                          {} arc (curvature {kappa:.2} /m, corridor {:.2} m long, {:.2} m half width)",
@@ -543,71 +532,57 @@ impl Controller {
                         corridor.half_width_m
                     );
                 }
-                self.obstacle_latched = true;
-                // Blocked ahead: turn on the spot towards the path if the chair faces away
-                // from it and nothing is inside its turning circle; else stop.
-                let Some(omega) = pivot_rate(&self.cfg, &pose, ahead, &scan.points) else {
-                    self.pivoting = false;
-                    // Else a way round: the forward arc that leads straight to the path
-                    // ahead, at a crawl, if it is clear; else stop.
-                    let rel = pose.between(Pose2 {
-                        x: ahead[0],
-                        y: ahead[1],
-                        theta: pose.theta,
-                    });
-                    let target = [rel.x, rel.y];
-                    // Checked at the full-speed corridor, as after any obstacle stop.
-                    let full = Corridor::for_speed(&self.cfg, self.cfg.max_speed_m_s);
-                    let Some(k) = detour_kappa(&scan.points, target, full) else {
-                        self.detouring = false;
-                        self.blocked_ticks += 1;
-                        if self.blocked_ticks.is_multiple_of(BLOCKED_LOG_TICKS) {
+                // Blocked ahead: a recovery move if there is one (see `way_round`), else stop.
+                let way = way_round(&self.cfg, &pose, ahead, &scan.points);
+                let previous = self.blockage;
+                let blockage = Blockage::after(previous, way);
+                self.blockage = Some(blockage);
+                match way {
+                    WayRound::Stop => {
+                        if blockage.log_due() {
                             log_still_blocked(
                                 &self.cfg,
-                                self.blocked_ticks,
+                                blockage.stopped_ticks,
                                 point,
-                                target,
+                                in_base_frame(&pose, ahead),
                                 heading_error(&pose, ahead),
                                 &scan.points,
                             );
                         }
                         return Err(StopReason::Obstacle);
-                    };
-                    if !self.detouring {
-                        tracing::info!(
-                            "blocked ahead: taking the clear arc of curvature {k:.2} /m towards \
-                             the path"
-                        );
                     }
-                    return Ok((self.crawl(k, dt), err));
-                };
-                self.detouring = false;
-                if !self.pivoting {
-                    tracing::info!("blocked ahead: turning on the spot towards the path");
+                    WayRound::Arc { kappa } => {
+                        if !previous.is_some_and(|b| b.is_detouring()) {
+                            tracing::info!(
+                                "blocked ahead: taking the clear arc of curvature {kappa:.2} /m \
+                                 towards the path"
+                            );
+                        }
+                        return Ok((self.crawl(kappa, dt), err, Move::Detouring { kappa }));
+                    }
+                    WayRound::Turn { omega } => {
+                        if !self.mode.is_turning() {
+                            tracing::info!("blocked ahead: turning on the spot towards the path");
+                        }
+                        return Ok((self.turn_on_the_spot(omega), err, Move::Pivoting { omega }));
+                    }
                 }
-                return Ok((self.turn_on_the_spot(omega), err));
             }
         }
-        self.obstacle_latched = false;
-        self.pivoting = false;
-        self.detouring = false;
-        self.blocked_ticks = 0;
-        Ok((wheels, err))
+        self.blockage = None;
+        Ok((wheels, err, Move::Tracking))
     }
 
     /// The set-point and wheel speeds of a turn on the spot at yaw rate `omega` (v = 0).
     fn turn_on_the_spot(&mut self, omega: f64) -> [f64; 2] {
-        self.pivoting = true;
         self.eta = [0.0, omega];
         self.wheels(self.eta)
     }
 
     /// The set-point and wheel speeds of a crawl along the arc of curvature `kappa` (see
-    /// [`detour_kappa`]): accelerating at most `max_accel_m_s2` up to [`CRAWL_M_S`].
+    /// [`crate::obstacle::detour_kappa`]) at the speed of [`crawl_speed`].
     fn crawl(&mut self, kappa: f64, dt: f64) -> [f64; 2] {
-        self.detouring = true;
-        let v = (self.eta[0].max(0.0) + self.cfg.max_accel_m_s2 * dt)
-            .min(CRAWL_M_S.min(self.cfg.max_speed_m_s));
+        let v = crawl_speed(&self.cfg, self.eta[0], dt);
         self.eta = [v, v * kappa];
         self.wheels(self.eta)
     }
@@ -657,27 +632,37 @@ impl Controller {
 
     /// One line for the Health text: moving with speed and error, or the stop reason.
     pub fn status_text(&self) -> String {
-        match self.last_reason {
-            None if self.pivoting => format!("turning on the spot, ω={:.2} rad/s", self.eta[1]),
-            None if self.detouring => format!(
+        match self.mode {
+            Mode::Moving(Move::Aligning { .. } | Move::Pivoting { .. }) => {
+                format!("turning on the spot, ω={:.2} rad/s", self.eta[1])
+            }
+            Mode::Moving(Move::Detouring { .. }) => format!(
                 "blocked: round on a clear arc, v={:.2} m/s κ={:.2} /m",
                 self.eta[0],
                 self.eta[1] / self.eta[0].max(1e-9)
             ),
-            None if self.moving => format!(
+            Mode::Moving(Move::Tracking) => format!(
                 "tracking v={:.2} m/s err={} mm",
                 self.eta[0],
                 self.counters[counter::TRACKING_ERROR_MM]
             ),
-            None => "starting".to_string(),
-            Some(StopReason::NoPath(s)) => format!("stopped: no valid path ({})", s.name()),
-            Some(r) => format!("stopped: {}", r.name()),
+            Mode::Starting => "starting".to_string(),
+            Mode::Stopped {
+                reason: StopReason::NoPath(s),
+                ..
+            } => format!("stopped: no valid path ({})", s.name()),
+            Mode::Stopped { reason, .. } => format!("stopped: {}", reason.name()),
         }
+    }
+
+    /// What the newest command does: moving (tracking or a recovery move) or stopped, and why.
+    pub fn mode(&self) -> Mode {
+        self.mode
     }
 
     /// True while a fault stop holds (the service reports `Degraded`).
     pub fn degraded(&self) -> bool {
-        self.last_reason.is_some_and(StopReason::is_safety_stop)
+        self.mode.reason().is_some_and(StopReason::is_safety_stop)
     }
 
     /// The reference's current point and speed, if a path is active (for logs and tests).
@@ -687,85 +672,6 @@ impl Controller {
             _ => None,
         }
     }
-}
-
-/// A chair that stands blocked logs why every this many ticks (5 s at the default 50 Hz).
-const BLOCKED_LOG_TICKS: u64 = 250;
-
-/// Why a chair stands blocked (for the rider's helper and the post-mortem): the `obstacle` on
-/// the law's arc and the path `ahead` (both base frame), its `heading_error` against the
-/// turn's threshold, and the nearest of `points` against the turning circle.
-fn log_still_blocked(
-    cfg: &ControllerConfig,
-    ticks: u64,
-    obstacle: [f64; 2],
-    ahead: [f64; 2],
-    heading_error: f64,
-    points: &[[f64; 2]],
-) {
-    let near = points
-        .iter()
-        .map(|p| p[0].hypot(p[1]))
-        .fold(f64::INFINITY, f64::min);
-    tracing::info!(
-        "still blocked after {ticks} ticks: obstacle at ({:.2}, {:.2}) m on the law's arc; path \
-         ahead at ({:.2}, {:.2}) m in the base frame, {heading_error:.2} rad off the heading (a \
-         turn needs {:.2}); nearest scan point {near:.2} m (the turning circle is {:.2} m); the \
-         arc to the path is blocked or tighter than {TIGHT_KAPPA} /m",
-        obstacle[0],
-        obstacle[1],
-        ahead[0],
-        ahead[1],
-        cfg.pivot_heading_error_rad,
-        cfg.chair_front_m + cfg.side_margin_m,
-    );
-}
-
-/// How far along the path, from the reference, a turn on the spot aims, m.
-const PIVOT_LOOK_AHEAD_M: f64 = 0.5;
-/// Yaw rate per radian of heading error of a turn on the spot, 1/s.
-const PIVOT_GAIN: f64 = 1.5;
-
-/// Signed angle from the heading of `pose` to the direction of `target`, rad.
-fn heading_error(pose: &Pose2, target: [f64; 2]) -> f64 {
-    let (dx, dy) = (target[0] - pose.x, target[1] - pose.y);
-    crate::dead_reckoning::wrap_angle(dy.atan2(dx) - pose.theta)
-}
-
-/// The yaw rate of a turn on the spot when the swept corridor ahead is blocked, or `None`
-/// (stop).
-///
-/// A chair stopped facing a pillar or a wall beside a bend cannot move along any arc, yet the
-/// path leaves the other way; without this it waits there for ever. Turning on the spot has no
-/// direction of travel: the body only sweeps its own turning circle (radius `chair_front_m`,
-/// the farthest point of the body from the axle, plus `side_margin_m`). So the turn is allowed
-/// only while the newest scan has no point inside that circle, and only when the path ahead
-/// (`ahead`, `PIVOT_LOOK_AHEAD_M` = 0.5 m along it) lies more than `pivot_heading_error_rad` off the
-/// heading: facing the path and still blocked means the obstacle is in the way, and the chair
-/// stops. The part of the circle behind the chair is outside the laser's 240 degrees; it is
-/// where the chair has just been. The rate is `PIVOT_GAIN` (1.5 /s) times the heading error, at most
-/// `pivot_rate_rad_s` (0 disables turning on the spot).
-pub fn pivot_rate(
-    cfg: &ControllerConfig,
-    pose: &Pose2,
-    ahead: [f64; 2],
-    points: &[[f64; 2]],
-) -> Option<f64> {
-    if cfg.pivot_rate_rad_s <= 0.0 {
-        return None;
-    }
-    if (ahead[0] - pose.x).hypot(ahead[1] - pose.y) < 1e-6 {
-        return None;
-    }
-    let error = heading_error(pose, ahead);
-    if error.abs() < cfg.pivot_heading_error_rad {
-        return None;
-    }
-    let radius = cfg.chair_front_m + cfg.side_margin_m;
-    if points.iter().any(|p| p[0].hypot(p[1]) <= radius) {
-        return None;
-    }
-    Some((PIVOT_GAIN * error).clamp(-cfg.pivot_rate_rad_s, cfg.pivot_rate_rad_s))
 }
 
 #[cfg(test)]

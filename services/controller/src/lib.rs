@@ -46,7 +46,7 @@
 //!    chair resumes only when the corridor for full speed is clear (no stop-and-go creep).
 //!    Blocked ahead with the path leaving to the side, or moving off with the path more than
 //!    `align_first_rad` off the heading, it turns on the spot towards the path instead
-//!    ([`controller::pivot_rate`]: only while the turning circle is clear); at a crawl a
+//!    ([`recovery::pivot_rate`]: only while the turning circle is clear); at a crawl a
 //!    tight arc is checked as such a turn ([`obstacle::swept_blocking_point`]). Blocked with
 //!    the path ahead within the pivot angle, it crawls (at most 0.1 m/s) along the arc that
 //!    leads straight to the path 0.5 m ahead if that arc's corridor is clear
@@ -114,10 +114,13 @@ pub mod controller;
 pub mod curve;
 pub mod dead_reckoning;
 pub mod linearization;
+pub mod mode;
 pub mod obstacle;
+pub mod recovery;
 pub mod reference;
 pub mod stop;
 pub mod track;
 
 pub use config::ControllerConfig;
 pub use controller::{counter, Controller, StopReason, WheelCommandOut};
+pub use mode::{Mode, Move};

@@ -545,3 +545,78 @@ fn odometry_carries_the_pose_between_localizer_updates() {
     );
     assert_eq!(c.counters()[counter::ODOMETRY], 3);
 }
+
+#[test]
+fn the_mode_follows_the_moves_align_track_and_stop() {
+    let mut c = controller();
+    assert_eq!(c.mode(), Mode::Starting);
+    assert_eq!(c.status_text(), "starting");
+    let t = 1_000 * MS;
+    c.on_path(&path(PathStatus::Ok, 1, &[[0.0, 0.0], [-5.0, 0.0]]));
+    c.on_pose(&pose(t, 0.0, 0.0, 0.0, PoseStatus::Tracking));
+    c.on_scan(&scan(t, None));
+    let out = c.tick(t);
+    assert!(
+        matches!(c.mode(), Mode::Moving(Move::Aligning { omega }) if omega == out.eta[1]),
+        "{:?}",
+        c.mode()
+    );
+    // The rider's stop pauses the turn; resuming from rest decides afresh.
+    c.on_stop(&StopRequest {
+        stop: 1,
+        ..Default::default()
+    });
+    c.tick(t + 20 * MS);
+    assert!(matches!(
+        c.mode(),
+        Mode::Stopped {
+            reason: StopReason::StopRequested,
+            paused: Some(Move::Aligning { .. })
+        }
+    ));
+    c.on_stop(&StopRequest::default());
+    c.on_pose(&pose(
+        t + 40 * MS,
+        0.0,
+        0.0,
+        std::f64::consts::PI,
+        PoseStatus::Tracking,
+    ));
+    c.tick(t + 40 * MS);
+    assert_eq!(c.mode(), Mode::Moving(Move::Tracking));
+    assert!(c.status_text().starts_with("tracking"));
+}
+
+#[test]
+fn blocked_the_mode_is_a_turn_on_the_spot_or_an_obstacle_stop_that_ends_it() {
+    let mut c = controller();
+    let t = 1_000 * MS;
+    let laser_x = c.config().laser_x_m;
+    // The path leaves 0.5 rad to the left: beyond the turn's threshold (0.2 rad), within
+    // the angle that moves off straight (0.785 rad).
+    let (dx, dy) = (5.0 * 0.5f64.cos(), 5.0 * 0.5f64.sin());
+    c.on_path(&path(PathStatus::Ok, 1, &[[0.0, 0.0], [dx, dy]]));
+    c.on_pose(&pose(t, 0.0, 0.0, 0.0, PoseStatus::Tracking));
+    c.on_scan(&scan(t, Some((0.0, 0.50 - laser_x))));
+    c.tick(t);
+    assert_eq!(c.mode(), Mode::Moving(Move::Pivoting { omega: 0.4 }));
+    assert!(c.status_text().starts_with("turning on the spot"));
+    assert!(c.blockage.is_some());
+    // Something inside the turning circle: the obstacle stop ends the turn.
+    c.on_scan(&scan(t + 20 * MS, Some((0.0, 0.35 - laser_x))));
+    c.tick(t + 20 * MS);
+    assert_eq!(
+        c.mode(),
+        Mode::Stopped {
+            reason: StopReason::Obstacle,
+            paused: None
+        }
+    );
+    assert_eq!(c.blockage.map(|b| b.stopped_ticks), Some(1));
+    // The way clear: tracking again, the latch released.
+    c.on_pose(&pose(t + 40 * MS, 0.0, 0.0, 0.5, PoseStatus::Tracking));
+    c.on_scan(&scan(t + 40 * MS, None));
+    c.tick(t + 40 * MS);
+    assert_eq!(c.mode(), Mode::Moving(Move::Tracking));
+    assert_eq!(c.blockage, None);
+}
