@@ -153,18 +153,29 @@ impl TestEnv {
         std::fs::read_to_string(self.dir.path().join(format!("{label}.out"))).unwrap_or_default()
     }
 
+    /// Runs `<binary> check-config --config <config>` to its end.
+    pub fn check_config(&self, binary: &str, config: &Path) -> std::process::Output {
+        self.command(binary)
+            .args(["check-config", "--config"])
+            .arg(config)
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run {binary}: {e}"))
+    }
+
+    /// Asserts that `<binary> check-config` accepts the config file `config`; the failure
+    /// message is the binary's stderr.
+    #[track_caller]
+    pub fn assert_config_accepted(&self, binary: &str, config: &Path) {
+        crate::process::assert_success(&self.check_config(binary, config));
+    }
+
     /// Runs `<binary> check-config` on a config file holding `toml` and asserts the contract
     /// every service shares for bad input: exit code 2 and one line on stderr naming the file
     /// and `key`.
     pub fn assert_config_rejected(&self, binary: &str, toml: &str, key: &str) {
         let cfg = self.dir.path().join("bad.toml");
         std::fs::write(&cfg, toml).unwrap();
-        let out = self
-            .command(binary)
-            .args(["check-config", "--config"])
-            .arg(&cfg)
-            .output()
-            .unwrap_or_else(|e| panic!("cannot run {binary}: {e}"));
+        let out = self.check_config(binary, &cfg);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{binary}: {err}");
         assert!(err.contains(key) && err.contains("bad.toml"), "{err}");

@@ -1,13 +1,14 @@
 //! The helpers the process-level tests share. [`TestEnv`] gives a test its own iceoryx2
 //! namespace and temporary directory, starts the real binaries with that namespace, kills them
 //! when the test ends (even on panic), and removes the namespace's shared-memory files;
-//! [`process`] looks at processes from the outside, [`supervisor`] drives `wheelchair up` with
+//! [`feed`] fills the messages a test publishes, [`process`] looks at processes from the outside, [`supervisor`] drives `wheelchair up` with
 //! probe stand-ins, and [`mission`] runs whole simulated missions.
 //!
 //! Binaries are found next to the test executable's parent directory (`target/<profile>/`), so
 //! build them first: `cargo build --workspace --bins`.
 
 mod env;
+pub mod feed;
 pub mod mission;
 pub mod process;
 pub mod supervisor;

@@ -5,6 +5,27 @@ use crate::TestEnv;
 use std::path::Path;
 use std::time::Duration;
 
+/// Starts `wheelchair sim` with `args` (the world and the trip; none for the default mission) in
+/// `env` as child `sim`, with a navigation timeout of `timeout_s`, its run directory (logs, the
+/// launch config) in `run_dir` and, when given, its JSON report written to `report`.
+pub fn spawn_sim(
+    env: &mut TestEnv,
+    args: &[&str],
+    timeout_s: u32,
+    report: Option<&Path>,
+    run_dir: &Path,
+) {
+    let timeout = timeout_s.to_string();
+    let mut a = vec!["sim"];
+    a.extend_from_slice(args);
+    a.extend(["--timeout", &timeout]);
+    if let Some(report) = report {
+        a.extend(["--report", report.to_str().expect("UTF-8 path")]);
+    }
+    a.extend(["--run-dir", run_dir.to_str().expect("UTF-8 path")]);
+    env.spawn("sim", "wheelchair", &a);
+}
+
 /// Runs `wheelchair sim` on `world` from `start` (X,Y,THETA) to `goal` (X,Y) with a
 /// navigation timeout of `timeout_s`, waits for it (bounded: the timeout plus two minutes for
 /// start-up and shutdown) and asserts what every mission must show: a report, no collision
@@ -21,23 +42,13 @@ pub fn mission(
     let report = env.dir.path().join("report.json");
     let run_dir = env.dir.path().join("run");
     let (start_arg, goal_arg) = (format!("--start={start}"), format!("--goal={goal}"));
-    let timeout = timeout_s.to_string();
-    env.spawn(
-        "sim",
-        "wheelchair",
-        &[
-            "sim",
-            "--world",
-            world.to_str().expect("UTF-8 path"),
-            &start_arg,
-            &goal_arg,
-            "--timeout",
-            &timeout,
-            "--report",
-            report.to_str().expect("UTF-8 path"),
-            "--run-dir",
-            run_dir.to_str().expect("UTF-8 path"),
-        ],
+    let world = world.to_str().expect("UTF-8 path");
+    spawn_sim(
+        &mut env,
+        &["--world", world, &start_arg, &goal_arg],
+        timeout_s,
+        Some(&report),
+        &run_dir,
     );
     let status = env.wait_exit("sim", Duration::from_secs(timeout_s as u64 + 120));
     let trip = format!("{tag} {start} -> {goal}");

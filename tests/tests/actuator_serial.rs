@@ -3,32 +3,17 @@
 //! board once it has a speed, latches a runaway fault on a wheel that braking does not slow, and
 //! on SIGTERM exits 0 with a Stop frame as the last thing sent.
 //!
-//! The frames are the crate's documented protocol (start 0xA5, type, seq, len, payload,
-//! CRC-16/CCITT-FALSE big-endian); this test speaks it from the outside, as a board would.
+//! The board speaks the crate's documented protocol (start 0xA5, type, seq, len, payload,
+//! CRC-16/CCITT-FALSE big-endian) through its public codec (`wheelchair_actuator::protocol`,
+//! whose unit tests hold the byte layout and the CRC's published check value), so this test is
+//! about the process: what it sends, in which order, and when.
 
 use std::os::fd::RawFd;
 use std::time::{Duration, Instant};
+use wheelchair_actuator::protocol::{
+    encode_encoder_report, volts_to_mv, BoardFrame, Decoder, FrameType,
+};
 use wheelchair_tests::TestEnv;
-
-const DRIVE: u8 = 0x10;
-const STOP: u8 = 0x11;
-const READ_ENCODERS: u8 = 0x20;
-const ENCODER_REPORT: u8 = 0xA0;
-
-fn crc16(data: &[u8]) -> u16 {
-    let mut crc: u16 = 0xFFFF;
-    for &b in data {
-        crc ^= (b as u16) << 8;
-        for _ in 0..8 {
-            crc = if crc & 0x8000 != 0 {
-                (crc << 1) ^ 0x1021
-            } else {
-                crc << 1
-            };
-        }
-    }
-    crc
-}
 
 /// Opens a pty master (non-blocking) and returns it with the slave's path.
 fn open_pty() -> (RawFd, String) {
@@ -47,67 +32,47 @@ fn open_pty() -> (RawFd, String) {
     }
 }
 
-/// The emulated board: parses frames, answers ReadEncoders with counters that advance 5 ticks
-/// per request (a wheel turning at ~1.9 rad/s at 2 ms requests), records frame types.
+/// The emulated board: decodes the host's frames, answers ReadEncoders with counters that
+/// advance 5 ticks per request (a wheel turning at ~1.9 rad/s at 2 ms requests), records frame
+/// types and the Drive voltages in mV.
 struct Board {
     fd: RawFd,
-    buf: Vec<u8>,
+    decoder: Decoder,
     counter: u8,
-    types: Vec<u8>,
+    types: Vec<FrameType>,
     drive_mv: Vec<[i16; 2]>,
 }
 
 impl Board {
     fn poll(&mut self) {
         let mut tmp = [0u8; 512];
+        let mut frames = Vec::new();
         loop {
             // SAFETY: read into our buffer from the non-blocking master descriptor.
             let n = unsafe { libc::read(self.fd, tmp.as_mut_ptr().cast(), tmp.len()) };
             if n <= 0 {
                 break;
             }
-            self.buf.extend_from_slice(&tmp[..n as usize]);
+            self.decoder.feed(&tmp[..n as usize], &mut frames);
         }
-        let mut i = 0;
-        while self.buf.len() >= i + 6 {
-            if self.buf[i] != 0xA5 {
-                i += 1;
-                continue;
+        for frame in frames {
+            match frame {
+                BoardFrame::Drive { volts, .. } => {
+                    self.types.push(FrameType::Drive);
+                    self.drive_mv.push(volts.map(volts_to_mv));
+                }
+                BoardFrame::Stop { .. } => self.types.push(FrameType::Stop),
+                BoardFrame::ReadEncoders { seq } => {
+                    self.types.push(FrameType::ReadEncoders);
+                    self.counter = self.counter.wrapping_add(5);
+                    let f = encode_encoder_report(seq, [self.counter, self.counter], 0);
+                    let f = f.as_bytes();
+                    // SAFETY: write our buffer to the master descriptor.
+                    unsafe { libc::write(self.fd, f.as_ptr().cast(), f.len()) };
+                }
+                BoardFrame::EncoderReport(_) => self.types.push(FrameType::EncoderReport),
             }
-            let len = self.buf[i + 3] as usize;
-            if len > 8 {
-                i += 1;
-                continue;
-            }
-            if self.buf.len() < i + 6 + len {
-                break;
-            }
-            let body = &self.buf[i + 1..i + 4 + len];
-            let crc = u16::from_be_bytes([self.buf[i + 4 + len], self.buf[i + 5 + len]]);
-            if crc16(body) != crc {
-                i += 1;
-                continue;
-            }
-            let (ty, seq) = (body[0], body[1]);
-            self.types.push(ty);
-            if ty == DRIVE && len == 4 {
-                let p = &body[3..7];
-                self.drive_mv.push([
-                    i16::from_le_bytes([p[0], p[1]]),
-                    i16::from_le_bytes([p[2], p[3]]),
-                ]);
-            }
-            if ty == READ_ENCODERS {
-                self.counter = self.counter.wrapping_add(5);
-                let mut f = vec![0xA5, ENCODER_REPORT, seq, 3, self.counter, self.counter, 0];
-                let c = crc16(&f[1..]);
-                f.extend_from_slice(&c.to_be_bytes());
-                // SAFETY: write our buffer to the master descriptor.
-                unsafe { libc::write(self.fd, f.as_ptr().cast(), f.len()) };
-            }
-            i += 6 + len;
         }
-        self.buf.drain(..i);
     }
 }
 
@@ -137,7 +102,7 @@ fn serial_backend_connects_drives_and_stops_on_sigterm() {
     );
     let mut board = Board {
         fd,
-        buf: Vec::new(),
+        decoder: Decoder::new(),
         counter: 0,
         types: Vec::new(),
         drive_mv: Vec::new(),
@@ -163,15 +128,19 @@ fn serial_backend_connects_drives_and_stops_on_sigterm() {
     }
     assert_eq!(
         board.types.first(),
-        Some(&STOP),
+        Some(&FrameType::Stop),
         "first frame {:?}",
         board.types.first()
     );
-    let first_drive = board.types.iter().position(|&t| t == DRIVE).unwrap();
+    let first_drive = board
+        .types
+        .iter()
+        .position(|&t| t == FrameType::Drive)
+        .unwrap();
     assert!(
         board.types[..first_drive]
             .iter()
-            .filter(|&&t| t == READ_ENCODERS)
+            .filter(|&&t| t == FrameType::ReadEncoders)
             .count()
             >= 5,
         "drove before reading the encoders: {:?}",
@@ -221,7 +190,7 @@ fn serial_backend_connects_drives_and_stops_on_sigterm() {
     );
     assert_eq!(
         board.types.last(),
-        Some(&STOP),
+        Some(&FrameType::Stop),
         "last frames {:?}",
         &board.types[board.types.len().saturating_sub(5)..]
     );

@@ -5,12 +5,12 @@
 //! 2-core machine) blocked the loop and its Health; the supervisor kills a service after 1 s
 //! without Health.
 
-use shared_types::geometry::raycast;
 use shared_types::map::GridMap;
 use shared_types::msg::{GRID_MAX_HEIGHT, GRID_MAX_WIDTH};
 use shared_types::time::monotonic_ns;
 use shared_types::{topics, PoseStatus};
 use std::time::{Duration, Instant};
+use wheelchair_tests::feed::publish_standing;
 use wheelchair_tests::{bin, data_dir, TestEnv};
 
 #[test]
@@ -61,38 +61,12 @@ fn a_large_grid_does_not_stall_health_and_is_tracked_in() {
     let publish_grid = |version: u64| {
         grid_pub
             .publish(None, monotonic_ns(), |g| {
-                g.width = big.width;
-                g.height = big.height;
-                g.resolution = big.resolution;
-                g.origin_x = big.origin_x;
-                g.origin_y = big.origin_y;
+                big.write_into(g).unwrap();
                 g.version = version;
-                g.cells[..big.cells.len()].copy_from_slice(&big.cells);
             })
             .unwrap();
     };
-    let send = || {
-        let now = monotonic_ns();
-        odom_pub
-            .publish(None, now, |o| *o = Default::default())
-            .unwrap();
-        scan_pub
-            .publish(None, now, |s| {
-                let n = 360;
-                s.angle_min = -std::f32::consts::PI;
-                s.angle_increment = std::f32::consts::TAU / n as f32;
-                s.range_min_m = 0.02;
-                s.range_max_m = 5.6;
-                s.scan_time_s = 0.1;
-                s.count = n as u32;
-                for i in 0..n {
-                    let a = theta + s.angle(i) as f64;
-                    let r = raycast(&tb3, x, y, a, 5.6, GridMap::is_occupied_value);
-                    s.ranges_mm[i] = (r * 1000.0).round() as u16;
-                }
-            })
-            .unwrap();
-    };
+    let send = || publish_standing(&odom_pub, &scan_pub, &tb3, (x, y, theta));
     // Wait for the service's first Health, then run 8 s of 10 Hz scans with a new grid
     // version every second, recording the longest silence of Health.
     let t0 = Instant::now();

@@ -2,11 +2,13 @@
 //! static map with scans and odometry fed from this test, and a restart (kill -9) that resumes
 //! from the saved pose instead of starting global localization again.
 
-use shared_types::geometry::{obstacle_distance_m, raycast};
+use shared_types::geometry::obstacle_distance_m;
 use shared_types::map::GridMap;
 use shared_types::time::monotonic_ns;
 use shared_types::{topics, PoseStatus};
 use std::time::Duration;
+use wheelchair_tests::feed::publish_standing;
+use wheelchair_tests::process::assert_exit_code;
 use wheelchair_tests::{bin, data_dir, wait_for, TestEnv};
 
 /// The free cell farthest from any obstacle in the tb3 map: a pose with a clear view.
@@ -22,36 +24,15 @@ fn open_spot(map: &GridMap) -> (f64, f64) {
 #[test]
 fn check_config_accepts_the_fragment_and_names_a_bad_key() {
     let env = TestEnv::new("loc_cfg");
-    let fragment = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../services/localizer/config.toml"
-    );
-    let out = env
-        .command("wheelchair-localizer")
-        .args(["check-config", "--config", fragment])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let fragment =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../services/localizer/config.toml");
+    env.assert_config_accepted("wheelchair-localizer", &fragment);
     let bad = env.dir.path().join("bad.toml");
     std::fs::write(&bad, "[localizer]\nbeamz = 30\n").unwrap();
-    let out = env
-        .command("wheelchair-localizer")
-        .args(["check-config", "--config", bad.to_str().unwrap()])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let err = assert_exit_code(&env.check_config("wheelchair-localizer", &bad), 2);
     assert!(err.contains("beamz") && err.lines().count() == 1, "{err}");
     std::fs::write(&bad, "[localizer]\nkld_delta = 1.5\n").unwrap();
-    let out = env
-        .command("wheelchair-localizer")
-        .args(["check-config", "--config", bad.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let out = env.check_config("wheelchair-localizer", &bad);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("kld_delta"));
 }
@@ -83,28 +64,7 @@ fn tracks_then_resumes_from_the_saved_pose_after_kill_9() {
     let odom_pub = rt.publisher(&topics::ODOMETRY).unwrap();
     let poses = rt.subscriber(&topics::POSE).unwrap();
     // A standing chair: odometry at the origin, scans ray cast from the true pose.
-    let send = || {
-        let now = monotonic_ns();
-        odom_pub
-            .publish(None, now, |o| *o = Default::default())
-            .unwrap();
-        scan_pub
-            .publish(None, now, |s| {
-                let n = 360;
-                s.angle_min = -std::f32::consts::PI;
-                s.angle_increment = std::f32::consts::TAU / n as f32;
-                s.range_min_m = 0.02;
-                s.range_max_m = 5.6;
-                s.scan_time_s = 0.1;
-                s.count = n as u32;
-                for i in 0..n {
-                    let a = theta + s.angle(i) as f64;
-                    let r = raycast(&map, x, y, a, 5.6, GridMap::is_occupied_value);
-                    s.ranges_mm[i] = (r * 1000.0).round() as u16;
-                }
-            })
-            .unwrap();
-    };
+    let send = || publish_standing(&odom_pub, &scan_pub, &map, (x, y, theta));
     let wait_tracking = |what: &str| {
         wait_for(Duration::from_secs(20), what, || {
             send();

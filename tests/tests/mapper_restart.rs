@@ -1,11 +1,13 @@
 //! The mapper binary as a process: scans and poses fed from this test through the runtime,
 //! kill -9 while mapping, restart, and the republished grid keeps what was known.
 
-use shared_types::geometry::raycast;
 use shared_types::map::GridMap;
+use shared_types::msg::{LaserScan, PoseEstimate};
 use shared_types::time::monotonic_ns;
-use shared_types::{topics, PoseStatus, CELL_MAX, CELL_UNKNOWN};
+use shared_types::{topics, CELL_MAX, CELL_UNKNOWN};
 use std::time::{Duration, Instant};
+use wheelchair_runtime::Publisher;
+use wheelchair_tests::feed::{tracking_pose, urg_scan};
 use wheelchair_tests::{wait_for, TestEnv};
 
 /// A 12 m x 4 m corridor (0.05 m cells) with a few pillars, walls one cell thick.
@@ -21,6 +23,24 @@ fn corridor() -> GridMap {
         }
     }
     m
+}
+
+/// A tracking pose at `pose` and the URG scan ray cast on `world` from it, with one stamp: what
+/// the localizer and the sensor would publish for a chair there.
+fn publish_scan_at(
+    pose_pub: &Publisher<PoseEstimate>,
+    scan_pub: &Publisher<LaserScan>,
+    world: &GridMap,
+    pose: (f64, f64, f64),
+) {
+    let stamp = monotonic_ns();
+    let (x, y, theta) = pose;
+    pose_pub
+        .publish(None, stamp, |p| tracking_pose(p, x, y, theta))
+        .unwrap();
+    scan_pub
+        .publish(None, stamp, |s| urg_scan(s, world, pose))
+        .unwrap();
 }
 
 fn known(cells: &[u8]) -> usize {
@@ -56,32 +76,7 @@ fn kill_9_while_mapping_then_restart_keeps_at_least_95_percent_of_known_cells() 
             2.0 + 0.3 * (k as f64 * 0.05).sin(),
             0.0,
         );
-        let stamp = monotonic_ns();
-        pose_pub
-            .publish(None, stamp, |p| {
-                p.x = x;
-                p.y = y;
-                p.theta = theta;
-                p.covariance = [0.0; 9];
-                p.status = PoseStatus::Tracking as u8;
-                p.particles = 0;
-            })
-            .unwrap();
-        scan_pub
-            .publish(None, stamp, |s| {
-                s.count = 682;
-                s.angle_increment = (360.0f32 / 1024.0).to_radians();
-                s.angle_min = -(s.angle_increment * 341.0);
-                s.range_min_m = 0.02;
-                s.range_max_m = 5.6;
-                s.scan_time_s = 0.1;
-                for i in 0..682 {
-                    let a = theta + s.angle(i) as f64;
-                    let r = raycast(&world, x, y, a, 5.6, GridMap::is_occupied_value);
-                    s.ranges_mm[i] = (r * 1000.0).ceil() as u16;
-                }
-            })
-            .unwrap();
+        publish_scan_at(&pose_pub, &scan_pub, &world, (x, y, theta));
     };
 
     // Wait for the mapper to be up (its first grid), then map for 4 s, keeping the newest grid.
@@ -146,21 +141,11 @@ fn kill_9_while_mapping_then_restart_keeps_at_least_95_percent_of_known_cells() 
 #[test]
 fn sigterm_saves_and_bad_config_key_exits_2() {
     let mut env = TestEnv::new("map_term");
-    let bad = env.dir.path().join("bad.toml");
-    std::fs::write(&bad, "[mapper]\nsave_intervall_s = 3\n").unwrap();
-    let out = env
-        .command("wheelchair-mapper")
-        .args(["check-config", "--config"])
-        .arg(&bad)
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("save_intervall_s") && err.contains("bad.toml"),
-        "{err}"
+    env.assert_config_rejected(
+        "wheelchair-mapper",
+        "[mapper]\nsave_intervall_s = 3\n",
+        "save_intervall_s",
     );
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
 
     let cfg = env.dir.path().join("mapper.toml");
     // Only requested and shutdown saves: no growth saves, a period longer than the test.
@@ -184,35 +169,7 @@ fn sigterm_saves_and_bad_config_key_exits_2() {
     });
     let world = corridor();
     for _ in 0..3 {
-        let stamp = monotonic_ns();
-        pose_pub
-            .publish(None, stamp, |p| {
-                p.x = 2.0;
-                p.y = 2.0;
-                p.theta = 0.0;
-                p.status = PoseStatus::Tracking as u8;
-            })
-            .unwrap();
-        scan_pub
-            .publish(None, stamp, |s| {
-                s.count = 682;
-                s.angle_increment = (360.0f32 / 1024.0).to_radians();
-                s.angle_min = -(s.angle_increment * 341.0);
-                s.range_min_m = 0.02;
-                s.range_max_m = 5.6;
-                for i in 0..682 {
-                    let r = raycast(
-                        &world,
-                        2.0,
-                        2.0,
-                        s.angle(i) as f64,
-                        5.6,
-                        GridMap::is_occupied_value,
-                    );
-                    s.ranges_mm[i] = (r * 1000.0).ceil() as u16;
-                }
-            })
-            .unwrap();
+        publish_scan_at(&pose_pub, &scan_pub, &world, (2.0, 2.0, 0.0));
         std::thread::sleep(Duration::from_millis(100));
     }
     // The grid shows the scans; nothing saved yet.
@@ -247,30 +204,7 @@ fn sigterm_saves_and_bad_config_key_exits_2() {
     // SIGTERM: exit 0 with the map saved again (more scans first, so there is something new).
     std::fs::remove_file(&lodds).unwrap();
     std::fs::remove_file(env.dir.path().join("m.yaml")).unwrap();
-    let stamp = monotonic_ns();
-    pose_pub
-        .publish(None, stamp, |p| {
-            p.x = 3.0;
-            p.y = 2.0;
-            p.theta = 0.0;
-            p.status = PoseStatus::Tracking as u8;
-        })
-        .unwrap();
-    scan_pub
-        .publish(None, stamp, |s| {
-            for i in 0..682 {
-                let r = raycast(
-                    &world,
-                    3.0,
-                    2.0,
-                    s.angle(i) as f64,
-                    5.6,
-                    GridMap::is_occupied_value,
-                );
-                s.ranges_mm[i] = (r * 1000.0).ceil() as u16;
-            }
-        })
-        .unwrap();
+    publish_scan_at(&pose_pub, &scan_pub, &world, (3.0, 2.0, 0.0));
     let v = grid_sub.latest().unwrap().map_or(0, |g| g.version);
     wait_for(Duration::from_secs(5), "the last scan in the grid", || {
         let g = grid_sub.latest().unwrap()?;

@@ -20,23 +20,21 @@
 //! encoder (the actuator's stall detection must have the chair at rest within 0.5 s, each wheel
 //! travelling at most 0.5 m after the fault, and its Health must name the fault) and a covered
 //! laser (the controller must read it as an obstacle and stop). The missions run one after the
-//! other.
+//! other ([`wheelchair_tests::serial`]): two at once would share the 2-core host's time with
+//! each other.
 
 use shared_types::msg::{read_str, LaserScan, StopRequest, TruthPose};
 use shared_types::supervisor::{self as sv, SupervisedState, SupervisorStatus};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-use wheelchair_runtime::Subscriber;
-use wheelchair_tests::TestEnv;
+use wheelchair_runtime::{Runtime, Subscriber};
+use wheelchair_tests::mission::spawn_sim;
+use wheelchair_tests::{deploy_dir, serial, TestEnv};
 
 /// Below this the chair is standing still, m/s and rad/s (the plant's creep under a held
 /// brake is far smaller; a moving chair is at 0.1 m/s or more).
 const STILL: f64 = 0.01;
-
-/// One mission at a time: two at once would share the 2-core host's time with each other.
-static MISSION: Mutex<()> = Mutex::new(());
 
 /// A small deterministic generator for kill order and moments (xorshift64*).
 struct Rng(u64);
@@ -60,6 +58,16 @@ struct Probe {
 }
 
 impl Probe {
+    /// Subscribes to the true pose and the supervisor's status on `rt`.
+    fn new(rt: &Runtime) -> Self {
+        Probe {
+            truth: rt.subscriber(&topics::TRUTH_POSE).unwrap(),
+            status: rt.subscriber(&sv::STATUS).unwrap(),
+            last_truth: None,
+            last_status: None,
+        }
+    }
+
     fn poll(&mut self) {
         while let Ok(Some(t)) = self.truth.take() {
             self.last_truth = Some(*t);
@@ -107,30 +115,13 @@ fn moving(p: &Probe) -> bool {
 
 #[test]
 fn every_service_killed_once_and_the_goal_is_still_reached() {
-    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = serial();
     let mut env = TestEnv::new("faults");
     let report = env.dir.path().join("report.json");
     let run_dir = env.dir.path().join("run");
-    env.spawn(
-        "sim",
-        "wheelchair",
-        &[
-            "sim",
-            "--timeout",
-            "240",
-            "--report",
-            report.to_str().unwrap(),
-            "--run-dir",
-            run_dir.to_str().unwrap(),
-        ],
-    );
+    spawn_sim(&mut env, &[], 240, Some(&report), &run_dir);
     let rt = env.runtime("fault-probe");
-    let mut p = Probe {
-        truth: rt.subscriber(&topics::TRUTH_POSE).unwrap(),
-        status: rt.subscriber(&sv::STATUS).unwrap(),
-        last_truth: None,
-        last_status: None,
-    };
+    let mut p = Probe::new(&rt);
     let log = || {
         std::fs::read_to_string(run_dir.join("supervisor.log"))
             .unwrap_or_default()
@@ -361,30 +352,13 @@ fn flaser(s: &LaserScan) -> String {
 
 #[test]
 fn the_laser_is_swapped_to_a_replay_and_back_while_the_mission_runs() {
-    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = serial();
     let mut env = TestEnv::new("swap");
     let report = env.dir.path().join("report.json");
     let run_dir = env.dir.path().join("run");
-    env.spawn(
-        "sim",
-        "wheelchair",
-        &[
-            "sim",
-            "--timeout",
-            "240",
-            "--report",
-            report.to_str().unwrap(),
-            "--run-dir",
-            run_dir.to_str().unwrap(),
-        ],
-    );
+    spawn_sim(&mut env, &[], 240, Some(&report), &run_dir);
     let rt = env.runtime("swap-probe");
-    let mut p = Probe {
-        truth: rt.subscriber(&topics::TRUTH_POSE).unwrap(),
-        status: rt.subscriber(&sv::STATUS).unwrap(),
-        last_truth: None,
-        last_status: None,
-    };
+    let mut p = Probe::new(&rt);
     let scans = rt.subscriber(&topics::SCAN).unwrap();
     let poses = rt.subscriber(&topics::POSE).unwrap();
     let stop = rt.publisher(&topics::STOP).unwrap();
@@ -504,7 +478,7 @@ fn the_laser_is_swapped_to_a_replay_and_back_while_the_mission_runs() {
 /// The drive wheel radius of the simulated chair (`[world.chair] wheel_radius_m` in
 /// deploy/config/sim.toml), m.
 fn sim_wheel_radius_m() -> f64 {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/config/sim.toml");
+    let path = deploy_dir().join("config/sim.toml");
     let cfg: toml::Value = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     cfg["world"]["chair"]["wheel_radius_m"].as_float().unwrap()
 }
@@ -523,33 +497,20 @@ struct FaultOutcome {
 
 /// Runs the default mission, calls `inject` 2 s into the cruise (publishing a fault from the
 /// test's own node), watches the true motion for 3 s and the Health of `service` for a text
-/// starting with `prefix` (and its largest error count), then stops the mission.
+/// starting with `prefix` (and its largest error count), then stops the mission. Holds the
+/// one-mission-at-a-time guard while it runs.
 fn fault_at_cruise(
     tag: &str,
-    inject: impl FnOnce(&wheelchair_runtime::Runtime, u64),
+    inject: impl FnOnce(&Runtime, u64),
     service: &str,
     prefix: &str,
 ) -> FaultOutcome {
+    let _one = serial();
     let mut env = TestEnv::new(tag);
     let run_dir = env.dir.path().join("run");
-    env.spawn(
-        "sim",
-        "wheelchair",
-        &[
-            "sim",
-            "--timeout",
-            "240",
-            "--run-dir",
-            run_dir.to_str().unwrap(),
-        ],
-    );
+    spawn_sim(&mut env, &[], 240, None, &run_dir);
     let rt = env.runtime("fault-probe");
-    let mut p = Probe {
-        truth: rt.subscriber(&topics::TRUTH_POSE).unwrap(),
-        status: rt.subscriber(&sv::STATUS).unwrap(),
-        last_truth: None,
-        last_status: None,
-    };
+    let mut p = Probe::new(&rt);
     let health = rt.subscriber(&topics::health(service)).unwrap();
     let verdict = rt.subscriber(&topics::RUN_VERDICT).unwrap();
     assert!(
@@ -621,7 +582,7 @@ fn fault_at_cruise(
 }
 
 /// Publishes a simulated hardware fault.
-fn world_fault(f: shared_types::msg::WorldFault) -> impl FnOnce(&wheelchair_runtime::Runtime, u64) {
+fn world_fault(f: shared_types::msg::WorldFault) -> impl FnOnce(&Runtime, u64) {
     move |rt, now| {
         let faults = rt.publisher(&topics::WORLD_FAULT).unwrap();
         faults.send_copy(None, now, &f).unwrap();
@@ -632,7 +593,6 @@ fn world_fault(f: shared_types::msg::WorldFault) -> impl FnOnce(&wheelchair_runt
 
 #[test]
 fn a_frozen_encoder_mid_mission_stops_the_chair_within_half_a_second() {
-    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
     let mut f: shared_types::msg::WorldFault = bytemuck::Zeroable::zeroed();
     f.freeze_encoder = [1, 0];
     let o = fault_at_cruise("frozen", world_fault(f), "actuator", "FAULT");
@@ -660,7 +620,6 @@ fn a_frozen_encoder_mid_mission_stops_the_chair_within_half_a_second() {
 
 #[test]
 fn a_covered_laser_mid_mission_stops_the_chair() {
-    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
     let mut f: shared_types::msg::WorldFault = bytemuck::Zeroable::zeroed();
     f.blind_laser = 1;
     let o = fault_at_cruise(
@@ -690,10 +649,9 @@ fn a_covered_laser_mid_mission_stops_the_chair() {
 
 #[test]
 fn malformed_messages_mid_mission_are_refused_and_counted() {
-    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
     // From the test's own node: a pose with a NaN coordinate and a path whose waypoints are
     // 1e12 m apart, both on the topics the controller listens to.
-    let inject = |rt: &wheelchair_runtime::Runtime, now: u64| {
+    let inject = |rt: &Runtime, now: u64| {
         let poses = rt.publisher(&topics::POSE).unwrap();
         let mut p: shared_types::msg::PoseEstimate = bytemuck::Zeroable::zeroed();
         p.x = f64::NAN;
@@ -727,9 +685,8 @@ fn malformed_messages_mid_mission_are_refused_and_counted() {
 
 #[test]
 fn a_second_commander_mid_mission_is_ignored() {
-    let _one = MISSION.lock().unwrap_or_else(|e| e.into_inner());
     // A leftover commander from the test's own node: a spin on the spot, at 50 Hz for 1 s.
-    let inject = |rt: &wheelchair_runtime::Runtime, _now: u64| {
+    let inject = |rt: &Runtime, _now: u64| {
         let wheels = rt.publisher(&topics::WHEEL_COMMAND).unwrap();
         for _ in 0..50 {
             let cmd = shared_types::msg::WheelCommand {

@@ -3,12 +3,35 @@
 //! subcommand and `check-config`.
 
 use shared_types::map::GridMap;
+use shared_types::msg::{OccupancyGrid, PoseEstimate};
 use shared_types::time::monotonic_ns;
-use shared_types::{topics, PathStatus, PoseStatus};
+use shared_types::{topics, PathStatus};
 use std::time::Duration;
+use wheelchair_runtime::Publisher;
+use wheelchair_tests::feed::tracking_pose;
+use wheelchair_tests::process::{assert_exit_code, assert_success};
 use wheelchair_tests::{data_dir, wait_for, TestEnv};
 
 const WAIT: Duration = Duration::from_secs(30);
+
+/// Publishes `map` as grid version 1 and a tracking pose at `(x, y)` facing +x: what the
+/// planner needs before it plans (the same version again is a no-op for it).
+fn feed_map_and_pose(
+    grid_pub: &Publisher<OccupancyGrid>,
+    pose_pub: &Publisher<PoseEstimate>,
+    map: &GridMap,
+    (x, y): (f64, f64),
+) {
+    grid_pub
+        .publish(None, monotonic_ns(), |g| {
+            map.write_into(g).unwrap();
+            g.version = 1;
+        })
+        .unwrap();
+    pose_pub
+        .publish(None, monotonic_ns(), |p| tracking_pose(p, x, y, 0.0))
+        .unwrap();
+}
 
 #[test]
 fn planner_answers_goals_with_paths_and_statuses() {
@@ -21,24 +44,7 @@ fn planner_answers_goals_with_paths_and_statuses() {
     env.spawn("planner", "wheelchair-planner", &["run"]);
 
     let map = GridMap::load_yaml(data_dir().join("tb3_map.yaml")).unwrap();
-    let feed = || {
-        grid_pub
-            .publish(None, monotonic_ns(), |g| {
-                map.write_into(g).unwrap();
-                g.version = 1;
-            })
-            .unwrap();
-        pose_pub
-            .publish(None, monotonic_ns(), |p| {
-                p.x = -2.0;
-                p.y = -0.5;
-                p.theta = 0.0;
-                p.covariance = [0.0; 9];
-                p.status = PoseStatus::Tracking as u8;
-                p.particles = 0;
-            })
-            .unwrap();
-    };
+    let feed = || feed_map_and_pose(&grid_pub, &pose_pub, &map, (-2.0, -0.5));
     let send_goal = |id: u64, x: f64, y: f64, cancel: u8| {
         goal_pub
             .publish(None, monotonic_ns(), |g| {
@@ -124,11 +130,7 @@ fn offline_plan_prints_json_and_draws_a_png() {
         .arg(&png)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["status"], "ok");
     // Straight-line distance is 3.8 m; the path bends around one pillar row.
@@ -157,38 +159,16 @@ fn check_config_accepts_the_fragment_and_names_a_bad_key() {
     let env = TestEnv::new("plan_cfg");
     let fragment =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../services/planner/config.toml");
-    let ok = env
-        .command("wheelchair-planner")
-        .args(["check-config", "--config"])
-        .arg(&fragment)
-        .output()
-        .unwrap();
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
+    env.assert_config_accepted("wheelchair-planner", &fragment);
     let bad_path = env.dir.path().join("bad.toml");
     std::fs::write(&bad_path, "[planner]\nrobot_radius = 0.3\n").unwrap();
-    let bad = env
-        .command("wheelchair-planner")
-        .args(["check-config", "--config"])
-        .arg(&bad_path)
-        .output()
-        .unwrap();
-    assert_eq!(bad.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&bad.stderr);
+    let err = assert_exit_code(&env.check_config("wheelchair-planner", &bad_path), 2);
     assert!(
         err.contains("robot_radius") && err.contains("bad.toml"),
         "{err}"
     );
     std::fs::write(&bad_path, "[planner]\nsor_omega = 2.5\n").unwrap();
-    let bad = env
-        .command("wheelchair-planner")
-        .args(["check-config", "--config"])
-        .arg(&bad_path)
-        .output()
-        .unwrap();
+    let bad = env.check_config("wheelchair-planner", &bad_path);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("sor_omega"));
 }
@@ -220,21 +200,7 @@ fn on_the_warehouse_health_flows_while_solving_and_bad_goals_get_their_status() 
             }
         }
     }
-    let feed = || {
-        grid_pub
-            .publish(None, monotonic_ns(), |g| {
-                map.write_into(g).unwrap();
-                g.version = 1;
-            })
-            .unwrap();
-        pose_pub
-            .publish(None, monotonic_ns(), |p| {
-                p.x = -12.0;
-                p.y = -22.0;
-                p.status = PoseStatus::Tracking as u8;
-            })
-            .unwrap();
-    };
+    let feed = || feed_map_and_pose(&grid_pub, &pose_pub, &map, (-12.0, -22.0));
     // The planner may connect after the first send: feed until it reports a map.
     wait_for(WAIT, "the planner to take the warehouse map", || {
         feed();

@@ -1,18 +1,19 @@
 //! The runtime between real processes: ordering and header integrity, history for late
 //! subscribers, namespace isolation, and layout mismatch detection.
+//!
+//! These tests measure delivery between processes; they run one at a time
+//! ([`wheelchair_tests::serial`]) so that their processes do not compete for the two cores with
+//! each other (a descheduled subscriber overflows the scan topic's 4-sample queue, which is the
+//! designed behaviour, not a transport loss).
 
 use shared_types::topics;
 use std::time::Duration;
-use wheelchair_tests::{wait_for, TestEnv};
+use wheelchair_tests::{serial, wait_for, TestEnv};
 
-/// These tests measure delivery between processes; run them one at a time so that their
-/// processes do not compete for the two cores with each other (a descheduled subscriber
-/// overflows the scan topic's 4-sample queue, which is the designed behaviour, not a
-/// transport loss).
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+/// Starts `wheelchair-probe` with the space-separated `args` in `env` as child `label`.
+fn probe(env: &mut TestEnv, label: &str, args: &str) {
+    let args: Vec<&str> = args.split_whitespace().collect();
+    env.spawn(label, "wheelchair-probe", &args);
 }
 
 fn json(s: &str) -> serde_json::Value {
@@ -32,26 +33,18 @@ fn a_thousand_scans_arrive_in_order_with_headers_intact() {
     // oldest when its subscriber falls behind (designed), and this host stalls a process for
     // 20-150 ms more than once a second (the pipeline bench's host probe), which at one scan
     // per 8 ms overflowed 4 in one CI run. This test is about order and integrity.
-    env.spawn(
+    probe(
+        &mut env,
         "sub",
-        "wheelchair-probe",
-        &["subscribe-scans", "--count", "1000", "--buffer", "1024"],
+        "subscribe-scans --count 1000 --buffer 1024",
     );
     wait_for(Duration::from_secs(10), "subscriber ready", || {
         env.stdout("sub").contains("ready").then_some(())
     });
-    env.spawn(
+    probe(
+        &mut env,
         "pub",
-        "wheelchair-probe",
-        &[
-            "publish-scans",
-            "--count",
-            "1000",
-            "--interval-us",
-            "8000",
-            "--buffer",
-            "1024",
-        ],
+        "publish-scans --count 1000 --interval-us 8000 --buffer 1024",
     );
     let status = env.wait_exit("sub", Duration::from_secs(40));
     assert!(status.success(), "subscriber failed: {}", env.stderr("sub"));
@@ -67,16 +60,12 @@ fn a_thousand_scans_arrive_in_order_with_headers_intact() {
 fn a_late_subscriber_receives_the_last_grid_from_history() {
     let _serial = serial();
     let mut env = TestEnv::new("history");
-    env.spawn("pub", "wheelchair-probe", &["publish-grid"]);
+    probe(&mut env, "pub", "publish-grid");
     wait_for(Duration::from_secs(10), "grid sent", || {
         env.stdout("pub").contains("sent").then_some(())
     });
     // Started after the only grid was sent.
-    env.spawn(
-        "sub",
-        "wheelchair-probe",
-        &["subscribe-grid", "--timeout-s", "10"],
-    );
+    probe(&mut env, "sub", "subscribe-grid --timeout-s 10");
     let status = env.wait_exit("sub", Duration::from_secs(20));
     assert!(status.success(), "{}", env.stderr("sub"));
     let v = json(&env.stdout("sub"));
@@ -94,40 +83,20 @@ fn parallel_namespaces_do_not_see_each_other() {
     // Queues deep enough for all 100 (one every 2 ms): a 4-deep one overflowed in a CI run
     // when this host stalled the subscriber (designed, see the ordering test); this test is
     // about the namespaces.
-    a.spawn(
+    probe(
+        &mut a,
         "sub",
-        "wheelchair-probe",
-        &[
-            "subscribe-scans",
-            "--count",
-            "100",
-            "--timeout-s",
-            "15",
-            "--buffer",
-            "128",
-        ],
+        "subscribe-scans --count 100 --timeout-s 15 --buffer 128",
     );
-    b.spawn(
+    probe(
+        &mut b,
         "sub",
-        "wheelchair-probe",
-        &[
-            "subscribe-scans",
-            "--count",
-            "100",
-            "--timeout-s",
-            "3",
-            "--buffer",
-            "128",
-        ],
+        "subscribe-scans --count 100 --timeout-s 3 --buffer 128",
     );
     wait_for(Duration::from_secs(10), "subscribers ready", || {
         (a.stdout("sub").contains("ready") && b.stdout("sub").contains("ready")).then_some(())
     });
-    a.spawn(
-        "pub",
-        "wheelchair-probe",
-        &["publish-scans", "--count", "100", "--buffer", "128"],
-    );
+    probe(&mut a, "pub", "publish-scans --count 100 --buffer 128");
     a.wait_exit("sub", Duration::from_secs(30));
     b.wait_exit("sub", Duration::from_secs(30));
     assert_eq!(
@@ -146,16 +115,10 @@ fn parallel_namespaces_do_not_see_each_other() {
 fn a_subscriber_with_another_layout_gets_an_error_naming_the_topic() {
     let _serial = serial();
     let mut env = TestEnv::new("layout");
-    env.spawn(
+    probe(
+        &mut env,
         "pub",
-        "wheelchair-probe",
-        &[
-            "publish-scans",
-            "--count",
-            "100000",
-            "--interval-us",
-            "10000",
-        ],
+        "publish-scans --count 100000 --interval-us 10000",
     );
     // Until a scan arrives the publisher's node may exist without its /scan service, and the
     // wrong layout would then create the service itself instead of meeting the real one.
@@ -184,7 +147,7 @@ fn a_subscriber_with_another_layout_gets_an_error_naming_the_topic() {
 fn only_sigint_and_sigterm_end_a_service_loop() {
     let _serial = serial();
     let mut env = TestEnv::new("signals");
-    env.spawn("svc", "wheelchair-probe", &["idle", "--name", "sigtest"]);
+    probe(&mut env, "svc", "idle --name sigtest");
     wait_for(Duration::from_secs(10), "probe running", || {
         wheelchair_runtime::namespace::node_count(&env.namespace)
             .ok()

@@ -43,13 +43,16 @@ fn install_sh_stages_binaries_configs_unit_and_rules() {
     }
     let stage = tempfile::tempdir().unwrap();
     let script = deploy_dir().join("install.sh");
-    let out = std::process::Command::new("sh")
-        .arg(&script)
-        .arg("--bin-dir")
-        .arg(bin_dir())
-        .env("DESTDIR", stage.path())
-        .output()
-        .unwrap();
+    let install = || {
+        std::process::Command::new("sh")
+            .arg(&script)
+            .arg("--bin-dir")
+            .arg(bin_dir())
+            .env("DESTDIR", stage.path())
+            .output()
+            .unwrap()
+    };
+    let out = install();
     let log = format!(
         "{}{}",
         String::from_utf8_lossy(&out.stdout),
@@ -74,13 +77,7 @@ fn install_sh_stages_binaries_configs_unit_and_rules() {
     // A second install keeps an edited robot.toml and writes the new one beside it.
     let robot = stage.path().join("etc/wheelchair/config/robot.toml");
     std::fs::write(&robot, "# edited on the robot\n[launch]\n").unwrap();
-    let out = std::process::Command::new("sh")
-        .arg(&script)
-        .arg("--bin-dir")
-        .arg(bin_dir())
-        .env("DESTDIR", stage.path())
-        .output()
-        .unwrap();
+    let out = install();
     assert!(out.status.success());
     assert_eq!(
         std::fs::read_to_string(&robot).unwrap(),
