@@ -9,6 +9,8 @@
 //!   [`msg::OccupancyGrid`] message.
 //! * [`carmen`]: CARMEN text logs (`FLASER`, `ODOM`), the one reader and the one beam-angle
 //!   rule the mapper, the localizer and the sensor's replay share.
+//! * [`places`]: the rider's named destinations (YAML beside the map) and their check against
+//!   the map.
 //! * [`time`]: `CLOCK_MONOTONIC` nanoseconds, the one clock all processes on the host share.
 //!
 //! Units are SI throughout (metres, radians, seconds); ranges on the wire are millimetres as
@@ -18,6 +20,7 @@ pub mod carmen;
 pub mod geometry;
 pub mod map;
 pub mod msg;
+pub mod places;
 pub mod supervisor;
 pub mod time;
 pub mod topics;
