@@ -6,9 +6,10 @@ use shared_types::msg::{read_str, write_str, Goal};
 use shared_types::supervisor::{self as sv, RequestKind, SupervisedState, SupervisorStatus};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
+use std::path::Path;
 use std::time::{Duration, Instant};
 use wheelchair::machine::status_row;
-use wheelchair::report;
+use wheelchair::{destination, report};
 use wheelchair::{Backend, Service};
 use wheelchair_runtime::{Runtime, Subscriber, UsageError};
 
@@ -154,15 +155,24 @@ pub fn restart(service: &str, backend: Option<&str>, timeout_s: f64) -> anyhow::
     }
 }
 
-/// `wheelchair goal X Y [THETA]`
-pub fn goal(x: &str, y: &str, theta: Option<&str>, wait: f64) -> anyhow::Result<()> {
-    let usage = |e: report::GoalError| UsageError(e.0);
-    let gx = report::parse_coordinate("X", "metres", x).map_err(usage)?;
-    let gy = report::parse_coordinate("Y", "metres", y).map_err(usage)?;
-    let gtheta = theta
-        .map(|t| report::parse_coordinate("THETA", "radians", t))
-        .transpose()
-        .map_err(usage)?;
+/// `wheelchair places`: the named places, one per line.
+pub fn places(places: Option<&Path>) -> anyhow::Result<()> {
+    let file = destination::places_file(places, std::env::var(destination::PLACES_ENV).ok());
+    let list = destination::load_places(file.as_deref()).map_err(|e| UsageError(e.0))?;
+    for line in destination::place_lines(&list) {
+        println!("{line}");
+    }
+    Ok(())
+}
+
+/// `wheelchair goal PLACE | X Y [THETA]`
+pub fn goal(target: &[String], places: Option<&Path>, wait: f64) -> anyhow::Result<()> {
+    let file = destination::places_file(places, std::env::var(destination::PLACES_ENV).ok());
+    let d = destination::goal_destination(target, file.as_deref()).map_err(|e| UsageError(e.0))?;
+    let (gx, gy, gtheta) = (d.x, d.y, d.theta);
+    if let Some(name) = &d.place {
+        println!("{name}: ({gx:.3}, {gy:.3})");
+    }
     let wait = wait_s("wait-s", wait)?;
     let rt = cli_runtime("goal")?;
     let paths = rt.subscriber(&topics::PATH)?;

@@ -25,6 +25,7 @@
 
 pub mod config;
 pub mod cpu;
+pub mod destination;
 pub mod machine;
 pub mod notify;
 pub mod report;

@@ -91,25 +91,33 @@ enum Cmd {
         #[arg(long, value_name = "OUT.json")]
         chrome: Option<PathBuf>,
     },
-    /// Send the chair to (X, Y) in the map frame, metres, optionally ending at heading THETA
-    /// (radians), and print the planner's answer.
+    /// Send the chair to a named place or to (X, Y) in the map frame, metres, optionally ending
+    /// at heading THETA (radians), and print the planner's answer.
     ///
-    /// NaN, infinities and malformed numbers are refused (exit 2). Exit 1 when no planner
-    /// answers within the wait or the planner finds no path.
+    /// `wheelchair goal kitchen` looks the name up in the places file (`--places FILE`, else
+    /// $WHEELCHAIR_PLACES); an unknown name is refused with the list of places (exit 2). NaN,
+    /// infinities and malformed numbers are refused (exit 2). Exit 1 when no planner answers
+    /// within the wait or the planner finds no path.
     Goal {
-        /// X in the map frame, metres.
-        #[arg(allow_hyphen_values = true)]
-        x: String,
-        /// Y in the map frame, metres.
-        #[arg(allow_hyphen_values = true)]
-        y: String,
-        /// Final heading, radians (counter-clockwise from the map's x axis).
-        #[arg(allow_hyphen_values = true)]
-        theta: Option<String>,
+        /// PLACE, or X Y [THETA]: metres in the map frame, heading in radians
+        /// (counter-clockwise from the map's x axis).
+        #[arg(allow_hyphen_values = true, num_args = 1..=3, required = true, value_name = "PLACE | X Y [THETA]")]
+        target: Vec<String>,
+        /// The places file (YAML: `name: [x, y]` or `name: [x, y, theta]`); default
+        /// $WHEELCHAIR_PLACES.
+        #[arg(long, value_name = "FILE")]
+        places: Option<PathBuf>,
         /// How long to wait for the planner's answer, seconds (a whole-building solve on the
         /// chair's board takes a few).
         #[arg(long, default_value_t = 15.0, value_name = "S")]
         wait_s: f64,
+    },
+    /// List the named places (`--places FILE`, else $WHEELCHAIR_PLACES), one per line: name,
+    /// position and heading. Exit 2 when there is no places file or it is malformed.
+    Places {
+        /// The places file; default $WHEELCHAIR_PLACES.
+        #[arg(long, value_name = "FILE")]
+        places: Option<PathBuf>,
     },
 }
 
@@ -133,11 +141,11 @@ fn main() -> ExitCode {
             chrome,
         } => client::trace(seconds, json, chrome.as_deref()),
         Cmd::Goal {
-            x,
-            y,
-            theta,
+            target,
+            places,
             wait_s,
-        } => client::goal(&x, &y, theta.as_deref(), wait_s),
+        } => client::goal(&target, places.as_deref(), wait_s),
+        Cmd::Places { places } => client::places(places.as_deref()),
     };
     wheelchair_runtime::exit_code("wheelchair", result)
 }

@@ -15,6 +15,7 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
+use wheelchair::destination;
 use wheelchair_runtime::{Cycle, Flow, Runtime, UsageError};
 
 /// The default world: a small flat, shipped in `deploy/worlds/` and embedded in the binary.
@@ -37,9 +38,15 @@ pub struct SimArgs {
     /// Start pose X,Y,THETA (metres, radians) in the world's map frame.
     #[arg(long, value_name = "X,Y,THETA", allow_hyphen_values = true)]
     pub start: Option<String>,
-    /// Goal X,Y (metres).
-    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+    /// Goal X,Y (metres), or the name of a place in the `--places` file.
+    #[arg(long, value_name = "X,Y | PLACE", allow_hyphen_values = true)]
     pub goal: Option<String>,
+    /// Named places on the world map (YAML: `name: [x, y]` or `name: [x, y, theta]`), for
+    /// `--goal PLACE` and the console's place buttons. Each place is checked against the world
+    /// map before anything starts: one outside free space, or nearer a wall than the planner's
+    /// robot radius, is refused by name with its distance to the wall.
+    #[arg(long, value_name = "FILE")]
+    pub places: Option<PathBuf>,
     /// Legs to drive: 1 goes to the goal; 2 goes there and back to the start; and so on
     /// (a longer mission for the pipeline benchmark).
     #[arg(long, default_value_t = 1, value_name = "N")]
@@ -154,10 +161,24 @@ fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
         None => default_start
             .ok_or_else(|| UsageError("--start X,Y,THETA is needed with --world".into()))?,
     };
+    let places = args
+        .places
+        .as_deref()
+        .map(|f| destination::load_places(Some(f)).map_err(|e| UsageError(format!("--places: {e}"))))
+        .transpose()?;
     let goal = match &args.goal {
-        Some(s) => {
+        Some(s) if s.contains(',') => {
             let v = parse_numbers("goal", s, 2)?;
             [v[0], v[1]]
+        }
+        Some(name) => {
+            let places = places.as_ref().ok_or_else(|| {
+                UsageError(format!("--goal {name}: a place name needs --places FILE (or give X,Y)"))
+            })?;
+            let p = places
+                .get(name)
+                .map_err(|e| UsageError(format!("--goal: {e}")))?;
+            [p.x, p.y]
         }
         None => {
             default_goal.ok_or_else(|| UsageError("--goal X,Y is needed with --world".into()))?
@@ -187,6 +208,22 @@ fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
             .and_then(|v| v.as_float())
             .unwrap_or(d)
     };
+    if let Some(places) = &places {
+        // The planner's dilation, as the run will use it (a `--set` override included).
+        let mut radius = num(cfg.get("planner"), "robot_radius_m", 0.20);
+        for o in &args.overrides {
+            if let Ok((key, value)) = parse_override(o) {
+                if key == ["planner", "robot_radius_m"] {
+                    radius = value.as_float().unwrap_or(radius);
+                }
+            }
+        }
+        let problems = places.check(&map, radius);
+        if !problems.is_empty() {
+            let lines: Vec<String> = problems.into_iter().map(|p| p.message).collect();
+            return Err(UsageError(format!("--places: {}", lines.join("; "))).into());
+        }
+    }
     let chair = controller.and_then(|c| c.get("chair"));
     let lookahead = num(chair, "com_offset_m", 0.12) + num(controller, "lookahead_l_m", 0.15);
     Ok(Plan {

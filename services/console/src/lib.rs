@@ -3,16 +3,22 @@
 //! trajectory so far and the status of every service; a click on a free point sets the goal,
 //! a large button stops and resumes the chair.
 //!
-//! This library is the pure part: parsing and checking what the page sends ([`parse_goal`],
-//! [`check_goal`], [`parse_stop`]), building the JSON snapshot pushed to the page
-//! ([`ConsoleState`]), and encoding the grid as a PNG ([`grid_png`]). `main.rs` wires it to
-//! the topics and to the HTTP server. The page can only write two things: a goal and a stop;
-//! [`guard`] decides which requests are answered at all (host, origin, content type, a cap on
-//! connections).
+//! The pure part: parsing and checking what the page sends ([`parse_goal`], [`check_goal`],
+//! [`parse_stop`]), building the JSON snapshot pushed to the page ([`ConsoleState`]), and
+//! encoding the grid as a PNG ([`grid_png`]). Around it: the `[console]` section and the
+//! network token ([`config`]); the state the IPC loop and the HTTP threads share ([`hub`]);
+//! the HTTP side ([`http`]); the loop that answers the page's goals and stops and pushes the
+//! snapshots ([`service`]). The page can only write two things: a goal and a stop; [`guard`]
+//! decides which requests are answered at all (host, origin, content type, a token for other
+//! machines, a cap on connections).
 //!
 //! Run: `wheelchair-console run [--listen 127.0.0.1:8080]`, then open the address.
 
+pub mod config;
 pub mod guard;
+pub mod http;
+pub mod hub;
+pub mod service;
 
 use serde::Serialize;
 use shared_types::map::GridMap;
