@@ -145,7 +145,11 @@ mod tests {
         let e = goal_destination(&words(&["nowhere"]), Some(f.path())).unwrap_err();
         assert_eq!(e.0, "no place named \"nowhere\" (known: kitchen, bath)");
         let e = goal_destination(&words(&["kitchen"]), None).unwrap_err();
-        assert!(e.0.contains("give --places FILE or set WHEELCHAIR_PLACES"), "{}", e.0);
+        assert!(
+            e.0.contains("give --places FILE or set WHEELCHAIR_PLACES"),
+            "{}",
+            e.0
+        );
         let e = goal_destination(&words(&["1", "nan"]), None).unwrap_err();
         assert!(e.0.contains("not finite"), "{}", e.0);
         let e = goal_destination(&words(&["1", "2", "3", "4"]), None).unwrap_err();

@@ -164,7 +164,9 @@ fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
     let places = args
         .places
         .as_deref()
-        .map(|f| destination::load_places(Some(f)).map_err(|e| UsageError(format!("--places: {e}"))))
+        .map(|f| {
+            destination::load_places(Some(f)).map_err(|e| UsageError(format!("--places: {e}")))
+        })
         .transpose()?;
     let goal = match &args.goal {
         Some(s) if s.contains(',') => {
@@ -173,7 +175,9 @@ fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
         }
         Some(name) => {
             let places = places.as_ref().ok_or_else(|| {
-                UsageError(format!("--goal {name}: a place name needs --places FILE (or give X,Y)"))
+                UsageError(format!(
+                    "--goal {name}: a place name needs --places FILE (or give X,Y)"
+                ))
             })?;
             let p = places
                 .get(name)
