@@ -5,8 +5,8 @@
 //!   pointers, no `usize`, no `bool`, explicit padding, compile-time size assertions).
 //! * [`topics`]: typed topic constants carrying their quality of service, resolved under the
 //!   `WHEELCHAIR_NS` namespace prefix so parallel runs never see each other.
-//! * [`map`]: the ROS `map_server` map format (PGM + YAML) to and from [`map::GridMap`] and the
-//!   [`msg::OccupancyGrid`] message.
+//! * [`map`]: the ROS `map_server` map format (YAML + PGM or PNG) to and from [`map::GridMap`]
+//!   and the [`msg::OccupancyGrid`] message.
 //! * [`carmen`]: CARMEN text logs (`FLASER`, `ODOM`), the one reader and the one beam-angle
 //!   rule the mapper, the localizer and the sensor's replay share.
 //! * [`time`]: `CLOCK_MONOTONIC` nanoseconds, the one clock all processes on the host share.
