@@ -619,3 +619,29 @@ fn the_shipped_maps_still_load() {
         assert!(m.cells.iter().any(|&v| GridMap::is_free_value(v)), "{name}");
     }
 }
+
+#[test]
+fn palette_pngs_and_deep_pgms_load() {
+    let dir = tempfile::tempdir().unwrap();
+    // A palette of black, white and map_saver's unknown grey; index 3 is transparent black.
+    let file = std::io::BufWriter::new(std::fs::File::create(dir.path().join("p.png")).unwrap());
+    let mut enc = png::Encoder::new(file, 4, 1);
+    enc.set_color(png::ColorType::Indexed);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_palette(vec![0, 0, 0, 255, 255, 255, 205, 205, 205, 0, 0, 0]);
+    enc.set_trns(vec![255, 255, 255, 0]);
+    let mut w = enc.write_header().unwrap();
+    w.write_image_data(&[0, 1, 2, 3]).unwrap();
+    w.finish().unwrap();
+    let m = GridMap::load_yaml(yaml_for(dir.path(), "p.png", "mode: scale\n")).unwrap();
+    assert_eq!(top_row(&m), "#.s?");
+    // A binary PGM with maxval 1000: two big-endian bytes a sample.
+    std::fs::write(
+        dir.path().join("d.pgm"),
+        b"P5\n3 1\n1000\n\x00\x00\x03\xe8\x03\x20",
+    )
+    .unwrap();
+    let m = GridMap::load_yaml(yaml_for(dir.path(), "d.pgm", "")).unwrap();
+    // 0, 1000 (white), 800: p 0.2, just above free_thresh 0.196.
+    assert_eq!(top_row(&m), "#.?");
+}
