@@ -2,7 +2,8 @@
 //! namespace and temporary directory, starts the real binaries with that namespace, kills them
 //! when the test ends (even on panic), and removes the namespace's shared-memory files;
 //! [`feed`] fills the messages a test publishes, [`process`] looks at processes from the outside, [`supervisor`] drives `wheelchair up` with
-//! probe stand-ins, and [`mission`] runs whole simulated missions.
+//! probe stand-ins, [`mission`] runs whole simulated missions, and [`webdriver`] drives
+//! headless Chromium for the console's browser tests.
 //!
 //! Binaries are found next to the test executable's parent directory (`target/<profile>/`), so
 //! build them first: `cargo build --workspace --bins`.
@@ -12,6 +13,7 @@ pub mod feed;
 pub mod mission;
 pub mod process;
 pub mod supervisor;
+pub mod webdriver;
 
 pub use env::{bin, bin_dir, cannot_check, data_dir, deploy_dir, serial, wait_for, TestEnv};
 pub use mission::mission;

@@ -12,15 +12,13 @@
 //! the test fails in CI (`CI=true`) and, on a fresh machine with only the Rust toolchain, says
 //! so and checks nothing.
 
-use serde_json::{json, Value};
 use shared_types::map::GridMap;
 use shared_types::msg::{Path as PathMsg, PathStatus, StopRequest, TruthPose};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
-use std::net::TcpListener;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use wheelchair_runtime::Subscriber;
+use wheelchair_tests::webdriver::{free_port, Driver};
 use wheelchair_tests::TestEnv;
 
 /// A free point of the default world, 2.5 m from the start in the same room (see
@@ -29,166 +27,25 @@ const FREE_GOAL: [f64; 2] = [3.6, 1.6];
 /// A point on a piece of furniture (a large table) in the start room.
 const WALL: [f64; 2] = [1.7, 1.2];
 
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free local port")
+/// The viewport position of map point (x, y) on the page's canvas.
+fn map_point(driver: &Driver, x: f64, y: f64) -> (f64, f64) {
+    let v = driver.script(&format!(
+        "const p = window.mapToCanvas({x}, {y}); if (!p) return null; \
+         const r = document.getElementById('map').getBoundingClientRect(); \
+         return [r.left + p[0], r.top + p[1]];"
+    ));
+    let a = v
+        .as_array()
+        .unwrap_or_else(|| panic!("the page has no map view yet: {v}"));
+    (a[0].as_f64().unwrap(), a[1].as_f64().unwrap())
 }
 
-/// A minimal W3C WebDriver client over HTTP.
-struct Driver {
-    agent: ureq::Agent,
-    base: String,
-    session: String,
-    process: Child,
-}
-
-impl Driver {
-    fn start() -> Option<Self> {
-        let exe = ["chromedriver", "chromium-driver"]
-            .into_iter()
-            .find(|e| Command::new(e).arg("--version").output().is_ok())?;
-        let port = free_port();
-        let process = Command::new(exe)
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start chromedriver");
-        let agent: ureq::Agent = ureq::Agent::config_builder()
-            .http_status_as_error(false)
-            .timeout_global(Some(Duration::from_secs(60)))
-            .build()
-            .into();
-        let base = format!("http://127.0.0.1:{port}");
-        let deadline = Instant::now() + Duration::from_secs(20);
-        while agent.get(&format!("{base}/status")).call().is_err() {
-            assert!(
-                Instant::now() < deadline,
-                "chromedriver did not answer within 20 s"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let mut d = Self {
-            agent,
-            base,
-            session: String::new(),
-            process,
-        };
-        let binary = ["/usr/bin/chromium", "/usr/bin/chromium-browser"]
-            .into_iter()
-            .find(|p| std::path::Path::new(p).exists());
-        let mut options = json!({"args": ["--headless=new", "--no-sandbox", "--disable-gpu",
-            "--disable-dev-shm-usage", "--window-size=1000,760"]});
-        if let Some(b) = binary {
-            options["binary"] = json!(b);
-        }
-        let r = d.post(
-            "/session",
-            json!({"capabilities": {"alwaysMatch": {"browserName": "chrome",
-                "goog:chromeOptions": options}}}),
-        );
-        d.session = r["sessionId"]
-            .as_str()
-            .unwrap_or_else(|| panic!("no WebDriver session: {r}"))
-            .to_string();
-        Some(d)
-    }
-
-    fn request(&self, method: &str, path: &str, body: Option<Value>) -> Value {
-        let url = if path.starts_with("/session") && !self.session.is_empty() {
-            format!("{}/session/{}{}", self.base, self.session, &path[8..])
-        } else {
-            format!("{}{}", self.base, path)
-        };
-        let resp = match (method, body) {
-            ("GET", _) => self.agent.get(&url).call(),
-            ("DELETE", _) => self.agent.delete(&url).call(),
-            (_, b) => self.agent.post(&url).send_json(b.unwrap_or(json!({}))),
-        };
-        let mut resp = resp.unwrap_or_else(|e| panic!("WebDriver {method} {path}: {e}"));
-        let v: Value = resp
-            .body_mut()
-            .with_config()
-            .limit(64 << 20)
-            .read_json()
-            .unwrap_or_else(|e| panic!("WebDriver {method} {path}: bad JSON: {e}"));
-        assert!(
-            v["value"].get("error").is_none(),
-            "WebDriver {method} {path}: {}",
-            v["value"]
-        );
-        v["value"].clone()
-    }
-
-    fn post(&self, path: &str, body: Value) -> Value {
-        self.request("POST", path, Some(body))
-    }
-
-    fn script(&self, js: &str) -> Value {
-        self.post("/session/execute/sync", json!({"script": js, "args": []}))
-    }
-
-    /// Clicks the viewport point (x, y), CSS pixels, with a mouse.
-    fn click_at(&self, x: f64, y: f64) {
-        self.post(
-            "/session/actions",
-            json!({"actions": [{"type": "pointer", "id": "mouse",
-                "parameters": {"pointerType": "mouse"}, "actions": [
-                {"type": "pointerMove", "duration": 0, "origin": "viewport",
-                 "x": x.round() as i64, "y": y.round() as i64},
-                {"type": "pointerDown", "button": 0},
-                {"type": "pointerUp", "button": 0}]}]}),
-        );
-        self.request("DELETE", "/session/actions", None);
-    }
-
-    /// The viewport position of map point (x, y) on the page's canvas.
-    fn map_point(&self, x: f64, y: f64) -> (f64, f64) {
-        let v = self.script(&format!(
-            "const p = window.mapToCanvas({x}, {y}); if (!p) return null; \
-             const r = document.getElementById('map').getBoundingClientRect(); \
-             return [r.left + p[0], r.top + p[1]];"
-        ));
-        let a = v
-            .as_array()
-            .unwrap_or_else(|| panic!("the page has no map view yet: {v}"));
-        (a[0].as_f64().unwrap(), a[1].as_f64().unwrap())
-    }
-
-    fn message(&self) -> String {
-        self.script("return document.getElementById('message').textContent;")
-            .as_str()
-            .unwrap_or_default()
-            .to_string()
-    }
-
-    fn wait_script(&self, timeout: Duration, what: &str, js: &str) -> Value {
-        let deadline = Instant::now() + timeout;
-        loop {
-            let v = self.script(js);
-            if !v.is_null() && v != json!(false) {
-                return v;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "timed out after {timeout:?} waiting for {what}"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-}
-
-impl Drop for Driver {
-    fn drop(&mut self) {
-        if !self.session.is_empty() {
-            let url = format!("{}/session/{}", self.base, self.session);
-            let _ = self.agent.delete(&url).call();
-        }
-        let _ = self.process.kill();
-        let _ = self.process.wait();
-    }
+fn message(driver: &Driver) -> String {
+    driver
+        .script("return document.getElementById('message').textContent;")
+        .as_str()
+        .unwrap_or_default()
+        .to_string()
 }
 
 fn latest_truth(sub: &Subscriber<TruthPose>, last: &mut Option<TruthPose>) -> Option<TruthPose> {
@@ -276,7 +133,7 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
         );
         std::thread::sleep(Duration::from_millis(200));
     }
-    driver.post("/session/url", json!({ "url": url }));
+    driver.open(&url);
     driver.wait_script(
         Duration::from_secs(90),
         "the page to show the map and a tracking pose",
@@ -285,15 +142,14 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
                    && img);",
     );
     std::thread::sleep(Duration::from_millis(500));
-    let shot = driver.request("GET", "/session/screenshot", None);
-    let png_bytes = base64_decode(shot.as_str().expect("screenshot"));
+    let png_bytes = driver.screenshot();
     let artifacts = wheelchair_tests::bin_dir().join("test-artifacts");
     std::fs::create_dir_all(&artifacts).unwrap();
     let shot_path = artifacts.join("console.png");
     std::fs::write(&shot_path, &png_bytes).unwrap();
     eprintln!("console screenshot: {}", shot_path.display());
-    let (wx, wy) = driver.map_point(WALL[0], WALL[1]);
-    let (fx, fy) = driver.map_point(FREE_GOAL[0], FREE_GOAL[1]);
+    let (wx, wy) = map_point(&driver, WALL[0], WALL[1]);
+    let (fx, fy) = map_point(&driver, FREE_GOAL[0], FREE_GOAL[1]);
     let (wall_px, free_px) = (pixel(&png_bytes, wx, wy), pixel(&png_bytes, fx, fy));
     assert!(
         wall_px.iter().all(|&c| c < 100),
@@ -334,7 +190,7 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
         assert!(
             Instant::now() < deadline,
             "no path after the click on a free point; page says: {}",
-            driver.message()
+            message(&driver)
         );
         std::thread::sleep(Duration::from_millis(20));
     };
@@ -413,14 +269,9 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
     std::thread::sleep(Duration::from_millis(700));
     let t = latest_truth(&truth, &mut last).unwrap();
     assert!(t.v.abs() < 0.01, "moving again while stopped: {t:?}");
-    assert!(driver.message().contains("STOPPED"), "{}", driver.message());
+    assert!(message(&driver).contains("STOPPED"), "{}", message(&driver));
     // The page on the way, stopped by the rider, with its path: the README's screenshot.
-    let shot = driver.request("GET", "/session/screenshot", None);
-    std::fs::write(
-        artifacts.join("console-stopped.png"),
-        base64_decode(shot.as_str().expect("screenshot")),
-    )
-    .unwrap();
+    std::fs::write(artifacts.join("console-stopped.png"), driver.screenshot()).unwrap();
 
     // RESUME, and the chair reaches the clicked point.
     driver.click_at(sx, sy);
@@ -435,31 +286,8 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
             "the chair did not reach the clicked goal {FREE_GOAL:?}: at ({:.2}, {:.2}); page: {}",
             t.x,
             t.y,
-            driver.message()
+            message(&driver)
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-}
-
-/// Standard base64 (the screenshot), without a crate for one call.
-fn base64_decode(s: &str) -> Vec<u8> {
-    let val = |c: u8| match c {
-        b'A'..=b'Z' => Some(c - b'A'),
-        b'a'..=b'z' => Some(c - b'a' + 26),
-        b'0'..=b'9' => Some(c - b'0' + 52),
-        b'+' => Some(62),
-        b'/' => Some(63),
-        _ => None,
-    };
-    let mut out = Vec::with_capacity(s.len() * 3 / 4);
-    let (mut acc, mut bits) = (0u32, 0);
-    for v in s.bytes().filter_map(val) {
-        acc = (acc << 6) | v as u32;
-        bits += 6;
-        if bits >= 8 {
-            bits -= 8;
-            out.push((acc >> bits) as u8);
-        }
-    }
-    out
 }
