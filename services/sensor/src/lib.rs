@@ -32,11 +32,16 @@
 //! | 6 | replay: odometry messages published; urg: malformed scans |
 //! | 7 | urg: failed connection attempts |
 //!
+//! [`service`] holds what the service does around the backends (config checks, backend
+//! selection, each loop's state and Health report, the `dump` and `check` commands); `main.rs`
+//! only moves messages between the topics and it.
+//!
 //! `Health::errors` is the sum of the error counters (slots 2, 4, 5, 7 for urg; 2 for sim).
 
 pub mod emulator;
 pub mod replay;
 pub mod scip;
+pub mod service;
 pub mod sim;
 pub mod urg;
 
