@@ -172,6 +172,15 @@ impl Default for ControllerConfig {
 }
 
 impl ControllerConfig {
+    /// What `check-config` says about a valid config: where P_l is and the poles.
+    pub fn summary(&self) -> String {
+        format!(
+            "P_l {:.3} m ahead of the axle, poles {:?}",
+            self.chair.com_offset_m + self.lookahead_l_m,
+            self.poles
+        )
+    }
+
     /// Proportional gain K_p = p1 * p2 of each output channel, 1/s^2.
     pub fn kp(&self) -> f64 {
         self.poles[0] * self.poles[1]
@@ -288,6 +297,18 @@ impl ControllerConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_check_summary_places_p_l_and_gives_the_poles() {
+        let cfg = ControllerConfig::default();
+        let s = cfg.summary();
+        let d = cfg.chair.com_offset_m + cfg.lookahead_l_m;
+        assert!(
+            s.starts_with(&format!("P_l {d:.3} m ahead of the axle")),
+            "{s}"
+        );
+        assert!(s.ends_with(&format!("poles {:?}", cfg.poles)), "{s}");
+    }
 
     #[test]
     fn defaults_validate_and_gains_follow_the_poles() {

@@ -49,6 +49,20 @@ pub struct WheelCommandOut {
     pub tracking_error_m: f64,
 }
 
+impl WheelCommandOut {
+    /// An explicit stop with no origin: what the service leaves the wheels with when it ends.
+    pub fn shutdown_stop() -> Self {
+        Self {
+            omega: [0.0; 2],
+            stop: true,
+            reason: None,
+            origin: None,
+            eta: [0.0; 2],
+            tracking_error_m: 0.0,
+        }
+    }
+}
+
 /// Health counter indices (`Health::counters[i]`), documented in the crate docs.
 pub mod counter {
     /// Ticks (wheel commands computed).

@@ -92,6 +92,32 @@ pub enum TrackError {
     /// The path has fewer than two distinct points or more than a path message holds.
     #[error("path must have 2..={PATH_CAPACITY} points, has {0}")]
     PathSize(usize),
+    /// The pose latency is negative or not a number.
+    #[error("--pose-latency-ms {0}: must be >= 0")]
+    PoseLatency(f64),
+}
+
+/// The points of the reference `name`: one of the seed's paths ([`SeedPath::from_name`]), else
+/// a path file ([`read_path_file`]).
+pub fn reference_points(name: &str) -> Result<Vec<[f64; 2]>, TrackError> {
+    match SeedPath::from_name(name) {
+        Some(p) => Ok(p.points()),
+        None => read_path_file(std::path::Path::new(name)),
+    }
+}
+
+impl TrackSettings {
+    /// The default settings with localizer poses `latency_ms` old when they arrive (the
+    /// `track --pose-latency-ms` option; must be finite and >= 0).
+    pub fn with_pose_latency_ms(latency_ms: f64) -> Result<Self, TrackError> {
+        if !(latency_ms.is_finite() && latency_ms >= 0.0) {
+            return Err(TrackError::PoseLatency(latency_ms));
+        }
+        Ok(Self {
+            pose_latency_s: latency_ms * 1e-3,
+            ..Default::default()
+        })
+    }
 }
 
 /// Reads a path file: one `x y` (or `x,y`) pair in metres per line, `#` starts a comment.
@@ -194,6 +220,64 @@ pub struct TrackReport {
     pub final_goal_distance_m: f64,
     /// Control ticks the figures cover.
     pub ticks: u64,
+}
+
+/// The options of the `track` subcommand (`wheelchair-controller track --help`).
+#[derive(Clone, Debug, PartialEq, clap::Args)]
+pub struct TrackArgs {
+    /// `line`, `cosine`, `exponential` (the seed's paths, ch. 13.1) or a file of `x y` lines
+    /// in metres.
+    #[arg(long)]
+    pub reference: String,
+    /// Config file with a [controller] section (default: built-in defaults).
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Age of each localizer pose when it reaches the controller, ms.
+    #[arg(long, default_value_t = 100.0)]
+    pub pose_latency_ms: f64,
+    /// Print JSON: {"mse_cm2", "max_error_m", "max_wheel_speed_rad_s", "duration_s",
+    /// "goal_reached", "max_heading_error_rad", "max_axle_off_path_m",
+    /// "rms_axle_off_path_m", "final_heading_error_rad", ...}.
+    #[arg(long)]
+    pub json: bool,
+    /// Track as the service does by default (`axle_on_path = true`: P_l follows the path
+    /// moved d + L ahead, the axle centre the path) instead of the seed's formulation (P_l
+    /// on the path), which the seed's figure of merit, the MSE of P_l, is defined for.
+    /// `track` sets `axle_on_path` from this flag, whatever the config file says.
+    #[arg(long)]
+    pub axle_on_path: bool,
+}
+
+impl TrackArgs {
+    /// The tracking run these options ask for, with `cfg` (the `--config` file's section, or
+    /// the defaults) and its chair; `axle_on_path` is taken from the flag.
+    pub fn run(&self, mut cfg: ControllerConfig) -> Result<TrackReport, TrackError> {
+        cfg.axle_on_path = self.axle_on_path;
+        let points = reference_points(&self.reference)?;
+        let settings = TrackSettings::with_pose_latency_ms(self.pose_latency_ms)?;
+        track(&points, &cfg, &cfg.chair, &settings)
+    }
+}
+
+impl TrackReport {
+    /// The one-line text report of `track` for the reference named `reference`.
+    pub fn summary(&self, reference: &str) -> String {
+        format!(
+            "{reference}: MSE {:.3} cm^2, max error {:.3} m (P_l), axle off the path {:.3} m RMS, \
+             {:.3} m max, max wheel speed {:.2} rad/s, {:.1} s, goal {}",
+            self.mse_cm2,
+            self.max_error_m,
+            self.rms_axle_off_path_m,
+            self.max_axle_off_path_m,
+            self.max_wheel_speed_rad_s,
+            self.duration_s,
+            if self.goal_reached {
+                "reached"
+            } else {
+                "NOT reached"
+            }
+        )
+    }
 }
 
 /// Runs the controller along `points` against the model chair `chair`.
@@ -397,6 +481,111 @@ fn axle_against_path(curve: &crate::curve::Curve, plant: &Plant) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn references_by_seed_name_or_file() {
+        assert_eq!(
+            reference_points("cosine").unwrap(),
+            SeedPath::Cosine.points()
+        );
+        let mut f = temp_file("ref.txt");
+        std::io::Write::write_all(&mut f.1, b"0 0\n1 0.5\n").unwrap();
+        let name = f.0.display().to_string();
+        assert_eq!(
+            reference_points(&name).unwrap(),
+            vec![[0.0, 0.0], [1.0, 0.5]]
+        );
+        assert!(matches!(
+            reference_points("no-such-path.txt"),
+            Err(TrackError::PathFile(_))
+        ));
+    }
+
+    /// A new file `name` in a directory of this test process under the system's temp dir.
+    fn temp_file(name: &str) -> (std::path::PathBuf, std::fs::File) {
+        let dir = std::env::temp_dir().join(format!("wheelchair-track-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(name);
+        let f = std::fs::File::create(&p).unwrap();
+        (p, f)
+    }
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        track: TrackArgs,
+    }
+
+    #[test]
+    fn the_track_options_default_to_the_seed_formulation_and_100_ms() {
+        use clap::Parser;
+        let a = Cli::parse_from(["track", "--reference", "line"]).track;
+        assert_eq!(a.reference, "line");
+        assert_eq!(
+            (a.pose_latency_ms, a.json, a.axle_on_path),
+            (100.0, false, false)
+        );
+        assert_eq!(a.config, None);
+        // The flag, not the config, decides `axle_on_path`.
+        let cfg = ControllerConfig {
+            axle_on_path: true,
+            ..Default::default()
+        };
+        let bad = TrackArgs {
+            reference: "no-such-path.txt".into(),
+            ..a.clone()
+        };
+        assert!(matches!(bad.run(cfg.clone()), Err(TrackError::PathFile(_))));
+        let late = TrackArgs {
+            pose_latency_ms: -5.0,
+            ..a
+        };
+        assert!(matches!(late.run(cfg), Err(TrackError::PoseLatency(_))));
+    }
+
+    #[test]
+    fn the_pose_latency_must_be_a_non_negative_number() {
+        let s = TrackSettings::with_pose_latency_ms(100.0).unwrap();
+        assert!((s.pose_latency_s - 0.1).abs() < 1e-12);
+        assert_eq!(s.pi_period_s, TrackSettings::default().pi_period_s);
+        assert_eq!(
+            TrackSettings::with_pose_latency_ms(0.0)
+                .unwrap()
+                .pose_latency_s,
+            0.0
+        );
+        for bad in [-1.0, f64::NAN, f64::INFINITY] {
+            let e = TrackSettings::with_pose_latency_ms(bad).unwrap_err();
+            assert!(e.to_string().starts_with("--pose-latency-ms"), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_text_report_names_the_reference_and_the_goal() {
+        let r = TrackReport {
+            mse_cm2: 0.69079,
+            max_error_m: 0.0399,
+            max_wheel_speed_rad_s: 3.928,
+            duration_s: 20.42,
+            goal_reached: true,
+            max_heading_error_rad: 0.05,
+            max_axle_off_path_m: 0.039,
+            rms_axle_off_path_m: 0.022,
+            final_heading_error_rad: 0.0,
+            final_goal_distance_m: 0.0,
+            ticks: 1021,
+        };
+        assert_eq!(
+            r.summary("cosine"),
+            "cosine: MSE 0.691 cm^2, max error 0.040 m (P_l), axle off the path 0.022 m RMS, \
+             0.039 m max, max wheel speed 3.93 rad/s, 20.4 s, goal reached"
+        );
+        let missed = TrackReport {
+            goal_reached: false,
+            ..r
+        };
+        assert!(missed.summary("line").ends_with("goal NOT reached"));
+    }
 
     /// The seed's formulation: P_l itself on the path (y_ref on it, eq. 7.25-7.26).
     fn seed_config() -> ControllerConfig {

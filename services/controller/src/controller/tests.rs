@@ -620,3 +620,10 @@ fn blocked_the_mode_is_a_turn_on_the_spot_or_an_obstacle_stop_that_ends_it() {
     assert_eq!(c.mode(), Mode::Moving(Move::Tracking));
     assert_eq!(c.blockage, None);
 }
+
+#[test]
+fn the_shutdown_command_is_an_explicit_stop_at_zero() {
+    let s = WheelCommandOut::shutdown_stop();
+    assert!(s.stop && s.omega == [0.0; 2] && s.eta == [0.0; 2]);
+    assert_eq!((s.reason, s.origin), (None, None));
+}
