@@ -9,6 +9,8 @@
 //! * [`mapper`]: the live mapper: scans matched to the localizer's poses by time stamp, the
 //!   mapping and navigation modes, when to save.
 //! * [`persist`]: atomic save (PGM + YAML for map_server, plus raw log-odds) and reload.
+//! * [`service`]: what the service decides around the mapper: the map it starts from, the saves
+//!   of the live map, its Health counters and state.
 //! * [`build`]: offline map building from CARMEN corrected logs (read by
 //!   [`shared_types::carmen`]), PNG rendering.
 //!
@@ -24,6 +26,7 @@ pub mod insert;
 pub mod logodds;
 pub mod mapper;
 pub mod persist;
+pub mod service;
 
 pub use config::{MapperConfig, Mode};
 pub use grid::OccupancyMap;
