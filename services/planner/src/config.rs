@@ -5,6 +5,11 @@
 use crate::harmonic::SolverConfig;
 use crate::path::PathConfig;
 use serde::Deserialize;
+use std::path::Path;
+use wheelchair_runtime::cli::load_checked;
+
+/// The config file section this service reads.
+pub const SECTION: &str = "planner";
 
 /// The `[planner]` section of the service configuration. Every key is optional.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -93,6 +98,13 @@ pub struct ConfigError {
 }
 
 impl PlannerConfig {
+    /// Reads the `[planner]` section of the config at `path` (built-in defaults without one)
+    /// and checks its ranges: an unknown key or a value out of range is a config error (exit
+    /// code 2) that names the file and the key, for `run`, `check-config` and `plan` alike.
+    pub fn load(path: Option<&Path>) -> Result<Self, wheelchair_runtime::config::ConfigError> {
+        load_checked(path, SECTION, Self::validate)
+    }
+
     /// Checks ranges that serde cannot.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |key, reason: &str| {
@@ -215,5 +227,28 @@ mod tests {
             ..Default::default()
         };
         assert!(cfg.validate().is_ok());
+    }
+
+    #[test]
+    fn load_names_the_file_section_and_key_of_a_bad_value() {
+        assert_eq!(PlannerConfig::load(None).unwrap(), PlannerConfig::default());
+        let path = std::env::temp_dir().join(format!("planner-load-{}.toml", std::process::id()));
+        std::fs::write(&path, "[planner]\nsor_omega = 2.5\n").unwrap();
+        let err = PlannerConfig::load(Some(&path)).unwrap_err().to_string();
+        std::fs::write(&path, "[planner]\nrobot_radius = 0.3\n").unwrap();
+        let unknown = PlannerConfig::load(Some(&path)).unwrap_err().to_string();
+        std::fs::write(&path, "[planner]\nrobot_radius_m = 0.3\n").unwrap();
+        let ok = PlannerConfig::load(Some(&path));
+        std::fs::remove_file(&path).unwrap();
+        let file = path.display().to_string();
+        assert!(
+            err.contains(&file) && err.contains("[planner] key `sor_omega`"),
+            "{err}"
+        );
+        assert!(
+            unknown.contains(&file) && unknown.contains("robot_radius"),
+            "{unknown}"
+        );
+        assert_eq!(ok.unwrap().robot_radius_m, 0.3);
     }
 }

@@ -21,7 +21,11 @@
 //!   a path is retried), with the `[planner]` config section.
 //! * [`worker`] — the thread that runs the state machine and every solve, so the service loop
 //!   never waits for one; a newer goal supersedes a running solve at its next cycle.
-//! * [`config`] — the `[planner]` section: keys, defaults, ranges.
+//! * [`config`] — the `[planner]` section: keys, defaults, ranges, and its checked load.
+//! * [`service`] — the service loop's decisions: which grids become maps, how an outcome
+//!   fills a `Path` sample, the Health state.
+//! * [`offline`] — the `plan` command: one request on a map file, as JSON or one line, and
+//!   its PNG.
 //! * [`render`] — PNG of map, configuration space, potential and path.
 //! * [`synthetic`] — corridors, mazes and office floors for tests and benchmarks.
 //!
@@ -37,9 +41,11 @@ pub mod config;
 pub mod cspace;
 pub mod harmonic;
 pub mod multigrid;
+pub mod offline;
 pub mod pair;
 pub mod path;
 pub mod planner;
 pub mod render;
+pub mod service;
 pub mod synthetic;
 pub mod worker;
