@@ -136,6 +136,10 @@ pub const GOAL: Topic<Goal> = Topic::new("goal", Qos::state(2));
 pub const WHEEL_COMMAND: Topic<WheelCommand> = Topic::new("wheel_command", Qos::stream(4));
 /// Motor state, from the actuator.
 pub const MOTOR_STATE: Topic<MotorState> = Topic::new("motor_state", Qos::state(4));
+/// "I am here": a pose given by hand (the carer's console, `wheelchair pose`); the localizer
+/// restarts its filter around it, converging (`global`) until the scans confirm it. A stream: a
+/// localizer started later never applies an old one.
+pub const INITIAL_POSE: Topic<PoseEstimate> = Topic::new("initial_pose", Qos::stream(2));
 /// Rider stop/resume requests (console).
 pub const STOP: Topic<StopRequest> = Topic::new("stop", Qos::state(2));
 /// Simulation: true pose from `wheelchair-world`.

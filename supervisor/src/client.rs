@@ -2,14 +2,14 @@
 //! opens a short-lived runtime node in the namespace, reads or writes one topic, and waits a
 //! bounded time for the answer.
 
-use shared_types::msg::{read_str, write_str, Goal};
+use shared_types::msg::{read_str, write_str, Goal, PoseStatus};
 use shared_types::supervisor::{self as sv, RequestKind, SupervisedState, SupervisorStatus};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
 use std::path::Path;
 use std::time::{Duration, Instant};
 use wheelchair::machine::status_row;
-use wheelchair::{destination, report};
+use wheelchair::{destination, hand_pose, report};
 use wheelchair::{Backend, Service};
 use wheelchair_runtime::{Runtime, Subscriber, UsageError};
 
@@ -153,6 +153,66 @@ pub fn restart(service: &str, backend: Option<&str>, timeout_s: f64) -> anyhow::
             timeout.as_secs_f64()
         ),
     }
+}
+
+/// `wheelchair pose X Y THETA`: send the pose, then report the localizer's answer: a pose near
+/// it stamped after the request (`global`: converging), then `tracking`.
+pub fn pose(
+    x: &str,
+    y: &str,
+    theta: &str,
+    std_xy: f64,
+    std_theta: f64,
+    wait: f64,
+) -> anyhow::Result<()> {
+    let request =
+        hand_pose::pose_request(x, y, theta, std_xy, std_theta).map_err(|e| UsageError(e.0))?;
+    let wait = wait_s("wait-s", wait)?;
+    let rt = cli_runtime("pose")?;
+    let poses = rt.subscriber(&topics::POSE)?;
+    let out = rt.publisher(&topics::INITIAL_POSE)?;
+    let sent = monotonic_ns();
+    out.send_copy(None, sent, &request)?;
+    println!(
+        "pose sent: ({:.3}, {:.3}) heading {:.3} rad, spread {std_xy:.2} m / {std_theta:.2} rad",
+        request.x, request.y, request.theta
+    );
+    let deadline = Instant::now() + wait;
+    let mut taken = false;
+    while Instant::now() < deadline {
+        while let Some(p) = poses.take()? {
+            if p.header.stamp_ns < sent {
+                continue;
+            }
+            let near = (p.x - request.x).hypot(p.y - request.y) <= 3.0 * std_xy;
+            match p.status() {
+                PoseStatus::Global if !taken && near => {
+                    taken = true;
+                    println!("localizer restarted there: converging");
+                }
+                PoseStatus::Tracking if taken || near => {
+                    println!(
+                        "tracking at ({:.3}, {:.3}) heading {:.3} rad",
+                        p.x, p.y, p.theta
+                    );
+                    return Ok(());
+                }
+                _ => {}
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if taken {
+        anyhow::bail!(
+            "the localizer took the pose but the scans did not confirm it within {} s \
+             (it keeps converging; see `wheelchair status`)",
+            wait.as_secs_f64()
+        )
+    }
+    anyhow::bail!(
+        "no localizer took the pose within {} s (is the pipeline running?)",
+        wait.as_secs_f64()
+    )
 }
 
 /// `wheelchair places`: the named places, one per line.

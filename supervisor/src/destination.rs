@@ -67,11 +67,11 @@ pub fn goal_destination(
             Ok(place.into())
         }
         [x, y, rest @ ..] if rest.len() <= 1 => Ok(Destination {
-            x: parse_coordinate("X", "metres", x)?,
-            y: parse_coordinate("Y", "metres", y)?,
+            x: parse_coordinate("goal X", "metres", x)?,
+            y: parse_coordinate("goal Y", "metres", y)?,
             theta: rest
                 .first()
-                .map(|t| parse_coordinate("THETA", "radians", t))
+                .map(|t| parse_coordinate("goal THETA", "radians", t))
                 .transpose()?,
             place: None,
         }),

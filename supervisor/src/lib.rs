@@ -26,6 +26,7 @@
 pub mod config;
 pub mod cpu;
 pub mod destination;
+pub mod hand_pose;
 pub mod machine;
 pub mod notify;
 pub mod report;

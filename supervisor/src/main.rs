@@ -112,6 +112,32 @@ enum Cmd {
         #[arg(long, default_value_t = 15.0, value_name = "S")]
         wait_s: f64,
     },
+    /// "I am here": tell the localizer where the chair is, at (X, Y) in the map frame, metres,
+    /// heading THETA, radians. The localizer restarts around it and reports `global`
+    /// (converging; the chair does not drive) until the scans confirm it, then `tracking`.
+    ///
+    /// Waits for the localizer to take it and says when it tracks. Exit 2 on malformed numbers,
+    /// 1 when no localizer takes the pose within the wait.
+    Pose {
+        /// X in the map frame, metres.
+        #[arg(allow_hyphen_values = true)]
+        x: String,
+        /// Y in the map frame, metres.
+        #[arg(allow_hyphen_values = true)]
+        y: String,
+        /// Heading, radians (counter-clockwise from the map's x axis).
+        #[arg(allow_hyphen_values = true)]
+        theta: String,
+        /// How far off the position may be, metres (one standard deviation).
+        #[arg(long, default_value_t = wheelchair::hand_pose::DEFAULT_STD_XY_M, value_name = "M")]
+        std_xy: f64,
+        /// How far off the heading may be, radians (one standard deviation).
+        #[arg(long, default_value_t = wheelchair::hand_pose::DEFAULT_STD_THETA_RAD, value_name = "RAD")]
+        std_theta: f64,
+        /// How long to wait for the localizer to take the pose and confirm it, seconds.
+        #[arg(long, default_value_t = 10.0, value_name = "S")]
+        wait_s: f64,
+    },
     /// List the named places (`--places FILE`, else $WHEELCHAIR_PLACES), one per line: name,
     /// position and heading. Exit 2 when there is no places file or it is malformed.
     Places {
@@ -146,6 +172,14 @@ fn main() -> ExitCode {
             wait_s,
         } => client::goal(&target, places.as_deref(), wait_s),
         Cmd::Places { places } => client::places(places.as_deref()),
+        Cmd::Pose {
+            x,
+            y,
+            theta,
+            std_xy,
+            std_theta,
+            wait_s,
+        } => client::pose(&x, &y, &theta, std_xy, std_theta, wait_s),
     };
     wheelchair_runtime::exit_code("wheelchair", result)
 }

@@ -139,17 +139,17 @@ pub fn status_table(st: &SupervisorStatus, texts: &ServiceTexts, namespace: &str
 #[error("{0}")]
 pub struct GoalError(pub String);
 
-/// Parses goal coordinate `name` (`X`, `Y` or `THETA`): a finite decimal number. NaN,
-/// infinities and anything that is not a number are refused with a message naming the value.
+/// Parses coordinate `name` (`goal X`, `pose THETA`): a finite decimal number. NaN, infinities
+/// and anything that is not a number are refused with a message naming the value.
 pub fn parse_coordinate(name: &str, unit: &str, text: &str) -> Result<f64, GoalError> {
     let v: f64 = text.trim().parse().map_err(|_| {
         GoalError(format!(
-            "goal {name} {text:?} is not a number (expected {unit}, e.g. 1.5)"
+            "{name} {text:?} is not a number (expected {unit}, e.g. 1.5)"
         ))
     })?;
     if !v.is_finite() {
         return Err(GoalError(format!(
-            "goal {name} {text:?} is not finite: a goal needs real coordinates in {unit}"
+            "{name} {text:?} is not finite: real coordinates in {unit} are needed"
         )));
     }
     Ok(v)

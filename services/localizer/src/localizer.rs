@@ -14,6 +14,12 @@ use std::collections::VecDeque;
 /// 50 Hz).
 const ODOM_BUFFER: usize = 64;
 
+/// Consecutive updates in which the cloud around a pose given by hand must be converged and fit
+/// the scans before it is tracked: 1 s of scans at 10 Hz while the chair stands (it does not
+/// drive on a `global` pose), in which the scans pull the cloud from where the carer pressed to
+/// where the chair is.
+pub const HAND_CONFIRM_UPDATES: u32 = 10;
+
 /// Filter updates after an initial or restored pose during which a cloud not yet converged
 /// keeps the status tracking (its fit must still pass the lost test).
 const SETTLING_UPDATES: u32 = 5;
@@ -160,6 +166,12 @@ pub struct Localizer {
     tracked_w_slow: f64,
     /// Updates left in which a cloud around a given pose may still be wider than converged.
     settling_updates: u32,
+    /// The pending pose was given by hand ([`Localizer::set_pose_converging`]): it starts as
+    /// `global` and is only tracked once the scans confirm it.
+    pending_unconfirmed: bool,
+    /// Confirming updates still needed by a hand-given pose ([`HAND_CONFIRM_UPDATES`]); 0 when
+    /// none is being confirmed.
+    confirm_left: u32,
     /// Consecutive updates while lost with a converged cluster fitting at least
     /// `lost_fit_min` (see [`LOST_RECOVER_UPDATES`]).
     recover_streak: u32,
@@ -195,6 +207,8 @@ impl Localizer {
             last_update_stamp: 0,
             tracked_w_slow: 0.0,
             settling_updates: 0,
+            pending_unconfirmed: false,
+            confirm_left: 0,
             recover_streak: 0,
             first_update_due: true,
             blank: false,
@@ -280,6 +294,21 @@ impl Localizer {
     /// at once when a map is present, else when it arrives.
     pub fn set_pose(&mut self, pose: Pose, std_xy: f64, std_theta: f64) {
         self.pending_pose = Some((pose, std_xy, std_theta));
+        self.pending_unconfirmed = false;
+        if self.field.is_some() {
+            self.initialize();
+        }
+    }
+
+    /// "I am here": restarts the filter around a pose given by hand (the carer's console,
+    /// `wheelchair pose`) with the given spread, whatever the status was (lost included). The
+    /// status is [`PoseStatus::Global`] (converging: the controller does not drive, the mapper
+    /// does not fuse) until the cloud is compact and the scans fit it as a converged cloud must
+    /// ([`LocalizerConfig::converged_std_m`], `lost_fit_min`); a hand-given pose is a hint, not
+    /// a fact.
+    pub fn set_pose_converging(&mut self, pose: Pose, std_xy: f64, std_theta: f64) {
+        self.pending_pose = Some((pose, std_xy, std_theta));
+        self.pending_unconfirmed = true;
         if self.field.is_some() {
             self.initialize();
         }
@@ -299,8 +328,16 @@ impl Localizer {
             Some((pose, sxy, st)) => {
                 self.filter
                     .init_gaussian(pose, sxy, st, self.cfg.pose_particles);
-                self.status = PoseStatus::Tracking;
-                self.settling_updates = SETTLING_UPDATES;
+                if std::mem::take(&mut self.pending_unconfirmed) {
+                    self.status = PoseStatus::Global;
+                    self.settling_updates = 0;
+                    self.recover_streak = 0;
+                    self.confirm_left = HAND_CONFIRM_UPDATES;
+                } else {
+                    self.status = PoseStatus::Tracking;
+                    self.settling_updates = SETTLING_UPDATES;
+                    self.confirm_left = 0;
+                }
                 self.estimate = Estimate {
                     pose,
                     covariance: [sxy * sxy, 0.0, 0.0, 0.0, sxy * sxy, 0.0, 0.0, 0.0, st * st],
@@ -309,6 +346,7 @@ impl Localizer {
                 };
             }
             None => {
+                self.confirm_left = 0;
                 self.filter.init_uniform(field);
                 self.status = PoseStatus::Global;
                 self.estimate = self.filter.estimate();
@@ -693,7 +731,18 @@ impl Localizer {
             // averages start once it has settled.
             self.filter.reset_averages();
         }
-        let next = if converged && fit_ok {
+        let confirming = self.confirm_left > 0;
+        if confirming {
+            // A hand-given pose: tracked after HAND_CONFIRM_UPDATES good updates in a row.
+            self.confirm_left = if converged && fit_ok {
+                self.confirm_left - 1
+            } else {
+                HAND_CONFIRM_UPDATES
+            };
+        }
+        let next = if confirming && self.confirm_left > 0 {
+            PoseStatus::Global
+        } else if converged && fit_ok {
             PoseStatus::Tracking
         } else if settling && self.status == PoseStatus::Tracking {
             // A cloud around a given pose starts wider than the converged bounds (and its mean

@@ -76,6 +76,7 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
     let scans = rt.subscriber(&topics::SCAN)?;
     let odom = rt.subscriber(&topics::ODOMETRY)?;
     let grid = rt.subscriber(&topics::GRID)?;
+    let hand = rt.subscriber(&topics::INITIAL_POSE)?;
     let pose_out = rt.publisher(&topics::POSE)?;
     let timeout = svc.input_timeout();
     rt.set_state(ServiceState::Starting);
@@ -85,7 +86,8 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
             .input(&scans, Some(timeout))
             .input(&odom, Some(timeout))
             .input(&grid, None)
-            .input(&restore, None),
+            .input(&restore, None)
+            .input(&hand, None),
         |wake| {
             let now = monotonic_ns();
             svc.poll_field();
@@ -115,6 +117,12 @@ fn run(cfg: LocalizerConfig, config: Option<&Path>) -> anyhow::Result<()> {
                 Wake::Input(2) => {
                     if let Some(g) = grid.latest()? {
                         svc.on_grid(&g, now);
+                    }
+                }
+                Wake::Input(4) => {
+                    while let Some(p) = hand.take()? {
+                        // Refusals are logged and counted by the service.
+                        let _ = svc.on_hand_pose(&p);
                     }
                 }
                 Wake::Input(_) => {

@@ -51,6 +51,27 @@ pub fn check_config(path: &Path) -> anyhow::Result<String> {
     Ok(check_ok_line(path, SECTION, &check_summary(&cfg)))
 }
 
+/// The position and heading spread (standard deviations) of a hand-given pose: finite
+/// coordinates, position spread in [0.05, 5] m, heading spread in [0.02, pi] rad (a spread outside
+/// is refused, not clamped: the sender meant something else).
+pub fn hand_pose_spread(p: &PoseEstimate) -> Result<(f64, f64), String> {
+    if !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()) {
+        return Err(format!(
+            "pose ({}, {}, {}) is not finite",
+            p.x, p.y, p.theta
+        ));
+    }
+    let sxy = p.covariance[0].max(p.covariance[4]).sqrt();
+    let st = p.covariance[8].sqrt();
+    if !(sxy.is_finite() && (0.05..=5.0).contains(&sxy)) {
+        return Err(format!("position spread {sxy} m is outside 0.05..5 m"));
+    }
+    if !(st.is_finite() && (0.02..=std::f64::consts::PI).contains(&st)) {
+        return Err(format!("heading spread {st} rad is outside 0.02..pi rad"));
+    }
+    Ok((sxy, st))
+}
+
 /// The status as Health counter 4 carries it (0 initializing, 1 global, 2 tracking, 3 lost).
 pub fn status_code(s: PoseStatus) -> u64 {
     s as u8 as u64
@@ -181,6 +202,8 @@ pub struct LocalizerService {
     last_grid_version: Option<u64>,
     last_rebuild_ns: u64,
     map_errors: u64,
+    /// `initial_pose` messages refused ([`LocalizerService::on_hand_pose`]).
+    hand_pose_errors: u64,
     scans_dropped: u64,
     last_save_ns: u64,
     /// The newest odometry reading: (sequence, x, y, theta) in the odom frame.
@@ -225,6 +248,7 @@ impl LocalizerService {
             last_grid_version: None,
             last_rebuild_ns: 0,
             map_errors: 0,
+            hand_pose_errors: 0,
             scans_dropped: 0,
             last_save_ns: 0,
             last_odom: None,
@@ -463,6 +487,46 @@ impl LocalizerService {
         }
     }
 
+    /// "I am here" from the `initial_pose` topic: restarts the filter around it, converging
+    /// ([`Localizer::set_pose_converging`]). A pose that is not finite, has no usable spread, or
+    /// lies off the map is refused with a log line and counted in `Health::errors`; it is never
+    /// used.
+    pub fn on_hand_pose(&mut self, p: &PoseEstimate) -> Result<(), String> {
+        let result = hand_pose_spread(p).and_then(|spread| {
+            if let Some(field) = self.loc.field() {
+                let (x0, y0, x1, y1) = field.map.bounds();
+                if !(x0..x1).contains(&p.x) || !(y0..y1).contains(&p.y) {
+                    return Err(format!(
+                        "({:.2}, {:.2}) is outside the map ({x0:.2}..{x1:.2}, {y0:.2}..{y1:.2})",
+                        p.x, p.y
+                    ));
+                }
+            }
+            Ok(spread)
+        });
+        match result {
+            Ok((sxy, st)) => {
+                tracing::info!(
+                    x = p.x,
+                    y = p.y,
+                    theta = p.theta,
+                    std_xy = sxy,
+                    std_theta = st,
+                    "pose given by hand: converging around it"
+                );
+                self.restoring = false;
+                self.loc
+                    .set_pose_converging(Pose::new(p.x, p.y, p.theta), sxy, st);
+                Ok(())
+            }
+            Err(e) => {
+                tracing::warn!("pose given by hand refused: {e}");
+                self.hand_pose_errors += 1;
+                Err(e)
+            }
+        }
+    }
+
     /// The `pose` topic's history has been read: nothing later is restored from it.
     pub fn end_topic_restore(&mut self) {
         self.restoring = false;
@@ -476,6 +540,7 @@ impl LocalizerService {
             + c.scans_without_odometry
             + c.odometry_implausible
             + self.map_errors
+            + self.hand_pose_errors
             + self.saver.as_ref().map_or(0, StateSaver::errors)
             + input_errors;
         // Waiting for a map is degraded, not starting: the loop runs and answers, it has no
@@ -523,6 +588,39 @@ mod tests {
     use super::*;
 
     const S: u64 = 1_000_000_000;
+
+    fn hand(x: f64, y: f64, theta: f64, sxy: f64, st: f64) -> PoseEstimate {
+        let mut covariance = [0.0; 9];
+        covariance[0] = sxy * sxy;
+        covariance[4] = sxy * sxy;
+        covariance[8] = st * st;
+        PoseEstimate {
+            x,
+            y,
+            theta,
+            covariance,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_hand_pose_needs_finite_numbers_and_a_sane_spread() {
+        assert_eq!(
+            hand_pose_spread(&hand(1.0, 2.0, 0.5, 0.3, 0.3)),
+            Ok((0.3, 0.3))
+        );
+        for (p, expect) in [
+            (hand(f64::NAN, 2.0, 0.5, 0.3, 0.3), "not finite"),
+            (hand(1.0, 2.0, f64::INFINITY, 0.3, 0.3), "not finite"),
+            (hand(1.0, 2.0, 0.5, 0.0, 0.3), "position spread"),
+            (hand(1.0, 2.0, 0.5, 50.0, 0.3), "position spread"),
+            (hand(1.0, 2.0, 0.5, 0.3, 0.0), "heading spread"),
+            (hand(1.0, 2.0, 0.5, f64::NAN, 0.3), "position spread"),
+        ] {
+            let e = hand_pose_spread(&p).unwrap_err();
+            assert!(e.contains(expect), "{e}");
+        }
+    }
 
     fn tb3() -> String {
         concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/data/tb3_map.yaml").into()
@@ -698,6 +796,27 @@ mod tests {
         };
         let e = LocalizerService::start(&bad, None, 0).err().unwrap();
         assert!(e.is::<UsageError>(), "{e:#}");
+    }
+
+    #[test]
+    fn a_hand_pose_on_the_map_restarts_converging_and_one_off_it_is_refused_and_counted() {
+        let cfg = LocalizerConfig {
+            map: Some(tb3()),
+            ..LocalizerConfig::default()
+        };
+        let mut svc = LocalizerService::start(&cfg, None, 0).unwrap();
+        let errors = svc.report(0).errors;
+        let e = svc
+            .on_hand_pose(&hand(500.0, 0.0, 0.0, 0.3, 0.3))
+            .unwrap_err();
+        assert!(e.contains("outside the map"), "{e}");
+        assert!(svc
+            .on_hand_pose(&hand(0.0, f64::NAN, 0.0, 0.3, 0.3))
+            .is_err());
+        assert_eq!(svc.report(0).errors, errors + 2);
+        svc.on_hand_pose(&hand(-2.0, -0.5, 0.0, 0.3, 0.3)).unwrap();
+        assert_eq!(svc.localizer().status(), PoseStatus::Global);
+        assert_eq!(svc.report(0).errors, errors + 2);
     }
 
     #[test]

@@ -230,3 +230,48 @@ fn the_field_builder_hands_over_one_build_at_a_time() {
     );
     assert!(!b.busy());
 }
+
+#[test]
+fn a_pose_given_by_hand_converges_before_it_tracks_even_from_lost() {
+    let truth = Pose::new(2.0, 2.0, 0.3);
+    let (mut loc, mut scan) = tracking_at(truth);
+    loc.status = PoseStatus::Lost;
+    // The carer's press is 0.2 m and 0.15 rad off, with the default spread of a press.
+    loc.set_pose_converging(Pose::new(2.2, 1.9, 0.45), 0.3, 0.3);
+    assert_eq!(
+        loc.status(),
+        PoseStatus::Global,
+        "a hand pose is not tracked at once"
+    );
+    let mut statuses = Vec::new();
+    for k in 0..40 {
+        let out = loc.on_beams(&scan(100 + k), Pose::default()).unwrap();
+        statuses.push(out.status);
+        if out.status == PoseStatus::Tracking {
+            assert!(
+                out.pose.distance(truth) < 0.15,
+                "tracking {:.3} m off after scan {k}",
+                out.pose.distance(truth)
+            );
+            break;
+        }
+    }
+    let first = statuses.iter().position(|s| *s == PoseStatus::Tracking);
+    assert!(
+        matches!(first, Some(k) if k + 1 >= HAND_CONFIRM_UPDATES as usize),
+        "statuses after the hand pose: {statuses:?}, decision {:?}",
+        loc.last_decision()
+    );
+    assert!(statuses[..first.unwrap()]
+        .iter()
+        .all(|s| *s == PoseStatus::Global));
+}
+
+#[test]
+fn a_restored_pose_is_still_tracked_at_once() {
+    let truth = Pose::new(2.0, 2.0, 0.3);
+    let (mut loc, _) = tracking_at(truth);
+    loc.set_pose_converging(Pose::new(2.2, 1.9, 0.45), 0.3, 0.3);
+    loc.set_pose(truth, 0.1, 0.05);
+    assert_eq!(loc.status(), PoseStatus::Tracking);
+}
