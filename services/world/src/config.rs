@@ -1,7 +1,8 @@
 //! The `[world]` config section (see `services/world/config.toml` for the documented fragment).
 
 use serde::Deserialize;
-use std::path::PathBuf;
+use shared_types::map::{GridMap, MapError};
+use std::path::{Path, PathBuf};
 use wheelchair_model::{ChairParams, SlipParams};
 
 /// Settings of the simulated world. Every field has a default; unknown keys are an error.
@@ -72,9 +73,9 @@ impl Default for WorldConfig {
     }
 }
 
-/// A config value out of range: names the key.
+/// A config value out of range: names the key (the checked load adds the file and section).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("[world] {key} = {value}: {why}")]
+#[error("{key} = {value}: {why}")]
 pub struct ConfigRangeError {
     /// The offending key, e.g. `physics_rate_hz` or `chair.mass_kg`.
     pub key: String,
@@ -142,6 +143,25 @@ impl WorldConfig {
         self.slip.validate().map_err(|e| model("", e))?;
         Ok(())
     }
+
+    /// The world map named by `map`, relative to the config file `config`; `None` for the
+    /// empty world (`map = ""`).
+    pub fn load_map(&self, config: Option<&Path>) -> Result<Option<GridMap>, MapError> {
+        if self.map.as_os_str().is_empty() {
+            return Ok(None);
+        }
+        let p = wheelchair_runtime::config::resolve(config, &self.map);
+        GridMap::load_yaml(&p).map(Some)
+    }
+
+    /// What `check-config` says about a valid config and its `map`: the map's size (or the
+    /// empty world) and the footprint.
+    pub fn check_summary(&self, map: Option<&GridMap>) -> String {
+        let m = map.map_or("empty world".to_string(), |m| {
+            format!("map {}x{}", m.width, m.height)
+        });
+        format!("{m}, footprint {} m", self.footprint_radius_m)
+    }
 }
 
 #[cfg(test)]
@@ -171,6 +191,42 @@ mod tests {
         let mut c = WorldConfig::default();
         c.slip.std = 0.9;
         assert_eq!(c.validate().unwrap_err().key, "slip.std");
+    }
+
+    #[test]
+    fn a_range_error_reads_key_value_and_range() {
+        let c = WorldConfig {
+            physics_rate_hz: 500.0,
+            ..Default::default()
+        };
+        assert_eq!(
+            c.validate().unwrap_err().to_string(),
+            "physics_rate_hz = 500: must be >= 1000"
+        );
+    }
+
+    #[test]
+    fn no_map_is_the_empty_world_and_a_map_loads_beside_the_config() {
+        let cfg = WorldConfig::default();
+        assert_eq!(cfg.load_map(None).unwrap(), None);
+        assert_eq!(cfg.check_summary(None), "empty world, footprint 0.3 m");
+        let dir = tempfile::tempdir().unwrap();
+        let map = GridMap::unknown(3, 2, 0.05, 0.0, 0.0);
+        map.save_yaml(dir.path().join("w.yaml")).unwrap();
+        let cfg = WorldConfig {
+            map: "w.yaml".into(),
+            ..Default::default()
+        };
+        let loaded = cfg
+            .load_map(Some(&dir.path().join("robot.toml")))
+            .unwrap()
+            .expect("a map");
+        assert_eq!((loaded.width, loaded.height), (3, 2));
+        assert_eq!(cfg.check_summary(Some(&loaded)), "map 3x2, footprint 0.3 m");
+        // Not beside the working directory's robot.toml.
+        assert!(cfg
+            .load_map(Some(Path::new("/nonexistent/robot.toml")))
+            .is_err());
     }
 
     #[test]

@@ -22,11 +22,13 @@
 //! `Health.errors` = rejected commands + lag skips; the text shows pose and clearance.
 //!
 //! Modules: [`config`] (the `[world]` section), [`judge`] (clearance, collisions, trajectory),
-//! [`boards`] (the motor boards and their watchdog), [`sim`] (the world on a caller's clock).
+//! [`boards`] (the motor boards and their watchdog), [`sim`] (the world on a caller's clock),
+//! [`offline`] (the `drive` tool: constant voltages on a virtual clock).
 
 pub mod boards;
 pub mod config;
 pub mod judge;
+pub mod offline;
 pub mod sim;
 
 pub use config::WorldConfig;

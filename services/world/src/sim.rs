@@ -3,6 +3,7 @@
 //! time and MotorDrive commands and publishes what [`World::advance_to`] returns.
 
 use shared_types::map::GridMap;
+use shared_types::{RunVerdict, TruthPose};
 use wheelchair_model::plant::Plant;
 
 use crate::boards::MotorBoards;
@@ -45,6 +46,30 @@ pub struct Verdict {
     pub in_collision: bool,
 }
 
+impl Truth {
+    /// Fills a TruthPose message with this state (the header is the publisher's).
+    pub fn write_to(&self, m: &mut TruthPose) {
+        m.x = self.x;
+        m.y = self.y;
+        m.theta = self.theta;
+        m.v = self.v;
+        m.omega = self.omega;
+        m.wheel_speed = self.wheel_speed;
+    }
+}
+
+impl Verdict {
+    /// Fills a RunVerdict message with this verdict (the header is the publisher's).
+    pub fn write_to(&self, m: &mut RunVerdict) {
+        m.sim_time_s = self.sim_time_s;
+        m.distance_m = self.distance_m;
+        m.min_clearance_m = self.min_clearance_m;
+        m.collisions = self.collisions;
+        m.in_collision = self.in_collision as u8;
+        m._pad = [0; 3];
+    }
+}
+
 /// Outputs due after an [`World::advance_to`].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Due {
@@ -75,6 +100,27 @@ pub struct WorldCounters {
     pub collisions: u64,
     /// Times the loop was more than `max_lag_s` behind and skipped the gap.
     pub lag_skips: u64,
+}
+
+impl WorldCounters {
+    /// `Health::counters` in slot order (see the crate doc).
+    pub fn health(&self) -> [u64; 8] {
+        [
+            self.drive_commands,
+            self.drive_rejected,
+            self.watchdog_trips,
+            self.encoder_reads,
+            self.truth_poses,
+            self.substeps,
+            self.collisions,
+            self.lag_skips,
+        ]
+    }
+
+    /// `Health::errors`: rejected commands and lag skips.
+    pub fn errors(&self) -> u64 {
+        self.drive_rejected + self.lag_skips
+    }
 }
 
 /// The simulated chair, boards and building.
@@ -250,6 +296,20 @@ impl World {
         }
     }
 
+    /// The Health text at `now_ns`: the true pose, the smallest clearance so far and the
+    /// collisions.
+    pub fn status_text(&self, now_ns: u64) -> String {
+        let t = self.truth(now_ns);
+        format!(
+            "x {:.2} y {:.2} th {:.2} clr {:.2} col {}",
+            t.x,
+            t.y,
+            t.theta,
+            self.judge.min_clearance_m(),
+            self.counters().collisions
+        )
+    }
+
     /// The plant (for inspection).
     pub fn plant(&self) -> &Plant {
         &self.plant
@@ -294,6 +354,66 @@ mod tests {
 
     const MS: u64 = 1_000_000;
     const T0: u64 = 5_000_000_000;
+
+    #[test]
+    fn truth_and_verdict_fill_their_messages() {
+        let t = Truth {
+            stamp_ns: 7,
+            x: 1.0,
+            y: 2.0,
+            theta: 0.5,
+            v: 0.3,
+            omega: -0.1,
+            wheel_speed: [1.5, 1.4],
+        };
+        let mut m = TruthPose::default();
+        t.write_to(&mut m);
+        assert_eq!(
+            (m.x, m.y, m.theta, m.v, m.omega),
+            (1.0, 2.0, 0.5, 0.3, -0.1)
+        );
+        assert_eq!(m.wheel_speed, [1.5, 1.4]);
+        let v = Verdict {
+            stamp_ns: 7,
+            sim_time_s: 3.0,
+            distance_m: 1.2,
+            min_clearance_m: 0.4,
+            collisions: 2,
+            in_collision: true,
+        };
+        let mut m = RunVerdict {
+            _pad: [9; 3],
+            ..Default::default()
+        };
+        v.write_to(&mut m);
+        assert_eq!(
+            (m.sim_time_s, m.distance_m, m.min_clearance_m),
+            (3.0, 1.2, 0.4)
+        );
+        assert_eq!((m.collisions, m.in_collision, m._pad), (2, 1, [0; 3]));
+    }
+
+    #[test]
+    fn health_slots_and_text_follow_the_crate_doc() {
+        let cfg = WorldConfig {
+            start: [1.0, 2.0, 0.5],
+            ..Default::default()
+        };
+        let mut w = World::new(&cfg, None, T0).unwrap();
+        w.on_drive([f64::NAN, 0.0], T0 + MS);
+        w.on_drive([1.0, 1.0], T0 + 2 * MS);
+        let c = w.counters();
+        let h = c.health();
+        assert_eq!((h[0], h[1]), (c.drive_commands, 1));
+        assert_eq!(h[5], c.substeps);
+        assert_eq!(h[7], c.lag_skips);
+        assert_eq!(c.errors(), 1 + c.lag_skips);
+        // An empty world: the clearance is infinite.
+        assert_eq!(
+            w.status_text(T0 + 2 * MS),
+            "x 1.00 y 2.00 th 0.50 clr inf col 0"
+        );
+    }
 
     #[test]
     fn publication_rates_follow_the_config() {
