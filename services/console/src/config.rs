@@ -1,7 +1,9 @@
-//! The `[console]` configuration section, and the token that opens the console to other
-//! machines.
+//! The `[console]` configuration section, the rider's named places it offers, and the token
+//! that opens the console to other machines.
 
 use serde::Deserialize;
+use shared_types::places::Places;
+use std::path::Path;
 use wheelchair_runtime::config::ConfigError;
 
 /// The environment variable whose token overrides `[console] token`.
@@ -29,7 +31,30 @@ pub struct ConsoleConfig {
     /// `listen` is not a loopback address; `WHEELCHAIR_CONSOLE_TOKEN` in the environment
     /// overrides. Requests from this machine need none.
     pub token: String,
+    /// The named places file (YAML, see `shared_types::places`) whose places the page offers
+    /// as large buttons, relative to the config file. Default "": no places, only the map.
+    pub places: String,
+    /// Seconds the highlight rests on each choice before it moves on by itself (one-switch
+    /// scanning: the switch selects). Default 1.5; 0 turns automatic scanning off (two
+    /// switches: one steps, one selects); otherwise 0.5 to 10.
+    pub scan_interval_s: f64,
+    /// The key that moves the highlight to the next choice: a `KeyboardEvent.code` (`Space`,
+    /// `Tab`, `F1`, `KeyA`) or `KeyboardEvent.key` (`a`, `1`) value, as switch interfaces send
+    /// them. Default "Space".
+    pub step_key: String,
+    /// The key that selects the highlighted choice, named like `step_key`. Default "Enter".
+    pub select_key: String,
+    /// Holding the mouse, a touch or a switch down this long is STOP, s. Default 1.0
+    /// (0.3 to 5).
+    pub long_press_s: f64,
 }
+
+/// Bounds of `scan_interval_s` when it is not 0, s: a choice shown for less than half a
+/// second cannot be caught with a switch; more than 10 s per choice is no scan.
+pub const SCAN_INTERVAL_RANGE_S: (f64, f64) = (0.5, 10.0);
+
+/// Bounds of `long_press_s`, s: shorter would stop on a firm click; longer is no quick stop.
+pub const LONG_PRESS_RANGE_S: (f64, f64) = (0.3, 5.0);
 
 impl Default for ConsoleConfig {
     fn default() -> Self {
@@ -41,8 +66,19 @@ impl Default for ConsoleConfig {
             allowed_hosts: Vec::new(),
             max_connections: 32,
             token: String::new(),
+            places: String::new(),
+            scan_interval_s: 1.5,
+            step_key: "Space".into(),
+            select_key: "Enter".into(),
+            long_press_s: 1.0,
         }
     }
+}
+
+/// A key name the page can match: 1 to 24 ASCII letters or digits (`Space`, `Enter`, `F2`,
+/// `KeyA`, `a`).
+fn key_name_ok(name: &str) -> bool {
+    (1..=24).contains(&name.len()) && name.bytes().all(|b| b.is_ascii_alphanumeric())
 }
 
 impl ConsoleConfig {
@@ -57,11 +93,58 @@ impl ConsoleConfig {
                 self.max_connections
             ));
         }
+        let (lo, hi) = SCAN_INTERVAL_RANGE_S;
+        let s = self.scan_interval_s;
+        if !(s == 0.0 || (s.is_finite() && (lo..=hi).contains(&s))) {
+            return Err(format!(
+                "scan_interval_s = {s}: must be 0 (no automatic scan) or in [{lo}, {hi}]"
+            ));
+        }
+        let (lo, hi) = LONG_PRESS_RANGE_S;
+        let s = self.long_press_s;
+        if !(s.is_finite() && (lo..=hi).contains(&s)) {
+            return Err(format!("long_press_s = {s}: must be in [{lo}, {hi}]"));
+        }
+        for (key, name) in [
+            ("step_key", &self.step_key),
+            ("select_key", &self.select_key),
+        ] {
+            if !key_name_ok(name) {
+                return Err(format!(
+                    "{key} = {name:?}: must be a key name of 1 to 24 letters or digits \
+                     (\"Space\", \"Enter\", \"F1\", \"KeyA\")"
+                ));
+            }
+        }
+        if self.step_key.eq_ignore_ascii_case(&self.select_key) {
+            return Err(format!(
+                "step_key and select_key are both {:?}: one key cannot step and select",
+                self.step_key
+            ));
+        }
         let addr: std::net::SocketAddr = self
             .listen
             .parse()
             .map_err(|e| format!("listen = {:?}: not an address:port ({e})", self.listen))?;
         Ok(addr.port())
+    }
+
+    /// The places file's path: `places` relative to the directory of the config at
+    /// `config_path`; `None` when `places` is empty.
+    pub fn places_path(&self, config_path: Option<&Path>) -> Option<std::path::PathBuf> {
+        (!self.places.is_empty())
+            .then(|| wheelchair_runtime::config::resolve(config_path, &self.places))
+    }
+
+    /// The places the page offers, read from [`Self::places_path`] (none when `places` is
+    /// empty), or what is wrong with the file, naming it.
+    pub fn load_places(&self, config_path: Option<&Path>) -> Result<Places, String> {
+        match self.places_path(config_path) {
+            None => Ok(Places::default()),
+            Some(path) => {
+                Places::load(&path).map_err(|e| format!("places = {:?}: {e}", self.places))
+            }
+        }
     }
 
     /// This config listening on `listen` instead, when given (`run --listen`).
@@ -204,5 +287,98 @@ mod tests {
             assert!(e.is::<ConfigError>(), "{t}: {e}");
             assert!(e.to_string().contains("at least 16 letters or digits"));
         }
+    }
+
+    #[test]
+    fn scan_long_press_and_keys_are_bounded() {
+        let bad = |c: ConsoleConfig| c.validate().unwrap_err();
+        for s in [0.0, 0.5, 10.0] {
+            let c = ConsoleConfig {
+                scan_interval_s: s,
+                ..Default::default()
+            };
+            assert!(c.validate().is_ok(), "{s}");
+        }
+        for s in [0.2, 11.0, -1.0, f64::NAN] {
+            let e = bad(ConsoleConfig {
+                scan_interval_s: s,
+                ..Default::default()
+            });
+            assert!(e.starts_with(&format!("scan_interval_s = {s}: ")), "{e}");
+        }
+        let e = bad(ConsoleConfig {
+            long_press_s: 0.1,
+            ..Default::default()
+        });
+        assert!(
+            e.starts_with("long_press_s = 0.1: must be in [0.3, 5]"),
+            "{e}"
+        );
+        for k in ["", " ", "Shift+A", "a-very-long-key-name-of-no-keyboard"] {
+            let e = bad(ConsoleConfig {
+                select_key: k.into(),
+                ..Default::default()
+            });
+            assert!(e.starts_with(&format!("select_key = {k:?}: ")), "{e}");
+        }
+        let e = bad(ConsoleConfig {
+            step_key: "enter".into(),
+            ..Default::default()
+        });
+        assert!(e.contains("one key cannot step and select"), "{e}");
+        let ok = ConsoleConfig {
+            step_key: "F1".into(),
+            select_key: "2".into(),
+            ..Default::default()
+        };
+        assert!(ok.validate().is_ok());
+    }
+
+    #[test]
+    fn the_places_file_is_relative_to_the_config_and_read_at_load() {
+        let dir = std::env::temp_dir().join(format!("console-places-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("home.places.yaml"),
+            "kitchen: [1.0, 3.5]\nstudy: [2, 0]\n",
+        )
+        .unwrap();
+        std::fs::write(dir.join("broken.places.yaml"), "kitchen: [1.0]\n").unwrap();
+        let config = dir.join("robot.toml");
+        let none = ConsoleConfig::default();
+        assert_eq!(none.places_path(Some(&config)), None);
+        assert!(none.load_places(Some(&config)).unwrap().is_empty());
+        let c = ConsoleConfig {
+            places: "home.places.yaml".into(),
+            ..Default::default()
+        };
+        assert_eq!(
+            c.places_path(Some(&config)),
+            Some(dir.join("home.places.yaml"))
+        );
+        assert_eq!(
+            c.load_places(Some(&config)).unwrap().names(),
+            ["kitchen", "study"]
+        );
+        // A bad or missing file names the key and the file.
+        for (name, why) in [
+            ("broken.places.yaml", "expected [x, y]"),
+            ("gone.yaml", "gone.yaml"),
+        ] {
+            let c = ConsoleConfig {
+                places: name.into(),
+                ..Default::default()
+            };
+            let e = c.load_places(Some(&config)).unwrap_err();
+            assert!(
+                e.starts_with(&format!(
+                    "places = {name:?}: places file {}",
+                    dir.join(name).display()
+                )),
+                "{e}"
+            );
+            assert!(e.contains(why), "{e}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,4 +1,5 @@
-//! The HTTP side: the page, the map image, the event stream of snapshots, and the two posts
+//! The HTTP side: the page, the map image, the event stream of snapshots, the rider's places
+//! and switch settings, and the two posts
 //! (`/goal`, `/stop`) handed to the loop through the [`Hub`]. Every request passes the
 //! [`Guard`] first and holds a place of the [`ConnectionLimit`] while it is served.
 
@@ -29,6 +30,10 @@ pub enum Route {
     Map,
     /// `GET /events`: the stream of snapshots.
     Events,
+    /// `GET /places`: the named places, `[{"name", "x", "y", "theta"}]`.
+    Places,
+    /// `GET /switch`: the switch settings the page scans with.
+    Switch,
     /// `POST /goal`.
     Goal,
     /// `POST /stop`.
@@ -45,9 +50,13 @@ pub fn route(method: &Method, path: &str) -> Route {
         (Method::Get, "/") => Route::Page,
         (Method::Get, "/map.png") => Route::Map,
         (Method::Get, "/events") => Route::Events,
+        (Method::Get, "/places") => Route::Places,
+        (Method::Get, "/switch") => Route::Switch,
         (Method::Post, "/goal") => Route::Goal,
         (Method::Post, "/stop") => Route::Stop,
-        (_, "/" | "/map.png" | "/events" | "/goal" | "/stop") => Route::MethodNotAllowed,
+        (_, "/" | "/map.png" | "/events" | "/places" | "/switch" | "/goal" | "/stop") => {
+            Route::MethodNotAllowed
+        }
         _ => Route::NotFound,
     }
 }
@@ -148,6 +157,8 @@ pub fn handle(mut req: tiny_http::Request, hub: &Hub, guard: &Guard) {
             )
         }
         Route::Events => stream_events(req, hub),
+        Route::Places => req.respond(json_response(200, hub.rider().places_json.clone())),
+        Route::Switch => req.respond(json_response(200, hub.rider().switch_json.clone())),
         r @ (Route::Goal | Route::Stop) => {
             let mut body = String::new();
             let _ = req.as_reader().take(4096).read_to_string(&mut body);
@@ -204,6 +215,7 @@ fn stream_events(req: tiny_http::Request, hub: &Hub) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::hub::RiderSetup;
     use std::io::Write;
     use std::net::TcpStream;
 
@@ -212,6 +224,9 @@ mod tests {
         assert_eq!(route(&Method::Get, "/"), Route::Page);
         assert_eq!(route(&Method::Get, "/map.png"), Route::Map);
         assert_eq!(route(&Method::Get, "/events"), Route::Events);
+        assert_eq!(route(&Method::Get, "/places"), Route::Places);
+        assert_eq!(route(&Method::Get, "/switch"), Route::Switch);
+        assert_eq!(route(&Method::Post, "/places"), Route::MethodNotAllowed);
         assert_eq!(route(&Method::Post, "/goal"), Route::Goal);
         assert_eq!(route(&Method::Post, "/stop"), Route::Stop);
         assert_eq!(route(&Method::Get, "/goal"), Route::MethodNotAllowed);
@@ -234,9 +249,14 @@ mod tests {
 
     /// A console HTTP side on a free port whose loop answers every request with `answer`.
     fn server(answer: (u16, &'static str)) -> u16 {
+        server_with(answer, RiderSetup::default())
+    }
+
+    /// [`server`] offering `rider` to the page.
+    fn server_with(answer: (u16, &'static str), rider: RiderSetup) -> u16 {
         let server = tiny_http::Server::http("127.0.0.1:0").unwrap();
         let port = server.server_addr().to_ip().unwrap().port();
-        let hub = Arc::new(Hub::default());
+        let hub = Arc::new(Hub::new(rider));
         spawn_server(
             server,
             hub.clone(),
@@ -301,5 +321,49 @@ mod tests {
             send(port, "POST /stop HTTP/1.1", r#"{"stop": true}"#).0,
             415
         );
+    }
+
+    #[test]
+    fn the_places_and_the_switch_settings_are_served_as_json() {
+        let places = shared_types::places::Places::parse(
+            std::path::Path::new("p.yaml"),
+            "kitchen: [1.0, 3.5, 1.57]\nstudy: [-7.7, 0.1]\n",
+        )
+        .unwrap();
+        let cfg = crate::config::ConsoleConfig {
+            scan_interval_s: 0.0,
+            ..Default::default()
+        };
+        let rider = RiderSetup {
+            places_json: crate::rider::places_json(&places),
+            switch_json: crate::rider::switch_json(&cfg),
+        };
+        let port = server_with((200, "{}"), rider);
+        let (code, body) = send(port, "GET /places HTTP/1.1", "");
+        assert_eq!(code, 200, "{body}");
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(v[0]["name"], "kitchen");
+        assert_eq!(
+            v[1],
+            serde_json::json!({"name": "study", "x": -7.7, "y": 0.1, "theta": null})
+        );
+        let (code, body) = send(port, "GET /switch HTTP/1.1", "");
+        assert_eq!(code, 200, "{body}");
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(v["scan_interval_s"], 0.0);
+        assert_eq!(v["select_key"], "Enter");
+        // Without a places file: an empty list.
+        let (_, body) = send(server((200, "{}")), "GET /places HTTP/1.1", "");
+        assert_eq!(body, "[]");
+        // The guard still comes first.
+        let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
+        write!(
+            s,
+            "GET /places HTTP/1.1\r\nHost: evil.example:{port}\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut out = String::new();
+        let _ = s.read_to_string(&mut out);
+        assert!(out.starts_with("HTTP/1.1 403"), "{out}");
     }
 }

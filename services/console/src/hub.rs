@@ -31,9 +31,43 @@ struct HubState {
 pub struct Hub {
     state: Mutex<HubState>,
     changed: Condvar,
+    rider: RiderSetup,
+}
+
+/// What the rider's page reads once: the places (`GET /places`) and the switch settings
+/// (`GET /switch`), as JSON.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RiderSetup {
+    /// See [`crate::rider::places_json`].
+    pub places_json: String,
+    /// See [`crate::rider::switch_json`].
+    pub switch_json: String,
+}
+
+impl Default for RiderSetup {
+    /// No places, the default switch settings.
+    fn default() -> Self {
+        Self {
+            places_json: "[]".into(),
+            switch_json: crate::rider::switch_json(&crate::config::ConsoleConfig::default()),
+        }
+    }
 }
 
 impl Hub {
+    /// A hub whose page offers `rider`.
+    pub fn new(rider: RiderSetup) -> Self {
+        Self {
+            rider,
+            ..Default::default()
+        }
+    }
+
+    /// The places and switch settings the page reads.
+    pub fn rider(&self) -> &RiderSetup {
+        &self.rider
+    }
+
     /// The map image the page fetches (`/map.png`); empty before the first map.
     pub fn map_png(&self) -> Arc<Vec<u8>> {
         self.state.lock().expect("hub").map_png.clone()

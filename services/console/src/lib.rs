@@ -8,7 +8,9 @@
 //! encoding the grid as a PNG ([`grid_png`]). Around it: the `[console]` section and the
 //! network token ([`config`]); the state the IPC loop and the HTTP threads share ([`hub`]);
 //! the HTTP side ([`http`]); the loop that answers the page's goals and stops and pushes the
-//! snapshots ([`service`]). The page can only write two things: a goal and a stop; [`guard`]
+//! snapshots ([`service`]); the rider's named places, switch settings and current trip
+//! ([`rider`]): the page offers the places as large buttons a rider steps through and selects
+//! with one or two switches, and while the chair drives any key or long press is STOP. The page can only write two things: a goal and a stop; [`guard`]
 //! decides which requests are answered at all (host, origin, content type, a token for other
 //! machines, a cap on connections).
 //!
@@ -18,11 +20,14 @@ pub mod config;
 pub mod guard;
 pub mod http;
 pub mod hub;
+pub mod rider;
 pub mod service;
 
 use serde::Serialize;
 use shared_types::map::GridMap;
-use shared_types::msg::{read_str, Health, LaserScan, LatencyReport, Path, PoseEstimate};
+use shared_types::msg::{
+    read_str, Health, LaserScan, LatencyReport, Path, PoseEstimate, HEALTH_FLAG_GOAL_REACHED,
+};
 use std::collections::{BTreeMap, VecDeque};
 
 /// Why a goal from the page was refused. The names follow the planner's path statuses where
@@ -188,6 +193,8 @@ pub struct ConsoleState {
     pub message: String,
     /// The current goal.
     pub goal: Option<(f64, f64)>,
+    /// The trip to the current goal.
+    pub trip: rider::Trip,
 }
 
 /// Trajectory points kept for the page.
@@ -251,9 +258,13 @@ impl ConsoleState {
             .collect();
     }
 
-    /// A service's health.
+    /// A service's health; the controller's also tells whether the goal is reached.
     pub fn on_health(&mut self, h: &Health, now_ns: u64) {
         let name = read_str(&h.service).to_string();
+        if name == "controller" {
+            self.trip
+                .on_goal_reached_flag(h.flags & HEALTH_FLAG_GOAL_REACHED != 0);
+        }
         let t = self.services.entry(name).or_default();
         if let Some((t0, c0)) = t.last {
             let dt = (h.header.stamp_ns.saturating_sub(t0)) as f64 * 1e-9;
@@ -311,6 +322,9 @@ impl ConsoleState {
             "stopped": self.stopped,
             "message": self.message,
             "goal": self.goal.map(|(x, y)| [x, y]),
+            "trip": self.trip.phase().name(),
+            "goal_place": self.trip.place(),
+            "driving": self.trip.driving(self.stopped),
         })
     }
 }
@@ -397,6 +411,44 @@ mod tests {
         assert!(s.on_grid(map(), 1));
         assert!(!s.on_grid(map(), 1));
         assert!(s.on_grid(map(), 2));
+    }
+
+    #[test]
+    fn the_controller_health_ends_the_trip_in_the_snapshot() {
+        let mut s = ConsoleState::default();
+        let snap = s.snapshot(0);
+        assert_eq!(
+            (&snap["trip"], &snap["goal_place"], &snap["driving"]),
+            (
+                &serde_json::json!("idle"),
+                &serde_json::Value::Null,
+                &serde_json::json!(false)
+            )
+        );
+        s.trip.on_goal_sent(Some("kitchen".into()));
+        s.trip.on_planned(true);
+        let mut h: Health = bytemuck::Zeroable::zeroed();
+        shared_types::msg::write_str(&mut h.service, "controller");
+        s.on_health(&h, 0);
+        let snap = s.snapshot(0);
+        assert_eq!(snap["trip"], "driving");
+        assert_eq!(snap["goal_place"], "kitchen");
+        assert_eq!(snap["driving"], true);
+        s.stopped = true;
+        assert_eq!(s.snapshot(0)["driving"], false, "stopped by the rider");
+        s.stopped = false;
+        // Another service's flags say nothing about the goal.
+        shared_types::msg::write_str(&mut h.service, "planner");
+        h.flags = HEALTH_FLAG_GOAL_REACHED;
+        s.on_health(&h, 0);
+        assert_eq!(s.snapshot(0)["trip"], "driving");
+        shared_types::msg::write_str(&mut h.service, "controller");
+        s.on_health(&h, 0);
+        let snap = s.snapshot(0);
+        assert_eq!(
+            (&snap["trip"], &snap["driving"]),
+            (&serde_json::json!("arrived"), &serde_json::json!(false))
+        );
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! (see its crate doc).
 
 use clap::{Parser, Subcommand};
+use shared_types::places::Places;
 use std::path::Path;
 use std::process::ExitCode;
 use wheelchair_console::config::ConsoleConfig;
@@ -39,22 +40,29 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.cmd {
         Cmd::Service(ServiceCmd::CheckConfig { config }) => {
-            let cfg = load(Some(&config), None)?;
-            let summary = format!("listen {}", cfg.listen);
+            let (cfg, places) = load(Some(&config), None)?;
+            let summary = match places.len() {
+                0 => format!("listen {}", cfg.listen),
+                n => format!("listen {}, {n} places", cfg.listen),
+            };
             println!("{}", check_ok_line(&config, SECTION, &summary));
             Ok(())
         }
         Cmd::Service(ServiceCmd::Run { config }) => {
-            serve(load(config.as_deref(), cli.listen.as_deref())?)
+            let (cfg, places) = load(config.as_deref(), cli.listen.as_deref())?;
+            serve(cfg, places)
         }
     }
 }
 
 /// The `[console]` section of `path` (defaults without one) listening on `listen` when given,
-/// every key checked.
-fn load(path: Option<&Path>, listen: Option<&str>) -> anyhow::Result<ConsoleConfig> {
+/// every key checked, and the places its `places` file names (read once, here).
+fn load(path: Option<&Path>, listen: Option<&str>) -> anyhow::Result<(ConsoleConfig, Places)> {
+    let mut places = Places::default();
     let cfg = load_checked(path, SECTION, |c: &ConsoleConfig| {
-        c.clone().listening_on(listen).validate().map(|_port| ())
+        c.clone().listening_on(listen).validate()?;
+        places = c.load_places(path)?;
+        Ok::<(), String>(())
     })?;
-    Ok(cfg.listening_on(listen))
+    Ok((cfg.listening_on(listen), places))
 }

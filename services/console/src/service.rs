@@ -5,14 +5,18 @@
 //! answers the page's requests, and pushes a snapshot at `push_hz`. A goal is checked against
 //! the latest map, published, and answered with the planner's status once a path for it
 //! arrives (200 `ok`, 422 otherwise), 504 when none came within `goal_reply_timeout_s`, 409
-//! when a newer goal superseded it. A stop or resume is published and answered at once.
+//! when a newer goal superseded it. A stop or resume is published and answered at once. Each
+//! goal begins a [`Trip`](crate::rider::Trip), named after the place it is when it is one of
+//! the places, and ended by the planner's refusal or the controller's goal-reached flag.
 
 use crate::config::{ConsoleConfig, TOKEN_ENV};
 use crate::guard::{ConnectionLimit, Guard};
-use crate::hub::{Hub, Reply, Request};
+use crate::hub::{Hub, Reply, Request, RiderSetup};
+use crate::rider::{place_at, places_json, switch_json};
 use crate::{check_goal, grid_png, ConsoleState};
 use shared_types::map::{GridMap, MapError};
 use shared_types::msg::{Goal, OccupancyGrid, Path, StopRequest};
+use shared_types::places::Places;
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
 use std::sync::Arc;
@@ -61,6 +65,7 @@ pub struct ConsoleLoop {
     last_push: u64,
     requests_seen: u64,
     laser_offset_x: f64,
+    places: Places,
 }
 
 impl ConsoleLoop {
@@ -74,7 +79,14 @@ impl ConsoleLoop {
             last_push: 0,
             requests_seen: 0,
             laser_offset_x: cfg.laser_offset_x,
+            places: Places::default(),
         }
+    }
+
+    /// This loop naming the goals that are one of `places` after the place.
+    pub fn with_places(mut self, places: Places) -> Self {
+        self.places = places;
+        self
     }
 
     /// A grid message: a new map goes to the hub as an image; a malformed grid is logged and
@@ -105,6 +117,7 @@ impl ConsoleLoop {
                 let status = p.status().name();
                 self.state.message = format!("planner: {status}");
                 let code = if status == "ok" { 200 } else { 422 };
+                self.state.trip.on_planned(status == "ok");
                 let _ = reply.send((code, json(serde_json::json!({"status": status}))));
                 self.pending = None;
             }
@@ -120,6 +133,7 @@ impl ConsoleLoop {
                     json(serde_json::json!({"status": "no_answer", "message": "the planner did not answer"})),
                 ));
                 self.state.message = "the planner did not answer".into();
+                self.state.trip.on_no_answer();
                 self.pending = None;
             }
         }
@@ -157,7 +171,12 @@ impl ConsoleLoop {
                         let id = now;
                         send(Outgoing::Goal { id, x, y })?;
                         self.state.goal = Some((x, y));
-                        self.state.message = format!("goal ({x:.2}, {y:.2}) sent");
+                        let place = place_at(&self.places, x, y);
+                        self.state.message = match &place {
+                            Some(name) => format!("going to {name}"),
+                            None => format!("goal ({x:.2}, {y:.2}) sent"),
+                        };
+                        self.state.trip.on_goal_sent(place);
                         if let Some((_, _, old)) = self.pending.take() {
                             let _ =
                                 old.send((409, json(serde_json::json!({"status": "superseded"}))));
@@ -184,13 +203,19 @@ impl ConsoleLoop {
     }
 }
 
-/// Serves the console with a checked config until SIGTERM / SIGINT.
-pub fn serve(cfg: ConsoleConfig) -> anyhow::Result<()> {
+/// Serves the console with a checked config and its places until SIGTERM / SIGINT.
+pub fn serve(cfg: ConsoleConfig, places: Places) -> anyhow::Result<()> {
     let rt = Runtime::new("console")?;
     let server = tiny_http::Server::http(&cfg.listen)
         .map_err(|e| UsageError(format!("cannot listen on {}: {e}", cfg.listen)))?;
     tracing::info!("console at http://{}/", cfg.listen);
-    let hub = Arc::new(Hub::default());
+    let hub = Arc::new(Hub::new(RiderSetup {
+        places_json: places_json(&places),
+        switch_json: switch_json(&cfg),
+    }));
+    if !places.is_empty() {
+        tracing::info!("places offered: {}", places.names().join(", "));
+    }
     let limit = ConnectionLimit::new(cfg.max_connections);
     let mut guard = Guard::new(
         cfg.validate().map_err(anyhow::Error::msg)?,
@@ -216,7 +241,7 @@ pub fn serve(cfg: ConsoleConfig) -> anyhow::Result<()> {
     let goal_out = rt.publisher(&topics::GOAL)?;
     let stop_out = rt.publisher(&topics::STOP)?;
 
-    let mut console = ConsoleLoop::new(&cfg);
+    let mut console = ConsoleLoop::new(&cfg).with_places(places);
     rt.run(
         Cycle::every(Duration::from_millis(50))
             .input(&path, None)
@@ -368,6 +393,32 @@ mod tests {
         // Answered once: the deadline passes unnoticed.
         c.expire(10 * S);
         assert_eq!(c.state.message, "planner: unreachable");
+    }
+
+    #[test]
+    fn a_goal_on_a_place_is_a_trip_there_until_the_planner_refuses_it() {
+        let places = Places::parse(
+            std::path::Path::new("p.yaml"),
+            "door: [0.25, 0.25]\nwindow: [1.5, 0.5]\n",
+        )
+        .unwrap();
+        let mut c = console().with_places(places);
+        let (_, rx) = ask(&mut c, S, |r| Request::Goal(0.25, 0.25, r));
+        assert_eq!(c.state.message, "going to door");
+        assert_eq!(c.state.trip.place(), Some("door"));
+        assert!(c.state.trip.driving(false));
+        c.on_path(&path(S, PathStatus::Ok));
+        assert_eq!(rx.try_recv().unwrap().0, 200);
+        assert_eq!(c.state.trip.phase(), crate::rider::TripPhase::Driving);
+        // A point that is no place: a trip without a name, ended by the planner's refusal.
+        let (_, _rx) = ask(&mut c, 2 * S, |r| Request::Goal(0.35, 0.25, r));
+        assert_eq!(c.state.trip.place(), None);
+        c.on_path(&path(2 * S, PathStatus::Unreachable));
+        assert_eq!(c.state.trip.phase(), crate::rider::TripPhase::Failed);
+        // An unanswered goal ends its trip too.
+        let (_, _rx) = ask(&mut c, 3 * S, |r| Request::Goal(0.25, 0.25, r));
+        c.expire(6 * S);
+        assert_eq!(c.state.trip.phase(), crate::rider::TripPhase::Failed);
     }
 
     #[test]
