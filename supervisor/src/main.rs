@@ -99,10 +99,15 @@ enum Cmd {
     /// infinities and malformed numbers are refused (exit 2). Exit 1 when no planner answers
     /// within the wait or the planner finds no path.
     Goal {
-        /// PLACE, or X Y [THETA]: metres in the map frame, heading in radians
-        /// (counter-clockwise from the map's x axis).
-        #[arg(allow_hyphen_values = true, num_args = 1..=3, required = true, value_name = "PLACE | X Y [THETA]")]
-        target: Vec<String>,
+        /// A place's name, or X in the map frame, metres.
+        #[arg(allow_hyphen_values = true, value_name = "PLACE | X")]
+        x: String,
+        /// Y in the map frame, metres (none with a place's name).
+        #[arg(allow_hyphen_values = true)]
+        y: Option<String>,
+        /// Final heading, radians (counter-clockwise from the map's x axis).
+        #[arg(allow_hyphen_values = true)]
+        theta: Option<String>,
         /// The places file (YAML: `name: [x, y]` or `name: [x, y, theta]`); default
         /// $WHEELCHAIR_PLACES.
         #[arg(long, value_name = "FILE")]
@@ -167,10 +172,15 @@ fn main() -> ExitCode {
             chrome,
         } => client::trace(seconds, json, chrome.as_deref()),
         Cmd::Goal {
-            target,
+            x,
+            y,
+            theta,
             places,
             wait_s,
-        } => client::goal(&target, places.as_deref(), wait_s),
+        } => {
+            let target: Vec<String> = [Some(x), y, theta].into_iter().flatten().collect();
+            client::goal(&target, places.as_deref(), wait_s)
+        }
         Cmd::Places { places } => client::places(places.as_deref()),
         Cmd::Pose {
             x,
