@@ -256,11 +256,13 @@ fn set_key(cfg: &mut toml::Table, path: &[&str], v: toml::Value) -> Result<(), S
     Ok(())
 }
 
-/// Writes the run's config: the embedded simulation config with the world and start filled in.
+/// Writes the run's config: the embedded simulation config with the world and start filled in,
+/// and the console's address and places file when given.
 fn write_config(
     plan: &Plan,
     run_dir: &Path,
     console: Option<&str>,
+    places: Option<&Path>,
     overrides: &[(Vec<String>, toml::Value)],
 ) -> anyhow::Result<PathBuf> {
     let mut cfg: toml::Table = SIM_TOML.parse().context("embedded sim.toml")?;
@@ -367,6 +369,17 @@ fn write_config(
             toml::Value::Boolean(true),
         )?;
     }
+    // The console offers the places as the rider's buttons; the run config lives in the run
+    // dir, so the path is made absolute.
+    if let Some(places) = places {
+        let places = std::fs::canonicalize(places)
+            .with_context(|| format!("--places {}", places.display()))?;
+        set(
+            &mut cfg,
+            &["console", "places"],
+            toml::Value::String(places.display().to_string()),
+        )?;
+    }
     for (key, value) in overrides {
         let path: Vec<&str> = key.iter().map(String::as_str).collect();
         set_key(&mut cfg, &path, value.clone()).map_err(|at| {
@@ -415,7 +428,13 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
         Err(e) => return Err(e).with_context(|| format!("removing {}", state_file.display())),
     }
     let plan = plan(&args, &run_dir)?;
-    let config = write_config(&plan, &run_dir, args.console.as_deref(), &overrides)?;
+    let config = write_config(
+        &plan,
+        &run_dir,
+        args.console.as_deref(),
+        args.places.as_deref(),
+        &overrides,
+    )?;
     let world_map = GridMap::load_yaml(&plan.world)?;
 
     let exe = std::env::current_exe()?;
