@@ -229,8 +229,11 @@ pub struct TrackArgs {
     /// in metres.
     #[arg(long)]
     pub reference: String,
-    /// Config file with a [controller] section (default: built-in defaults).
-    #[arg(long)]
+    /// Config file with a `[controller]` section (default: built-in defaults).
+    #[arg(
+        long,
+        help = "Config file with a [controller] section (default: built-in defaults)"
+    )]
     pub config: Option<std::path::PathBuf>,
     /// Age of each localizer pose when it reaches the controller, ms.
     #[arg(long, default_value_t = 100.0)]

@@ -96,8 +96,11 @@ pub struct BuildArgs {
     /// Also write a grey PNG of the map (black occupied, white free, grey unknown).
     #[arg(long)]
     pub png: Option<PathBuf>,
-    /// Config file with a [mapper] section for the sensor model (default: built-in).
-    #[arg(long)]
+    /// Config file with a `[mapper]` section for the sensor model (default: built-in).
+    #[arg(
+        long,
+        help = "Config file with a [mapper] section for the sensor model (default: built-in)"
+    )]
     pub config: Option<PathBuf>,
 }
 

@@ -9,8 +9,8 @@ use std::path::PathBuf;
 /// The options of the `drive` subcommand (`wheelchair-world drive --help`).
 #[derive(Clone, Debug, PartialEq, clap::Args)]
 pub struct DriveArgs {
-    /// Config file with a [world] section.
-    #[arg(long)]
+    /// Config file with a `[world]` section.
+    #[arg(long, help = "Config file with a [world] section")]
     pub config: Option<PathBuf>,
     /// Left,right armature voltage, V.
     #[arg(
