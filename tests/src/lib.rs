@@ -1,9 +1,10 @@
 //! The helpers the process-level tests share. [`TestEnv`] gives a test its own iceoryx2
 //! namespace and temporary directory, starts the real binaries with that namespace, kills them
 //! when the test ends (even on panic), and removes the namespace's shared-memory files;
-//! [`feed`] fills the messages a test publishes, [`process`] looks at processes from the outside, [`supervisor`] drives `wheelchair up` with
-//! probe stand-ins, [`mission`] runs whole simulated missions, and [`webdriver`] drives
-//! headless Chromium for the console's browser tests.
+//! [`feed`] fills the messages a test publishes, [`process`] looks at processes from the
+//! outside, [`supervisor`] drives `wheelchair up` with probe stand-ins, [`mission`] runs whole
+//! simulated missions, and [`webdriver`] drives headless Chromium for the console's browser
+//! tests.
 //!
 //! Binaries are found next to the test executable's parent directory (`target/<profile>/`), so
 //! build them first: `cargo build --workspace --bins`.
