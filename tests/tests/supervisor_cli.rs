@@ -2,7 +2,8 @@
 //! swapped at launch (`--replace`) and at run time (`wheelchair restart --backend`) without
 //! touching the other services, refused requests and bad launch input as one line with a
 //! non-zero exit that starts nothing, and `wheelchair goal` refusing bad numbers and reporting
-//! the planner's answer.
+//! the planner's answer; `wheelchair places` and `goal PLACE` with the places file, and
+//! `wheelchair pose` refusing malformed poses.
 //!
 //! Services are played by probe stand-ins ([`wheelchair_tests::supervisor`]).
 
@@ -241,4 +242,91 @@ fn goal_refuses_bad_numbers_and_reports_the_planners_answer() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("2 waypoints, 2.50 m"), "{stdout}");
+}
+
+#[test]
+fn places_are_listed_by_name_and_an_unknown_place_exits_2_with_the_list() {
+    let env = TestEnv::new("places");
+    let places = wheelchair_tests::data_dir().join("maps/small-house.places.yaml");
+    let out = env
+        .command("wheelchair")
+        .args(["places", "--places"])
+        .arg(&places)
+        .output()
+        .unwrap();
+    assert_exit_code(&out, 0);
+    let listed = String::from_utf8_lossy(&out.stdout).into_owned();
+    let names: Vec<&str> = listed
+        .lines()
+        .map(|l| l.split("  (").next().unwrap().trim())
+        .collect();
+    assert_eq!(
+        names,
+        ["kitchen", "dining room", "living room", "bedroom", "study"],
+        "{listed}"
+    );
+    assert!(
+        listed.contains("kitchen      (1.00, 3.50)  heading 1.57 rad"),
+        "{listed}"
+    );
+
+    // By name from the environment; an unknown name lists the places, one line, exit 2.
+    let out = env
+        .command("wheelchair")
+        .args(["goal", "nowhere", "--wait-s", "0.5"])
+        .env("WHEELCHAIR_PLACES", &places)
+        .output()
+        .unwrap();
+    let err = assert_exit_code(&out, 2);
+    assert_eq!(
+        err.trim(),
+        "wheelchair: error: no place named \"nowhere\" (known: kitchen, dining room, living room, bedroom, study)"
+    );
+    // No places file at all: says how to give one.
+    let out = env
+        .command("wheelchair")
+        .args(["goal", "kitchen"])
+        .env_remove("WHEELCHAIR_PLACES")
+        .output()
+        .unwrap();
+    let err = assert_exit_code(&out, 2);
+    assert!(
+        err.contains("give --places FILE or set WHEELCHAIR_PLACES"),
+        "{err}"
+    );
+    // A known place with no planner running: sent, then no answer (exit 1).
+    let out = env
+        .command("wheelchair")
+        .args(["goal", "kitchen", "--wait-s", "0.5", "--places"])
+        .arg(&places)
+        .output()
+        .unwrap();
+    let err = assert_exit_code(&out, 1);
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("kitchen: (1.000, 3.500)"),
+        "{err}"
+    );
+    assert!(err.contains("no planner answered"), "{err}");
+}
+
+#[test]
+fn a_pose_by_hand_is_refused_when_malformed_and_says_when_no_localizer_takes_it() {
+    let env = TestEnv::new("pose");
+    for bad in [
+        vec!["pose", "1", "2"],
+        vec!["pose", "nan", "2", "0"],
+        vec!["pose", "1", "2", "0", "--std-xy", "0"],
+    ] {
+        let out = env.command("wheelchair").args(&bad).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{bad:?}");
+    }
+    let t0 = Instant::now();
+    let out = env
+        .command("wheelchair")
+        .args(["pose", "1", "2", "0", "--wait-s", "0.5"])
+        .output()
+        .unwrap();
+    let err = assert_exit_code(&out, 1);
+    assert!(err.contains("no localizer took the pose"), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(5));
 }
