@@ -231,26 +231,30 @@ fn receiver(role: &str) {
     let ns = std::env::var("WHEELCHAIR_NS").unwrap();
     let total = MESSAGES + WARMUP;
     let mut dist = Distribution::default();
+    // Ends at the sender's last message, by its index, not by a count: under load a stream
+    // topic's small subscriber queue drops samples (safe overflow), and a count would then wait
+    // for ever. `index` is None for the socket, which loses nothing.
     let mut seen = 0u64;
-    let mut record = |sent_ns: u64, dist: &mut Distribution| {
+    let mut record = |sent_ns: u64, index: Option<u64>, dist: &mut Distribution| {
         let now = monotonic_ns();
         seen += 1;
-        if seen > WARMUP {
+        let i = index.unwrap_or(seen - 1);
+        if i >= WARMUP {
             dist.record(now.saturating_sub(sent_ns));
         }
-        seen >= total
+        i + 1 >= total
     };
     match transport {
         "runtime" => {
             let rt = Runtime::with_namespace("hop-receiver", &ns).unwrap();
             macro_rules! recv_loop {
-                ($topic:expr) => {{
+                ($topic:expr, $index:expr) => {{
                     let sub = rt.subscriber(&$topic).unwrap();
                     println!("ready");
                     rt.run(Cycle::on_input().input(&sub, None), |w| {
                         if let Wake::Input(_) = w {
                             while let Some(m) = sub.take()? {
-                                if record(m.header().sent_ns, &mut dist) {
+                                if record(m.header().sent_ns, Some($index(&*m)), &mut dist) {
                                     return Ok(Flow::Stop);
                                 }
                             }
@@ -261,8 +265,8 @@ fn receiver(role: &str) {
                 }};
             }
             match kind {
-                Kind::Scan => recv_loop!(topics::SCAN),
-                Kind::Grid => recv_loop!(topics::GRID),
+                Kind::Scan => recv_loop!(topics::SCAN, |m: &LaserScan| m.ranges_mm[0] as u64),
+                Kind::Grid => recv_loop!(topics::GRID, |m: &OccupancyGrid| m.version as u64),
             }
         }
         "bare" => {
@@ -281,7 +285,7 @@ fn receiver(role: &str) {
             let ws = WaitSetBuilder::new().create::<ipc::Service>().unwrap();
             let _g = ws.attach_notification(&listener).unwrap();
             macro_rules! recv_loop {
-                ($t:ty) => {{
+                ($t:ty, $index:expr) => {{
                     let svc = node
                         .service_builder(&name)
                         .publish_subscribe::<$t>()
@@ -295,7 +299,12 @@ fn receiver(role: &str) {
                     ws.wait_and_process(|_| {
                         let _ = listener.try_wait(|_| {});
                         while let Some(s) = sub.receive().unwrap() {
-                            done |= record(s.payload().header.sent_ns, &mut dist);
+                            let index: fn(&$t) -> u64 = $index;
+                            done |= record(
+                                s.payload().header.sent_ns,
+                                Some(index(s.payload())),
+                                &mut dist,
+                            );
                         }
                         if done {
                             CallbackProgression::Stop
@@ -307,8 +316,8 @@ fn receiver(role: &str) {
                 }};
             }
             match kind {
-                Kind::Scan => recv_loop!(LaserScan),
-                Kind::Grid => recv_loop!(OccupancyGrid),
+                Kind::Scan => recv_loop!(LaserScan, |m| m.ranges_mm[0] as u64),
+                Kind::Grid => recv_loop!(OccupancyGrid, |g| g.version as u64),
             }
         }
         _ => {
@@ -323,7 +332,7 @@ fn receiver(role: &str) {
                         stream.read_exact(&mut buf).unwrap();
                         // Deserialize: copy the bytes into a typed message.
                         bytemuck::bytes_of_mut(&mut *msg).copy_from_slice(&buf);
-                        if record(msg.header.sent_ns, &mut dist) {
+                        if record(msg.header.sent_ns, None, &mut dist) {
                             break;
                         }
                     }
