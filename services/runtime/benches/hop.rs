@@ -266,7 +266,7 @@ fn receiver(role: &str) {
             }
             match kind {
                 Kind::Scan => recv_loop!(topics::SCAN, |m: &LaserScan| m.ranges_mm[0] as u64),
-                Kind::Grid => recv_loop!(topics::GRID, |m: &OccupancyGrid| m.version as u64),
+                Kind::Grid => recv_loop!(topics::GRID, |m: &OccupancyGrid| m.version),
             }
         }
         "bare" => {
@@ -317,7 +317,7 @@ fn receiver(role: &str) {
             }
             match kind {
                 Kind::Scan => recv_loop!(LaserScan, |m| m.ranges_mm[0] as u64),
-                Kind::Grid => recv_loop!(OccupancyGrid, |g| g.version as u64),
+                Kind::Grid => recv_loop!(OccupancyGrid, |g| g.version),
             }
         }
         _ => {
