@@ -175,6 +175,15 @@ fn a_rider_with_switches_visits_four_places_and_stops_the_chair_with_any_key() {
         );
         std::thread::sleep(Duration::from_millis(200));
     }
+    // The run config hands the console the places file by its absolute path.
+    let run_cfg: toml::Table = std::fs::read_to_string(run_dir.join("sim.toml"))
+        .expect("the run's sim.toml")
+        .parse()
+        .expect("the run's sim.toml");
+    assert_eq!(
+        run_cfg["console"]["places"].as_str(),
+        Some(places_path.canonicalize().unwrap().to_str().unwrap())
+    );
     // The console offers the sim's places, in the file's order.
     let listed: Value = ureq::get(&format!("{base}places"))
         .call()
