@@ -147,9 +147,6 @@ fn a_rider_with_switches_visits_four_places_and_stops_the_chair_with_any_key() {
             places_path.to_str().unwrap(),
             "--start",
             START,
-            // `--world` needs a goal; `--interactive` sends none.
-            "--goal",
-            "dining room",
             "--interactive",
             "--console",
             &addr,
