@@ -192,6 +192,30 @@ wire_enum! {
     unknown => Lost ("the safe interpretation: the controller does not drive")
 }
 
+/// Default spread of a pose given by hand ("I am here", `initial_pose`): a press on a map is good
+/// to about 0.3 m, a drag to about 0.3 rad (one standard deviation).
+pub const HAND_POSE_STD_XY_M: f64 = 0.3;
+/// See [`HAND_POSE_STD_XY_M`].
+pub const HAND_POSE_STD_THETA_RAD: f64 = 0.3;
+
+impl PoseEstimate {
+    /// A pose given by hand at (x, y, theta) with spreads `std_xy` (m) and `std_theta` (rad)
+    /// on the covariance's diagonal, for the `initial_pose` topic.
+    pub fn given_by_hand(x: f64, y: f64, theta: f64, std_xy: f64, std_theta: f64) -> Self {
+        let mut covariance = [0.0; 9];
+        covariance[0] = std_xy * std_xy;
+        covariance[4] = std_xy * std_xy;
+        covariance[8] = std_theta * std_theta;
+        Self {
+            x,
+            y,
+            theta,
+            covariance,
+            ..bytemuck::Zeroable::zeroed()
+        }
+    }
+}
+
 /// The robot's pose in the `map` frame with its uncertainty.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable, ZeroCopySend)]

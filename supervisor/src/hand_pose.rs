@@ -7,9 +7,9 @@ use crate::report::{parse_coordinate, GoalError};
 use shared_types::msg::PoseEstimate;
 
 /// Spread of a hand-given position, metres (a press on a map is good to about this).
-pub const DEFAULT_STD_XY_M: f64 = 0.3;
+pub const DEFAULT_STD_XY_M: f64 = shared_types::msg::HAND_POSE_STD_XY_M;
 /// Spread of a hand-given heading, radians (a drag is good to about this).
-pub const DEFAULT_STD_THETA_RAD: f64 = 0.3;
+pub const DEFAULT_STD_THETA_RAD: f64 = shared_types::msg::HAND_POSE_STD_THETA_RAD;
 
 /// The `initial_pose` message for `X Y THETA` with spreads `std_xy` (m) and `std_theta` (rad):
 /// finite coordinates, spreads in (0, 5] m and (0, pi] rad.
@@ -33,17 +33,7 @@ pub fn pose_request(
             "--std-theta {std_theta}: must be in (0, pi] radians"
         )));
     }
-    let mut covariance = [0.0; 9];
-    covariance[0] = std_xy * std_xy;
-    covariance[4] = std_xy * std_xy;
-    covariance[8] = std_theta * std_theta;
-    Ok(PoseEstimate {
-        x,
-        y,
-        theta,
-        covariance,
-        ..Default::default()
-    })
+    Ok(PoseEstimate::given_by_hand(x, y, theta, std_xy, std_theta))
 }
 
 #[cfg(test)]

@@ -135,6 +135,25 @@ impl Driver {
         self.request("DELETE", "/session/actions", None);
     }
 
+    /// Presses the mouse at viewport point `from`, moves it to `to` in about 300 ms and releases
+    /// it there (a press and drag), CSS pixels.
+    pub fn drag(&self, from: (f64, f64), to: (f64, f64)) {
+        let at = |p: (f64, f64), duration: u64| {
+            json!({"type": "pointerMove", "duration": duration, "origin": "viewport",
+                   "x": p.0.round() as i64, "y": p.1.round() as i64})
+        };
+        let mid = ((from.0 + to.0) / 2.0, (from.1 + to.1) / 2.0);
+        self.post(
+            "/session/actions",
+            json!({"actions": [{"type": "pointer", "id": "mouse",
+                "parameters": {"pointerType": "mouse"}, "actions": [
+                at(from, 0), {"type": "pointerDown", "button": 0},
+                at(mid, 150), at(to, 150),
+                {"type": "pointerUp", "button": 0}]}]}),
+        );
+        self.request("DELETE", "/session/actions", None);
+    }
+
     /// Presses and releases `key` on the keyboard (a character, or a WebDriver key code such
     /// as `"\u{E007}"` for Enter), sent to the page's focused element.
     pub fn press_key(&self, key: &str) {

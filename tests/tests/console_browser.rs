@@ -6,14 +6,18 @@
 //! artifact, and a wall and a free point of the world read dark and light in it); a click on a
 //! free point makes the planner publish a path to it and the chair reaches it; a click on a
 //! wall is refused on the page with the planner's reason; the stop button stops the chair
-//! within 300 ms, and resume lets it go on.
+//! within 300 ms, and resume lets it go on; "I am here" (a press and drag on the map after the
+//! carer's button) sends the pressed pose, and the localizer converges around it before it
+//! tracks again.
 //!
 //! `.ci/run` installs Chromium where it is missing. Where no `chromedriver` is on the PATH
 //! the test fails in CI (`CI=true`) and, on a fresh machine with only the Rust toolchain, says
 //! so and checks nothing.
 
 use shared_types::map::GridMap;
-use shared_types::msg::{Path as PathMsg, PathStatus, StopRequest, TruthPose};
+use shared_types::msg::{
+    Path as PathMsg, PathStatus, PoseEstimate, PoseStatus, StopRequest, TruthPose,
+};
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
 use std::time::{Duration, Instant};
@@ -289,5 +293,91 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
             message(&driver)
         );
         std::thread::sleep(Duration::from_millis(20));
+    }
+
+    // "I am here": the carer presses 0.2 m beside the standing chair and drags the way it faces.
+    let t = latest_truth(&truth, &mut last).unwrap();
+    let hand: Subscriber<PoseEstimate> = rt.subscriber(&topics::INITIAL_POSE).unwrap();
+    let poses: Subscriber<PoseEstimate> = rt.subscriber(&topics::POSE).unwrap();
+    let pressed = [t.x + 0.2, t.y];
+    let from = map_point(&driver, pressed[0], pressed[1]);
+    let to = map_point(
+        &driver,
+        pressed[0] + 1.0 * t.theta.cos(),
+        pressed[1] + 1.0 * t.theta.sin(),
+    );
+    let (bx, by) = button_centre(&driver, "iamhere");
+    driver.click_at(bx, by);
+    driver.drag(from, to);
+    let sent = wait_for_msg(&hand, Duration::from_secs(5), "the console's initial_pose");
+    // One CSS pixel of the map view is a few centimetres; the heading comes from a 1 m drag.
+    assert!(
+        (sent.x - pressed[0]).hypot(sent.y - pressed[1]) < 0.1,
+        "pose sent at ({:.3}, {:.3}), pressed at {pressed:?}",
+        sent.x,
+        sent.y
+    );
+    let heading_err = shared_types::geometry::wrap_angle(sent.theta - t.theta).abs();
+    assert!(
+        heading_err < 0.1,
+        "heading sent {:.3}, chair faces {:.3}",
+        sent.theta,
+        t.theta
+    );
+    // The localizer converges (global) around it, then tracks near the truth.
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let (mut saw_global, mut tracked) = (false, None);
+    while Instant::now() < deadline && tracked.is_none() {
+        while let Ok(Some(p)) = poses.take() {
+            if p.header.stamp_ns < sent.header.stamp_ns {
+                continue;
+            }
+            match p.status() {
+                PoseStatus::Global => saw_global = true,
+                PoseStatus::Tracking if saw_global => tracked = Some(*p),
+                _ => {}
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        saw_global,
+        "the localizer did not restart around the pose (no global status)"
+    );
+    let p = tracked.expect("the localizer did not track again within 15 s of I am here");
+    assert!(
+        (p.x - t.x).hypot(p.y - t.y) < 0.2,
+        "tracking at ({:.2}, {:.2}), the chair stands at ({:.2}, {:.2})",
+        p.x,
+        p.y,
+        t.x,
+        t.y
+    );
+    assert!(
+        message(&driver).contains("pose set"),
+        "{}",
+        message(&driver)
+    );
+}
+
+/// The viewport position of the centre of the element with id `id`.
+fn button_centre(driver: &Driver, id: &str) -> (f64, f64) {
+    let v = driver.script(&format!(
+        "const r = document.getElementById('{id}').getBoundingClientRect(); \
+         return [r.left + r.width / 2, r.top + r.height / 2];"
+    ));
+    let a = v.as_array().expect("the element exists");
+    (a[0].as_f64().unwrap(), a[1].as_f64().unwrap())
+}
+
+/// The first message on `sub` within `timeout`.
+fn wait_for_msg(sub: &Subscriber<PoseEstimate>, timeout: Duration, what: &str) -> PoseEstimate {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Ok(Some(m)) = sub.take() {
+            return *m;
+        }
+        assert!(Instant::now() < deadline, "no {what} within {timeout:?}");
+        std::thread::sleep(Duration::from_millis(10));
     }
 }

@@ -5,7 +5,7 @@
 
 use crate::guard::{ConnectionLimit, Guard, Refusal, RequestHeaders};
 use crate::hub::{Hub, Reply, Request};
-use crate::{parse_goal, parse_stop, GoalRefusal};
+use crate::{parse_goal, parse_pose, parse_stop, GoalRefusal};
 use std::io::Read;
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
@@ -38,6 +38,8 @@ pub enum Route {
     Goal,
     /// `POST /stop`.
     Stop,
+    /// `POST /pose`: "I am here".
+    Pose,
     /// A known path with another method: 405.
     MethodNotAllowed,
     /// Anything else: 404.
@@ -54,20 +56,21 @@ pub fn route(method: &Method, path: &str) -> Route {
         (Method::Get, "/switch") => Route::Switch,
         (Method::Post, "/goal") => Route::Goal,
         (Method::Post, "/stop") => Route::Stop,
-        (_, "/" | "/map.png" | "/events" | "/places" | "/switch" | "/goal" | "/stop") => {
+        (Method::Post, "/pose") => Route::Pose,
+        (_, "/" | "/map.png" | "/events" | "/places" | "/switch" | "/goal" | "/stop" | "/pose") => {
             Route::MethodNotAllowed
         }
         _ => Route::NotFound,
     }
 }
 
-/// The request for the loop that the post `body` on `route` (`Goal` or `Stop`) makes, answered
-/// on `reply`, or why it is malformed.
+/// The request for the loop that the post `body` on `route` (`Goal`, `Stop` or `Pose`) makes,
+/// answered on `reply`, or why it is malformed.
 pub fn post_request(route: Route, body: &str, reply: Reply) -> Result<Request, GoalRefusal> {
-    if route == Route::Goal {
-        parse_goal(body).map(|(x, y)| Request::Goal(x, y, reply))
-    } else {
-        parse_stop(body).map(|s| Request::Stop(s, reply))
+    match route {
+        Route::Goal => parse_goal(body).map(|(x, y)| Request::Goal(x, y, reply)),
+        Route::Pose => parse_pose(body).map(|(x, y, t)| Request::Pose(x, y, t, reply)),
+        _ => parse_stop(body).map(|s| Request::Stop(s, reply)),
     }
 }
 
@@ -159,7 +162,7 @@ pub fn handle(mut req: tiny_http::Request, hub: &Hub, guard: &Guard) {
         Route::Events => stream_events(req, hub),
         Route::Places => req.respond(json_response(200, hub.rider().places_json.clone())),
         Route::Switch => req.respond(json_response(200, hub.rider().switch_json.clone())),
-        r @ (Route::Goal | Route::Stop) => {
+        r @ (Route::Goal | Route::Stop | Route::Pose) => {
             let mut body = String::new();
             let _ = req.as_reader().take(4096).read_to_string(&mut body);
             let (tx, rx) = mpsc::channel();
@@ -229,6 +232,8 @@ mod tests {
         assert_eq!(route(&Method::Post, "/places"), Route::MethodNotAllowed);
         assert_eq!(route(&Method::Post, "/goal"), Route::Goal);
         assert_eq!(route(&Method::Post, "/stop"), Route::Stop);
+        assert_eq!(route(&Method::Post, "/pose"), Route::Pose);
+        assert_eq!(route(&Method::Get, "/pose"), Route::MethodNotAllowed);
         assert_eq!(route(&Method::Get, "/goal"), Route::MethodNotAllowed);
         assert_eq!(route(&Method::Post, "/"), Route::MethodNotAllowed);
         assert_eq!(route(&Method::Delete, "/stop"), Route::MethodNotAllowed);
@@ -265,7 +270,9 @@ mod tests {
         );
         std::thread::spawn(move || loop {
             for r in hub.take_requests() {
-                let (Request::Goal(_, _, reply) | Request::Stop(_, reply)) = r;
+                let (Request::Goal(_, _, reply)
+                | Request::Stop(_, reply)
+                | Request::Pose(_, _, _, reply)) = r;
                 let _ = reply.send((answer.0, answer.1.to_string()));
             }
             std::thread::sleep(Duration::from_millis(5));

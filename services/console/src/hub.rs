@@ -16,6 +16,8 @@ pub enum Request {
     Goal(f64, f64, Reply),
     /// Stop (true) or resume (false).
     Stop(bool, Reply),
+    /// "I am here": the chair is at (x, y) heading theta (map frame).
+    Pose(f64, f64, f64, Reply),
 }
 
 #[derive(Default)]

@@ -83,6 +83,32 @@ pub fn parse_goal(body: &str) -> Result<(f64, f64), GoalRefusal> {
     Ok((g.x, g.y))
 }
 
+/// Parses the "I am here" body `{"x": .., "y": .., "theta": ..}` (metres, radians, map frame):
+/// the pose the carer pressed and dragged on the map.
+pub fn parse_pose(body: &str) -> Result<(f64, f64, f64), GoalRefusal> {
+    if body.len() > 1024 {
+        return Err(GoalRefusal::Malformed("request body over 1 KiB".into()));
+    }
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct P {
+        x: f64,
+        y: f64,
+        theta: f64,
+    }
+    // serde would also take a list [x, y, theta]: only the named form is unambiguous.
+    if !body.trim_start().starts_with('{') {
+        return Err(GoalRefusal::Malformed(
+            "expected a JSON object {\"x\": .., \"y\": .., \"theta\": ..}".into(),
+        ));
+    }
+    let p: P = serde_json::from_str(body).map_err(|e| GoalRefusal::Malformed(e.to_string()))?;
+    if !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()) {
+        return Err(GoalRefusal::Malformed("the pose must be finite".into()));
+    }
+    Ok((p.x, p.y, p.theta))
+}
+
 /// Parses the stop request body `{"stop": true|false}`.
 pub fn parse_stop(body: &str) -> Result<bool, GoalRefusal> {
     #[derive(serde::Deserialize)]
@@ -365,6 +391,22 @@ mod tests {
         assert_eq!(parse_goal("{\"x\": 1.5, \"y\": -2}").unwrap(), (1.5, -2.0));
         assert!(parse_stop("{\"stop\": true}").unwrap());
         assert!(parse_stop("{\"stop\": 1}").is_err());
+    }
+
+    #[test]
+    fn a_pose_needs_finite_x_y_and_theta() {
+        assert_eq!(
+            parse_pose("{\"x\": 1.5, \"y\": -2, \"theta\": 0.5}").unwrap(),
+            (1.5, -2.0, 0.5)
+        );
+        for body in [
+            "{\"x\": 1, \"y\": 2}",
+            "{\"x\": 1, \"y\": 2, \"theta\": 1e999}",
+            "{\"x\": 1, \"y\": 2, \"theta\": 0, \"z\": 3}",
+            "[1, 2, 3]",
+        ] {
+            assert!(parse_pose(body).is_err(), "{body}");
+        }
     }
 
     #[test]

@@ -15,7 +15,10 @@ use crate::hub::{Hub, Reply, Request, RiderSetup};
 use crate::rider::{place_at, places_json, switch_json};
 use crate::{check_goal, grid_png, ConsoleState};
 use shared_types::map::{GridMap, MapError};
-use shared_types::msg::{Goal, OccupancyGrid, Path, StopRequest};
+use shared_types::msg::{
+    Goal, OccupancyGrid, Path, PoseEstimate, StopRequest, HAND_POSE_STD_THETA_RAD,
+    HAND_POSE_STD_XY_M,
+};
 use shared_types::places::Places;
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
@@ -47,6 +50,15 @@ pub enum Outgoing {
         x: f64,
         /// Metres, map frame.
         y: f64,
+    },
+    /// An `initial_pose` ("I am here") at (x, y) heading theta, map frame.
+    Pose {
+        /// Metres.
+        x: f64,
+        /// Metres.
+        y: f64,
+        /// Radians.
+        theta: f64,
     },
 }
 
@@ -160,6 +172,24 @@ impl ConsoleLoop {
                     };
                     let _ = reply.send((200, json(serde_json::json!({"stopped": stop}))));
                 }
+                Request::Pose(x, y, theta, reply) => {
+                    // The chair stands on free floor: a press on a wall or off the map is a slip.
+                    match check_goal(self.state.map.as_ref(), x, y) {
+                        Err(e) => {
+                            self.state.message = format!("pose refused: {e}");
+                            let body =
+                                serde_json::json!({"status": e.status(), "message": e.to_string()});
+                            let _ = reply.send((422, json(body)));
+                        }
+                        Ok(()) => {
+                            send(Outgoing::Pose { x, y, theta })?;
+                            self.state.message = format!(
+                                "pose set at ({x:.2}, {y:.2}): the localizer converges, then tracks"
+                            );
+                            let _ = reply.send((200, json(serde_json::json!({"status": "sent"}))));
+                        }
+                    }
+                }
                 Request::Goal(x, y, reply) => match check_goal(self.state.map.as_ref(), x, y) {
                     Err(e) => {
                         self.state.message = format!("refused: {e}");
@@ -240,6 +270,7 @@ pub fn serve(cfg: ConsoleConfig, places: Places) -> anyhow::Result<()> {
         .collect::<Result<_, _>>()?;
     let goal_out = rt.publisher(&topics::GOAL)?;
     let stop_out = rt.publisher(&topics::STOP)?;
+    let pose_out = rt.publisher(&topics::INITIAL_POSE)?;
 
     let mut console = ConsoleLoop::new(&cfg).with_places(places);
     rt.run(
@@ -279,6 +310,17 @@ pub fn serve(cfg: ConsoleConfig, places: Places) -> anyhow::Result<()> {
                         stop: stop as u8,
                         ..bytemuck::Zeroable::zeroed()
                     },
+                ),
+                Outgoing::Pose { x, y, theta } => pose_out.send_copy(
+                    None,
+                    now,
+                    &PoseEstimate::given_by_hand(
+                        x,
+                        y,
+                        theta,
+                        HAND_POSE_STD_XY_M,
+                        HAND_POSE_STD_THETA_RAD,
+                    ),
                 ),
                 Outgoing::Goal { id, x, y } => goal_out.send_copy(
                     None,
@@ -339,6 +381,28 @@ mod tests {
         })
         .unwrap();
         (sent, rx)
+    }
+
+    #[test]
+    fn i_am_here_on_free_floor_is_published_and_on_a_wall_refused() {
+        let mut c = console();
+        let (sent, rx) = ask(&mut c, S, |r| Request::Pose(0.25, 0.25, 1.0, r));
+        assert_eq!(
+            sent,
+            [Outgoing::Pose {
+                x: 0.25,
+                y: 0.25,
+                theta: 1.0
+            }]
+        );
+        assert_eq!(rx.try_recv().unwrap().0, 200);
+        assert!(c.state.message.starts_with("pose set at (0.25, 0.25)"));
+        let (sent, rx) = ask(&mut c, 2 * S, |r| Request::Pose(0.55, 0.55, 0.0, r));
+        assert!(sent.is_empty());
+        let (code, body) = rx.try_recv().unwrap();
+        assert_eq!(code, 422);
+        assert!(body.contains("goal_in_obstacle"), "{body}");
+        assert!(c.state.message.starts_with("pose refused"));
     }
 
     #[test]
