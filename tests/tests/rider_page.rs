@@ -112,7 +112,8 @@ fn step_to(driver: &Driver, place: &str) -> usize {
 
 #[test]
 fn a_rider_with_switches_visits_four_places_and_stops_the_chair_with_any_key() {
-    let world_path = data("maps/small-house.yaml");
+    // The small house as another tool saves it: a PNG image with a block-style YAML.
+    let world_path = data("maps/small-house-png.yaml");
     let places_path = data("maps/small-house.places.yaml");
     let world = GridMap::load_yaml(&world_path).expect("small house");
     let places = Places::load(&places_path).expect("small house places");
