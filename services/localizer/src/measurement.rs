@@ -587,20 +587,10 @@ impl PreparedScan {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared_types::CELL_MAX;
 
     /// A 5 m x 4 m room with walls one cell thick, free inside.
     pub(crate) fn room() -> GridMap {
-        let (w, h) = (100u32, 80u32);
-        let mut m = GridMap::unknown(w, h, 0.05, 0.0, 0.0);
-        for j in 0..h {
-            for i in 0..w {
-                let wall = i == 0 || j == 0 || i == w - 1 || j == h - 1;
-                let k = m.index(i, j);
-                m.cells[k] = if wall { CELL_MAX } else { 0 };
-            }
-        }
-        m
+        GridMap::walled_room(100, 80, 0.05)
     }
 
     fn scan_from(map: &GridMap, pose: &Pose, n: usize) -> ScanBeams {

@@ -25,15 +25,7 @@ fn urg_scan(world: &GridMap, laser: &Pose2) -> LaserScan {
 
 /// A room of `w x h` cells at 0.05 m, walls one cell thick on the border, interior free.
 fn room(w: u32, h: u32) -> GridMap {
-    let mut m = GridMap::unknown(w, h, 0.05, 0.0, 0.0);
-    for j in 0..h {
-        for i in 0..w {
-            let wall = i == 0 || j == 0 || i == w - 1 || j == h - 1;
-            let k = m.index(i, j);
-            m.cells[k] = if wall { CELL_MAX } else { 0 };
-        }
-    }
-    m
+    GridMap::walled_room(w, h, 0.05)
 }
 
 #[test]

@@ -219,16 +219,7 @@ mod tests {
     /// A 6 m x 4 m room at 5 cm: walls one cell thick on the border, free inside; origin at
     /// (0, 0).
     fn room() -> GridMap {
-        let (w, h) = (120u32, 80u32);
-        let mut m = GridMap::unknown(w, h, 0.05, 0.0, 0.0);
-        for j in 0..h {
-            for i in 0..w {
-                let wall = i == 0 || j == 0 || i == w - 1 || j == h - 1;
-                let k = m.index(i, j);
-                m.cells[k] = if wall { CELL_MAX } else { 0 };
-            }
-        }
-        m
+        GridMap::walled_room(120, 80, 0.05)
     }
 
     fn zeroed_scan() -> Box<LaserScan> {

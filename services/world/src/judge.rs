@@ -176,20 +176,10 @@ impl Judge {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared_types::msg::CELL_MAX;
 
     /// A 4 m x 4 m room of 5 cm cells, walls one cell thick on the border, origin (0, 0).
     fn room() -> GridMap {
-        let n = 80;
-        let mut m = GridMap::unknown(n, n, 0.05, 0.0, 0.0);
-        for j in 0..n {
-            for i in 0..n {
-                let wall = i == 0 || j == 0 || i == n - 1 || j == n - 1;
-                let k = m.index(i, j);
-                m.cells[k] = if wall { CELL_MAX } else { 0 };
-            }
-        }
-        m
+        GridMap::walled_room(80, 80, 0.05)
     }
 
     #[test]

@@ -19,7 +19,8 @@ mod image;
 mod yaml;
 
 use crate::msg::{
-    cell_probability, OccupancyGrid, CELL_UNKNOWN, GRID_CAPACITY, GRID_MAX_HEIGHT, GRID_MAX_WIDTH,
+    cell_probability, OccupancyGrid, CELL_MAX, CELL_UNKNOWN, GRID_CAPACITY, GRID_MAX_HEIGHT,
+    GRID_MAX_WIDTH,
 };
 use std::path::{Path, PathBuf};
 use yaml::MapMeta;
@@ -90,6 +91,21 @@ impl GridMap {
             origin_y,
             cells: vec![CELL_UNKNOWN; width as usize * height as usize],
         }
+    }
+
+    /// A room of `width` x `height` cells with walls one cell thick on its border and free floor
+    /// inside, origin (0, 0): the smallest building, for examples and tests of every service
+    /// (a wall face lies one cell in from each edge).
+    pub fn walled_room(width: u32, height: u32, resolution: f64) -> Self {
+        let mut m = Self::unknown(width, height, resolution, 0.0, 0.0);
+        for j in 0..height {
+            for i in 0..width {
+                let wall = i == 0 || j == 0 || i + 1 == width || j + 1 == height;
+                let k = m.index(i, j);
+                m.cells[k] = if wall { CELL_MAX } else { 0 };
+            }
+        }
+        m
     }
 
     /// Index of cell `(i, j)`.

@@ -5,17 +5,7 @@ use super::*;
 const S: u64 = 1_000_000_000;
 
 fn hand(x: f64, y: f64, theta: f64, sxy: f64, st: f64) -> PoseEstimate {
-    let mut covariance = [0.0; 9];
-    covariance[0] = sxy * sxy;
-    covariance[4] = sxy * sxy;
-    covariance[8] = st * st;
-    PoseEstimate {
-        x,
-        y,
-        theta,
-        covariance,
-        ..Default::default()
-    }
+    PoseEstimate::given_by_hand(x, y, theta, sxy, st)
 }
 
 #[test]
