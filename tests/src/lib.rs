@@ -3,7 +3,8 @@
 //! when the test ends (even on panic), and removes the namespace's shared-memory files;
 //! [`feed`] fills the messages a test publishes, [`process`] looks at processes from the
 //! outside, [`supervisor`] drives `wheelchair up` with probe stand-ins, [`mission`] runs whole
-//! simulated missions, and [`webdriver`] drives headless Chromium for the console's browser
+//! simulated missions, [`stop`] times a STOP from the request and from the rider's action, and
+//! [`webdriver`] drives headless Chromium for the console's browser
 //! tests.
 //!
 //! Binaries are found next to the test executable's parent directory (`target/<profile>/`), so
@@ -13,6 +14,7 @@ mod env;
 pub mod feed;
 pub mod mission;
 pub mod process;
+pub mod stop;
 pub mod supervisor;
 pub mod webdriver;
 

@@ -15,13 +15,11 @@
 //! so and checks nothing.
 
 use shared_types::map::GridMap;
-use shared_types::msg::{
-    Path as PathMsg, PathStatus, PoseEstimate, PoseStatus, StopRequest, TruthPose,
-};
-use shared_types::time::monotonic_ns;
+use shared_types::msg::{Path as PathMsg, PathStatus, PoseEstimate, PoseStatus, StopRequest};
 use shared_types::topics;
 use std::time::{Duration, Instant};
 use wheelchair_runtime::Subscriber;
+use wheelchair_tests::stop::{latest, time_stop, StopTiming};
 use wheelchair_tests::webdriver::{free_port, Driver};
 use wheelchair_tests::TestEnv;
 
@@ -50,13 +48,6 @@ fn message(driver: &Driver) -> String {
         .as_str()
         .unwrap_or_default()
         .to_string()
-}
-
-fn latest_truth(sub: &Subscriber<TruthPose>, last: &mut Option<TruthPose>) -> Option<TruthPose> {
-    while let Ok(Some(t)) = sub.take() {
-        *last = Some(*t);
-    }
-    *last
 }
 
 /// Reads a pixel (RGB) of a PNG screenshot at CSS pixel (x, y) (device scale 1).
@@ -206,13 +197,13 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
 
     // While it drives there: STOP, and the true speed is zero within 300 ms.
     let deadline = Instant::now() + Duration::from_secs(30);
-    while latest_truth(&truth, &mut last).is_none_or(|t| t.v.abs() < 0.1) {
+    while latest(&truth, &mut last).is_none_or(|t| t.v.abs() < 0.1) {
         assert!(Instant::now() < deadline, "the chair never started moving");
         std::thread::sleep(Duration::from_millis(5));
     }
     // Stop from near the 0.25 m/s top speed if it gets there within a few seconds.
     let cruise = Instant::now() + Duration::from_secs(4);
-    while Instant::now() < cruise && latest_truth(&truth, &mut last).is_some_and(|t| t.v < 0.22) {
+    while Instant::now() < cruise && latest(&truth, &mut last).is_some_and(|t| t.v < 0.22) {
         std::thread::sleep(Duration::from_millis(5));
     }
     let stop =
@@ -222,38 +213,15 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
         stop["y"].as_f64().unwrap() + stop["height"].as_f64().unwrap() / 2.0,
     );
     let stops: Subscriber<StopRequest> = rt.subscriber(&topics::STOP).unwrap();
-    while let Ok(Some(_)) = stops.take() {}
-    let v_before = latest_truth(&truth, &mut last).unwrap().v;
-    let t_click = Instant::now();
-    driver.click_at(sx, sy);
-    // The stop request the page's click made the console publish (its send time, monotonic).
-    let mut request_ns = None;
-    let note_request = |request_ns: &mut Option<u64>| {
-        while let Ok(Some(r)) = stops.take() {
-            if r.stop == 1 && request_ns.is_none() {
-                *request_ns = Some(r.header.sent_ns);
-            }
-        }
-    };
-    let (stopped, still_ns) = loop {
-        note_request(&mut request_ns);
-        let t = latest_truth(&truth, &mut last).unwrap();
-        if t.v.abs() < 0.01 && t.omega.abs() < 0.01 {
-            break (t_click.elapsed(), monotonic_ns());
-        }
-        assert!(
-            t_click.elapsed() < Duration::from_secs(3),
-            "the chair did not stop within 3 s of STOP"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    note_request(&mut request_ns);
-    let request_ns = request_ns.expect("the console published no stop request for the click");
-    // From the request to rest: the chair's part (console -> controller -> actuator -> wheels),
-    // measured late rather than early (the still moment is when this test saw it). The click
-    // itself (WebDriver -> headless Chromium -> the page's fetch -> the console) is reported;
-    // on this virtual machine it alone varies by up to ~100 ms.
-    let from_request = Duration::from_nanos(still_ns.saturating_sub(request_ns));
+    // The click itself (WebDriver -> headless Chromium -> the page's fetch -> the console) is
+    // reported; on this virtual machine it alone varies by up to ~100 ms.
+    let StopTiming {
+        v_before,
+        from_request,
+        from_action: stopped,
+    } = time_stop(&truth, &mut last, &stops, "STOP", || {
+        driver.click_at(sx, sy)
+    });
     eprintln!(
         "STOP at {v_before:.2} m/s: still {from_request:?} after the console's stop request, \
          {stopped:?} after the click"
@@ -271,7 +239,7 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
     );
     // It stays stopped until resumed.
     std::thread::sleep(Duration::from_millis(700));
-    let t = latest_truth(&truth, &mut last).unwrap();
+    let t = latest(&truth, &mut last).unwrap();
     assert!(t.v.abs() < 0.01, "moving again while stopped: {t:?}");
     assert!(message(&driver).contains("STOPPED"), "{}", message(&driver));
     // The page on the way, stopped by the rider, with its path: the README's screenshot.
@@ -281,7 +249,7 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
     driver.click_at(sx, sy);
     let deadline = Instant::now() + Duration::from_secs(90);
     loop {
-        let t = latest_truth(&truth, &mut last).unwrap();
+        let t = latest(&truth, &mut last).unwrap();
         if (t.x - FREE_GOAL[0]).hypot(t.y - FREE_GOAL[1]) < 0.4 && t.v.abs() < 0.02 {
             break;
         }
@@ -296,7 +264,7 @@ fn the_page_draws_the_map_sets_goals_refuses_walls_and_stops_the_chair() {
     }
 
     // "I am here": the carer presses 0.2 m beside the standing chair and drags the way it faces.
-    let t = latest_truth(&truth, &mut last).unwrap();
+    let t = latest(&truth, &mut last).unwrap();
     let hand: Subscriber<PoseEstimate> = rt.subscriber(&topics::INITIAL_POSE).unwrap();
     let poses: Subscriber<PoseEstimate> = rt.subscriber(&topics::POSE).unwrap();
     let pressed = [t.x + 0.2, t.y];

@@ -14,13 +14,13 @@
 
 use serde_json::Value;
 use shared_types::map::GridMap;
-use shared_types::msg::{Message, RunVerdict, StopRequest, TruthPose};
+use shared_types::msg::{RunVerdict, StopRequest, TruthPose};
 use shared_types::places::Places;
-use shared_types::time::monotonic_ns;
 use shared_types::topics;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use wheelchair_runtime::Subscriber;
+use wheelchair_tests::stop::{latest, time_stop, StopTiming};
 use wheelchair_tests::webdriver::{free_port, Driver};
 use wheelchair_tests::TestEnv;
 
@@ -58,14 +58,6 @@ fn lookahead() -> f64 {
             .unwrap_or(d)
     };
     num(c.get("chair"), "com_offset_m", 0.12) + num(Some(c), "lookahead_l_m", 0.15)
-}
-
-/// The newest message of `sub`, or the last one seen.
-fn latest<T: Message>(sub: &Subscriber<T>, last: &mut Option<T>) -> Option<T> {
-    while let Ok(Some(t)) = sub.take() {
-        *last = Some(*t);
-    }
-    *last
 }
 
 /// Where the page's highlight is: `{index, label, since_ms, driving, scan_interval_s,
@@ -323,33 +315,13 @@ fn a_rider_with_switches_visits_four_places_and_stops_the_chair_with_any_key() {
         "the page does not say a key stops: {}",
         page_text(&driver)
     );
-    while let Ok(Some(_)) = stops.take() {}
-    let v_before = latest(&truth, &mut last).unwrap().v;
-    let t_key = Instant::now();
-    driver.press_key("x");
-    let mut request_ns = None;
-    let note_request = |request_ns: &mut Option<u64>| {
-        while let Ok(Some(r)) = stops.take() {
-            if r.stop == 1 && request_ns.is_none() {
-                *request_ns = Some(r.header.sent_ns);
-            }
-        }
-    };
-    let (stopped, still_ns) = loop {
-        note_request(&mut request_ns);
-        let t = latest(&truth, &mut last).unwrap();
-        if t.v.abs() < 0.01 && t.omega.abs() < 0.01 {
-            break (t_key.elapsed(), monotonic_ns());
-        }
-        assert!(
-            t_key.elapsed() < Duration::from_secs(3),
-            "the chair did not stop within 3 s of the key"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    note_request(&mut request_ns);
-    let request_ns = request_ns.expect("the console published no stop request for the key");
-    let from_request = Duration::from_nanos(still_ns.saturating_sub(request_ns));
+    let StopTiming {
+        v_before,
+        from_request,
+        from_action: stopped,
+    } = time_stop(&truth, &mut last, &stops, "the key", || {
+        driver.press_key("x")
+    });
     eprintln!(
         "STOP key at {v_before:.2} m/s, {:.1} s into the trip to {LAST}: still \
          {from_request:?} after the console's stop request, {stopped:?} after the key",
