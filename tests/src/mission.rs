@@ -26,11 +26,53 @@ pub fn spawn_sim(
     env.spawn("sim", "wheelchair", &a);
 }
 
+/// The bounds every mission is held to, from the simulation config's physics (not from a run):
+/// the reference speed (`[controller] max_speed_m_s`) and the planner's robot radius
+/// (`[planner] robot_radius_m`).
+#[derive(Clone, Copy, Debug)]
+pub struct MissionBounds {
+    /// The reference speed along the path, m/s.
+    pub reference_speed_m_s: f64,
+    /// The planner's dilation, m.
+    pub robot_radius_m: f64,
+}
+
+impl MissionBounds {
+    /// Read from `deploy/config/sim.toml`, the config `wheelchair sim` embeds.
+    pub fn of_sim_config() -> Self {
+        let text = std::fs::read_to_string(crate::deploy_dir().join("config/sim.toml"))
+            .expect("deploy/config/sim.toml");
+        let cfg: toml::Table = text.parse().expect("sim.toml is TOML");
+        let num = |section: &str, key: &str| {
+            cfg[section][key]
+                .as_float()
+                .unwrap_or_else(|| panic!("sim.toml has no [{section}] {key}"))
+        };
+        Self {
+            reference_speed_m_s: num("controller", "max_speed_m_s"),
+            robot_radius_m: num("planner", "robot_radius_m"),
+        }
+    }
+
+    /// The longest a trip of `path_m` may take: on average at least half the reference speed
+    /// (curves, doors and the final approach are slower), plus 10 s to start and settle.
+    pub fn max_time_s(&self, path_m: f64) -> f64 {
+        path_m / (0.5 * self.reference_speed_m_s) + 10.0
+    }
+
+    /// The largest tracking or localization RMSE, m: half the robot radius. The dilation is the
+    /// margin between the planned path and the walls, and it has to hold both errors at once.
+    pub fn max_rmse_m(&self) -> f64 {
+        0.5 * self.robot_radius_m
+    }
+}
+
 /// Runs `wheelchair sim` on `world` from `start` (X,Y,THETA) to `goal` (X,Y) with a
 /// navigation timeout of `timeout_s`, waits for it (bounded: the timeout plus two minutes for
 /// start-up and shutdown) and asserts what every mission must show: a report, no collision
-/// with clearance left, no service restarted, the goal reached and exit 0. Returns the
-/// report; a failure message carries the sim's stderr.
+/// with clearance left, no service restarted, the goal reached within the time
+/// [`MissionBounds`] allows for the path, tracking and localization RMSE within its bound, and
+/// exit 0. Returns the report; a failure message carries the sim's stderr.
 pub fn mission(
     tag: &str,
     world: &Path,
@@ -90,6 +132,24 @@ pub fn mission(
         env.stderr("sim")
     );
     assert_eq!(r["restarts"], 0, "{trip}: a service was restarted: {r}");
+    let bounds = MissionBounds::of_sim_config();
+    let max_time = bounds.max_time_s(num("path_length_m"));
+    assert!(
+        num("time_s") <= max_time,
+        "{trip}: {:.1} s for {:.1} m, more than the {max_time:.1} s that half the reference speed \
+         ({} m/s) allows: {r}",
+        num("time_s"),
+        num("path_length_m"),
+        bounds.reference_speed_m_s
+    );
+    for key in ["tracking_rmse_m", "localization_rmse_m"] {
+        assert!(
+            num(key) <= bounds.max_rmse_m(),
+            "{trip}: {key} {:.3} m over half the robot radius ({:.3} m): {r}",
+            num(key),
+            bounds.max_rmse_m()
+        );
+    }
     assert!(status.success(), "{trip}: sim exit {status:?}");
     r
 }
