@@ -47,6 +47,10 @@ pub struct ConsoleConfig {
     /// Holding the mouse, a touch or a switch down this long is STOP, s. Default 1.0
     /// (0.3 to 5).
     pub long_press_s: f64,
+    /// A place nearer a wall than this, or off free floor, in the map the console receives is
+    /// not offered (its button is greyed with the reason and a goal to it refused), m. Keep it
+    /// at the planner's `robot_radius_m`. Default 0.20 (0 to 2).
+    pub robot_radius_m: f64,
 }
 
 /// Bounds of `scan_interval_s` when it is not 0, s: a choice shown for less than half a
@@ -71,6 +75,7 @@ impl Default for ConsoleConfig {
             step_key: "Space".into(),
             select_key: "Enter".into(),
             long_press_s: 1.0,
+            robot_radius_m: 0.20,
         }
     }
 }
@@ -84,6 +89,12 @@ fn key_name_ok(name: &str) -> bool {
 impl ConsoleConfig {
     /// The listening port (`listen` must be an `address:port`), or what is wrong with a key.
     pub fn validate(&self) -> Result<u16, String> {
+        if !(self.robot_radius_m.is_finite() && (0.0..=2.0).contains(&self.robot_radius_m)) {
+            return Err(format!(
+                "robot_radius_m = {}: must be in [0, 2] m",
+                self.robot_radius_m
+            ));
+        }
         if !(self.push_hz.is_finite() && self.push_hz > 0.0 && self.push_hz <= 100.0) {
             return Err(format!("push_hz = {}: must be in (0, 100]", self.push_hz));
         }
@@ -219,6 +230,11 @@ mod tests {
     fn validate_returns_the_port_or_names_the_key() {
         assert_eq!(ConsoleConfig::default().validate(), Ok(8080));
         let bad = |c: ConsoleConfig| c.validate().unwrap_err();
+        assert!(bad(ConsoleConfig {
+            robot_radius_m: f64::NAN,
+            ..Default::default()
+        })
+        .starts_with("robot_radius_m"));
         let e = bad(ConsoleConfig {
             push_hz: 0.0,
             ..Default::default()

@@ -206,6 +206,8 @@ pub struct MapMeta {
 #[derive(Default)]
 pub struct ConsoleState {
     pub map: Option<GridMap>,
+    /// The places the current map rules out, name -> why ([`shared_types::places::Places::check`]).
+    pub place_problems: std::collections::BTreeMap<String, String>,
     pub map_meta: MapMeta,
     pose: Option<PoseEstimate>,
     scan_points: Vec<[f32; 2]>,
@@ -351,6 +353,7 @@ impl ConsoleState {
             "trip": self.trip.phase().name(),
             "goal_place": self.trip.place(),
             "driving": self.trip.driving(self.stopped),
+            "unusable_places": self.place_problems,
         })
     }
 }

@@ -78,6 +78,8 @@ pub struct ConsoleLoop {
     requests_seen: u64,
     laser_offset_x: f64,
     places: Places,
+    /// See [`ConsoleConfig::robot_radius_m`].
+    robot_radius_m: f64,
 }
 
 impl ConsoleLoop {
@@ -92,13 +94,21 @@ impl ConsoleLoop {
             requests_seen: 0,
             laser_offset_x: cfg.laser_offset_x,
             places: Places::default(),
+            robot_radius_m: cfg.robot_radius_m,
         }
     }
 
     /// This loop naming the goals that are one of `places` after the place.
     pub fn with_places(mut self, places: Places) -> Self {
         self.places = places;
+        self.check_places();
         self
+    }
+
+    /// Why a goal at (x, y), when it is one of the places, is ruled out by the current map.
+    fn unusable_place(&self, x: f64, y: f64) -> Option<String> {
+        let name = place_at(&self.places, x, y)?;
+        self.state.place_problems.get(&name).cloned()
     }
 
     /// A grid message: a new map goes to the hub as an image; a malformed grid is logged and
@@ -107,12 +117,40 @@ impl ConsoleLoop {
         match GridMap::from_msg(g) {
             Ok(map) => {
                 if self.state.on_grid(map, g.version) {
-                    let png = Arc::new(grid_png(self.state.map.as_ref().expect("just set")));
-                    hub.set_map_png(png);
+                    let map = self.state.map.as_ref().expect("just set");
+                    hub.set_map_png(Arc::new(grid_png(map)));
+                    self.check_places();
                 }
             }
             Err(MapError::Empty) => {}
             Err(e) => tracing::warn!(version = g.version, "{e}"),
+        }
+    }
+
+    /// Checks the places against the current map; a change in which are ruled out is logged,
+    /// one line per place.
+    fn check_places(&mut self) {
+        let Some(map) = self.state.map.as_ref() else {
+            return;
+        };
+        let problems: std::collections::BTreeMap<String, String> = self
+            .places
+            .check(map, self.robot_radius_m)
+            .into_iter()
+            .map(|p| (p.name, p.message))
+            .collect();
+        if problems != self.state.place_problems {
+            for (name, why) in &problems {
+                if self.state.place_problems.get(name) != Some(why) {
+                    tracing::warn!(place = %name, "place not offered: {why}");
+                }
+            }
+            for name in self.state.place_problems.keys() {
+                if !problems.contains_key(name) {
+                    tracing::info!(place = %name, "place offered again");
+                }
+            }
+            self.state.place_problems = problems;
         }
     }
 
@@ -189,6 +227,12 @@ impl ConsoleLoop {
                             let _ = reply.send((200, json(serde_json::json!({"status": "sent"}))));
                         }
                     }
+                }
+                Request::Goal(x, y, reply) if self.unusable_place(x, y).is_some() => {
+                    let why = self.unusable_place(x, y).expect("just checked");
+                    self.state.message = format!("refused: {why}");
+                    let body = serde_json::json!({"status": "place_unusable", "message": why});
+                    let _ = reply.send((422, json(body)));
                 }
                 Request::Goal(x, y, reply) => match check_goal(self.state.map.as_ref(), x, y) {
                     Err(e) => {
@@ -381,6 +425,35 @@ mod tests {
         })
         .unwrap();
         (sent, rx)
+    }
+
+    #[test]
+    fn a_place_the_map_rules_out_is_named_in_the_snapshot_and_a_goal_to_it_refused() {
+        let places = Places::parse(
+            std::path::Path::new("p.yaml"),
+            "open: [1.5, 0.5]\nby the pillar: [0.65, 0.55]\n",
+        )
+        .unwrap();
+        let mut c = console().with_places(places);
+        // (0.65, 0.55) is 0.05 m from the obstacle cell's edge; the chair needs 0.20 m.
+        let snap = c.state.snapshot(0);
+        let why = snap["unusable_places"]["by the pillar"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        assert!(
+            why.contains("from the nearest wall; the chair needs 0.20 m"),
+            "{why}"
+        );
+        assert!(snap["unusable_places"].get("open").is_none());
+        let (sent, rx) = ask(&mut c, S, |r| Request::Goal(0.65, 0.55, r));
+        assert!(sent.is_empty(), "a goal to a ruled-out place was published");
+        let (code, body) = rx.try_recv().unwrap();
+        assert_eq!(code, 422);
+        assert!(body.contains("place_unusable"), "{body}");
+        // The usable place goes out as usual.
+        let (sent, _) = ask(&mut c, 2 * S, |r| Request::Goal(1.5, 0.5, r));
+        assert_eq!(sent.len(), 1);
     }
 
     #[test]
