@@ -19,6 +19,7 @@
 pub mod carmen;
 pub mod geometry;
 pub mod map;
+pub mod masks;
 pub mod msg;
 pub mod places;
 pub mod supervisor;

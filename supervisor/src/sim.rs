@@ -52,6 +52,15 @@ pub struct SimArgs {
     /// robot radius, is refused by name with its distance to the wall.
     #[arg(long, value_name = "FILE")]
     pub places: Option<PathBuf>,
+    /// A speed mask on the world map (nav2's costmap-filter format, `mode: scale`; limit =
+    /// 100 - value percent of the top speed by default, see the controller's `speed_mask_*`
+    /// keys): the chair slows down before each zone and keeps its limit inside.
+    #[arg(long, value_name = "MASK.yaml")]
+    pub speed_mask: Option<PathBuf>,
+    /// A keepout mask on the world map (occupied = never enter): the planner plans round it.
+    /// A start or goal inside it is refused.
+    #[arg(long, value_name = "MASK.yaml")]
+    pub keepout_mask: Option<PathBuf>,
     /// Legs to drive: 1 goes to the goal; 2 goes there and back to the start; and so on
     /// (a longer mission for the pipeline benchmark).
     #[arg(long, default_value_t = 1, value_name = "N")]
@@ -95,11 +104,28 @@ pub fn run(args: SimArgs) -> anyhow::Result<std::process::ExitCode> {
     if args.laps == 0 {
         return Err(UsageError("--laps 0: at least one leg is needed".into()).into());
     }
-    let overrides = args
-        .overrides
-        .iter()
-        .map(|o| parse_override(o))
-        .collect::<Result<Vec<_>, _>>()?;
+    // The masks go to the services as config keys (absolute: the run config lives in the run
+    // dir), before the user's own overrides.
+    let mut overrides = Vec::new();
+    for (mask, key) in [
+        (&args.speed_mask, ["controller", "speed_mask"]),
+        (&args.keepout_mask, ["planner", "keepout_mask"]),
+    ] {
+        if let Some(m) = mask {
+            let abs = std::fs::canonicalize(m).map_err(|e| {
+                UsageError(format!(
+                    "--{}: {}: {e}",
+                    key[1].replace('_', "-"),
+                    m.display()
+                ))
+            })?;
+            let path = key.iter().map(|k| k.to_string()).collect();
+            overrides.push((path, toml::Value::String(abs.display().to_string())));
+        }
+    }
+    for o in &args.overrides {
+        overrides.push(parse_override(o)?);
+    }
     let ns = std::env::var(topics::NAMESPACE_ENV)
         .unwrap_or_else(|_| format!("sim{}", std::process::id()));
     topics::validate_namespace(&ns).map_err(UsageError)?;

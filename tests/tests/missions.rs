@@ -68,3 +68,111 @@ fn a_trip_through_the_small_house_is_reached_and_the_planner_never_blocks() {
     let r = wheelchair_tests::mission("house", &world, "7.62,-2.82,0", "-8.38,-0.47", 240);
     assert_planner_never_blocked(&r);
 }
+
+/// nav2's depot with its speed and keepout masks (`tests/data/maps/depot_speed.yaml`,
+/// `depot_keepout.yaml`, read as nav2's tests read them: percent, base 100, multiplier -1): a
+/// trip from one side of a rack to the other, both ends in a 75 % speed zone. The straight way
+/// (5.2 m) runs through the rack's keepout zone; the planned one goes round it (9.4 m).
+#[test]
+fn a_depot_trip_keeps_to_the_speed_zones_and_out_of_the_keepout_zones() {
+    use shared_types::masks::{KeepoutMask, SpeedMask, SpeedUnit};
+    use shared_types::msg::TruthPose;
+    use std::time::{Duration, Instant};
+    use wheelchair_runtime::Subscriber;
+    use wheelchair_tests::mission::{spawn_sim, MissionBounds};
+
+    let maps = data_dir().join("maps");
+    let (speed_path, keepout_path) = (
+        maps.join("depot_speed.yaml"),
+        maps.join("depot_keepout.yaml"),
+    );
+    let speed = SpeedMask::load(&speed_path, 100.0, -1.0, SpeedUnit::Percent).unwrap();
+    let keepout = KeepoutMask::load(&keepout_path).unwrap();
+    let top = MissionBounds::of_sim_config().reference_speed_m_s;
+    let (start, goal) = ([15.8, 12.0], [19.0, 9.0]);
+    assert!(
+        speed.limit_at(start[0], start[1], top).is_some() && !keepout.contains(goal[0], goal[1])
+    );
+
+    let mut env = wheelchair_tests::TestEnv::new("zones");
+    let rt = env.runtime("zones-probe");
+    let truth: Subscriber<TruthPose> = rt.subscriber(&shared_types::topics::TRUTH_POSE).unwrap();
+    let report = env.dir.path().join("report.json");
+    let run_dir = env.dir.path().join("run");
+    let world = maps.join("depot.yaml");
+    let args = [
+        "--world",
+        world.to_str().unwrap(),
+        "--start=15.8,12.0,0",
+        "--goal=19.0,9.0",
+        "--speed-mask",
+        speed_path.to_str().unwrap(),
+        "--keepout-mask",
+        keepout_path.to_str().unwrap(),
+    ];
+    spawn_sim(&mut env, &args, 150, Some(&report), &run_dir);
+    // Every true pose until the sim exits (bounded: its timeout plus two minutes).
+    let (mut samples, mut in_keepout, mut over_limit) = (0u32, Vec::new(), Vec::new());
+    let (mut in_zone, mut max_ratio) = (0u32, 0.0f64);
+    let deadline = Instant::now() + Duration::from_secs(150 + 120);
+    let status = loop {
+        while let Ok(Some(t)) = truth.take() {
+            samples += 1;
+            if keepout.contains(t.x, t.y) {
+                in_keepout.push((t.x, t.y));
+            }
+            if let Some(limit) = speed.limit_at(t.x, t.y, top) {
+                in_zone += 1;
+                max_ratio = max_ratio.max(t.v.abs() / limit);
+                if t.v.abs() > 1.05 * limit {
+                    over_limit.push((t.x, t.y, t.v, limit));
+                }
+            }
+        }
+        if let Some(s) = env.child("sim").try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "the depot sim did not end");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap_or_default())
+            .unwrap_or_else(|e| panic!("no report ({e}); sim stderr: {}", env.stderr("sim")));
+    eprintln!(
+        "depot zones: {samples} true poses, {in_zone} in a speed zone, fastest {:.0} % of the \
+         zone's limit, {} in a keepout zone; reached {} in {} s over {} m",
+        max_ratio * 100.0,
+        in_keepout.len(),
+        r["reached"],
+        r["time_s"],
+        r["path_length_m"]
+    );
+    assert_eq!(
+        r["reached"],
+        true,
+        "not reached: {r}; {}",
+        env.stderr("sim")
+    );
+    assert_eq!(r["collisions"], 0, "{r}");
+    assert!(status.success(), "sim exit {status:?}");
+    assert!(
+        r["path_length_m"].as_f64().is_some_and(|l| l > 7.0),
+        "the path did not go round the rack's keepout zone: {r}"
+    );
+    assert!(
+        samples > 1000 && in_zone > 500,
+        "{samples} samples, {in_zone} in a zone"
+    );
+    assert!(
+        in_keepout.is_empty(),
+        "{} true poses inside a keepout cell, first {:?}",
+        in_keepout.len(),
+        in_keepout.first()
+    );
+    assert!(
+        over_limit.is_empty(),
+        "{} true poses faster than their zone's limit + 5 %, first (x, y, v, limit) {:?}",
+        over_limit.len(),
+        over_limit.first()
+    );
+}

@@ -4,6 +4,7 @@
 //! documented fragment the deploy configs are assembled from. Unknown keys are an error.
 
 use serde::Deserialize;
+use shared_types::masks::{SpeedMask, SpeedUnit};
 use wheelchair_model::ChairParams;
 
 /// Why a configuration was refused by [`ControllerConfig::validate`].
@@ -40,6 +41,17 @@ pub struct ControllerConfig {
     pub creep_speed_m_s: f64,
     /// Spacing the planner's path is resampled at before smoothing, m (default 0.05).
     pub path_resample_m: f64,
+    /// A speed mask (nav2's costmap-filter format, `mode: scale`: limit = `speed_mask_base` +
+    /// `speed_mask_multiplier` x the cell's value 0..100, 0 = no limit), relative to the config
+    /// file; the reference slows down before each zone and keeps the limit while any part of
+    /// the chair from P_l back to the axle is inside. Default "": none.
+    pub speed_mask: String,
+    /// See `speed_mask` (default 100, nav2's tutorial value).
+    pub speed_mask_base: f64,
+    /// See `speed_mask` (default -1: a cell of value 25 allows 75 %).
+    pub speed_mask_multiplier: f64,
+    /// `percent` (of `max_speed_m_s`) or `m_s` (default "percent").
+    pub speed_mask_unit: String,
     /// Passes of endpoint-preserving Laplacian smoothing over the resampled path; rounds the
     /// grid planner's corners so the spline has bounded curvature (default 8).
     pub path_smoothing_passes: u32,
@@ -140,6 +152,10 @@ impl Default for ControllerConfig {
             max_lateral_accel_m_s2: 0.25,
             max_yaw_rate_rad_s: 0.8,
             creep_speed_m_s: 0.03,
+            speed_mask: String::new(),
+            speed_mask_base: 100.0,
+            speed_mask_multiplier: -1.0,
+            speed_mask_unit: "percent".into(),
             path_resample_m: 0.05,
             path_smoothing_passes: 8,
             max_tracking_error_m: 0.4,
@@ -189,6 +205,33 @@ impl ControllerConfig {
     /// Derivative gain K_d = -(p1 + p2) of each output channel, 1/s.
     pub fn kd(&self) -> f64 {
         -(self.poles[0] + self.poles[1])
+    }
+
+    /// The speed mask `speed_mask` names (relative to the config file at `config`), loaded;
+    /// `None` when none is set. Assumes a validated config.
+    pub fn load_speed_mask(
+        &self,
+        config: Option<&std::path::Path>,
+    ) -> Result<Option<SpeedMask>, ConfigError> {
+        if self.speed_mask.is_empty() {
+            return Ok(None);
+        }
+        let path = wheelchair_runtime::config::resolve(config, &self.speed_mask);
+        let unit = self.speed_mask_unit.parse().map_err(|reason| ConfigError {
+            key: "speed_mask_unit",
+            reason,
+        })?;
+        SpeedMask::load(
+            &path,
+            self.speed_mask_base,
+            self.speed_mask_multiplier,
+            unit,
+        )
+        .map(Some)
+        .map_err(|e| ConfigError {
+            key: "speed_mask",
+            reason: e.to_string(),
+        })
     }
 
     /// Checks ranges that serde cannot: positive rates and limits, stable poles.
@@ -254,6 +297,23 @@ impl ControllerConfig {
                 reason: format!("both poles must be negative (stable), got {:?}", self.poles),
             });
         }
+        for (key, v) in [
+            ("speed_mask_base", self.speed_mask_base),
+            ("speed_mask_multiplier", self.speed_mask_multiplier),
+        ] {
+            if !v.is_finite() {
+                return Err(ConfigError {
+                    key,
+                    reason: format!("{v} is not finite"),
+                });
+            }
+        }
+        self.speed_mask_unit
+            .parse::<SpeedUnit>()
+            .map_err(|reason| ConfigError {
+                key: "speed_mask_unit",
+                reason,
+            })?;
         if self.creep_speed_m_s > self.max_speed_m_s {
             return Err(ConfigError {
                 key: "creep_speed_m_s",

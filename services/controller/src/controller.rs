@@ -21,6 +21,7 @@ use crate::recovery::{
     Blockage, WayRound, PIVOT_LOOK_AHEAD_M,
 };
 use crate::reference::Reference;
+use shared_types::masks::SpeedMask;
 use shared_types::msg::{
     Header, LaserScan, Odometry, Path, PathStatus, PoseEstimate, PoseStatus, StopRequest,
     HEALTH_FLAG_GOAL_REACHED,
@@ -129,6 +130,11 @@ pub struct Controller {
     /// The obstacle latch, while the swept corridor stays blocked.
     blockage: Option<Blockage>,
     counters: [u64; 8],
+    /// Speed zones the reference keeps to ([`Controller::with_speed_zones`]).
+    speed_zones: Option<SpeedMask>,
+    /// The zones' limit where the chair is now (axle and P_l), m/s: a cap on the set-point, so
+    /// the tracking law's catching up never breaks it (infinite outside every zone).
+    zone_cap: f64,
 }
 
 /// Why a controller cannot be built.
@@ -145,7 +151,18 @@ pub enum ControllerError {
     Singular(f64),
 }
 
+/// How far behind the axle a speed zone still holds, m: the axle's own position is what the
+/// zone's limit is judged by, plus a margin for the pose estimate's error.
+pub const ZONE_REACH_MARGIN_M: f64 = 0.1;
+
 impl Controller {
+    /// This controller keeping to the speed zones of `mask` (read as the config says: see
+    /// [`ControllerConfig::load_speed_mask`]) on every path it follows.
+    pub fn with_speed_zones(mut self, mask: SpeedMask) -> Self {
+        self.speed_zones = Some(mask);
+        self
+    }
+
     /// A controller for `chair` with `cfg`.
     pub fn new(cfg: ControllerConfig, chair: ChairParams) -> Result<Self, ControllerError> {
         cfg.validate()?;
@@ -178,6 +195,8 @@ impl Controller {
             mode: Mode::Starting,
             blockage: None,
             counters: [0; 8],
+            speed_zones: None,
+            zone_cap: f64::INFINITY,
         })
     }
 
@@ -308,7 +327,10 @@ impl Controller {
         };
         let s0 = anchor.map_or(0.0, |q| curve.project(q, 0.0, 2.0));
         let v0 = if self.mode.is_moving() { v0 } else { 0.0 };
-        let reference = Reference::new(curve, &self.cfg, s0, v0);
+        // The body trails P_l by d + L (and the rear of the footprint a little more).
+        let reach = self.lin.offset_m.abs() + ZONE_REACH_MARGIN_M;
+        let zones = self.speed_zones.as_ref().map(|m| (m, reach));
+        let reference = Reference::with_zones(curve, &self.cfg, s0, v0, zones);
         self.path = PathState::Active(Box::new(ActivePath {
             goal_id: path.goal_id,
             goal: [path.goal_x, path.goal_y],
@@ -497,6 +519,7 @@ impl Controller {
             return Err(StopReason::GoalReached);
         }
 
+        self.zone_cap = self.zone_limit([pose.x, pose.y], y);
         // eq. 7.27, integrated: η(k+1) = η(k) + u dt feeds the wheel-speed loops.
         let law = self
             .lin
@@ -611,10 +634,30 @@ impl Controller {
         )
     }
 
+    /// The lowest speed-zone limit at the axle `axle` and at P_l `p_l` (map frame), m/s;
+    /// infinite with no zones or outside them. Never below the creep speed: a zone drawn at 0 %
+    /// is crept through (and out of), not a place the chair stands in for ever.
+    fn zone_limit(&self, axle: [f64; 2], p_l: [f64; 2]) -> f64 {
+        let Some(mask) = &self.speed_zones else {
+            return f64::INFINITY;
+        };
+        let top = self.cfg.max_speed_m_s;
+        [axle, p_l]
+            .iter()
+            .filter_map(|q| mask.limit_at(q[0], q[1], top))
+            .fold(f64::INFINITY, f64::min)
+            .max(self.cfg.creep_speed_m_s)
+    }
+
     /// Limits a body-speed set-point: no faster backwards than `max_reverse_speed_m_s`, and
     /// both wheels scaled together below `max_wheel_speed_rad_s` (the arc ω / v is kept).
     fn limit(&self, eta: [f64; 2], saturated: &mut bool) -> [f64; 2] {
         let mut eta = [eta[0].max(-self.cfg.max_reverse_speed_m_s), eta[1]];
+        // A speed zone: v and ω scaled together (the arc is kept).
+        if eta[0].abs() > self.zone_cap {
+            let k = self.zone_cap / eta[0].abs();
+            eta = [eta[0] * k, eta[1] * k];
+        }
         let w = self.wheels(eta);
         let peak = w[0].abs().max(w[1].abs());
         if peak > self.cfg.max_wheel_speed_rad_s {

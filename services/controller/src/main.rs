@@ -44,6 +44,9 @@ fn dispatch(cmd: Cmd) -> anyhow::Result<()> {
         Cmd::Service(ServiceCmd::Run { config }) => run(config.as_deref()),
         Cmd::Service(ServiceCmd::CheckConfig { config }) => {
             let cfg = load(Some(&config))?;
+            cfg.load_speed_mask(Some(&config)).map_err(|e| {
+                UsageError(format!("config {}: [controller] {e}", config.display()))
+            })?;
             println!("{}", check_ok_line(&config, SERVICE, &cfg.summary()));
             Ok(())
         }
@@ -89,6 +92,12 @@ fn report(rt: &Runtime, ctl: &Controller) {
 fn run(config: Option<&Path>) -> anyhow::Result<()> {
     let cfg = load(config)?;
     let mut ctl = Controller::new(cfg.clone(), cfg.chair).map_err(|e| UsageError(e.to_string()))?;
+    if let Some(mask) = cfg
+        .load_speed_mask(config)
+        .map_err(|e| UsageError(format!("[controller] {e}")))?
+    {
+        ctl = ctl.with_speed_zones(mask);
+    }
     let rt = Runtime::new(SERVICE)?;
     let poses = rt.subscriber(&topics::POSE)?;
     let odometry = rt.subscriber(&topics::ODOMETRY)?;

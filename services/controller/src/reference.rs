@@ -11,6 +11,10 @@
 
 use crate::config::ControllerConfig;
 use crate::curve::Curve;
+use shared_types::masks::SpeedMask;
+
+/// Spacing of the speed profile's samples on a path through speed zones, m.
+const ZONE_STEP_M: f64 = 0.05;
 
 /// Speed limits along a curve, sampled at its knots.
 #[derive(Clone, Debug)]
@@ -23,8 +27,31 @@ pub struct SpeedProfile {
 impl SpeedProfile {
     /// The limit v_lim(s) for `curve` under the limits in `cfg`.
     pub fn new(curve: &Curve, cfg: &ControllerConfig) -> Self {
-        let s = curve.knots().to_vec();
-        let kappa = curve.curvature_samples();
+        Self::with_zones(curve, cfg, None)
+    }
+
+    /// [`SpeedProfile::new`] also under the speed zones of `zones`: `(mask, reach_m)` caps
+    /// v_lim(s) at the lowest zone limit within `reach_m` of the curve from `s - reach_m` to `s`
+    /// (the curve is P_l's; the body trails it by about `reach_m` and cuts inside bends, so the
+    /// limit holds wherever the body may be in the zone). The backward pass then brakes into
+    /// each zone.
+    pub fn with_zones(
+        curve: &Curve,
+        cfg: &ControllerConfig,
+        zones: Option<(&SpeedMask, f64)>,
+    ) -> Self {
+        // Zones are sampled every ZONE_STEP_M along the curve (the curve's own knots may be
+        // far apart on a straight), so no zone edge falls between two samples.
+        let (s, kappa) = match zones {
+            None => (curve.knots().to_vec(), curve.curvature_samples()),
+            Some(_) => {
+                let len = curve.length();
+                let n = (len / ZONE_STEP_M).ceil().max(1.0) as usize;
+                let s: Vec<f64> = (0..=n).map(|k| (k as f64 * ZONE_STEP_M).min(len)).collect();
+                let kappa = s.iter().map(|&si| curve.at(si).kappa).collect();
+                (s, kappa)
+            }
+        };
         let mut v: Vec<f64> = kappa
             .iter()
             .map(|k| {
@@ -34,6 +61,38 @@ impl SpeedProfile {
                     .min(cfg.max_yaw_rate_rad_s / k)
             })
             .collect();
+        if let Some((mask, reach)) = zones {
+            let top = cfg.max_speed_m_s;
+            let zone: Vec<f64> = s
+                .iter()
+                .map(|&si| {
+                    // The body is not on P_l's curve (the axle cuts inside a bend): the lowest
+                    // limit on a ring of radius `reach` round the point counts too.
+                    let p = curve.at(si).p;
+                    (0..=8)
+                        .map(|k| {
+                            let (r, a) = if k == 0 {
+                                (0.0, 0.0)
+                            } else {
+                                (reach, k as f64 * std::f64::consts::FRAC_PI_4)
+                            };
+                            let q = [p[0] + r * a.cos(), p[1] + r * a.sin()];
+                            mask.limit_at(q[0], q[1], top).unwrap_or(top)
+                        })
+                        .fold(top, f64::min)
+                })
+                .collect();
+            // The lowest zone limit over the trailing window [s_i - reach, s_i], widened by
+            // one sample so that the limit interpolated between samples holds to its end too.
+            let mut lo = 0;
+            for i in 0..v.len() {
+                while s[i] - s[lo] > reach + ZONE_STEP_M {
+                    lo += 1;
+                }
+                let cap = zone[lo..=i].iter().copied().fold(top, f64::min);
+                v[i] = v[i].min(cap);
+            }
+        }
         if let Some(last) = v.last_mut() {
             *last = 0.0;
         }
@@ -103,7 +162,18 @@ impl Reference {
     /// A reference on `curve` starting at arc length `s0` with speed `v0` (clamped to the
     /// profile there).
     pub fn new(curve: Curve, cfg: &ControllerConfig, s0: f64, v0: f64) -> Self {
-        let profile = SpeedProfile::new(&curve, cfg);
+        Self::with_zones(curve, cfg, s0, v0, None)
+    }
+
+    /// [`Reference::new`] under speed zones ([`SpeedProfile::with_zones`]).
+    pub fn with_zones(
+        curve: Curve,
+        cfg: &ControllerConfig,
+        s0: f64,
+        v0: f64,
+        zones: Option<(&SpeedMask, f64)>,
+    ) -> Self {
+        let profile = SpeedProfile::with_zones(&curve, cfg, zones);
         let s = s0.clamp(0.0, curve.length());
         let v = v0.clamp(0.0, profile.limit(s));
         Self {
@@ -254,5 +324,39 @@ mod tests {
         assert_eq!(r.speed(), 0.0);
         let s = r.sample();
         assert_eq!(s.dy, [0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_speed_zone_is_braked_into_and_held_until_the_body_has_left_it() {
+        use shared_types::map::GridMap;
+        use shared_types::masks::SpeedUnit;
+        use shared_types::msg::cell_from_probability;
+        let cfg = ControllerConfig::default();
+        // A mask over x 0..10 m, y -1..1 m at 0.1 m: value 50 (50 % of 0.5 m/s) for x in [4, 6).
+        let mut m = GridMap::unknown(100, 20, 0.1, 0.0, -1.0);
+        for j in 0..20 {
+            for i in 0..100 {
+                let k = m.index(i, j);
+                let v = if (40..60).contains(&i) { 0.5 } else { 0.0 };
+                m.cells[k] = cell_from_probability(v);
+            }
+        }
+        let mask = SpeedMask::new(m, 100.0, -1.0, SpeedUnit::Percent);
+        let reach = 0.4;
+        let c = line(9.0);
+        let p = SpeedProfile::with_zones(&c, &cfg, Some((&mask, reach)));
+        let free = SpeedProfile::new(&c, &cfg);
+        // Inside the zone, and until P_l is `reach` past its end: 0.25 m/s at most.
+        for s in [4.0, 5.0, 5.95, 6.0 + reach - 0.06] {
+            assert!(p.limit(s) <= 0.25 + 1e-9, "{} at s = {s}", p.limit(s));
+        }
+        // Braked into: slower than the free profile just before, reachable at max_decel.
+        let before = 3.9;
+        assert!(p.limit(before) < free.limit(before));
+        let v_needed = (0.25f64.powi(2) + 2.0 * cfg.max_decel_m_s2 * (4.0 - before)).sqrt();
+        assert!(p.limit(before) <= v_needed + 0.02, "{}", p.limit(before));
+        // Beyond it, and far before it, the free limits.
+        assert!((p.limit(7.5) - free.limit(7.5)).abs() < 1e-9);
+        assert!((p.limit(1.0) - free.limit(1.0)).abs() < 1e-9);
     }
 }

@@ -5,6 +5,7 @@
 use crate::harmonic::SolverConfig;
 use crate::path::PathConfig;
 use serde::Deserialize;
+use shared_types::masks::KeepoutMask;
 use std::path::Path;
 use wheelchair_runtime::cli::load_checked;
 
@@ -63,11 +64,16 @@ pub struct PlannerConfig {
     /// A start inside the dilation zone (the chair drifted close to a wall) begins the path at
     /// the nearest free cell within this distance, metres (default 0.30).
     pub start_snap_m: f64,
+    /// A keepout mask (nav2's costmap-filter format: a map_server YAML whose occupied cells the
+    /// chair never enters), relative to the config file; its cells are walls to the planner,
+    /// dilated like walls, so paths go round them. Default "": none.
+    pub keepout_mask: String,
 }
 
 impl Default for PlannerConfig {
     fn default() -> Self {
         Self {
+            keepout_mask: String::new(),
             robot_radius_m: 0.20,
             unknown_is_obstacle: true,
             replan_period_s: 0.0,
@@ -103,6 +109,24 @@ impl PlannerConfig {
     /// code 2) that names the file and the key, for `run`, `check-config` and `plan` alike.
     pub fn load(path: Option<&Path>) -> Result<Self, wheelchair_runtime::config::ConfigError> {
         load_checked(path, SECTION, Self::validate)
+    }
+
+    /// The keepout mask `keepout_mask` names (relative to the config file at `config`), loaded;
+    /// `None` when none is set. An unreadable mask is a config error naming the file.
+    pub fn load_keepout(
+        &self,
+        config: Option<&Path>,
+    ) -> Result<Option<KeepoutMask>, wheelchair_runtime::config::ConfigError> {
+        if self.keepout_mask.is_empty() {
+            return Ok(None);
+        }
+        let path = wheelchair_runtime::config::resolve(config, &self.keepout_mask);
+        KeepoutMask::load(&path).map(Some).map_err(|e| {
+            wheelchair_runtime::config::ConfigError(format!(
+                "config {}: [{SECTION}] keepout_mask: {e}",
+                wheelchair_runtime::cli::config_name(config)
+            ))
+        })
     }
 
     /// Checks ranges that serde cannot.

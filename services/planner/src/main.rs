@@ -4,6 +4,7 @@
 
 use clap::{Parser, Subcommand};
 use shared_types::map::GridMap;
+use shared_types::masks::KeepoutMask;
 use shared_types::msg::Header;
 use shared_types::time::monotonic_ns;
 use shared_types::topics;
@@ -44,9 +45,13 @@ fn main() -> ExitCode {
 
 fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.cmd {
-        Cmd::Service(ServiceCmd::Run { config }) => run(PlannerConfig::load(config.as_deref())?),
+        Cmd::Service(ServiceCmd::Run { config }) => {
+            let cfg = PlannerConfig::load(config.as_deref())?;
+            let keepout = cfg.load_keepout(config.as_deref())?;
+            run(cfg, keepout)
+        }
         Cmd::Service(ServiceCmd::CheckConfig { config }) => {
-            PlannerConfig::load(Some(&config))?;
+            PlannerConfig::load(Some(&config))?.load_keepout(Some(&config))?;
             println!("{}", check_ok_line(&config, SECTION, ""));
             Ok(())
         }
@@ -57,7 +62,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
+fn run(cfg: PlannerConfig, keepout: Option<KeepoutMask>) -> anyhow::Result<()> {
     let rt = Runtime::new(SECTION)?;
     let grids = rt.subscriber(&topics::GRID)?;
     let poses = rt.subscriber(&topics::POSE)?;
@@ -65,7 +70,7 @@ fn run(cfg: PlannerConfig) -> anyhow::Result<()> {
     let path_out = rt.publisher(&topics::PATH)?;
     // Solves and configuration-space builds run on the worker: this loop only copies inputs
     // over and publishes, so Health goes out every period on any map size.
-    let worker = PlanWorker::spawn(cfg)?;
+    let worker = PlanWorker::spawn_with(cfg, keepout)?;
     let mut origin: Option<Header> = None;
     let mut intake = GridIntake::default();
     rt.set_text("no goal");

@@ -7,6 +7,7 @@ use crate::cspace::ConfigSpace;
 use crate::planner::{plan_path, FieldCache, PlanOutcome};
 use crate::render;
 use shared_types::map::GridMap;
+use shared_types::masks::KeepoutMask;
 use shared_types::msg::PathStatus;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -40,6 +41,10 @@ pub struct PlanCommand {
     /// Pixels per cell in the PNG.
     #[arg(long, default_value_t = 2)]
     pub scale: u32,
+    /// A keepout mask (map_server YAML; occupied = never enter) applied to the map; default the
+    /// config's `keepout_mask`.
+    #[arg(long, value_name = "MASK.yaml")]
+    pub keepout_mask: Option<PathBuf>,
 }
 
 impl PlanCommand {
@@ -48,7 +53,16 @@ impl PlanCommand {
     /// a goal without a path is an outcome, not an error.
     pub fn run(&self) -> anyhow::Result<String> {
         let cfg = PlannerConfig::load(self.config.as_deref())?;
-        let map = GridMap::load_yaml(&self.map).map_err(|e| UsageError(e.to_string()))?;
+        let mut map = GridMap::load_yaml(&self.map).map_err(|e| UsageError(e.to_string()))?;
+        let keepout = match &self.keepout_mask {
+            Some(p) => {
+                Some(KeepoutMask::load(p).map_err(|e| UsageError(format!("--keepout-mask: {e}")))?)
+            }
+            None => cfg.load_keepout(self.config.as_deref())?,
+        };
+        if let Some(k) = &keepout {
+            k.apply(&mut map);
+        }
         let plan = OfflinePlan::on_map(map, self.start, self.goal, &cfg);
         if let Some(png) = &self.png {
             plan.write_png(png, self.scale)?;

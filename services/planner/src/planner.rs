@@ -6,6 +6,7 @@ use crate::cspace::{ConfigSpace, Corridor};
 use crate::harmonic::{self, Potential};
 use crate::path;
 use shared_types::map::GridMap;
+use shared_types::masks::KeepoutMask;
 use shared_types::msg::{Goal, OccupancyGrid, PathStatus, PATH_CAPACITY};
 use std::time::Instant;
 
@@ -319,9 +320,44 @@ pub struct Planner {
     pending: Option<GridMap>,
     /// Counters for `Health`.
     pub stats: PlannerStats,
+    /// The keepout mask, with the cells it marks in maps of the last geometry seen.
+    keepout: Option<(KeepoutMask, Option<KeepoutCells>)>,
 }
 
+/// Width, height, resolution and origin of a map: what the keepout cells depend on.
+type MapGeometry = (u32, u32, f64, f64, f64);
+
+/// The keepout cells of maps of one geometry.
+type KeepoutCells = (MapGeometry, Vec<usize>);
+
 impl Planner {
+    /// This planner treating the occupied cells of `mask` as walls in every map it takes.
+    pub fn with_keepout(mut self, mask: KeepoutMask) -> Self {
+        self.keepout = Some((mask, None));
+        self
+    }
+
+    /// Marks the keepout cells of `map` occupied; the cells are found once per map geometry.
+    fn apply_keepout(&mut self, map: &mut GridMap) {
+        let Some((mask, cached)) = &mut self.keepout else {
+            return;
+        };
+        let geometry = (
+            map.width,
+            map.height,
+            map.resolution,
+            map.origin_x,
+            map.origin_y,
+        );
+        if cached.as_ref().is_none_or(|(g, _)| *g != geometry) {
+            *cached = Some((geometry, mask.cells_in(map)));
+        }
+        let (_, cells) = cached.as_ref().expect("just filled");
+        for &k in cells {
+            map.cells[k] = shared_types::msg::CELL_MAX;
+        }
+    }
+
     /// A planner with no map, pose or goal yet.
     pub fn new(cfg: PlannerConfig) -> Self {
         Self {
@@ -337,6 +373,7 @@ impl Planner {
             corridor: Corridor::default(),
             pending: None,
             stats: PlannerStats::default(),
+            keepout: None,
         }
     }
 
@@ -392,10 +429,11 @@ impl Planner {
     /// distance transform of the whole floor, ~100 ms at 1.7 M cells) only when the map
     /// blocks the path or a plan needs the newer map. The mapper publishes twice a second,
     /// and in a lived-in building nearly every grid moves some cells.
-    pub fn on_map(&mut self, map: GridMap, version: u64) -> bool {
+    pub fn on_map(&mut self, mut map: GridMap, version: u64) -> bool {
         if self.map_version == Some(version) && self.cspace.is_some() {
             return false;
         }
+        self.apply_keepout(&mut map);
         self.map_version = Some(version);
         let has_path = self.goal.is_some()
             && self
@@ -618,6 +656,48 @@ mod tests {
             cancel,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn a_keepout_zone_is_a_wall_in_every_map_and_the_path_goes_round_it() {
+        // A wall of keepout across the room's middle, x in [1.8, 2.2), open for y above 2.4.
+        let mut mask = GridMap::unknown(40, 30, 0.1, 0.0, 0.0);
+        mask.cells.fill(0);
+        for j in 0..24 {
+            for i in 18..22 {
+                let k = mask.index(i, j);
+                mask.cells[k] = CELL_MAX;
+            }
+        }
+        let keepout = KeepoutMask::new(mask);
+        let mut p = Planner::new(PlannerConfig::default()).with_keepout(keepout);
+        p.on_pose(1.0, 0.5);
+        assert_eq!(p.on_goal(&goal(1, 3.0, 0.5, 0)), GoalAction::Accepted);
+        p.on_map(open_room(), 1);
+        let cs = p.cspace().unwrap();
+        let (i, j) = cs.grid.cell_of(2.0, 0.5).unwrap();
+        assert!(
+            GridMap::is_occupied_value(cs.grid.get(i, j)),
+            "keepout not a wall"
+        );
+        let out = p.plan(0).expect("a plan");
+        assert_eq!(out.status, PathStatus::Ok);
+        // Round the zone: over its end at y = 2.4, never through it.
+        let top = out.points.iter().map(|q| q[1]).fold(f64::MIN, f64::max);
+        assert!(
+            top > 2.4,
+            "the path does not go round the keepout zone (top y {top:.2})"
+        );
+        for q in &out.points {
+            assert!(
+                !(1.8..2.2).contains(&q[0]) || q[1] > 2.4,
+                "path point {q:?} in the zone"
+            );
+        }
+        // A later map of the same geometry gets the same cells.
+        p.on_map(open_room(), 2);
+        let cs = p.cspace().unwrap();
+        assert!(GridMap::is_occupied_value(cs.grid.get(i, j)));
     }
 
     #[test]

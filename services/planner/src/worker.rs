@@ -15,6 +15,7 @@
 use crate::planner::Planning;
 use crate::planner::{ActiveGoal, GoalAction, PlanOutcome, Planner, PlannerConfig, PlannerStats};
 use shared_types::map::GridMap;
+use shared_types::masks::KeepoutMask;
 use shared_types::msg::{Goal, PathStatus};
 use shared_types::time::monotonic_ns;
 use std::collections::VecDeque;
@@ -107,6 +108,11 @@ pub struct PlanWorker {
 impl PlanWorker {
     /// Starts the worker with a fresh [`Planner`].
     pub fn spawn(cfg: PlannerConfig) -> std::io::Result<Self> {
+        Self::spawn_with(cfg, None)
+    }
+
+    /// [`PlanWorker::spawn`] with a keepout mask ([`Planner::with_keepout`]).
+    pub fn spawn_with(cfg: PlannerConfig, keepout: Option<KeepoutMask>) -> std::io::Result<Self> {
         let shared = Arc::new(Shared {
             inbox: Mutex::new(Inbox::default()),
             wake: Condvar::new(),
@@ -119,7 +125,14 @@ impl PlanWorker {
         let inner = shared.clone();
         let thread = std::thread::Builder::new()
             .name("planner-solve".into())
-            .spawn(move || work(&inner, Planner::new(cfg), &tx))?;
+            .spawn(move || {
+                let planner = Planner::new(cfg);
+                let planner = match keepout {
+                    Some(mask) => planner.with_keepout(mask),
+                    None => planner,
+                };
+                work(&inner, planner, &tx)
+            })?;
         Ok(Self {
             shared,
             reports: rx,

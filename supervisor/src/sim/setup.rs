@@ -133,6 +133,22 @@ pub(super) fn plan(args: &SimArgs, run_dir: &Path) -> anyhow::Result<Plan> {
             .into());
         }
     }
+    if let Some(k) = &args.keepout_mask {
+        let keepout = shared_types::masks::KeepoutMask::load(k)
+            .map_err(|e| UsageError(format!("--keepout-mask: {e}")))?;
+        for (what, x, y) in [("start", start[0], start[1]), ("goal", goal[0], goal[1])] {
+            if keepout.contains(x, y) {
+                return Err(UsageError(format!(
+                    "--{what} ({x}, {y}) lies in a keepout zone of {}",
+                    k.display()
+                ))
+                .into());
+            }
+        }
+    }
+    if let Some(m) = &args.speed_mask {
+        GridMap::load_yaml(m).map_err(|e| UsageError(format!("--speed-mask: {e}")))?;
+    }
     let cfg: toml::Table = SIM_TOML.parse().context("embedded sim.toml")?;
     let controller = cfg.get("controller");
     let num = |t: Option<&toml::Value>, k: &str, d: f64| {
