@@ -220,7 +220,7 @@ mod tests {
             .lines()
             .filter(|l| !l.trim_start().starts_with('#') && l.contains(" = "))
             .count();
-        assert_eq!(keys, 15, "one line per field of PlannerConfig");
+        assert_eq!(keys, 16, "one line per field of PlannerConfig");
     }
 
     #[test]
