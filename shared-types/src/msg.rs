@@ -197,6 +197,11 @@ wire_enum! {
 pub const HAND_POSE_STD_XY_M: f64 = 0.3;
 /// See [`HAND_POSE_STD_XY_M`].
 pub const HAND_POSE_STD_THETA_RAD: f64 = 0.3;
+/// The position spreads a hand-given pose may have, m: tighter claims no press can make, wider
+/// ones are no pose.
+pub const HAND_POSE_STD_XY_RANGE_M: (f64, f64) = (0.05, 5.0);
+/// The heading spreads a hand-given pose may have, rad.
+pub const HAND_POSE_STD_THETA_RANGE_RAD: (f64, f64) = (0.02, std::f64::consts::PI);
 
 impl PoseEstimate {
     /// A pose given by hand at (x, y, theta) with spreads `std_xy` (m) and `std_theta` (rad)

@@ -4,7 +4,7 @@
 //! controller does not drive on a guess.
 
 use crate::report::{parse_coordinate, GoalError};
-use shared_types::msg::PoseEstimate;
+use shared_types::msg::{PoseEstimate, HAND_POSE_STD_THETA_RANGE_RAD, HAND_POSE_STD_XY_RANGE_M};
 
 /// Spread of a hand-given position, metres (a press on a map is good to about this).
 pub const DEFAULT_STD_XY_M: f64 = shared_types::msg::HAND_POSE_STD_XY_M;
@@ -12,7 +12,8 @@ pub const DEFAULT_STD_XY_M: f64 = shared_types::msg::HAND_POSE_STD_XY_M;
 pub const DEFAULT_STD_THETA_RAD: f64 = shared_types::msg::HAND_POSE_STD_THETA_RAD;
 
 /// The `initial_pose` message for `X Y THETA` with spreads `std_xy` (m) and `std_theta` (rad):
-/// finite coordinates, spreads in (0, 5] m and (0, pi] rad.
+/// finite coordinates, spreads within the localizer's bounds
+/// ([`HAND_POSE_STD_XY_RANGE_M`], [`HAND_POSE_STD_THETA_RANGE_RAD`]).
 pub fn pose_request(
     x: &str,
     y: &str,
@@ -23,14 +24,16 @@ pub fn pose_request(
     let x = parse_coordinate("pose X", "metres", x)?;
     let y = parse_coordinate("pose Y", "metres", y)?;
     let theta = parse_coordinate("pose THETA", "radians", theta)?;
-    if !(std_xy.is_finite() && std_xy > 0.0 && std_xy <= 5.0) {
+    // The localizer's own bounds: a pose it would refuse is refused here, by name.
+    let ((xy_lo, xy_hi), (t_lo, t_hi)) = (HAND_POSE_STD_XY_RANGE_M, HAND_POSE_STD_THETA_RANGE_RAD);
+    if !(std_xy.is_finite() && (xy_lo..=xy_hi).contains(&std_xy)) {
         return Err(GoalError(format!(
-            "--std-xy {std_xy}: must be in (0, 5] metres"
+            "--std-xy {std_xy}: must be in [{xy_lo}, {xy_hi}] metres"
         )));
     }
-    if !(std_theta.is_finite() && std_theta > 0.0 && std_theta <= std::f64::consts::PI) {
+    if !(std_theta.is_finite() && (t_lo..=t_hi).contains(&std_theta)) {
         return Err(GoalError(format!(
-            "--std-theta {std_theta}: must be in (0, pi] radians"
+            "--std-theta {std_theta}: must be in [{t_lo}, {t_hi:.3}] radians"
         )));
     }
     Ok(PoseEstimate::given_by_hand(x, y, theta, std_xy, std_theta))

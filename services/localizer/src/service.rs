@@ -10,7 +10,7 @@ use crate::measurement::{FieldError, MapField, ModelKind};
 use crate::pose::Pose;
 use crate::state::{topic_pose_restorable, SavedPose, StateError, StateSaver};
 use shared_types::map::{GridMap, MapError};
-use shared_types::msg::ServiceState;
+use shared_types::msg::{ServiceState, HAND_POSE_STD_THETA_RANGE_RAD, HAND_POSE_STD_XY_RANGE_M};
 use shared_types::time::monotonic_ns;
 use shared_types::{LaserScan, OccupancyGrid, Odometry, PoseEstimate, PoseStatus};
 use std::path::Path;
@@ -52,8 +52,8 @@ pub fn check_config(path: &Path) -> anyhow::Result<String> {
 }
 
 /// The position and heading spread (standard deviations) of a hand-given pose: finite
-/// coordinates, position spread in [0.05, 5] m, heading spread in [0.02, pi] rad (a spread outside
-/// is refused, not clamped: the sender meant something else).
+/// coordinates, spreads within [`HAND_POSE_STD_XY_RANGE_M`] and [`HAND_POSE_STD_THETA_RANGE_RAD`]
+/// (a spread outside is refused, not clamped: the sender meant something else).
 pub fn hand_pose_spread(p: &PoseEstimate) -> Result<(f64, f64), String> {
     if !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()) {
         return Err(format!(
@@ -63,11 +63,16 @@ pub fn hand_pose_spread(p: &PoseEstimate) -> Result<(f64, f64), String> {
     }
     let sxy = p.covariance[0].max(p.covariance[4]).sqrt();
     let st = p.covariance[8].sqrt();
-    if !(sxy.is_finite() && (0.05..=5.0).contains(&sxy)) {
-        return Err(format!("position spread {sxy} m is outside 0.05..5 m"));
+    let ((xy_lo, xy_hi), (t_lo, t_hi)) = (HAND_POSE_STD_XY_RANGE_M, HAND_POSE_STD_THETA_RANGE_RAD);
+    if !(sxy.is_finite() && (xy_lo..=xy_hi).contains(&sxy)) {
+        return Err(format!(
+            "position spread {sxy} m is outside {xy_lo}..{xy_hi} m"
+        ));
     }
-    if !(st.is_finite() && (0.02..=std::f64::consts::PI).contains(&st)) {
-        return Err(format!("heading spread {st} rad is outside 0.02..pi rad"));
+    if !(st.is_finite() && (t_lo..=t_hi).contains(&st)) {
+        return Err(format!(
+            "heading spread {st} rad is outside {t_lo}..{t_hi:.3} rad"
+        ));
     }
     Ok((sxy, st))
 }
